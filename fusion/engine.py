@@ -1,0 +1,83 @@
+"""The fusion engine: one step's samples in, estimate and next waypoints out. Pure, no I/O.
+
+The in-process simulator and the Zenoh fusion service both drive this class, so a
+distributed lockstep run computes exactly what ``swarm sim`` computes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fusion.estimators import initial_covariance, make_estimator
+from fusion.fim import accumulate, information_from_covariance
+from fusion.planners import Limits, PlanRequest, get_planner, next_positions
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One RSS sample; it carries the UAV's pose so the fusion needs no look-up for h(x)."""
+
+    uav_id: int
+    position: tuple[float, float]
+    heading: float
+    rss_db: float
+
+
+@dataclass(frozen=True)
+class Command:
+    waypoint: tuple[float, float]
+    heading: float
+
+
+class FusionEngine:
+    def __init__(self, scenario, estimator: str, planner: str, seed: int):
+        self.scenario = scenario
+        self.estimator_name = estimator
+        self.planner_name = planner
+        self.seed = seed
+        self.estimator = make_estimator(estimator, scenario, seed)
+        self._plan = get_planner(planner)
+        self.limits = Limits.from_scenario(scenario)
+        # Paper eq. 14 recursion, prior information included (I_0 = P0^-1).
+        self.information = np.linalg.inv(initial_covariance(scenario.area))
+        self.step = 0
+
+    def update(self, step: int, samples: list[Sample]) -> None:
+        """Fuse one step's samples (any number, in UAV-id order for determinism)."""
+        samples = sorted(samples, key=lambda s: s.uav_id)
+        pos = np.array([s.position for s in samples], float).reshape(-1, 2)
+        rss = np.array([s.rss_db for s in samples], float)
+        self.estimator.update(pos, rss)
+        ch = self.scenario.channel
+        if len(samples):
+            self.information = accumulate(self.information, self.estimator.estimate, pos,
+                                          ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
+        self.step = step
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self.estimator.estimate
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.estimator.covariance
+
+    def plan(self, step: int, samples: list[Sample]) -> dict[int, Command]:
+        """Next waypoint of every UAV that sent a sample at this step."""
+        samples = sorted(samples, key=lambda s: s.uav_id)
+        if not samples:
+            return {}
+        pos = np.array([s.position for s in samples], float)
+        head = np.array([s.heading for s in samples], float)
+        ch = self.scenario.channel
+        req = PlanRequest(positions=pos, headings=head, estimate=self.estimate,
+                          prior_information=information_from_covariance(self.covariance),
+                          exponent=ch.path_loss_exponent, d0_m=ch.d0_m, sigma_db=ch.sigma_db,
+                          limits=self.limits, seed=self.seed, step=step,
+                          ids=tuple(s.uav_id for s in samples))
+        h = np.asarray(self._plan(req), float)
+        wp = next_positions(pos, h, self.limits.step_m)
+        return {s.uav_id: Command((float(wp[i, 0]), float(wp[i, 1])), float(h[i]))
+                for i, s in enumerate(samples)}

@@ -1,0 +1,202 @@
+"""Source-position estimators: the paper's EKF and a robust grid (point-mass) Bayes filter.
+
+Both take one step's samples as ``positions`` (n, 2) and ``rss`` (n,), n >= 0 varying from
+step to step (UAVs join and leave), and expose ``estimate`` (2,) and ``covariance`` (2, 2).
+The source is static, so there is no prediction step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from swarm.channel import draw_guess, rss_jacobian, rss_mean
+
+ESTIMATORS = ("grid", "ekf")
+DEFAULT_ESTIMATOR = "grid"
+
+
+class EkfEstimator:
+    """The paper's EKF (eq. 9-10) on filterpy's ExtendedKalmanFilter.
+
+    State x = source (2, 1); F = I, Q = 0 (static source). z and h(x) are passed as columns
+    (n, 1) with R = sigma^2 I_n: filterpy then accepts a different n at every step, whereas a
+    1-D z would silently broadcast x into a (2, n) matrix.
+    """
+
+    name = "ekf"
+
+    def __init__(self, channel, x0, P0):
+        self._ch = channel
+        kf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
+        kf.x = np.asarray(x0, float).reshape(2, 1).copy()
+        kf.P = np.asarray(P0, float).copy()
+        kf.F = np.eye(2)
+        kf.Q = np.zeros((2, 2))
+        self._kf = kf
+
+    def _hx(self, x, positions):
+        ch = self._ch
+        return rss_mean(x[:, 0], positions, ch.pt_dbm, ch.pl0_db, ch.d0_m,
+                        ch.path_loss_exponent).reshape(-1, 1)
+
+    def _jacobian(self, x, positions):
+        return rss_jacobian(x[:, 0], positions, self._ch.path_loss_exponent, self._ch.d0_m)
+
+    def update(self, positions, rss) -> None:
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        if len(positions) == 0:
+            return
+        z = np.asarray(rss, float).reshape(-1, 1)
+        R = np.eye(len(z)) * self._ch.sigma_db ** 2
+        self._kf.update(z, HJacobian=self._jacobian, Hx=self._hx, R=R,
+                        args=(positions,), hx_args=(positions,))
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._kf.x[:, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._kf.P.copy()
+
+
+class GridEstimator:
+    """Point-mass Bayes filter on an adaptive grid: exact posterior, no linearisation.
+
+    The posterior of the source given all samples so far is evaluated on a ``size`` x ``size``
+    grid of cell centres over a box; the prior is uniform on the search disc (the paper's
+    assumption). After each update, when the posterior's support (cells within
+    ``support_nats`` of the maximum log-density) fills less than half the box along an axis,
+    the box shrinks to that support plus one cell and the log-posterior is recomputed exactly
+    from the whole sample history on the finer grid (no interpolation error). Rings and
+    mirror-image pairs, which make the EKF diverge, are kept until the data resolve them.
+
+    estimate = posterior mean; covariance = posterior covariance plus the cell's own
+    variance (dx^2/12, dy^2/12), so it never claims more than the grid can resolve.
+    """
+
+    name = "grid"
+
+    def __init__(self, channel, area, size: int = 64, support_nats: float = 30.0):
+        self._ch = channel
+        self._center = np.asarray(area.center_m, float)
+        self._radius = float(area.radius_m)
+        self._size = int(size)
+        self._support = float(support_nats)
+        self._hist_pos: list[np.ndarray] = []
+        self._hist_rss: list[np.ndarray] = []
+        r = self._radius
+        cx, cy = self._center
+        self._build((cx - r, cx + r, cy - r, cy + r))
+
+    # -- grid bookkeeping -------------------------------------------------------------------
+    def _build(self, box) -> None:
+        """Lay the grid on ``box`` and evaluate the exact log-posterior on it."""
+        x0, x1, y0, y1 = box
+        n = self._size
+        self._box = box
+        self._dx = (x1 - x0) / n
+        self._dy = (y1 - y0) / n
+        xs = x0 + (np.arange(n) + 0.5) * self._dx
+        ys = y0 + (np.arange(n) + 0.5) * self._dy
+        gx, gy = np.meshgrid(xs, ys, indexing="xy")
+        self._points = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        inside = np.sum((self._points - self._center) ** 2, axis=-1) <= self._radius ** 2
+        self._logp = np.where(inside, 0.0, -np.inf)
+        if self._hist_pos:
+            self._logp = self._logp + self._loglik(np.concatenate(self._hist_pos),
+                                                   np.concatenate(self._hist_rss))
+
+    def _loglik(self, positions, rss) -> np.ndarray:
+        ch = self._ch
+        # (cells, samples) residuals; chunked so a long history never needs a huge array.
+        out = np.zeros(len(self._points))
+        for start in range(0, len(rss), 256):
+            pos = positions[start:start + 256]
+            pred = rss_mean(self._points[:, None, :], pos[None, :, :], ch.pt_dbm, ch.pl0_db,
+                            ch.d0_m, ch.path_loss_exponent)
+            r = (rss[start:start + 256][None, :] - pred) / ch.sigma_db
+            out -= 0.5 * np.sum(r * r, axis=1)
+        return out
+
+    def _zoom(self) -> None:
+        n = self._size
+        for _ in range(64):
+            keep = (self._logp > np.max(self._logp) - self._support).reshape(n, n)
+            rows = np.flatnonzero(keep.any(axis=1))
+            cols = np.flatnonzero(keep.any(axis=0))
+            i0, i1 = max(cols[0] - 1, 0), min(cols[-1] + 2, n)
+            j0, j1 = max(rows[0] - 1, 0), min(rows[-1] + 2, n)
+            if (i1 - i0) * 2 > n and (j1 - j0) * 2 > n:
+                return
+            x0, _, y0, _ = self._box
+            box = (x0 + i0 * self._dx, x0 + i1 * self._dx, y0 + j0 * self._dy,
+                   y0 + j1 * self._dy)
+            if (i1 - i0) * 2 > n:  # this axis stays as it is
+                box = (self._box[0], self._box[1], box[2], box[3])
+            if (j1 - j0) * 2 > n:
+                box = (box[0], box[1], self._box[2], self._box[3])
+            if box[1] - box[0] < 1e-3 or box[3] - box[2] < 1e-3:
+                return  # millimetres: finer than any RSS localisation means anything
+            self._build(box)
+
+    # -- estimator interface ----------------------------------------------------------------
+    def update(self, positions, rss) -> None:
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        if len(positions) == 0:
+            return
+        rss = np.asarray(rss, float).reshape(-1)
+        self._hist_pos.append(positions.copy())
+        self._hist_rss.append(rss.copy())
+        self._logp = self._logp + self._loglik(positions, rss)
+        self._zoom()
+
+    def _weights(self) -> np.ndarray:
+        w = np.exp(self._logp - np.max(self._logp))
+        return w / np.sum(w)
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._weights() @ self._points
+
+    @property
+    def covariance(self) -> np.ndarray:
+        w = self._weights()
+        d = self._points - w @ self._points
+        cov = (d * w[:, None]).T @ d
+        return cov + np.diag([self._dx ** 2 / 12.0, self._dy ** 2 / 12.0])
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        return self._box
+
+
+def initial_covariance(area) -> np.ndarray:
+    """P0 "covering the disc": the covariance of (guess - source), both uniform in the disc.
+
+    Each is uniform in a disc of radius R (covariance R^2/4 I), independent, so the
+    difference has covariance R^2/2 I.
+    """
+    return np.eye(2) * (area.radius_m ** 2 / 2.0)
+
+
+def make_estimator(name: str, scenario, seed: int):
+    """Build the estimator ``name`` for a mission; the EKF starts at the seeded random guess."""
+    if name == "ekf":
+        return EkfEstimator(scenario.channel, draw_guess(seed, scenario.area),
+                            initial_covariance(scenario.area))
+    if name == "grid":
+        return GridEstimator(scenario.channel, scenario.area)
+    raise ValueError(f"unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
+
+
+def nees(estimate, covariance, truth) -> float:
+    """Normalised estimation error squared e^T P^-1 e (2 on average for a consistent filter)."""
+    e = np.asarray(estimate, float) - np.asarray(truth, float)
+    try:
+        return float(e @ np.linalg.solve(covariance, e))
+    except np.linalg.LinAlgError:
+        return math.inf

@@ -1,0 +1,291 @@
+"""Waypoint planners: choose every UAV's next heading under the same constraints.
+
+Constraints (paper eq. 12-13), shared by all planners:
+- speed: every UAV flies exactly ``step_m = v T`` per period;
+- turn: the new heading lies within ``+-max_turn`` of the previous one;
+- distance: ``r_min <= |u_i - u_j| <= r_max`` between the next waypoints of every pair.
+When no heading set meets the distance constraints, the planner returns the set with the least
+total violation ``sum(max(0, r_min - d) + max(0, d - r_max))`` over pairs, and among those
+the best-scoring one: speed and turn limits are never relaxed.
+
+Planners:
+- ``fim``: the paper's eq. 16-17, maximise det(J + sum_j g_j g_j^T / sigma^2) over all
+  headings jointly, J the prior information (the estimator's P^-1), g_j the RSS Jacobian at the
+  next waypoint evaluated at the current estimate. Joint coarse grid start (N <= 3), coordinate
+  ascent on a 1-degree grid, then a local refinement to 0.05 degree.
+- ``exhaustive``: the same objective on the full joint heading grid (reference, N <= 3).
+- ``straight``: fly at the estimate (turn-limited); ``circle``: orbit it; ``random``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.channel import STREAM_PLANNER
+from fusion.fim import det_sym, rank_one_terms, sym_terms
+
+PLANNERS = ("fim", "straight", "circle", "random", "exhaustive")
+DEFAULT_PLANNER = "fim"
+VIOLATION_TOL = 1e-6  # metres: violations this close count as equal
+
+
+@dataclass(frozen=True)
+class Limits:
+    step_m: float
+    max_turn_rad: float
+    r_min_m: float
+    r_max_m: float
+
+    @classmethod
+    def from_scenario(cls, scenario) -> "Limits":
+        u = scenario.uavs
+        return cls(u.step_m, math.radians(u.max_turn_deg), u.r_min_m, u.r_max_m)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Everything a planner sees. Arrays are (N, 2) positions, (N,) headings in radians."""
+
+    positions: np.ndarray
+    headings: np.ndarray
+    estimate: np.ndarray
+    prior_information: np.ndarray
+    exponent: float
+    d0_m: float
+    sigma_db: float
+    limits: Limits
+    seed: int = 0
+    step: int = 0
+    ids: tuple[int, ...] = ()
+
+
+def wrap_angle(a):
+    """Angle in (-pi, pi]."""
+    return np.mod(np.asarray(a, float) + math.pi, 2.0 * math.pi) - math.pi
+
+
+def next_positions(positions, headings, step_m):
+    """Waypoints reached flying ``step_m`` along ``headings`` (eq. 11, 16a)."""
+    h = np.asarray(headings, float)
+    return np.asarray(positions, float) + step_m * np.stack([np.cos(h), np.sin(h)], axis=-1)
+
+
+def pair_violation(d, r_min: float, r_max: float):
+    return np.maximum(0.0, r_min - d) + np.maximum(0.0, d - r_max)
+
+
+def total_violation(waypoints, limits: Limits) -> float:
+    """Sum over pairs of the distance-constraint violation of a set of waypoints (N, 2)."""
+    w = np.asarray(waypoints, float)
+    if len(w) < 2:
+        return 0.0
+    d = np.linalg.norm(w[:, None, :] - w[None, :, :], axis=-1)
+    iu = np.triu_indices(len(w), 1)
+    return float(np.sum(pair_violation(d[iu], limits.r_min_m, limits.r_max_m)))
+
+
+def turn_window(headings, max_turn: float, count: int):
+    """(N, count) candidate headings evenly spanning [h - max_turn, h + max_turn]."""
+    offsets = np.linspace(-max_turn, max_turn, count)
+    return np.asarray(headings, float)[:, None] + offsets[None, :]
+
+
+class _Selector:
+    """Coordinate-wise choice among per-UAV candidates under the distance constraints.
+
+    ``score(j, cand_j, chosen)`` returns the score of each candidate heading of UAV j given
+    the others' chosen headings; a candidate is taken when its constraint violation is
+    minimal and, among those, its score is maximal.
+    """
+
+    def __init__(self, req: PlanRequest):
+        self.req = req
+        self.n = len(req.positions)
+
+    def violation(self, j: int, cand_pos, chosen_pos) -> np.ndarray:
+        if self.n == 1:
+            return np.zeros(len(cand_pos))
+        others = np.delete(chosen_pos, j, axis=0)
+        d = np.linalg.norm(cand_pos[:, None, :] - others[None, :, :], axis=-1)
+        lim = self.req.limits
+        return np.sum(pair_violation(d, lim.r_min_m, lim.r_max_m), axis=1)
+
+    @staticmethod
+    def pick(viol, score) -> int:
+        ok = viol <= np.min(viol) + VIOLATION_TOL
+        return int(np.argmax(np.where(ok, score, -np.inf)))
+
+    def ascend(self, cands, headings, score, sweeps: int = 50) -> np.ndarray:
+        """Coordinate ascent from ``headings`` over candidate arrays ``cands[j]``.
+
+        The incumbent heading is candidate 0, so ties keep it and the ascent terminates.
+        """
+        req = self.req
+        h = np.array(headings, float)
+        pos = next_positions(req.positions, h, req.limits.step_m)
+        for _ in range(sweeps):
+            changed = False
+            for j in range(self.n):
+                cj = np.concatenate([h[j:j + 1], cands[j]])
+                cpos = next_positions(np.broadcast_to(req.positions[j], (len(cj), 2)), cj,
+                                      req.limits.step_m)
+                k = self.pick(self.violation(j, cpos, pos), score(j, cj, h))
+                if k != 0 and cj[k] != h[j]:
+                    h[j] = cj[k]
+                    pos[j] = cpos[k]
+                    changed = True
+            if not changed:
+                break
+        return h
+
+
+# -- the FIM objective ----------------------------------------------------------------------
+class _FimObjective:
+    def __init__(self, req: PlanRequest):
+        self.req = req
+        self.prior = sym_terms(req.prior_information)
+
+    def terms(self, positions, headings):
+        """Rank-one information terms at the waypoints reached with ``headings``."""
+        req = self.req
+        wp = next_positions(positions, headings, req.limits.step_m)
+        return rank_one_terms(req.estimate, wp, req.exponent, req.d0_m, req.sigma_db)
+
+    def det(self, headings) -> float:
+        t = self.terms(self.req.positions, headings)
+        return float(det_sym(self.prior + np.sum(t, axis=0)))
+
+    def coordinate_score(self, j: int, cand, headings) -> np.ndarray:
+        req = self.req
+        others = np.delete(np.arange(len(headings)), j)
+        base = self.prior + np.sum(self.terms(req.positions[others], headings[others]), axis=0)
+        cand_terms = self.terms(np.broadcast_to(req.positions[j], (len(cand), 2)), cand)
+        return det_sym(base[None, :] + cand_terms)
+
+
+def _joint_grid_best(req: PlanRequest, objective: _FimObjective, count: int) -> np.ndarray:
+    """Exhaustive joint search over ``count`` headings per UAV (N <= 3 keeps it small)."""
+    n = len(req.positions)
+    cands = turn_window(req.headings, req.limits.max_turn_rad, count)
+    terms = [objective.terms(np.broadcast_to(req.positions[j], (count, 2)), cands[j])
+             for j in range(n)]
+    wps = [next_positions(np.broadcast_to(req.positions[j], (count, 2)), cands[j],
+                          req.limits.step_m) for j in range(n)]
+    total = objective.prior.reshape((1,) * n + (3,))
+    viol = np.zeros((count,) * n)
+    for j in range(n):
+        shape = [1] * n + [3]
+        shape[j] = count
+        total = total + terms[j].reshape(shape)
+    lim = req.limits
+    for a in range(n):
+        for b in range(a + 1, n):
+            d = np.linalg.norm(wps[a][:, None, :] - wps[b][None, :, :], axis=-1)
+            shape = [1] * n
+            shape[a] = count
+            shape[b] = count
+            viol = viol + pair_violation(d, lim.r_min_m, lim.r_max_m).reshape(shape)
+    det = det_sym(total).ravel()
+    flat = _Selector.pick(viol.ravel(), det)
+    idx = np.unravel_index(flat, (count,) * n)
+    return np.array([cands[j][idx[j]] for j in range(n)])
+
+
+def plan_exhaustive(req: PlanRequest, step_deg: float = 1.0) -> np.ndarray:
+    """The det-FIM optimum on the joint grid of headings ``step_deg`` apart (reference)."""
+    n = len(req.positions)
+    if n > 3:
+        raise ValueError("exhaustive planning is limited to N <= 3 UAVs")
+    count = int(round(2 * math.degrees(req.limits.max_turn_rad) / step_deg)) + 1
+    return _joint_grid_best(req, _FimObjective(req), count)
+
+
+def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
+    """Joint det-FIM maximisation (eq. 17) that scales to hundreds of UAVs.
+
+    Start: the joint optimum on a coarse 9-heading grid for N <= 3, else the best of the
+    current headings and a greedy sweep. Then coordinate ascent (each UAV in turn takes its
+    best heading given the others: det(A + g g^T) is cheap for every candidate) on a
+    ``grid_count`` grid, then ``refine`` rounds of local ascent on grids 10x finer each time.
+    """
+    n = len(req.positions)
+    obj = _FimObjective(req)
+    sel = _Selector(req)
+    phi = req.limits.max_turn_rad
+    if n <= 3:
+        start = _joint_grid_best(req, obj, 9)
+    else:
+        start = np.array(req.headings, float)
+    cands = turn_window(req.headings, phi, grid_count)
+    h = sel.ascend(cands, start, obj.coordinate_score)
+    width = 2 * phi / (grid_count - 1)
+    lo = np.asarray(req.headings) - phi
+    hi = np.asarray(req.headings) + phi
+    for _ in range(refine):
+        local = h[:, None] + np.linspace(-width, width, 21)[None, :]
+        local = np.clip(local, lo[:, None], hi[:, None])
+        h = sel.ascend(local, h, obj.coordinate_score)
+        width /= 10.0
+    return h
+
+
+def _target_planner(req: PlanRequest, desired) -> np.ndarray:
+    """Headings closest to ``desired`` within the turn window, repaired for distances."""
+    phi = req.limits.max_turn_rad
+    prev = np.asarray(req.headings, float)
+    delta = np.clip(wrap_angle(np.asarray(desired, float) - prev), -phi, phi)
+    want = prev + delta
+    cands = np.concatenate([turn_window(prev, phi, 81), want[:, None]], axis=1)
+
+    def score(j, cand, _h):
+        return -np.abs(cand - want[j])
+
+    return _Selector(req).ascend(cands, want, score)
+
+
+def _bearing_to_estimate(req: PlanRequest):
+    d = np.asarray(req.estimate)[None, :] - np.asarray(req.positions)
+    return np.arctan2(d[:, 1], d[:, 0]), np.linalg.norm(d, axis=1)
+
+
+def plan_straight(req: PlanRequest) -> np.ndarray:
+    bearing, _ = _bearing_to_estimate(req)
+    return _target_planner(req, bearing)
+
+
+def plan_circle(req: PlanRequest, radius_m: float | None = None) -> np.ndarray:
+    """Orbit the estimate counter-clockwise at ``radius_m`` (default: 2 steps, >= 1 km).
+
+    Guidance: heading = bearing + pi/2 * min(R / r, 2): straight in from far away,
+    tangent on the orbit, straight out when much closer than R.
+    """
+    radius = radius_m or max(1000.0, 2.0 * req.limits.step_m)
+    bearing, r = _bearing_to_estimate(req)
+    return _target_planner(req, bearing + 0.5 * math.pi * np.minimum(radius / np.maximum(r, 1e-9), 2.0))
+
+
+def plan_random(req: PlanRequest) -> np.ndarray:
+    ids = req.ids or tuple(range(1, len(req.positions) + 1))
+    phi = req.limits.max_turn_rad
+    offsets = np.array([np.random.default_rng([req.seed, STREAM_PLANNER, req.step, j]).uniform(-phi, phi)
+                        for j in ids])
+    return _target_planner(req, np.asarray(req.headings, float) + offsets)
+
+
+_PLANNERS = {
+    "fim": plan_fim,
+    "straight": plan_straight,
+    "circle": plan_circle,
+    "random": plan_random,
+    "exhaustive": plan_exhaustive,
+}
+
+
+def get_planner(name: str):
+    try:
+        return _PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r} (choose from {', '.join(PLANNERS)})") from None

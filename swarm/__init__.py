@@ -1,0 +1,3 @@
+"""Shared kernel of the UAV swarm simulator: scenario, channel model, messages, Zenoh helpers, CLI."""
+
+__version__ = "0.1.0"

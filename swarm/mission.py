@@ -1,0 +1,124 @@
+"""The mission in one process (``swarm sim``): UAV kinematics + sensor + fusion engine.
+
+Step k = 1..K: every UAV measures at its current pose (noise a pure function of seed, id,
+k), the engine fuses the samples, then plans the waypoints the UAVs fly to for step k+1.
+Run r of a Monte Carlo uses seed ``seed + r``, so any run can be reproduced alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.kinematics import follow
+from fusion.engine import FusionEngine, Sample
+from fusion.estimators import nees
+from fusion.fim import accumulate
+from swarm.channel import draw_source, measure
+
+
+@dataclass
+class MissionResult:
+    """Per-step arrays of one run (index i is step i + 1)."""
+
+    seed: int
+    truth: np.ndarray
+    estimates: np.ndarray  # (K, 2)
+    covariances: np.ndarray  # (K, 2, 2)
+    errors: np.ndarray  # (K,) |estimate - truth|
+    sqrt_trace_p: np.ndarray  # (K,)
+    nees: np.ndarray  # (K,)
+    pcrlb_trace: np.ndarray  # (K,) trace of the inverse of the information at the truth
+    uav_positions: list[dict[int, tuple[float, float]]] = field(default_factory=list)
+    clipped: int = 0
+
+    def trace(self) -> list[dict]:
+        """The ``--trace`` records of DESIGN.md: floats exactly as computed."""
+        return [{"step": i + 1,
+                 "estimate": [float(v) for v in self.estimates[i]],
+                 "P": [[float(v) for v in row] for row in self.covariances[i]],
+                 "uavs": {str(j): [float(p[0]), float(p[1])] for j, p in pos.items()}}
+                for i, pos in enumerate(self.uav_positions)]
+
+
+def pcrlb_prior(area) -> np.ndarray:
+    """Prior information of a source uniform in the disc, Gaussian-approximated: (R^2/4 I)^-1."""
+    return np.eye(2) * (4.0 / area.radius_m ** 2)
+
+
+def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
+                keep_positions: bool = True, on_step=None) -> MissionResult:
+    seed = scenario.run.seed if seed is None else seed
+    ch = scenario.channel
+    truth = draw_source(seed, scenario.area)
+    engine = FusionEngine(scenario, estimator, planner, seed)
+    poses = {j: (p, scenario.start_heading(p)) for j, p in scenario.start_positions().items()}
+    steps = scenario.run.steps
+    est = np.zeros((steps, 2))
+    cov = np.zeros((steps, 2, 2))
+    j_true = pcrlb_prior(scenario.area)
+    pcrlb = np.zeros(steps)
+    positions_log = []
+    clipped = 0
+    limits = engine.limits
+    for i in range(steps):
+        k = i + 1
+        samples = [Sample(j, pos, head, measure(seed, j, k, truth, pos, ch))
+                   for j, (pos, head) in poses.items()]
+        engine.update(k, samples)
+        est[i] = engine.estimate
+        cov[i] = engine.covariance
+        upos = np.array([s.position for s in samples])
+        j_true = accumulate(j_true, truth, upos, ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
+        pcrlb[i] = np.trace(np.linalg.inv(j_true))
+        if keep_positions:
+            positions_log.append({j: pos for j, (pos, _) in poses.items()})
+        commands = engine.plan(k, samples)
+        for j, cmd in commands.items():
+            pos, head = poses[j]
+            new_pos, new_head, problem = follow(pos, head, cmd.waypoint, cmd.heading,
+                                                limits.step_m, limits.max_turn_rad)
+            clipped += problem is not None
+            poses[j] = (new_pos, new_head)
+        if on_step is not None:
+            on_step(k)
+    errors = np.linalg.norm(est - truth[None, :], axis=1)
+    return MissionResult(
+        seed=seed, truth=truth, estimates=est, covariances=cov, errors=errors,
+        sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0.0)),
+        nees=np.array([nees(est[i], cov[i], truth) for i in range(steps)]),
+        pcrlb_trace=pcrlb, uav_positions=positions_log, clipped=clipped)
+
+
+def per_step_stats(results: list[MissionResult]) -> list[dict]:
+    """The per-step statistics of DESIGN.md's JSON summary over a set of runs."""
+    err = np.stack([r.errors for r in results])
+    stp = np.stack([r.sqrt_trace_p for r in results])
+    ne = np.stack([r.nees for r in results])
+    pc = np.stack([r.pcrlb_trace for r in results])
+    out = []
+    for i in range(err.shape[1]):
+        e = err[:, i]
+        out.append({
+            "step": i + 1,
+            "median_error_m": float(np.median(e)),
+            "p95_error_m": float(np.percentile(e, 95)),
+            "rmse_true_m": float(math.sqrt(np.mean(e * e))),
+            "sqrt_trace_p_m": float(np.mean(stp[:, i])),
+            "pcrlb_m": float(math.sqrt(np.mean(pc[:, i]))),
+            "nees": float(np.mean(ne[:, i])),
+            "frac_within_100m": float(np.mean(e <= 100.0)),
+        })
+    return out
+
+
+def steps_to_converge(errors: np.ndarray, threshold_m: float = 100.0) -> float:
+    """First step from which the error stays under the threshold to the end (inf if never)."""
+    above = np.flatnonzero(errors > threshold_m)
+    if len(above) == 0:
+        return 1.0
+    if above[-1] == len(errors) - 1:
+        return math.inf
+    return float(above[-1] + 2)

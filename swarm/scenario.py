@@ -1,0 +1,203 @@
+"""Scenario: every parameter of a mission, with the paper's values as defaults.
+
+A scenario is loaded from TOML (every key optional), then command-line overrides are applied.
+Validation is strict: an unknown key, a wrong type or an impossible value raises
+``ScenarioError`` with one line naming the field, which the CLI turns into exit code 2.
+
+Rule for more UAVs than the paper's three: UAV 4, 5, ... start on a 10-column square lattice
+whose first point is (3000, 1000) m, spacing ``max(300 m, 2 * r_min)``, row by row towards +y.
+Every UAV starts heading towards the centre of the search area.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import msgspec
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class ScenarioError(ValueError):
+    """A scenario value is invalid; the message is one line naming the field."""
+
+
+PAPER_STARTS = ((2000.0, 3000.0), (1000.0, 4000.0), (1000.0, 2000.0))
+LATTICE_ORIGIN = (3000.0, 1000.0)
+LATTICE_COLUMNS = 10
+
+
+def _require(ok: bool, field: str, what: str) -> None:
+    if not ok:
+        raise ValueError(f"{field} {what}")
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Channel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """Log-distance path loss with log-normal shadowing (paper eq. 1-3)."""
+
+    pt_dbm: float = 30.0  # not given in the paper: 1 W, a handheld radio's order of magnitude
+    pl0_db: float = 12.1
+    d0_m: float = 10.0
+    path_loss_exponent: float = 3.0
+    sigma_db: float = 3.0
+
+    def __post_init__(self) -> None:
+        _require(_finite(self.pt_dbm, self.pl0_db), "pt_dbm/pl0_db", "must be finite")
+        _require(_finite(self.d0_m) and self.d0_m > 0, "d0_m", "must be > 0")
+        _require(_finite(self.path_loss_exponent) and self.path_loss_exponent > 0,
+                 "path_loss_exponent", "must be > 0")
+        _require(_finite(self.sigma_db) and self.sigma_db > 0, "sigma_db", "must be > 0")
+
+
+class Area(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The search disc: the source and the EKF's initial guess are uniform in it."""
+
+    radius_m: float = 7000.0
+    center_m: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _require(_finite(self.radius_m) and self.radius_m > 0, "radius_m", "must be > 0")
+        _require(_finite(*self.center_m), "center_m", "must be finite")
+
+
+class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    count: int = 3
+    starts_m: tuple[tuple[float, float], ...] = PAPER_STARTS
+    speed_mps: float = 41.667  # 150 km/h
+    period_s: float = 10.0  # T
+    max_turn_deg: float = 40.0  # per step
+    r_min_m: float = 100.0
+    r_max_m: float = 20000.0
+
+    def __post_init__(self) -> None:
+        _require(1 <= self.count <= 10000, "count", "must be between 1 and 10000")
+        _require(all(_finite(*p) for p in self.starts_m), "starts_m", "must be finite")
+        _require(_finite(self.speed_mps) and self.speed_mps > 0, "speed_mps", "must be > 0")
+        _require(_finite(self.period_s) and self.period_s > 0, "period_s", "must be > 0")
+        _require(_finite(self.max_turn_deg) and 0 < self.max_turn_deg <= 180,
+                 "max_turn_deg", "must be in (0, 180]")
+        _require(_finite(self.r_min_m) and self.r_min_m >= 0, "r_min_m", "must be >= 0")
+        _require(_finite(self.r_max_m) and self.r_max_m > 0, "r_max_m", "must be > 0")
+        _require(self.r_min_m <= self.r_max_m, "r_min_m", "must be <= r_max_m")
+
+    @property
+    def step_m(self) -> float:
+        """Distance flown per period, v*T (paper eq. 12a)."""
+        return self.speed_mps * self.period_s
+
+
+class Run(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    seed: int = 0
+    steps: int = 60
+
+    def __post_init__(self) -> None:
+        _require(0 <= self.seed < 2**63, "seed", "must be in [0, 2^63)")
+        _require(1 <= self.steps <= 100000, "steps", "must be between 1 and 100000")
+
+
+class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    channel: Channel = msgspec.field(default_factory=Channel)
+    area: Area = msgspec.field(default_factory=Area)
+    uavs: Uavs = msgspec.field(default_factory=Uavs)
+    run: Run = msgspec.field(default_factory=Run)
+
+    def start_positions(self) -> dict[int, tuple[float, float]]:
+        """Start position of every UAV id 1..count (the rule for extra UAVs is in the module doc)."""
+        return {j: start_position(self, j) for j in range(1, self.uavs.count + 1)}
+
+    def start_heading(self, position: tuple[float, float]) -> float:
+        """Initial heading (rad): towards the centre of the search area."""
+        cx, cy = self.area.center_m
+        return math.atan2(cy - position[1], cx - position[0])
+
+    def to_dict(self) -> dict:
+        return msgspec.to_builtins(self)
+
+
+def start_position(scenario: Scenario, uav_id: int) -> tuple[float, float]:
+    """Start of UAV ``uav_id`` (1-based): the listed starts first, then the lattice rule."""
+    starts = scenario.uavs.starts_m
+    if uav_id <= len(starts):
+        return tuple(float(v) for v in starts[uav_id - 1])
+    i = uav_id - len(starts) - 1
+    spacing = max(300.0, 2.0 * scenario.uavs.r_min_m)
+    return (LATTICE_ORIGIN[0] + spacing * (i % LATTICE_COLUMNS),
+            LATTICE_ORIGIN[1] + spacing * (i // LATTICE_COLUMNS))
+
+
+def _error_line(exc: msgspec.ValidationError, source: str) -> str:
+    text = str(exc)
+    # msgspec says "... - at `$.uavs`"; turn it into "uavs.count must ..." style.
+    if " - at `$" in text:
+        msg, path = text.rsplit(" - at `$", 1)
+        path = path.rstrip("`").lstrip(".")
+        return f"{source}: {path + ': ' if path else ''}{msg}"
+    return f"{source}: {text}"
+
+
+def from_dict(data: dict, source: str = "scenario") -> Scenario:
+    try:
+        return msgspec.convert(data, Scenario)
+    except msgspec.ValidationError as exc:
+        raise ScenarioError(_error_line(exc, source)) from None
+
+
+def load(path: str | Path | None = None) -> Scenario:
+    """Load a TOML scenario (``None``: the paper's defaults)."""
+    if path is None:
+        return Scenario()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    return from_dict(data, str(p))
+
+
+def with_overrides(scenario: Scenario, *, uavs: int | None = None, seed: int | None = None,
+                   steps: int | None = None) -> Scenario:
+    """Apply command-line overrides (they win over the file), re-validating."""
+    data = scenario.to_dict()
+    if uavs is not None:
+        data["uavs"]["count"] = uavs
+    if seed is not None:
+        data["run"]["seed"] = seed
+    if steps is not None:
+        data["run"]["steps"] = steps
+    return from_dict(data, "options")
+
+
+def to_toml(scenario: Scenario) -> str:
+    """Write a scenario back as TOML (for recordings and `swarm run` child processes)."""
+    lines = []
+    for section, values in scenario.to_dict().items():
+        lines.append(f"[{section}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(value)
