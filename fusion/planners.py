@@ -6,13 +6,17 @@ Constraints (paper eq. 12-13), shared by all planners:
 - distance: ``r_min <= |u_i - u_j| <= r_max`` between the next waypoints of every pair.
 When no heading set meets the distance constraints, the planner returns the set with the least
 total violation ``sum(max(0, r_min - d) + max(0, d - r_max))`` over pairs, and among those
-the best-scoring one: speed and turn limits are never relaxed.
+the best-scoring one: speed and turn limits are never relaxed. Second to real violations,
+planners avoid a safety margin inside the limits (``selection_violation``) so that they do not
+fly into a corner from which no heading set complies.
 
 Planners:
 - ``fim``: the paper's eq. 16-17, maximise det(J + sum_j g_j g_j^T / sigma^2) over all
   headings jointly, J the prior information (the estimator's P^-1), g_j the RSS Jacobian at the
-  next waypoint evaluated at the current estimate. Joint coarse grid start (N <= 3), coordinate
-  ascent on a 1-degree grid, then a local refinement to 0.05 degree.
+  next waypoint evaluated at the current estimate. Joint coarse grid start (N <= 3; the full
+  1-degree joint grid when the distance limits bind), coordinate ascent on a 1-degree grid,
+  then a local refinement to 0.001 degree. For N > 3 the least-violating set is the one
+  coordinate descent reaches, not a proven optimum.
 - ``exhaustive``: the same objective on the full joint heading grid (reference, N <= 3).
 - ``straight``: fly at the estimate (turn-limited); ``circle``: orbit it; ``random``.
 """
@@ -29,7 +33,7 @@ from fusion.fim import det_sym, rank_one_terms, sym_terms
 
 PLANNERS = ("fim", "straight", "circle", "random", "exhaustive")
 DEFAULT_PLANNER = "fim"
-VIOLATION_TOL = 1e-6  # metres: violations this close count as equal
+VIOLATION_TOL = 1e-6  # violations this close count as equal
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,22 @@ def pair_violation(d, r_min: float, r_max: float):
     return np.maximum(0.0, r_min - d) + np.maximum(0.0, d - r_max)
 
 
+HARD_WEIGHT = 1e6  # a metre of real violation outweighs any amount of margin violation
+
+
+def selection_violation(d, limits: "Limits"):
+    """What the planners minimise first: real violation, then intrusion into a safety margin.
+
+    A myopic planner can corner itself: two UAVs converging at r_min + 1 m cannot turn away
+    in one 40-degree step. So headings that keep every pair ``margin`` = min(2 v T,
+    (r_max - r_min) / 4) inside the limits are preferred to any better-scoring one that does
+    not, and a real violation weighs HARD_WEIGHT times more than a margin intrusion.
+    """
+    margin = min(2.0 * limits.step_m, 0.25 * (limits.r_max_m - limits.r_min_m))
+    return (HARD_WEIGHT * pair_violation(d, limits.r_min_m, limits.r_max_m)
+            + pair_violation(d, limits.r_min_m + margin, limits.r_max_m - margin))
+
+
 def total_violation(waypoints, limits: Limits) -> float:
     """Sum over pairs of the distance-constraint violation of a set of waypoints (N, 2)."""
     w = np.asarray(waypoints, float)
@@ -111,7 +131,7 @@ class _Selector:
         others = np.delete(chosen_pos, j, axis=0)
         d = np.linalg.norm(cand_pos[:, None, :] - others[None, :, :], axis=-1)
         lim = self.req.limits
-        return np.sum(pair_violation(d, lim.r_min_m, lim.r_max_m), axis=1)
+        return np.sum(selection_violation(d, lim), axis=1)
 
     @staticmethod
     def pick(viol, score) -> int:
@@ -166,20 +186,40 @@ class _FimObjective:
         return det_sym(base[None, :] + cand_terms)
 
 
-def _joint_grid_best(req: PlanRequest, objective: _FimObjective, count: int) -> np.ndarray:
-    """Exhaustive joint search over ``count`` headings per UAV (N <= 3 keeps it small)."""
-    n = len(req.positions)
-    cands = turn_window(req.headings, req.limits.max_turn_rad, count)
-    terms = [objective.terms(np.broadcast_to(req.positions[j], (count, 2)), cands[j])
-             for j in range(n)]
+def _margin_violation(req: PlanRequest, headings) -> float:
+    w = next_positions(req.positions, headings, req.limits.step_m)
+    if len(w) < 2:
+        return 0.0
+    d = np.linalg.norm(w[:, None, :] - w[None, :, :], axis=-1)
+    iu = np.triu_indices(len(w), 1)
+    return float(np.sum(selection_violation(d[iu], req.limits)))
+
+
+def _joint_best(req: PlanRequest, cands, terms=None, scores=None) -> np.ndarray:
+    """Exhaustive joint choice over per-UAV candidate headings ``cands`` (N, M), N <= 3.
+
+    The score of a combination is det(prior + sum of ``terms``) (FIM) or the sum of the
+    separable per-UAV ``scores``; the least-violating combinations win first.
+    """
+    n, count = cands.shape
     wps = [next_positions(np.broadcast_to(req.positions[j], (count, 2)), cands[j],
                           req.limits.step_m) for j in range(n)]
-    total = objective.prior.reshape((1,) * n + (3,))
-    viol = np.zeros((count,) * n)
-    for j in range(n):
-        shape = [1] * n + [3]
+
+    def along(j, arr, extra=()):
+        shape = [1] * n + list(extra)
         shape[j] = count
-        total = total + terms[j].reshape(shape)
+        return arr.reshape(shape)
+
+    if terms is not None:
+        total = sym_terms(req.prior_information).reshape((1,) * n + (3,))
+        for j in range(n):
+            total = total + along(j, terms[j], (3,))
+        score = det_sym(total)
+    else:
+        score = np.zeros((1,) * n)
+        for j in range(n):
+            score = score + along(j, scores[j])
+    viol = np.zeros((count,) * n)
     lim = req.limits
     for a in range(n):
         for b in range(a + 1, n):
@@ -187,11 +227,20 @@ def _joint_grid_best(req: PlanRequest, objective: _FimObjective, count: int) -> 
             shape = [1] * n
             shape[a] = count
             shape[b] = count
-            viol = viol + pair_violation(d, lim.r_min_m, lim.r_max_m).reshape(shape)
-    det = det_sym(total).ravel()
-    flat = _Selector.pick(viol.ravel(), det)
+            viol = viol + selection_violation(d, lim).reshape(shape)
+    score = np.broadcast_to(score, viol.shape)
+    flat = _Selector.pick(viol.ravel(), score.ravel())
     idx = np.unravel_index(flat, (count,) * n)
     return np.array([cands[j][idx[j]] for j in range(n)])
+
+
+def _joint_grid_best(req: PlanRequest, objective: "_FimObjective", count: int) -> np.ndarray:
+    """Joint det-FIM optimum over ``count`` evenly spaced headings per UAV."""
+    n = len(req.positions)
+    cands = turn_window(req.headings, req.limits.max_turn_rad, count)
+    terms = [objective.terms(np.broadcast_to(req.positions[j], (count, 2)), cands[j])
+             for j in range(n)]
+    return _joint_best(req, cands, terms=terms)
 
 
 def plan_exhaustive(req: PlanRequest, step_deg: float = 1.0) -> np.ndarray:
@@ -217,6 +266,10 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     phi = req.limits.max_turn_rad
     if n <= 3:
         start = _joint_grid_best(req, obj, 9)
+        if _margin_violation(req, start) > 0:
+            # Distance limits bind: the least-violating set needs the fine joint grid
+            # (rare, and still ~20 ms for N = 3).
+            start = plan_exhaustive(req)
     else:
         start = np.array(req.headings, float)
     cands = turn_window(req.headings, phi, grid_count)
@@ -243,7 +296,10 @@ def _target_planner(req: PlanRequest, desired) -> np.ndarray:
     def score(j, cand, _h):
         return -np.abs(cand - want[j])
 
-    return _Selector(req).ascend(cands, want, score)
+    h = _Selector(req).ascend(cands, want, score)
+    if len(h) <= 3 and _margin_violation(req, h) > 0:
+        h = _joint_best(req, cands, scores=[-np.abs(cands[j] - want[j]) for j in range(len(h))])
+    return h
 
 
 def _bearing_to_estimate(req: PlanRequest):

@@ -122,3 +122,57 @@ def steps_to_converge(errors: np.ndarray, threshold_m: float = 100.0) -> float:
     if above[-1] == len(errors) - 1:
         return math.inf
     return float(above[-1] + 2)
+
+
+def _run_one(args) -> MissionResult:
+    scenario, estimator, planner, seed, keep = args
+    return run_mission(scenario, estimator, planner, seed, keep_positions=keep)
+
+
+def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int | None = None,
+                progress=None, keep_positions: bool = False) -> list[MissionResult]:
+    """``runs`` missions with seeds seed, seed+1, ...; on every core (spawned workers).
+
+    Results come back in seed order whatever the scheduling, so statistics are
+    deterministic. ``progress(done)`` is called as runs finish.
+    """
+    import multiprocessing as mp
+    import os
+
+    base = scenario.run.seed
+    jobs = [(scenario, estimator, planner, base + r, keep_positions) for r in range(runs)]
+    workers = workers or min(os.cpu_count() or 1, runs)
+    results: list[MissionResult | None] = [None] * runs
+    if workers <= 1 or runs == 1:
+        for r, job in enumerate(jobs):
+            results[r] = _run_one(job)
+            if progress:
+                progress(r + 1)
+        return results  # type: ignore[return-value]
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers) as pool:
+        for done, res in enumerate(pool.imap_unordered(_run_one, jobs, chunksize=1), 1):
+            results[res.seed - base] = res
+            if progress:
+                progress(done)
+    return results  # type: ignore[return-value]
+
+
+def summary(scenario, estimator: str, planner: str, results: list[MissionResult],
+            wall_s: float) -> dict:
+    """The JSON summary of DESIGN.md for a set of runs."""
+    per_step = per_step_stats(results)
+    final_err = np.array([r.errors[-1] for r in results])
+    conv = np.array([steps_to_converge(r.errors) for r in results])
+    return {
+        "uavs": scenario.uavs.count, "runs": len(results), "steps": scenario.run.steps,
+        "seed": scenario.run.seed, "estimator": estimator, "planner": planner,
+        "per_step": per_step,
+        "final": {"median_error_m": float(np.median(final_err)),
+                  "p95_error_m": float(np.percentile(final_err, 95)),
+                  "frac_within_100m": float(np.mean(final_err <= 100.0)),
+                  "median_steps_to_100m": (float(np.median(conv)) if np.isfinite(np.median(conv))
+                                           else None),
+                  "clipped_commands": int(sum(r.clipped for r in results))},
+        "wall_s": wall_s,
+    }

@@ -1,0 +1,113 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from fusion.planners import (Limits, PlanRequest, _FimObjective, get_planner, next_positions,
+                             plan_exhaustive, plan_fim, total_violation, wrap_angle)
+
+LIM = Limits(416.67, math.radians(40.0), 100.0, 20000.0)
+
+
+def random_request(rng, n, limits=LIM, spread=5000.0):
+    pos = rng.uniform(-spread, spread, (n, 2))
+    head = rng.uniform(-np.pi, np.pi, n)
+    est = rng.uniform(-6000, 6000, 2)
+    sd = rng.uniform(20, 3000, 2)
+    rot = rng.uniform(0, np.pi)
+    c, s = np.cos(rot), np.sin(rot)
+    Rm = np.array([[c, -s], [s, c]])
+    P = Rm @ np.diag(sd ** 2) @ Rm.T
+    return PlanRequest(pos, head, est, np.linalg.inv(P), 3.0, 10.0, 3.0, limits, seed=1, step=3,
+                       ids=tuple(range(1, n + 1)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_fim_planner_within_0p1_percent_of_exhaustive_grid(n):
+    rng = np.random.default_rng(100 + n)
+    for _ in range(40):
+        req = random_request(rng, n)
+        obj = _FimObjective(req)
+        chosen = plan_fim(req)
+        best = plan_exhaustive(req, step_deg=1.0)
+        assert total_violation(next_positions(req.positions, chosen, req.limits.step_m), LIM) <= \
+            total_violation(next_positions(req.positions, best, req.limits.step_m), LIM) + 1e-6
+        assert obj.det(chosen) >= 0.999 * obj.det(best)
+
+
+def test_fim_planner_under_tight_distance_limits_matches_exhaustive_feasibility():
+    lim = Limits(416.67, math.radians(40.0), 400.0, 1500.0)
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        req = random_request(rng, 3, lim, spread=500.0)
+        chosen = plan_fim(req)
+        best = plan_exhaustive(req, step_deg=1.0)
+        v_c = total_violation(next_positions(req.positions, chosen, lim.step_m), lim)
+        v_b = total_violation(next_positions(req.positions, best, lim.step_m), lim)
+        assert v_c <= v_b + 1e-6
+
+
+def _exhaustive_min_violation(req):
+    """Least distance violation any 1-degree joint heading set can reach (N <= 3)."""
+    h = plan_exhaustive(req, step_deg=1.0)
+    return total_violation(next_positions(req.positions, h, req.limits.step_m), req.limits)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6),
+       planner=st.sampled_from(["fim", "straight", "circle", "random"]),
+       r_min=st.floats(50, 400), r_max=st.floats(1500, 6000), paper_limits=st.booleans())
+def test_constraints_never_violated_over_long_random_runs(seed, n, planner, r_min, r_max,
+                                                          paper_limits):
+    """Speed and turn limits hold always. Distances: with the paper's loose limits they
+    hold at every step from a feasible start; with tight ones, a myopic planner can be
+    cornered (no heading set complies), and then (N <= 3) it reaches the least violation
+    any joint heading set on the 1-degree grid could."""
+    if paper_limits:
+        r_min, r_max = 100.0, 20000.0
+    lim = Limits(416.67, math.radians(40.0), r_min, r_max)
+    rng = np.random.default_rng(seed)
+    gap = min(max(2 * r_min, 500.0), r_max / max(n - 1, 1))
+    pos = np.array([[i * gap, 0.0] for i in range(n)]) + rng.uniform(-1e4, 1e4, 2)
+    head = np.full(n, rng.uniform(-np.pi, np.pi))
+    plan = get_planner(planner)
+    est = rng.uniform(-1e4, 1e4, 2)
+    for k in range(60):
+        req = PlanRequest(pos, head, est, np.eye(2) * 1e-6, 3.0, 10.0, 3.0, lim, seed=seed,
+                          step=k, ids=tuple(range(1, n + 1)))
+        new = np.asarray(plan(req))
+        assert np.all(np.abs(wrap_angle(new - head)) <= lim.max_turn_rad + 1e-12)
+        nxt = next_positions(pos, new, lim.step_m)
+        np.testing.assert_allclose(np.linalg.norm(nxt - pos, axis=1), lim.step_m, rtol=1e-12)
+        v = total_violation(nxt, lim)
+        if paper_limits:
+            assert v < 1e-6, f"step {k}"
+        elif n <= 3 and v > 1e-6:
+            assert v <= _exhaustive_min_violation(req) + 1e-6, f"step {k}"
+        pos, head = nxt, new
+        est = est + rng.normal(0, 50, 2)
+
+
+def test_least_violating_when_infeasible():
+    """Two UAVs on top of each other with r_min 2 km cannot comply: they separate as much as possible."""
+    lim = Limits(416.67, math.radians(40.0), 2000.0, 20000.0)
+    req = PlanRequest(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 0.0]),
+                      np.array([5000.0, 0.0]), np.eye(2) * 1e-6, 3.0, 10.0, 3.0, lim)
+    h = plan_fim(req)
+    assert abs(wrap_angle(h[0] - h[1])) == pytest.approx(math.radians(80.0), abs=1e-6)
+
+
+def test_exhaustive_refuses_large_n():
+    with pytest.raises(ValueError):
+        plan_exhaustive(random_request(np.random.default_rng(0), 4))
+
+
+def test_planner_scales_to_100_uavs():
+    rng = np.random.default_rng(3)
+    req = random_request(rng, 100, spread=20000.0)
+    h = plan_fim(req)
+    assert h.shape == (100,)
+    assert np.all(np.abs(wrap_angle(h - req.headings)) <= LIM.max_turn_rad + 1e-12)
+    obj = _FimObjective(req)
+    assert obj.det(h) >= obj.det(req.headings)

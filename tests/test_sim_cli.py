@@ -1,0 +1,102 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from swarm.mission import monte_carlo, per_step_stats, run_mission, steps_to_converge
+from swarm.scenario import Scenario, ScenarioError, from_dict, load, with_overrides
+
+
+def run_cli(*args, input=None):
+    return subprocess.run([sys.executable, "-m", "swarm.cli", *args], capture_output=True,
+                          text=True, timeout=300, input=input)
+
+
+def test_same_seed_same_trace_bit_for_bit():
+    sc = with_overrides(Scenario(), uavs=3, steps=15, seed=11)
+    a = run_mission(sc, "grid", "fim").trace()
+    b = run_mission(sc, "grid", "fim").trace()
+    assert json.dumps(a) == json.dumps(b)
+    c = run_mission(with_overrides(sc, seed=12), "grid", "fim").trace()
+    assert json.dumps(a) != json.dumps(c)
+
+
+def test_cli_trace_round_trips_floats_exactly():
+    p = run_cli("sim", "--steps", "5", "--seed", "3", "--json", "--trace", "--quiet")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    direct = run_mission(with_overrides(Scenario(), steps=5, seed=3), "grid", "fim").trace()
+    assert out["trace"] == direct  # repr round-trip: equal floats, not approximately
+    for key in ("uavs", "runs", "steps", "seed", "estimator", "planner", "per_step", "final",
+                "wall_s"):
+        assert key in out
+    for key in ("step", "median_error_m", "p95_error_m", "rmse_true_m", "sqrt_trace_p_m",
+                "pcrlb_m", "nees", "frac_within_100m"):
+        assert key in out["per_step"][0]
+    assert [s["step"] for s in out["per_step"]] == [1, 2, 3, 4, 5]
+
+
+def test_monte_carlo_parallel_equals_serial_and_run_r_is_seed_plus_r():
+    sc = with_overrides(Scenario(), uavs=2, steps=8, seed=40)
+    par = monte_carlo(sc, "grid", "fim", 4, workers=2)
+    ser = monte_carlo(sc, "grid", "fim", 4, workers=1)
+    assert per_step_stats(par) == per_step_stats(ser)
+    alone = run_mission(with_overrides(sc, seed=42), "grid", "fim")
+    np.testing.assert_array_equal(par[2].estimates, alone.estimates)
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_default_estimator_localises_paper_scenario(n):
+    sc = with_overrides(Scenario(), uavs=n, seed=5)
+    errs = [run_mission(sc, "grid", "fim", seed).errors[-1] for seed in range(5, 9)]
+    assert max(errs) < 100.0
+
+
+def test_steps_to_converge():
+    assert steps_to_converge(np.array([500, 50, 200, 80, 20.0])) == 4.0
+    assert steps_to_converge(np.array([500, 50, 200.0])) == float("inf")
+    assert steps_to_converge(np.array([5.0, 5.0])) == 1.0
+
+
+@pytest.mark.parametrize("toml,field", [
+    ("[channel]\nsigma_db = 0\n", "sigma_db"),
+    ("[channel]\nsigma_db = 'x'\n", "channel.sigma_db"),
+    ("[uavs]\ncount = 0\n", "count"),
+    ("[uavs]\nr_min_m = 500.0\nr_max_m = 100.0\n", "r_min_m"),
+    ("[uavs]\nbogus = 1\n", "bogus"),
+    ("[nope]\n", "nope"),
+    ("[area]\nradius_m = -1\n", "radius_m"),
+    ("[run]\nsteps = 1.5\n", "run.steps"),
+    ("[channel\n", "not valid TOML"),
+])
+def test_bad_scenario_exits_2_with_one_line_naming_the_field(tmp_path, toml, field):
+    f = tmp_path / "s.toml"
+    f.write_text(toml)
+    p = run_cli("sim", "--scenario", str(f), "--quiet")
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert field in lines[0]
+    with pytest.raises(ScenarioError):
+        load(f)
+
+
+@pytest.mark.parametrize("args", [["--uavs", "0"], ["--steps", "x"], ["--seed", "-1"],
+                                  ["--planner", "nope"], ["--runs", "2", "--trace"],
+                                  ["--scenario", "/nonexistent.toml"]])
+def test_bad_arguments_exit_2(args):
+    p = run_cli("sim", "--quiet", *args)
+    assert p.returncode == 2
+    assert "error" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_scenario_overrides_and_more_uav_rule():
+    sc = with_overrides(Scenario(), uavs=25)
+    starts = sc.start_positions()
+    assert starts[1] == (2000.0, 3000.0) and starts[3] == (1000.0, 2000.0)
+    pts = np.array(list(starts.values()))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(25, 1)]
+    assert d.min() >= sc.uavs.r_min_m and d.max() <= sc.uavs.r_max_m
+    assert from_dict({"uavs": {"count": 1}}).uavs.count == 1
