@@ -1,5 +1,155 @@
-"""Sub-commands of the distributed services and of the recordings (filled in as they land)."""
+"""Sub-commands of the distributed services and of the recordings.
+
+Each service is ``main(config, ...)`` in its module; here is only the argument block.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def _as_child() -> None:
+    """Started by ``swarm run``: die with the launcher (SIGTERM via PR_SET_PDEATHSIG)."""
+    parent = os.environ.get("SWARM_PARENT_PID")
+    if parent:
+        from swarm.bus import die_with_parent
+
+        die_with_parent()
+        if str(os.getppid()) != parent:
+            os._exit(1)
+
+
+def _realtime(p) -> None:
+    p.add_argument("--realtime", action="store_true", help="run on wall clocks (default: lockstep)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="real-time speed-up: a period lasts T / X seconds")
+
+
+def cmd_run(args) -> int:
+    from swarm.run import run_main
+
+    _check_speed(args)
+    return run_main(args)
+
+
+def _check_speed(args) -> None:
+    import math
+
+    from swarm.errors import UsageError
+
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise UsageError(f"--speed must be a finite number > 0, got {args.speed}")
+
+
+def cmd_router(args) -> int:
+    _as_child()
+    from swarm.router import run_from_args
+
+    return run_from_args(args)
+
+
+def _scenario(args):
+    from swarm.cli import load_scenario
+
+    return load_scenario(args)
+
+
+def _run_id(args) -> str:
+    from swarm.run import check_run_id
+
+    return check_run_id(args.run_id)
+
+
+def cmd_uav(args) -> int:
+    _as_child()
+    from agents.uav import main
+    from swarm.bus import StopFlag, config_from_args
+
+    _check_speed(args)
+    sc = _scenario(args)
+    start = tuple(args.start) if args.start else None
+    return main(config_from_args(args), sc, _run_id(args), args.id, StopFlag(),
+                realtime=args.realtime, speed=args.speed, start=start)
+
+
+def cmd_fusion(args) -> int:
+    _as_child()
+    from fusion.service import main
+    from swarm.bus import StopFlag, config_from_args
+
+    _check_speed(args)
+    sc = _scenario(args)
+    return main(config_from_args(args), sc, _run_id(args), args.estimator, args.planner,
+                StopFlag(), expect=args.expect, deadline_s=args.deadline,
+                realtime=args.realtime, speed=args.speed, converge_m=args.converge_m)
+
+
+def cmd_record(args) -> int:
+    _as_child()
+    import time
+
+    from logs.recorder import main, run_metadata
+    from swarm.bus import StopFlag, config_from_args
+
+    stop = StopFlag()
+    sc = _scenario(args)
+    run_id = _run_id(args) if args.run_id else None
+    out = Path(args.output) if args.output else Path(args.out) / (
+        f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+    meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
+    return main(config_from_args(args), out, run_id, meta, stop,
+                foxglove=not args.no_foxglove)
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
-    return None
+    p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
+    add_mission(p)
+    add_output(p)
+    add_zenoh(p)
+    add_run_id(p)
+    _realtime(p)
+    p.add_argument("--deadline", type=float, default=10.0, metavar="S",
+                   help="lockstep: close a step after S s without every member's sample")
+    p.add_argument("--converge-m", type=float, metavar="M",
+                   help="stop early once the filter's sqrt(trace P) is under M metres")
+    p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
+    p.add_argument("--no-report", action="store_true", help="skip the report PNG")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
+    add_zenoh(p)
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("uav", help="one UAV agent process")
+    p.add_argument("--id", type=int, required=True, metavar="J", help="UAV id (>= 1)")
+    p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"),
+                   help="start position in metres (default: the scenario's rule)")
+    add_mission(p)
+    add_zenoh(p)
+    add_run_id(p, default="demo")
+    _realtime(p)
+    p.set_defaults(func=cmd_uav)
+
+    p = sub.add_parser("fusion", help="the fusion service (estimator + planner)")
+    add_mission(p)
+    add_zenoh(p)
+    add_run_id(p, default="demo")
+    _realtime(p)
+    p.add_argument("--expect", type=int, default=0, metavar="N",
+                   help="wait for N UAV tokens before step 1 (default: start with whoever is up)")
+    p.add_argument("--deadline", type=float, default=10.0, metavar="S",
+                   help="lockstep: close a step after S s without every member's sample")
+    p.add_argument("--converge-m", type=float, metavar="M",
+                   help="stop early once sqrt(trace P) is under M metres")
+    p.set_defaults(func=cmd_fusion)
+
+    p = sub.add_parser("record", help="record the bus to MCAP")
+    add_mission(p)
+    add_output(p)
+    add_zenoh(p)
+    add_run_id(p)
+    p.add_argument("--output", metavar="FILE.mcap", help="the file (default: OUT/<run>-<time>.mcap)")
+    p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
+    p.set_defaults(func=cmd_record)

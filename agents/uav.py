@@ -1,0 +1,219 @@
+"""``swarm uav --id J``: one UAV as its own process.
+
+It owns its pose and heading, simulates its RSS sensor from the scenario's ground truth
+(noise a pure function of seed, J, step), publishes ``uav/J/rss`` and follows
+``uav/J/waypoint`` within its own speed and turn limits (an infeasible command is clipped and
+reported as an event). It holds the liveliness token ``alive/uav/J``.
+
+Clock: in lockstep the fusion's estimate of step k is the tick. On it the UAV applies the
+waypoint it got for step k+1 (none: it loiters, turning at the maximum rate, the documented
+safe behaviour), then measures and publishes step k+1. In real time (``--realtime``) the
+UAV measures on its own clock every T / speed seconds from the fusion's t0.
+
+Imports: zenoh, numpy, msgspec and the shared kernel only: it must start fast and stay small.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import msgspec
+
+from agents.kinematics import follow, loiter
+from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
+from swarm.channel import draw_source, measure
+from swarm.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
+
+
+class UavAgent:
+    """The UAV's state machine, free of I/O except through ``publish``."""
+
+    def __init__(self, scenario, run_id: str, uav_id: int, publish, start=None, heading=None):
+        self.sc = scenario
+        self.run = run_id
+        self.id = uav_id
+        self.publish = publish  # publish(kind, message)
+        self.keys = Keys(run_id)
+        self.me = Sender(run_id, f"uav/{uav_id}")
+        self.truth = draw_source(scenario.run.seed, scenario.area)
+        pos = start if start is not None else scenario.start_positions().get(uav_id)
+        if pos is None:
+            from swarm.scenario import start_position
+
+            pos = start_position(scenario, uav_id)
+        self.pos = (float(pos[0]), float(pos[1]))
+        self.heading = float(heading) if heading is not None else scenario.start_heading(self.pos)
+        self.command: Waypoint | None = None
+        self.step = 0  # last step measured
+        self.rejected = 0
+
+    # -- outgoing ---------------------------------------------------------------------------
+    def event(self, kind: str, text: str, **detail) -> None:
+        self.publish("event", Event(run=self.run, sender=self.me.sender, step=self.step,
+                                    seq=self.me.next(), t_wall=time.time(), kind=kind,
+                                    text=text, detail=detail))
+
+    def measure_and_publish(self, step: int) -> None:
+        self.step = step
+        z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sc.channel)
+        self.publish("rss", RssSample(run=self.run, sender=self.me.sender, step=step,
+                                      seq=self.me.next(), t_wall=time.time(), uav_id=self.id,
+                                      position=self.pos, heading=self.heading, rss_db=z))
+
+    # -- incoming ---------------------------------------------------------------------------
+    def on_waypoint(self, payload: bytes) -> None:
+        try:
+            wp = decode(payload, Waypoint)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            self.rejected += 1
+            self.event("reject", f"uav {self.id}: malformed waypoint: {exc}", reason="malformed")
+            return
+        if wp.uav_id != self.id or wp.run != self.run or wp.sender != "fusion" or not (
+                math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
+            self.rejected += 1
+            self.event("reject", f"uav {self.id}: waypoint rejected (sender {wp.sender!r}, "
+                                 f"uav {wp.uav_id})", reason="invalid")
+            return
+        self.command = wp
+
+    def advance_to(self, step: int) -> None:
+        """Fly to the pose of ``step``: the command for that step if there is one, else loiter."""
+        u = self.sc.uavs
+        step_m, turn = u.step_m, math.radians(u.max_turn_deg)
+        cmd = self.command
+        if cmd is not None and cmd.step == step:
+            self.pos, self.heading, problem = follow(self.pos, self.heading, cmd.waypoint,
+                                                     cmd.heading, step_m, turn)
+            if problem:
+                self.event("clip", f"uav {self.id}: command for step {step} clipped: {problem}",
+                           reason=problem)
+        else:
+            self.pos, self.heading = loiter(self.pos, self.heading, step_m, turn)
+            self.event("loiter", f"uav {self.id}: no command for step {step}, loitering")
+        self.command = None
+
+
+def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: bool = False,
+         speed: float = 1.0, start=None, heading=None) -> int:
+    session = open_session(config)
+    keys = Keys(run_id)
+    inbox = Inbox()
+    pubs = {}
+    try:
+        pubs["rss"] = reliable_publisher(session, keys.rss(uav_id))
+        pubs["event"] = reliable_publisher(session, keys.event)
+
+        def publish(kind, msg):
+            pubs[kind].put(encode(msg))
+
+        agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
+        subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
+                session.declare_subscriber(keys.estimate, inbox.callback("est"))]
+        token = session.liveliness().declare_token(keys.alive("uav", uav_id))
+        agent.event("join", f"uav {uav_id} up at ({agent.pos[0]:.1f}, {agent.pos[1]:.1f})",
+                    position=list(agent.pos))
+        if realtime:
+            _realtime_loop(agent, inbox, stop, speed)
+        else:
+            _lockstep_loop(agent, inbox, stop)
+        agent.event("bye", f"uav {uav_id} done at step {agent.step}",
+                    sent=agent.me.seq + 1, rejected=agent.rejected)
+        time.sleep(0.05)  # let the reliable queue drain before the session closes
+        token.undeclare()
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+    return 0
+
+
+def _estimate_step(payload: bytes):
+    try:
+        est = decode(payload, Estimate)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
+    return est if est.sender == "fusion" else None
+
+
+def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
+    steps = agent.sc.run.steps
+    while not stop:
+        item = inbox.get(0.2)
+        if item is None:
+            continue
+        tag, _key, payload, _deleted, _ts = item
+        if tag == "wp":
+            agent.on_waypoint(payload)
+            continue
+        est = _estimate_step(payload)
+        if est is None:
+            continue
+        steps = est.mission_steps or steps
+        if est.step < agent.step:
+            continue  # an old estimate (e.g. a replay): not our clock
+        if est.step >= steps:
+            return
+        if agent.step > 0:
+            if any(f.uav_id == agent.id for f in est.fused):
+                _await_command(agent, inbox, stop, est.step + 1)
+            agent.advance_to(est.step + 1)
+        agent.measure_and_publish(est.step + 1)
+
+
+def _await_command(agent: UavAgent, inbox: Inbox, stop: StopFlag, step: int,
+                   timeout: float = 5.0) -> None:
+    """The fusion fused our sample, so a waypoint is on its way: Zenoh orders messages per
+    key, not across keys, and it may arrive just after the estimate. Wait for it (bounded)."""
+    end = time.monotonic() + timeout
+    later = []
+    while not stop and (agent.command is None or agent.command.step != step):
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        item = inbox.get(min(left, 0.2))
+        if item is not None and item[0] == "wp":
+            agent.on_waypoint(item[2])
+        elif item is not None:
+            later.append(item)
+    for item in later:  # not ours to drop: back in the queue, in order
+        inbox.put(item)
+
+
+def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) -> None:
+    """Measure every T/speed s from the fusion's t0; fly whatever command is fresh, else loiter."""
+    period = agent.sc.uavs.period_s / speed
+    t0 = None
+    steps = agent.sc.run.steps
+    while not stop and t0 is None:
+        item = inbox.get(0.2)
+        if item and item[0] == "est":
+            est = _estimate_step(item[2])
+            if est is not None:
+                t0, steps = est.t0_wall, est.mission_steps or steps
+                agent.step = est.step
+        elif item and item[0] == "wp":
+            agent.on_waypoint(item[2])
+    if t0 is None:
+        return
+    k = max(agent.step, int((time.time() - t0) / period)) + 1
+    while not stop and k <= steps:
+        tick = t0 + (k - 1) * period
+        while not stop and time.time() < tick:
+            item = inbox.get(max(0.0, min(0.2, tick - time.time())))
+            if item and item[0] == "wp":
+                agent.on_waypoint(item[2])
+        if stop:
+            return
+        if agent.step > 0:
+            agent.advance_to(k)
+        agent.measure_and_publish(k)
+        k += 1
+    # wait for the last estimate so the mission's end is seen by everyone
+    end = time.time() + period
+    while not stop and time.time() < end:
+        item = inbox.get(0.2)
+        if item and item[0] == "est":
+            est = _estimate_step(item[2])
+            if est is not None and est.step >= steps:
+                return

@@ -1,0 +1,186 @@
+"""``swarm fusion``: gathers each step's RSS samples, estimates, plans, publishes waypoints.
+
+Membership comes from liveliness tokens ``alive/uav/*``: a UAV may join or leave at any
+step and the planner works for whoever is alive. A step closes when every member has sent
+its sample or when the deadline passes (a silent or paused UAV only delays the step). It
+publishes, in this order, the waypoints for step k+1 and then the estimate of step k; UAVs
+take the estimate as their tick. The fusion never subscribes to ``truth``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from fusion.engine import FusionEngine, Sample
+from fusion.gate import Rejected, SampleGate
+from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
+from swarm.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode
+
+
+class FusionService:
+    """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus."""
+
+    def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
+                 deadline_s: float, realtime: bool, speed: float, converge_m: float | None):
+        self.session = session
+        self.sc = scenario
+        self.keys = Keys(run_id)
+        self.run = run_id
+        self.me = Sender(run_id, "fusion")
+        self.engine = FusionEngine(scenario, estimator, planner, scenario.run.seed)
+        self.gate = SampleGate(run_id, scenario.uavs.step_m)
+        self.inbox = Inbox()
+        self.members: set[int] = set()
+        self.deadline_s = deadline_s
+        self.realtime = realtime
+        self.period = scenario.uavs.period_s / speed
+        self.converge_m = converge_m
+        self.steps = scenario.run.steps
+        self._early: dict[int, dict[int, object]] = {}  # samples for the next step
+        self._waypoint_pubs = {}
+        self.pub_estimate = reliable_publisher(session, self.keys.estimate)
+        self.pub_event = reliable_publisher(session, self.keys.event)
+        self.t0 = time.time()
+        self.step = 0
+
+    # -- publishing -------------------------------------------------------------------------
+    def event(self, kind: str, text: str, **detail) -> None:
+        self.pub_event.put(encode(Event(run=self.run, sender="fusion", step=self.step,
+                                        seq=self.me.next(), t_wall=time.time(), kind=kind,
+                                        text=text, detail=detail)))
+
+    def _waypoint_pub(self, uav_id: int):
+        pub = self._waypoint_pubs.get(uav_id)
+        if pub is None:
+            pub = self._waypoint_pubs[uav_id] = reliable_publisher(self.session,
+                                                                    self.keys.waypoint(uav_id))
+        return pub
+
+    def publish_estimate(self, fused, final: bool = False) -> None:
+        e = self.engine
+        P = e.covariance
+        info = e.information
+        msg = Estimate(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
+                       t_wall=time.time(), estimate=tuple(float(v) for v in e.estimate),
+                       P=tuple(tuple(float(v) for v in row) for row in P),
+                       information=tuple(tuple(float(v) for v in row) for row in info),
+                       members=sorted(self.members), fused=fused, estimator=e.estimator_name,
+                       planner=e.planner_name, rejected=dict(self.gate.counts),
+                       mission_steps=self.step if final else self.steps, t0_wall=self.t0)
+        self.pub_estimate.put(encode(msg))
+
+    # -- incoming ---------------------------------------------------------------------------
+    def _liveliness(self, key: str, deleted: bool) -> None:
+        try:
+            uav_id = int(key.rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if deleted and uav_id in self.members:
+            self.members.discard(uav_id)
+            self.gate.forget(uav_id)
+            self.event("leave", f"uav {uav_id} left at step {self.step}", uav=uav_id)
+        elif not deleted and uav_id not in self.members:
+            self.members.add(uav_id)
+            self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
+
+    def handle(self, item, pending: dict) -> None:
+        tag, key, payload, deleted, _ts = item
+        if tag == "alive":
+            self._liveliness(key, deleted)
+            return
+        try:
+            s = self.gate.check(key, payload, self.step + 1, self.members)
+        except Rejected as exc:
+            self.event("reject", str(exc), reason=exc.kind, key=key)
+            return
+        self.gate.accept(s)
+        target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
+        target[s.uav_id] = s
+
+    def wait_for_members(self, expect: int, timeout: float) -> None:
+        """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``)."""
+        end = time.monotonic() + timeout
+        while len(self.members) < expect and time.monotonic() < end:
+            item = self.inbox.get(0.1)
+            if item is not None:
+                self.handle(item, self._early.setdefault(1, {}))
+
+    def gather(self, stop) -> dict:
+        """Samples of step ``self.step + 1``: every member's, or whatever came by the deadline."""
+        k = self.step + 1
+        pending = self._early.pop(k, {})
+        if self.realtime:
+            end = self.t0 + k * self.period - 0.05 * self.period
+        else:
+            end = time.time() + self.deadline_s
+        while not stop and time.time() < end:
+            if not self.realtime and self.members and self.members <= set(pending):
+                break
+            item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
+            if item is not None:
+                self.handle(item, pending)
+        return {j: s for j, s in pending.items() if j in self.members or self.realtime}
+
+    def run_step(self, pending: dict) -> bool:
+        """Fuse, plan, publish. Returns True when the mission is over."""
+        self.step += 1
+        k = self.step
+        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db)
+                   for s in sorted(pending.values(), key=lambda s: s.uav_id)]
+        missing = sorted(self.members - set(pending))
+        if missing:
+            self.event("late", f"step {k}: no sample from uav {missing} by the deadline",
+                       uavs=missing)
+        self.engine.update(k, samples)
+        commands = self.engine.plan(k, samples) if k < self.steps else {}
+        for j, cmd in commands.items():
+            self._waypoint_pub(j).put(encode(Waypoint(
+                run=self.run, sender="fusion", step=k + 1, seq=self.me.next(),
+                t_wall=time.time(), uav_id=j, waypoint=cmd.waypoint, heading=cmd.heading)))
+        converged = (self.converge_m is not None and
+                     math.sqrt(max(np.trace(self.engine.covariance), 0.0)) < self.converge_m)
+        final = k >= self.steps or converged
+        fused = [FusedRef(s.uav_id, pending[s.uav_id].seq) for s in samples]
+        self.publish_estimate(fused, final=final)
+        if converged and k < self.steps:
+            self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
+        return final
+
+
+def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
+         expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
+         converge_m: float | None = None) -> int:
+    session = open_session(config)
+    try:
+        svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
+                            speed, converge_m)
+        keys = svc.keys
+        subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
+                session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
+                                                        svc.inbox.callback("alive"),
+                                                        history=True)]
+        svc.wait_for_members(expect, timeout=60.0)
+        token = session.liveliness().declare_token(keys.alive("fusion", 0))
+        svc.t0 = time.time() + (0.5 if realtime else 0.0)
+        svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
+                           f"{'real time' if realtime else 'lockstep'}",
+                  members=sorted(svc.members))
+        svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
+        while not stop:
+            pending = svc.gather(stop)
+            if stop:
+                break
+            if svc.run_step(pending):
+                break
+        svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
+                  rejected=dict(svc.gate.counts))
+        time.sleep(0.05)
+        token.undeclare()
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+    return 0

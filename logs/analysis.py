@@ -1,0 +1,136 @@
+"""What a recording says about its run: trace, errors against the recorded truth, loss."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter, defaultdict
+
+import numpy as np
+
+from fusion.estimators import nees
+from fusion.fim import accumulate
+from swarm.mission import MissionResult, pcrlb_prior, per_step_stats
+from swarm.scenario import from_dict
+
+
+def _json(m):
+    try:
+        return json.loads(m.data)
+    except (ValueError, UnicodeDecodeError):
+        return None
+
+
+def decoded(rec, suffix: str) -> list[dict]:
+    out = []
+    for m in rec.by_topic(suffix):
+        d = _json(m)
+        if isinstance(d, dict):
+            out.append(d)
+    return out
+
+
+def scenario_of(rec):
+    """The scenario a recording ran with (from its truth message or its metadata)."""
+    truths = decoded(rec, "/truth")
+    if truths and isinstance(truths[0].get("scenario"), dict):
+        return from_dict(truths[0]["scenario"], "recorded scenario")
+    toml = rec.metadata.get("swarm.scenario", {}).get("toml")
+    if toml:
+        import tomllib
+
+        return from_dict(tomllib.loads(toml), "recorded scenario")
+    return None
+
+
+def trace_of(rec) -> list[dict]:
+    """``--trace`` records from a recording: estimate of step k, UAV poses of step k's samples."""
+    positions: dict[int, dict[str, list[float]]] = defaultdict(dict)
+    for s in decoded(rec, "/rss"):
+        try:
+            positions[int(s["step"])][str(s["uav_id"])] = [float(v) for v in s["position"]]
+        except (KeyError, TypeError, ValueError):
+            continue
+    out = []
+    for e in decoded(rec, "/fusion/estimate"):
+        k = e.get("step", 0)
+        if not isinstance(k, int) or k < 1:
+            continue
+        fused = {str(f[0]) for f in e.get("fused", [])}
+        uavs = {j: p for j, p in sorted(positions.get(k, {}).items(), key=lambda t: int(t[0]))
+                if j in fused}
+        out.append({"step": k, "estimate": list(e["estimate"]), "P": [list(r) for r in e["P"]],
+                    "uavs": uavs})
+    out.sort(key=lambda r: r["step"])
+    return out
+
+
+def loss_report(rec) -> dict:
+    """Messages each sender says it sent (its 'bye' event) against those recorded."""
+    recorded: Counter = Counter()
+    max_seq: dict[str, int] = {}
+    declared: dict[str, int] = {}
+    for m in rec.messages:
+        if "/alive/" in m.topic or m.topic.startswith("/viz") or m.topic.startswith("/foxglove"):
+            continue
+        d = _json(m)
+        if not isinstance(d, dict) or "sender" not in d:
+            continue
+        sender = str(d["sender"])
+        recorded[sender] += 1
+        seq = d.get("seq")
+        if isinstance(seq, int):
+            max_seq[sender] = max(max_seq.get(sender, 0), seq)
+        if d.get("kind") == "bye" and isinstance(d.get("detail", {}).get("sent"), int):
+            declared[sender] = d["detail"]["sent"]
+    per = {}
+    for sender in sorted(set(recorded) | set(declared)):
+        sent = declared.get(sender, max_seq.get(sender, 0))
+        per[sender] = {"sent": sent, "recorded": recorded[sender],
+                       "lost": max(0, sent - recorded[sender]),
+                       "declared": sender in declared}
+    return {"lost": sum(p["lost"] for p in per.values()), "senders": per}
+
+
+def result_of(rec, seed: int | None = None) -> MissionResult | None:
+    """A MissionResult rebuilt from the recording (None without truth or estimates)."""
+    truths = decoded(rec, "/truth")
+    trace = trace_of(rec)
+    sc = scenario_of(rec)
+    if not truths or not trace or sc is None:
+        return None
+    truth = np.array(truths[0]["source"], float)
+    est = np.array([r["estimate"] for r in trace], float)
+    cov = np.array([r["P"] for r in trace], float)
+    ch = sc.channel
+    j = pcrlb_prior(sc.area)
+    pc = []
+    for r in trace:
+        if r["uavs"]:
+            j = accumulate(j, truth, np.array(list(r["uavs"].values())), ch.path_loss_exponent,
+                           ch.d0_m, ch.sigma_db)
+        pc.append(np.trace(np.linalg.inv(j)))
+    errors = np.linalg.norm(est - truth[None], axis=1)
+    return MissionResult(seed=truths[0].get("seed", 0), truth=truth, estimates=est,
+                         covariances=cov, errors=errors,
+                         sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0)),
+                         nees=np.array([nees(est[i], cov[i], truth) for i in range(len(est))]),
+                         pcrlb_trace=np.array(pc),
+                         uav_positions=[{int(k): tuple(v) for k, v in r["uavs"].items()}
+                                        for r in trace])
+
+
+def per_step_of(rec):
+    res = result_of(rec)
+    return per_step_stats([res]) if res is not None else []
+
+
+def events_of(rec) -> list[dict]:
+    return [{"step": e.get("step"), "sender": e.get("sender"), "kind": e.get("kind"),
+             "text": e.get("text")} for e in decoded(rec, "/event")]
+
+
+def members_of(rec) -> list[int]:
+    seen = set()
+    for e in decoded(rec, "/fusion/estimate"):
+        seen.update(int(m) for m in e.get("members", []) if isinstance(m, int))
+    return sorted(seen)

@@ -1,0 +1,220 @@
+"""``swarm record``: every message on the bus to an MCAP file.
+
+One MCAP channel per key, payload bytes unchanged, ``log_time`` = receive time and
+``publish_time`` = the sender's Zenoh timestamp, a per-channel sequence, the JSON Schema of
+each message kind (schema encoding ``jsonschema``, message encoding ``json``) and the run's
+metadata. zstd chunks, closed and flushed to disk at least every second, so a crash loses at
+most the last second; SIGINT/SIGTERM finish a valid file (summary and footer).
+
+Liveliness changes are recorded too, on ``swarm/<run>/alive/<role>/<id>`` as
+``{"alive": true|false}``. The recorder answers ``swarm/<run>/recorder/status`` queries
+with what it has so far, which ``swarm run`` uses to know that nothing is still in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import time
+from collections import Counter
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from swarm import __version__
+from swarm.messages import KINDS, json_schema, kind_of_key, schema_name
+
+LIVELINESS_SCHEMA = {"title": "swarm.Liveliness", "type": "object",
+                     "properties": {"alive": {"type": "boolean"}}, "required": ["alive"]}
+
+
+class McapRecorder:
+    """An MCAP writer with lazily registered channels. Lifecycle: start, add..., finish."""
+
+    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
+                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20):
+        self.path = Path(path)
+        self.metadata = metadata or {}
+        self.flush_interval_s = flush_interval_s
+        self.chunk_size = chunk_size
+        self.counts: Counter = Counter()
+        self.messages = 0
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._seq: Counter = Counter()
+        self._last_flush = time.monotonic()
+        self._file = None
+        self._writer: Writer | None = None
+        self.extra = []  # derived-channel producers: callables (topic, payload, t) -> [(topic, schema, enc, data)]
+
+    def start(self) -> "McapRecorder":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=self.chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"swarm {__version__}")
+        for kind in KINDS:
+            self._schemas[schema_name(kind)] = self._writer.register_schema(
+                name=schema_name(kind), encoding="jsonschema", data=json_schema(kind))
+        self._schemas[LIVELINESS_SCHEMA["title"]] = self._writer.register_schema(
+            name=LIVELINESS_SCHEMA["title"], encoding="jsonschema",
+            data=json.dumps(LIVELINESS_SCHEMA).encode())
+        for name, data in self.metadata.items():
+            self._writer.add_metadata(name, data)
+        self.sync()
+        return self
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(name=name, encoding=encoding,
+                                                               data=data)
+        return self._schemas[name]
+
+    def _channel(self, topic: str, schema: str | None = None, encoding: str = "json") -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            if schema is None:
+                kind = kind_of_key(topic)
+                if kind is not None:
+                    schema = schema_name(kind)
+                elif "/alive/" in topic:
+                    schema = LIVELINESS_SCHEMA["title"]
+            sid = self._schemas.get(schema, 0) if schema else 0
+            cid = self._writer.register_channel(topic=topic, message_encoding=encoding,
+                                                schema_id=sid)
+            self._channels[topic] = cid
+        return cid
+
+    def add(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+            schema: str | None = None, encoding: str = "json") -> None:
+        cid = self._channel(topic, schema, encoding)
+        self._seq[topic] += 1
+        self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=payload,
+                                 publish_time=publish_time_ns or log_time_ns,
+                                 sequence=self._seq[topic])
+        self.counts[topic] += 1
+        self.messages += 1
+        for derive in self.extra:
+            for d_topic, d_schema, d_enc, d_data in derive(topic, payload, log_time_ns):
+                self.add(d_topic, d_data, log_time_ns, schema=d_schema, encoding=d_enc)
+
+    def maybe_flush(self) -> None:
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.sync()
+
+    def sync(self) -> None:
+        """Close the open chunk and push it to disk: what is written survives a crash."""
+        self._writer.flush()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        if self._writer is not None:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            self._writer = None
+
+
+def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
+    import platform
+
+    import msgspec
+    import numpy
+    import zenoh
+
+    from swarm.scenario import to_toml
+
+    versions = {"swarm": __version__, "python": platform.python_version(),
+                "numpy": numpy.__version__, "msgspec": msgspec.__version__}
+    try:
+        from importlib.metadata import version
+
+        versions["eclipse-zenoh"] = version("eclipse-zenoh")
+        versions["mcap"] = version("mcap")
+    except Exception:
+        pass
+    run = {"run_id": run_id, "seed": str(scenario.run.seed), "steps": str(scenario.run.steps),
+           "uavs": str(scenario.uavs.count)}
+    run.update({k: str(v) for k, v in (extra or {}).items()})
+    return {"swarm.run": run, "swarm.scenario": {"toml": to_toml(scenario)},
+            "swarm.versions": versions}
+
+
+def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True) -> int:
+    """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped."""
+    import zenoh
+
+    from swarm.bus import open_session, timestamp_seconds
+
+    prefix = f"swarm/{run_id}" if run_id else "swarm"
+    session = open_session(config)
+    q: queue.Queue = queue.Queue()
+
+    def on_sample(sample):
+        q.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
+               sample.timestamp))
+
+    def on_alive(sample):
+        alive = sample.kind != zenoh.SampleKind.DELETE
+        q.put((str(sample.key_expr), json.dumps({"alive": alive}).encode(), time.time_ns(), None))
+
+    rec = McapRecorder(path, metadata).start()
+    if foxglove:
+        from logs.foxglove import SceneDeriver
+
+        rec.extra.append(SceneDeriver(rec).derive)
+    byes: set[str] = set()
+    try:
+        subs = [session.declare_subscriber(f"{prefix}/**", on_sample),
+                session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
+        status_key = f"{prefix}/recorder/status" if run_id else "swarm/recorder/status"
+        queryable = session.declare_queryable(status_key)
+        token = session.liveliness().declare_token(
+            f"{prefix}/alive/recorder/{os.getpid()}" if run_id else f"swarm/alive/recorder/{os.getpid()}")
+
+        def write(item):
+            key, payload, t_ns, ts = item
+            if "/recorder/" in key:
+                return
+            secs = timestamp_seconds(ts)
+            rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
+            if key.endswith("/event") and b'"bye"' in payload:
+                try:
+                    ev = json.loads(payload)
+                    if ev.get("kind") == "bye":
+                        byes.add(ev.get("sender", ""))
+                except (ValueError, AttributeError):
+                    pass
+
+        while not stop:
+            try:
+                write(q.get(timeout=0.05))
+                while True:  # drain whatever else is queued before flushing
+                    write(q.get_nowait())
+            except queue.Empty:
+                pass
+            rec.maybe_flush()
+            query = queryable.try_recv()
+            if query is not None:
+                status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
+                          "counts": dict(rec.counts)}
+                query.reply(status_key, json.dumps(status).encode())
+                del query
+        # Stopping: record what already arrived, then close the file properly.
+        for s in subs:
+            s.undeclare()
+        try:
+            while True:
+                write(q.get_nowait())
+        except queue.Empty:
+            pass
+        token.undeclare()
+        queryable.undeclare()
+    finally:
+        rec.finish()
+        session.close()
+    return 0

@@ -1,0 +1,93 @@
+"""Report of a recorded run: trajectories, true error vs. the filter's claim, members, events."""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from logs.analysis import decoded, events_of, loss_report, result_of, trace_of
+from logs.reader import read_recording
+from swarm.errors import RecordingError
+
+
+def text_summary(rec, res) -> str:
+    loss = loss_report(rec)
+    lines = [f"recording {rec.path}: {len(rec.messages)} messages, "
+             f"{'complete' if rec.complete else 'cut off: ' + str(rec.problem)}",
+             f"lost (sent vs recorded, per sender's own count): {loss['lost']}"]
+    if res is not None:
+        k = len(res.errors)
+        lines.append(f"steps {k}; final error {res.errors[-1]:.1f} m, sqrt(trace P) "
+                     f"{res.sqrt_trace_p[-1]:.1f} m, NEES {res.nees[-1]:.2f}")
+        under = np.flatnonzero(res.errors > 100.0)
+        lines.append("error under 100 m from step "
+                     f"{(under[-1] + 2) if len(under) else 1}" if (not len(under) or under[-1] < k - 1)
+                     else "error never stays under 100 m")
+    kinds = Counter(e["kind"] for e in events_of(rec))
+    lines.append("events: " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())))
+    return "\n".join(lines)
+
+
+def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from logs.report import _draw_trajectories
+
+    rec = read_recording(path)
+    res = result_of(rec)
+    trace = trace_of(rec)
+    if not trace:
+        raise RecordingError(f"{path}: no fused estimates to report on")
+    truth = res.truth if res is not None else None
+    fig, axes = plt.subplots(2, 2, figsize=(13, 10))
+    _draw_trajectories(axes[0, 0], trace, truth, f"{path.stem}: trajectories")
+    ax = axes[0, 1]
+    k = [r["step"] for r in trace]
+    claim = [float(np.sqrt(max(np.trace(np.array(r["P"])), 0.0))) for r in trace]
+    ax.semilogy(k, claim, label="sqrt(trace P) (filter's claim)")
+    if res is not None:
+        ax.semilogy(k, np.maximum(res.errors, 1e-3), label="true error (recorded truth)")
+        ax.semilogy(k, np.sqrt(res.pcrlb_trace), ":", color="k", label="PCRLB")
+    ax.axhline(100.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("m")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title("error vs. claim")
+    ax = axes[1, 0]
+    est = decoded(rec, "/fusion/estimate")
+    ax.step([e["step"] for e in est], [len(e.get("members", [])) for e in est], where="post",
+            label="members (liveliness)")
+    ax.step([e["step"] for e in est], [len(e.get("fused", [])) for e in est], where="post",
+            label="samples fused")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("UAVs")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title("membership")
+    ax = axes[1, 1]
+    evs = [e for e in events_of(rec) if e["kind"] not in ("loiter",)]
+    kinds = sorted({e["kind"] for e in evs})
+    for i, kind in enumerate(kinds):
+        steps = [e["step"] for e in evs if e["kind"] == kind]
+        ax.plot(steps, [i] * len(steps), "|", ms=14, mew=2, label=f"{kind} ({len(steps)})")
+    ax.set_yticks(range(len(kinds)), kinds)
+    ax.set_xlabel("step k")
+    ax.set_title("events")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    png = out / f"{path.stem}.png"
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    txt = out / f"{path.stem}_summary.txt"
+    summary = text_summary(rec, res)
+    txt.write_text(summary + "\n")
+    if not json_mode:
+        print(summary, file=sys.stdout)
+    return [png, txt]

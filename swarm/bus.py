@@ -1,0 +1,145 @@
+"""Zenoh session helpers shared by every service: config from common flags, publishers, inbox.
+
+Rules learnt on this stack (see DESIGN.md): multicast scouting off, explicit endpoints;
+reliable + BLOCK congestion control where loss matters; never call Zenoh or block inside a
+callback (callbacks only put into a queue); close the session explicitly on exit (an open
+session keeps the interpreter alive).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import socket
+import threading
+import time
+
+import zenoh
+
+DEFAULT_PORT = 7447
+
+
+def free_port() -> int:
+    """A TCP port that was free a moment ago (bind 0, read, release)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def make_config(mode: str = "client", connect=(), listen=(), config_file: str | None = None,
+                extra: dict | None = None) -> "zenoh.Config":
+    """A Zenoh config: the file (if any) first, then the flags, which win."""
+    if config_file:
+        try:
+            conf = zenoh.Config.from_file(config_file)
+        except Exception as exc:  # zenoh raises ZError with the parser's message
+            from swarm.errors import UsageError
+
+            raise UsageError(f"--zenoh-config {config_file}: {exc}") from None
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("mode", json.dumps(mode))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if mode != "router" and not connect and not config_file:
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{DEFAULT_PORT}"]))
+    for key, value in (extra or {}).items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def config_from_args(args, mode: str = "client") -> "zenoh.Config":
+    return make_config(mode, connect=getattr(args, "connect", []) or [],
+                       listen=getattr(args, "listen", []) or [],
+                       config_file=getattr(args, "zenoh_config", None))
+
+
+def open_session(conf, retries: float = 10.0):
+    """Open a session, retrying while the router is not up yet (services may start first)."""
+    deadline = time.monotonic() + retries
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def reliable_publisher(session, key: str):
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE)
+
+
+class Inbox:
+    """A thread-safe queue fed by Zenoh callbacks; the service loop reads it with timeouts."""
+
+    def __init__(self):
+        self._q: queue.Queue = queue.Queue()
+
+    def callback(self, tag: str):
+        def cb(sample):
+            # Copy out of Zenoh objects here: nothing else happens in the callback.
+            self._q.put((tag, str(sample.key_expr), sample.payload.to_bytes(),
+                         sample.kind == zenoh.SampleKind.DELETE, sample.timestamp))
+
+        return cb
+
+    def get(self, timeout: float | None):
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def put(self, item) -> None:
+        self._q.put(item)
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM so that service loops end cleanly and close their session."""
+
+    def __init__(self):
+        self._event = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum, frame):
+        self._event.set()
+
+    def __bool__(self) -> bool:
+        return self._event.is_set()
+
+    def set(self) -> None:
+        self._event.set()
+
+    def wait(self, timeout: float) -> bool:
+        return self._event.wait(timeout)
+
+
+def die_with_parent() -> None:
+    """In a child: get SIGTERM when the parent dies, so no process outlives its launcher."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() == 1:  # the parent already died before prctl
+            os._exit(1)
+    except OSError:
+        pass
+
+
+def timestamp_seconds(ts) -> float | None:
+    """A Zenoh timestamp (NTP64 inside) as float seconds since the epoch."""
+    if ts is None:
+        return None
+    try:
+        return ts.get_time().timestamp()
+    except Exception:
+        return None

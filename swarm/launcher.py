@@ -1,0 +1,139 @@
+"""``swarm run``: router, recorder, UAVs and fusion as separate OS processes on this machine.
+
+Start order (each waits for the previous one's liveliness token): router, recorder (so the
+recording has everything), the UAVs, then the fusion (told how many UAVs to expect, so that
+step 1 fuses all of them and lockstep equals ``swarm sim``). Children are spawned (fresh
+interpreters, each opening its own Zenoh session), run in their own process group, and get
+SIGTERM if the launcher dies. On the way out, normal or not, the launcher stops UAVs and fusion,
+waits for the recorder to have every sender's last message, stops the recorder (which finishes
+a valid MCAP file) and the router, and kills whatever is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swarm.errors import SwarmError
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    proc: subprocess.Popen | None = None
+    expected_exit: bool = False
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+
+@dataclass
+class Launcher:
+    run_id: str
+    scenario_path: Path
+    log_path: Path
+    connect: list[str]
+    zenoh_config: str | None
+    children: list[Child] = field(default_factory=list)
+
+    def _zenoh_args(self) -> list[str]:
+        args = []
+        for c in self.connect:
+            args += ["--connect", c]
+        if self.zenoh_config:
+            args += ["--zenoh-config", self.zenoh_config]
+        return args
+
+    def spawn(self, name: str, *args: str, zenoh_args: bool = True) -> Child:
+        argv = [sys.executable, "-m", "swarm.cli", *args]
+        if zenoh_args:
+            argv += self._zenoh_args()
+        child = Child(name, argv)
+        env = dict(os.environ, SWARM_PARENT_PID=str(os.getpid()))
+        log = open(self.log_path, "ab")
+        child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
+                                      env=env, start_new_session=True)
+        log.close()
+        self.children.append(child)
+        return child
+
+    def find(self, name: str) -> Child | None:
+        for c in self.children:
+            if c.name == name:
+                return c
+        return None
+
+    def died(self) -> list[Child]:
+        """Children that exited when nobody asked them to."""
+        return [c for c in self.children if c.proc.poll() is not None and not c.expected_exit]
+
+    def stop(self, child: Child, sig=signal.SIGTERM, timeout: float = 5.0) -> None:
+        child.expected_exit = True
+        if child.alive:
+            try:
+                os.killpg(child.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                child.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.kill(child)
+
+    @staticmethod
+    def kill(child: Child) -> None:
+        try:
+            os.killpg(child.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            child.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            pass
+
+    def shutdown(self) -> None:
+        """Stop everyone; recorder and router last. Leaves no process behind."""
+        order = [c for c in self.children if c.name not in ("recorder", "router")]
+        for c in order:
+            c.expected_exit = True
+            if c.alive:
+                try:
+                    os.killpg(c.proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for c in order:
+            self.stop(c)
+        for name in ("recorder", "router"):
+            c = self.find(name)
+            if c is not None:
+                self.stop(c, signal.SIGINT, timeout=10.0)
+        for c in self.children:
+            if c.proc.poll() is None:
+                self.kill(c)
+
+
+def wait_port(host: str, port: int, timeout: float, child: Child | None = None) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if child is not None and not child.alive:
+            raise SwarmError(f"{child.name} exited with {child.proc.returncode} before listening")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            try:
+                s.connect((host, port))
+                return
+            except OSError:
+                time.sleep(0.05)
+    raise SwarmError(f"nothing listens on {host}:{port} after {timeout:.0f} s")
+
+
+def new_run_id() -> str:
+    return time.strftime("run-%Y%m%d-%H%M%S-", time.localtime()) + os.urandom(2).hex()

@@ -1,0 +1,167 @@
+"""Typed bus messages: one msgspec class per kind, JSON on the wire, validated on receipt.
+
+Every message carries ``run``, ``sender``, ``step`` and ``seq`` (a per-sender sequence
+number, counted over everything that sender publishes) so that a recording can be checked for
+loss. The JSON Schema of each kind, generated from the class, goes into the MCAP file.
+Floats are written with the shortest repr that round-trips, so values cross the bus exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+
+SCHEMA_PREFIX = "swarm."
+
+
+class Header(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    run: str
+    sender: str
+    step: int
+    seq: int
+    t_wall: float = 0.0  # sender's wall clock (s since the epoch) when it published
+
+
+class RssSample(Header, kw_only=True):
+    """One RSS sample of UAV ``uav_id`` at ``step``, with the pose it was taken at."""
+
+    uav_id: int
+    position: tuple[float, float]
+    heading: float
+    rss_db: float
+
+
+class Waypoint(Header, kw_only=True):
+    """Command for UAV ``uav_id``: be at ``waypoint`` with ``heading`` at ``step``."""
+
+    uav_id: int
+    waypoint: tuple[float, float]
+    heading: float
+
+
+class FusedRef(msgspec.Struct, array_like=True):
+    uav_id: int
+    seq: int
+
+
+class Estimate(Header, kw_only=True):
+    """The fusion's state after step ``step``: enough to draw, check, and resume from."""
+
+    estimate: tuple[float, float]
+    P: tuple[tuple[float, float], tuple[float, float]]
+    information: tuple[tuple[float, float], tuple[float, float]]  # paper eq. 14
+    members: list[int]
+    fused: list[FusedRef]  # the samples fused at this step (uav id, that UAV's seq)
+    estimator: str
+    planner: str
+    rejected: dict[str, int] = {}  # counts of rejected inputs so far, by kind
+    mission_steps: int = 0
+    t0_wall: float = 0.0  # real-time mode: wall time of step 0
+
+
+class Truth(Header, kw_only=True):
+    """Ground truth: for recordings and reports only; the fusion never subscribes to it."""
+
+    source: tuple[float, float]
+    seed: int
+    scenario: dict
+
+
+class Event(Header, kw_only=True):
+    """Joins, leaves, rejections, faults: human-readable ``text`` plus a machine ``kind``."""
+
+    kind: str
+    text: str
+    detail: dict = {}
+
+
+KINDS = {"rss": RssSample, "waypoint": Waypoint, "estimate": Estimate, "truth": Truth,
+         "event": Event}
+
+_encoder = msgspec.json.Encoder()
+_decoders = {cls: msgspec.json.Decoder(cls) for cls in KINDS.values()}
+
+
+def encode(msg) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(data: bytes, cls):
+    """Decode and validate; raises ``msgspec.ValidationError`` or ``DecodeError``."""
+    return _decoders[cls].decode(data)
+
+
+def kind_of_key(key: str) -> str | None:
+    """Message kind of a bus key ``swarm/<run>/...`` (None for keys we do not know)."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != "swarm":
+        return None
+    tail = parts[2:]
+    if len(tail) == 3 and tail[0] == "uav" and tail[2] in ("rss", "waypoint"):
+        return tail[2]
+    if tail == ["fusion", "estimate"]:
+        return "estimate"
+    if tail == ["truth"]:
+        return "truth"
+    if tail == ["event"]:
+        return "event"
+    return None
+
+
+def schema_name(kind: str) -> str:
+    return SCHEMA_PREFIX + KINDS[kind].__name__
+
+
+def json_schema(kind: str) -> bytes:
+    return msgspec.json.encode(msgspec.json.schema(KINDS[kind]))
+
+
+def all_finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Keys:
+    """The bus contract of DESIGN.md for one run."""
+
+    def __init__(self, run: str):
+        self.run = run
+        self.prefix = f"swarm/{run}"
+
+    def rss(self, uav_id) -> str:
+        return f"{self.prefix}/uav/{uav_id}/rss"
+
+    def waypoint(self, uav_id) -> str:
+        return f"{self.prefix}/uav/{uav_id}/waypoint"
+
+    @property
+    def estimate(self) -> str:
+        return f"{self.prefix}/fusion/estimate"
+
+    @property
+    def truth(self) -> str:
+        return f"{self.prefix}/truth"
+
+    @property
+    def event(self) -> str:
+        return f"{self.prefix}/event"
+
+    def alive(self, role: str, ident) -> str:
+        return f"{self.prefix}/alive/{role}/{ident}"
+
+    @property
+    def all(self) -> str:
+        return f"{self.prefix}/**"
+
+
+class Sender:
+    """Stamps outgoing messages of one process with run, sender and a running sequence."""
+
+    def __init__(self, run: str, sender: str):
+        self.run = run
+        self.sender = sender
+        self.seq = 0
+
+    def next(self) -> int:
+        self.seq += 1
+        return self.seq

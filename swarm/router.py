@@ -1,0 +1,41 @@
+"""``swarm router``: a Zenoh router in a Python session (no zenohd binary needed)."""
+
+from __future__ import annotations
+
+import sys
+
+from swarm.bus import DEFAULT_PORT, StopFlag, make_config, open_session
+
+
+def main(config, stop: StopFlag, ready=None) -> int:
+    session = open_session(config, retries=0)
+    try:
+        if ready:
+            ready(session)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
+    return 0
+
+
+def router_config(listen=(), config_file=None):
+    """Router mode, listening on ``listen`` (default tcp/0.0.0.0:7447), no multicast scouting."""
+    listen = list(listen) or [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
+    return make_config("router", listen=listen, config_file=config_file)
+
+
+def run_from_args(args) -> int:
+    stop = StopFlag()
+    conf = router_config(args.listen, args.zenoh_config)
+    if args.connect:
+        import json
+
+        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+
+    def ready(session):
+        print(f"swarm router {session.info.zid()} listening on "
+              f"{', '.join(args.listen) or f'tcp/0.0.0.0:{DEFAULT_PORT}'}", file=sys.stderr,
+              flush=True)
+
+    return main(conf, stop, ready)
