@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 
+import msgspec
 import numpy as np
 
 from fusion.engine import FusionEngine, Sample
@@ -24,7 +25,8 @@ class FusionService:
     """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus."""
 
     def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
-                 deadline_s: float, realtime: bool, speed: float, converge_m: float | None):
+                 deadline_s: float, realtime: bool, speed: float, converge_m: float | None,
+                 pace_s: float = 0.0):
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
@@ -38,6 +40,8 @@ class FusionService:
         self.realtime = realtime
         self.period = scenario.uavs.period_s / speed
         self.converge_m = converge_m
+        self.pace_s = pace_s
+        self._last_estimate = None
         self.steps = scenario.run.steps
         self._early: dict[int, dict[int, object]] = {}  # samples for the next step
         self._waypoint_pubs = {}
@@ -45,6 +49,7 @@ class FusionService:
         self.pub_event = reliable_publisher(session, self.keys.event)
         self.t0 = time.time()
         self.step = 0
+        self._step_started = 0.0
 
     # -- publishing -------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -71,6 +76,7 @@ class FusionService:
                        planner=e.planner_name, rejected=dict(self.gate.counts),
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0)
         self.pub_estimate.put(encode(msg))
+        self._last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
     def _liveliness(self, key: str, deleted: bool) -> None:
@@ -85,6 +91,13 @@ class FusionService:
         elif not deleted and uav_id not in self.members:
             self.members.add(uav_id)
             self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
+            if self._last_estimate is not None:
+                # A joiner ticks on estimates: repeat the last one so it sends its sample for
+                # the step being gathered now instead of waiting out the deadline. The others
+                # have already sent theirs and ignore an estimate they have seen.
+                self.pub_estimate.put(encode(msgspec.structs.replace(
+                    self._last_estimate, seq=self.me.next(), t_wall=time.time(),
+                    members=sorted(self.members))))
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
@@ -116,6 +129,14 @@ class FusionService:
             end = self.t0 + k * self.period - 0.05 * self.period
         else:
             end = time.time() + self.deadline_s
+            if self.pace_s > 0:  # demo pacing: at most one lockstep step per pace_s
+                next_ok = self._step_started + self.pace_s
+                while not stop and time.time() < next_ok:
+                    item = self.inbox.get(min(0.05, max(next_ok - time.time(), 0.0)))
+                    if item is not None:
+                        self.handle(item, pending)
+                end = max(end, next_ok + self.deadline_s)
+        self._step_started = time.time()
         while not stop and time.time() < end:
             if not self.realtime and self.members and self.members <= set(pending):
                 break
@@ -152,16 +173,19 @@ class FusionService:
 
 def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
          expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
-         converge_m: float | None = None) -> int:
+         converge_m: float | None = None, pace_s: float = 0.0,
+         wait_recorder: float = 0.0) -> int:
     session = open_session(config)
     try:
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
-                            speed, converge_m)
+                            speed, converge_m, pace_s)
         keys = svc.keys
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                         svc.inbox.callback("alive"),
                                                         history=True)]
+        if wait_recorder > 0:
+            _wait_token(session, f"{keys.prefix}/alive/recorder/*", wait_recorder, stop)
         svc.wait_for_members(expect, timeout=60.0)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
@@ -184,3 +208,14 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
     finally:
         session.close()
     return 0
+
+
+def _wait_token(session, key: str, timeout: float, stop) -> bool:
+    """Wait until some process holds a liveliness token matching ``key``."""
+    end = time.monotonic() + timeout
+    while not stop and time.monotonic() < end:
+        for reply in session.liveliness().get(key, timeout=1.0):
+            if reply.ok is not None:
+                return True
+        time.sleep(0.2)
+    return False

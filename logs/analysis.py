@@ -50,18 +50,17 @@ def trace_of(rec) -> list[dict]:
             positions[int(s["step"])][str(s["uav_id"])] = [float(v) for v in s["position"]]
         except (KeyError, TypeError, ValueError):
             continue
-    out = []
+    out = {}
     for e in decoded(rec, "/fusion/estimate"):
         k = e.get("step", 0)
         if not isinstance(k, int) or k < 1:
-            continue
+            continue  # (a step's estimate may be repeated for a joiner: the last one counts)
         fused = {str(f[0]) for f in e.get("fused", [])}
         uavs = {j: p for j, p in sorted(positions.get(k, {}).items(), key=lambda t: int(t[0]))
                 if j in fused}
-        out.append({"step": k, "estimate": list(e["estimate"]), "P": [list(r) for r in e["P"]],
-                    "uavs": uavs})
-    out.sort(key=lambda r: r["step"])
-    return out
+        out[k] = {"step": k, "estimate": list(e["estimate"]), "P": [list(r) for r in e["P"]],
+                  "uavs": uavs}
+    return [out[k] for k in sorted(out)]
 
 
 def loss_report(rec) -> dict:

@@ -144,8 +144,13 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
             "swarm.versions": versions}
 
 
-def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True) -> int:
-    """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped."""
+def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
+         truth_scenario=None) -> int:
+    """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped.
+
+    ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
+    multi-machine runs, where no launcher does it); the fusion never reads it.
+    """
     import zenoh
 
     from swarm.bus import open_session, timestamp_seconds
@@ -175,6 +180,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         queryable = session.declare_queryable(status_key)
         token = session.liveliness().declare_token(
             f"{prefix}/alive/recorder/{os.getpid()}" if run_id else f"swarm/alive/recorder/{os.getpid()}")
+        if truth_scenario is not None and run_id:
+            publish_truth(session, truth_scenario, run_id, "recorder")
 
         def write(item):
             key, payload, t_ns, ts = item
@@ -218,3 +225,17 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         rec.finish()
         session.close()
     return 0
+
+
+def publish_truth(session, scenario, run_id: str, sender: str) -> None:
+    """Publish the ground truth of ``scenario`` on ``swarm/<run>/truth`` (reliable)."""
+    from swarm.bus import reliable_publisher
+    from swarm.channel import draw_source
+    from swarm.messages import Keys, Truth, encode
+
+    truth = draw_source(scenario.run.seed, scenario.area)
+    pub = reliable_publisher(session, Keys(run_id).truth)
+    pub.put(encode(Truth(run=run_id, sender=sender, step=0, seq=1, t_wall=time.time(),
+                         source=(float(truth[0]), float(truth[1])), seed=scenario.run.seed,
+                         scenario=scenario.to_dict())))
+    pub.undeclare()

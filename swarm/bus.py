@@ -13,7 +13,6 @@ import os
 import queue
 import signal
 import socket
-import threading
 import time
 
 import zenoh
@@ -101,24 +100,35 @@ class Inbox:
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM so that service loops end cleanly and close their session."""
+    """Set by SIGINT/SIGTERM so that service loops end cleanly and close their session.
 
-    def __init__(self):
-        self._event = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
+    A plain attribute, not a threading.Event: setting an Event from a signal handler can
+    deadlock on the Event's own lock when the signal lands inside ``Event.wait``.
+    """
+
+    def __init__(self, install: bool = True):
+        self._set = False
+        if install:
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):
-        self._event.set()
+        self._set = True
 
     def __bool__(self) -> bool:
-        return self._event.is_set()
+        return self._set
 
     def set(self) -> None:
-        self._event.set()
+        self._set = True
 
     def wait(self, timeout: float) -> bool:
-        return self._event.wait(timeout)
+        end = time.monotonic() + timeout
+        while not self._set:
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            time.sleep(min(left, 0.05))
+        return self._set
 
 
 def die_with_parent() -> None:

@@ -80,6 +80,21 @@ class _Watch:
             s.undeclare()
 
 
+def _interrupt_on_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP all mean: stop the mission, keep the recording.
+
+    Installed explicitly: a launcher started in the background of a script inherits SIGINT
+    ignored, and Python would then never raise KeyboardInterrupt.
+    """
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, handler)
+
+
 def _check_children(launcher) -> None:
     for c in launcher.died():
         if c.name in ("router", "recorder", "fusion"):
@@ -108,6 +123,7 @@ def run_main(args) -> int:
 
     sc = load_scenario(args)
     run_id = check_run_id(args.run_id or new_run_id())
+    _interrupt_on_signals()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mcap_path = out / f"{run_id}.mcap"
@@ -160,7 +176,7 @@ def run_main(args) -> int:
         watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n, launcher)
         launcher.spawn("fusion", "fusion", *common, "--expect", str(n), "--estimator",
                        args.estimator, "--planner", args.planner, "--deadline",
-                       str(args.deadline), *mode,
+                       str(args.deadline), "--pace", str(args.pace), *mode,
                        *(["--converge-m", str(args.converge_m)] if args.converge_m else []))
         uav_dead_seen = set()
         with progress_bar(f"run {run_id}", total=sc.run.steps,
@@ -206,6 +222,10 @@ def run_main(args) -> int:
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
         if watch is not None:
             watch.close()
         if session is not None:

@@ -82,7 +82,8 @@ def cmd_fusion(args) -> int:
     sc = _scenario(args)
     return main(config_from_args(args), sc, _run_id(args), args.estimator, args.planner,
                 StopFlag(), expect=args.expect, deadline_s=args.deadline,
-                realtime=args.realtime, speed=args.speed, converge_m=args.converge_m)
+                realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
+                pace_s=args.pace, wait_recorder=args.wait_recorder)
 
 
 def cmd_record(args) -> int:
@@ -99,7 +100,7 @@ def cmd_record(args) -> int:
         f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
     return main(config_from_args(args), out, run_id, meta, stop,
-                foxglove=not args.no_foxglove)
+                foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None)
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
@@ -113,6 +114,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once the filter's sqrt(trace P) is under M metres")
+    p.add_argument("--pace", type=float, default=0.0, metavar="S",
+                   help="lockstep: at most one step per S seconds (demos, fault tests)")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
     p.add_argument("--no-report", action="store_true", help="skip the report PNG")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -143,6 +146,10 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once sqrt(trace P) is under M metres")
+    p.add_argument("--pace", type=float, default=0.0, metavar="S",
+                   help="lockstep: at most one step per S seconds (demos, fault tests)")
+    p.add_argument("--wait-recorder", type=float, default=0.0, metavar="S",
+                   help="wait up to S s for a recorder's token before step 1")
     p.set_defaults(func=cmd_fusion)
 
     p = sub.add_parser("record", help="record the bus to MCAP")
@@ -152,4 +159,6 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     add_run_id(p)
     p.add_argument("--output", metavar="FILE.mcap", help="the file (default: OUT/<run>-<time>.mcap)")
     p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
+    p.add_argument("--publish-truth", action="store_true",
+                   help="publish the scenario's ground truth once ready (multi-machine runs)")
     p.set_defaults(func=cmd_record)

@@ -1,0 +1,92 @@
+"""Helpers for tests that start real processes on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SWARM = [sys.executable, "-m", "swarm.cli"]
+
+
+def processes_with(text: str) -> list[int]:
+    """PIDs whose command line contains ``text`` (e.g. a test's unique run id or port)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            pids.append(int(d.name))
+    return pids
+
+
+def wait_gone(text: str, timeout: float = 10.0) -> list[int]:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        left = processes_with(text)
+        if not left:
+            return []
+        time.sleep(0.1)
+    return processes_with(text)
+
+
+def kill_all(text: str) -> None:
+    for pid in processes_with(text):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def swarm_json(*args, timeout=300) -> dict:
+    p = subprocess.run([*SWARM, *args, "--json"], capture_output=True, text=True,
+                       timeout=timeout)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout)
+
+
+def start(*args, log=None) -> subprocess.Popen:
+    return subprocess.Popen([*SWARM, *args], stdin=subprocess.DEVNULL,
+                            stdout=log or subprocess.DEVNULL, stderr=log or subprocess.STDOUT)
+
+
+class Bus:
+    """A test's own Zenoh client session with a subscription queue."""
+
+    def __init__(self, endpoint: str):
+        from swarm.bus import Inbox, make_config, open_session
+
+        self.session = open_session(make_config("client", connect=[endpoint]))
+        self.inbox = Inbox()
+        self.subs = []
+
+    def subscribe(self, key: str, tag: str = "msg"):
+        self.subs.append(self.session.declare_subscriber(key, self.inbox.callback(tag)))
+
+    def wait_for(self, predicate, timeout: float):
+        """The first decoded JSON message for which ``predicate`` holds."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            item = self.inbox.get(0.1)
+            if item is None:
+                continue
+            try:
+                msg = json.loads(item[2])
+            except ValueError:
+                continue
+            if predicate(item[1], msg):
+                return msg
+        raise TimeoutError("no matching message")
+
+    def close(self):
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()

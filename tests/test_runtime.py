@@ -1,0 +1,213 @@
+"""The distributed runtime with real processes on loopback (a real router per test)."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from helpers import SWARM, Bus, kill_all, processes_with, start, swarm_json, wait_gone
+from logs.analysis import loss_report, trace_of
+from logs.reader import read_recording
+from swarm.bus import free_port
+
+
+def rid(tag):
+    return f"t-{tag}-{uuid.uuid4().hex[:8]}"
+
+
+@pytest.mark.parametrize("n,steps", [(1, 10), (3, 12), (10, 8)])
+def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, n, steps):
+    run_id = rid(f"eq{n}")
+    try:
+        run = swarm_json("run", "--uavs", str(n), "--steps", str(steps), "--seed", "7",
+                         "--out", str(tmp_path), "--run-id", run_id, "--trace", "--quiet",
+                         "--no-report")
+    finally:
+        assert wait_gone(run_id) == []
+    sim = swarm_json("sim", "--uavs", str(n), "--steps", str(steps), "--seed", "7", "--trace",
+                     "--quiet")
+    assert run["trace"] == sim["trace"]
+    assert run["lost"] == 0
+    assert run["members"] == list(range(1, n + 1))
+    # every RSS sample, waypoint and estimate is in the recording
+    rec = read_recording(run["mcap"])
+    assert rec.complete
+    assert len(rec.by_topic("/rss")) == n * steps
+    assert len(rec.by_topic("/waypoint")) == n * (steps - 1)
+    assert len(rec.by_topic("/fusion/estimate")) == steps + 1  # + the prior, step 0
+
+
+def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
+    run_id = rid("join")
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    log = open(tmp_path / "services.log", "wb")
+    common = ["--run-id", run_id, "--connect", ep, "--steps", "45", "--uavs", "2"]
+    procs = []
+    bus = None
+    try:
+        procs.append(start("router", "--listen", ep, log=log))
+        time.sleep(0.5)
+        bus = Bus(ep)
+        bus.subscribe(f"swarm/{run_id}/fusion/estimate")
+        rec_path = tmp_path / "join.mcap"
+        procs.append(start("record", "--run-id", run_id, "--connect", ep, "--output",
+                           str(rec_path), log=log))
+        time.sleep(1.0)
+        uavs = {j: start("uav", "--id", str(j), *common, log=log) for j in (1, 2)}
+        time.sleep(1.0)
+        procs.append(start("fusion", *common, "--expect", "2", "--deadline", "3", "--pace",
+                           "0.15", log=log))
+        bus.wait_for(lambda k, m: m.get("step") == 10, 60)
+        uavs[3] = start("uav", "--id", "3", *common, log=log)
+        bus.wait_for(lambda k, m: m.get("step") == 20 and 3 in m.get("members", []), 60)
+        uavs[2].send_signal(signal.SIGKILL)
+        final = bus.wait_for(lambda k, m: m.get("step") == 45, 120)
+        assert final["members"] == [1, 3]
+        for p in list(uavs.values()) + procs[2:]:
+            p.wait(20)
+        procs[1].send_signal(signal.SIGINT)
+        procs[1].wait(20)
+    finally:
+        if bus:
+            bus.close()
+        for p in procs + list(locals().get("uavs", {}).values()):
+            if p.poll() is None:
+                p.kill()
+        log.close()
+        kill_all(run_id)
+    rec = read_recording(rec_path)
+    assert rec.complete
+    ests = [json.loads(m.data) for m in rec.by_topic("/fusion/estimate")]
+    late = [json.loads(m.data) for m in rec.by_topic("/event")
+            if json.loads(m.data)["kind"] == "late"]
+    assert late == []  # the joiner was ticked at once, nobody waited for a deadline
+    members = {e["step"]: e["members"] for e in ests}
+    assert members[5] == [1, 2]
+    assert 3 in members[15] and 2 in members[15]
+    assert members[30] == [1, 3]
+    fused = {e["step"]: [f[0] for f in e["fused"]] for e in ests}
+    assert 3 not in fused[9] and 3 in fused[12]
+    assert 2 in fused[19] and 2 not in fused[25]
+    kinds = [(json.loads(m.data)["kind"], json.loads(m.data).get("detail", {}).get("uav"))
+             for m in rec.by_topic("/event")]
+    assert ("join", 3) in kinds and ("leave", 2) in kinds
+    truth_src = np.array(json.loads(rec.by_topic("/truth")[0].data)["source"]) if rec.by_topic(
+        "/truth") else None
+    est = np.array(ests[-1]["estimate"])
+    from swarm.channel import draw_source
+    from swarm.scenario import Scenario
+
+    truth = draw_source(Scenario().run.seed, Scenario().area)
+    assert np.linalg.norm(est - truth) < 100.0  # still converging with the changed swarm
+    assert truth_src is None  # no launcher here: nobody published truth
+
+
+def _launch(tmp_path, run_id, steps, extra=()):
+    return subprocess.Popen([*SWARM, "run", "--steps", str(steps), "--out", str(tmp_path),
+                             "--run-id", run_id, "--quiet", "--no-report", "--json", *extra],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_step(tmp_path, run_id, timeout=60.0):
+    """Wait until the recording on disk has fused estimates (the run is under way)."""
+    path = tmp_path / f"{run_id}.mcap"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists() and path.stat().st_size > 20000:
+            return
+        time.sleep(0.2)
+    raise TimeoutError("run did not start")
+
+
+def test_no_orphans_after_normal_exit(tmp_path):
+    run_id = rid("normal")
+    p = _launch(tmp_path, run_id, 5)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert wait_gone(run_id, 5) == []
+    assert json.loads(out)["lost"] == 0
+
+
+def test_no_orphans_after_sigint_and_valid_mcap(tmp_path):
+    run_id = rid("sigint")
+    p = _launch(tmp_path, run_id, 100000)
+    try:
+        _wait_for_step(tmp_path, run_id)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        left = wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert left == []
+    assert p.returncode == 130
+    summary = json.loads(out)
+    assert summary["interrupted"] and summary["complete"]
+    rec = read_recording(summary["mcap"])
+    assert rec.complete and len(rec.by_topic("/rss")) > 0
+
+
+def test_no_orphans_after_launcher_sigkill(tmp_path):
+    run_id = rid("lkill")
+    p = _launch(tmp_path, run_id, 100000)
+    try:
+        _wait_for_step(tmp_path, run_id)
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        left = wait_gone(run_id, 15)
+    finally:
+        kill_all(run_id)
+    assert left == []
+    # the recorder got SIGTERM from the kernel (parent death) and finished its file
+    rec = read_recording(tmp_path / f"{run_id}.mcap")
+    assert rec.complete
+
+
+def test_fusion_crash_stops_the_run_cleanly(tmp_path):
+    run_id = rid("fcrash")
+    p = _launch(tmp_path, run_id, 100000)
+    try:
+        _wait_for_step(tmp_path, run_id)
+        fusion = [pid for pid in processes_with(run_id)
+                  if b" fusion " in open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ")]
+        assert len(fusion) == 1
+        os.kill(fusion[0], signal.SIGKILL)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        left = wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert left == []
+    assert p.returncode == 1
+    assert "fusion died" in err
+    assert read_recording(tmp_path / f"{run_id}.mcap").complete
+
+
+def test_uav_crash_run_goes_on(tmp_path):
+    run_id = rid("ucrash")
+    p = _launch(tmp_path, run_id, 60, ["--uavs", "3", "--pace", "0.1"])
+    try:
+        _wait_for_step(tmp_path, run_id)
+        uav3 = [pid for pid in processes_with(run_id)
+                if b"--id 3 " in open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ")]
+        os.kill(uav3[0], signal.SIGKILL)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        left = wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert left == [] and p.returncode == 0, err
+    s = json.loads(out)
+    kinds = {e["kind"] for e in s["events"]}
+    assert "leave" in kinds and "fault" in kinds
+    assert s["lost"] == 0  # what uav 3 sent before dying was recorded (its seq has no gap)
