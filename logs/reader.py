@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from swarm.errors import RecordingError
@@ -41,6 +41,7 @@ class Recording:
     problem: str | None = None  # why reading stopped early, if it did
     bytes_read: int = 0
     size: int = 0
+    header_seen: bool = False
 
     def by_topic(self, suffix: str) -> list[RecordedMessage]:
         return [m for m in self.messages if m.topic.endswith(suffix)]
@@ -80,18 +81,22 @@ def read_recording(path: str | Path) -> Recording:
         try:
             for record in StreamReader(counting, record_size_limit=1 << 30).records:
                 _take(rec, record)
+                rec.bytes_read = counting.pos  # the end of the last whole record
                 if isinstance(record, Footer):
                     rec.complete = True
         except Exception as exc:  # the mcap library raises several types at a cut
             rec.problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        rec.bytes_read = counting.pos
     if not rec.complete and rec.problem is None:
         rec.problem = "no footer (file cut off)"
+    if not rec.header_seen:
+        raise RecordingError(f"{path}: MCAP magic but no readable record ({rec.problem})")
     return rec
 
 
 def _take(rec: Recording, record) -> None:
-    if isinstance(record, Schema):
+    if isinstance(record, Header):
+        rec.header_seen = True
+    elif isinstance(record, Schema):
         rec.schemas[record.id] = record
     elif isinstance(record, Channel):
         rec.channels[record.id] = record

@@ -277,6 +277,8 @@ def run_summary(mcap_path: Path, sc, args, wall: float, first_step_s, interrupte
 def _print_run_summary(s: dict, stream) -> None:
     from rich.console import Console
 
+    from rich.markup import escape
+
     c = Console(file=stream)
     if s["per_step"]:
         from swarm.progress import summary_table
@@ -285,10 +287,10 @@ def _print_run_summary(s: dict, stream) -> None:
     kinds = {}
     for e in s["events"]:
         kinds[e["kind"]] = kinds.get(e["kind"], 0) + 1
-    c.print(f"recording {s['mcap']}: {s['messages']} messages, lost {s['lost']}, "
-            f"{'complete' if s['complete'] else 'NOT complete'}; members {s['members']}; "
-            f"events {kinds}; first step after {s['first_step_s'] or float('nan'):.2f} s")
+    c.print(escape(f"recording {s['mcap']}: {s['messages']} messages, lost {s['lost']}, "
+                   f"{'complete' if s['complete'] else 'NOT complete'}; members {s['members']}; "
+                   f"events {kinds}; first step after {s['first_step_s'] or float('nan'):.2f} s"))
     for p in s.get("report", []):
-        c.print(f"wrote {p}")
+        c.print(escape(f"wrote {p}"))
     if s.get("interrupted"):
         c.print("interrupted: the recording above was finished cleanly")

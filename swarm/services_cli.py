@@ -104,6 +104,7 @@ def cmd_record(args) -> int:
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
+    add_log_commands(sub, add_zenoh)
     p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
     add_mission(p)
     add_output(p)
@@ -162,3 +163,58 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     p.add_argument("--publish-truth", action="store_true",
                    help="publish the scenario's ground truth once ready (multi-machine runs)")
     p.set_defaults(func=cmd_record)
+
+
+def cmd_info(args) -> int:
+    from logs.info import info_main
+
+    return info_main(args)
+
+
+def cmd_replay(args) -> int:
+    from logs.replay import replay_main
+
+    return replay_main(args)
+
+
+def cmd_rerun(args) -> int:
+    from logs.rerun import rerun_main
+
+    return rerun_main(args)
+
+
+def add_log_commands(sub, add_zenoh) -> None:
+    from swarm.cli import ESTIMATOR_CHOICES, PLANNER_CHOICES
+
+    p = sub.add_parser("info", help="what is in a recording (also a truncated one)")
+    p.add_argument("files", nargs="+", metavar="FILE", help="MCAP file(s)")
+    p.add_argument("--repair", metavar="OUT.mcap", help="write a finished copy of what was salvaged")
+    p.add_argument("--merge", metavar="OUT.mcap", help="merge the files into one")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("replay", help="republish a recording over Zenoh")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--rate", type=float, default=1.0, metavar="X", help="time scale (2 = twice as fast)")
+    p.add_argument("--max", action="store_true", help="as fast as possible")
+    p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
+    p.add_argument("--topics", action="append", default=[], metavar="GLOB",
+                   help="replay only keys matching (repeatable), e.g. 'swarm/*/uav/*/rss'")
+    p.add_argument("--exclude", action="append", default=[], metavar="GLOB",
+                   help="skip keys matching (repeatable)")
+    p.add_argument("--start", type=float, metavar="S", help="offset (s) from the first message")
+    p.add_argument("--end", type=float, metavar="S", help="offset (s) to stop at")
+    p.add_argument("--run-id", metavar="ID", help="remap swarm/<recorded run>/ to swarm/<ID>/")
+    p.add_argument("--warmup", type=float, default=0.5, metavar="S",
+                   help="wait S s after connecting before the first message")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_zenoh(p)
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("rerun", help="re-fuse the recorded RSS offline and compare")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--estimator", choices=ESTIMATOR_CHOICES, help="counterfactual estimator")
+    p.add_argument("--planner", choices=PLANNER_CHOICES, help="counterfactual planner")
+    p.add_argument("--per-step", action="store_true", help="include every step in --json")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=cmd_rerun)
