@@ -97,12 +97,12 @@ def replay_main(args) -> int:
         raise UsageError(f"--rate must be > 0, got {args.rate}")
     if args.start is not None and args.end is not None and args.end < args.start:
         raise UsageError("--end must not be before --start")
+    t_read = time.perf_counter()
     rec = read_recording(args.file)
     stream = sys.stderr if args.json else sys.stdout
     if not rec.complete:
         print(f"{args.file}: cut off ({rec.problem}); replaying the {len(rec.messages)} "
               "salvaged messages", file=stream)
-    t_read = time.perf_counter()
     msgs = select(rec.messages, args.topics, args.exclude, args.start, args.end)
     stop = StopFlag()
     session = open_session(config_from_args(args))
@@ -112,7 +112,7 @@ def replay_main(args) -> int:
     finally:
         session.close()
     res["selected"] = len(msgs)
-    res["read_s"] = time.perf_counter() - t_read - res["wall_s"]
+    res["read_s"] = time.perf_counter() - t_read - res["wall_s"] - args.warmup
     print(f"replayed {res['published']} of {len(rec.messages)} messages in {res['wall_s']:.2f} s"
           f" ({res['messages_per_s'] or 0:.0f} msg/s)", file=stream)
     if args.json:
