@@ -272,17 +272,123 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
             start = plan_exhaustive(req)
     else:
         start = np.array(req.headings, float)
-    cands = turn_window(req.headings, phi, grid_count)
-    h = sel.ascend(cands, start, obj.coordinate_score)
+    # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (vectorised).
+    ascend = ((lambda c, h0: sel.ascend(c, h0, obj.coordinate_score)) if n <= 3 else
+              (lambda c, h0: _parallel_ascent(req, obj, c, h0)))
+    h = ascend(turn_window(req.headings, phi, grid_count), start)
     width = 2 * phi / (grid_count - 1)
     lo = np.asarray(req.headings) - phi
     hi = np.asarray(req.headings) + phi
     for _ in range(refine):
         local = h[:, None] + np.linspace(-width, width, 21)[None, :]
         local = np.clip(local, lo[:, None], hi[:, None])
-        h = sel.ascend(local, h, obj.coordinate_score)
+        h = ascend(local, h)
         width /= 10.0
     return h
+
+
+def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.ndarray:
+    """Slow reference for large N: sequential coordinate ascent from several random starts
+    (plus ``plan_fim``'s answer), best det wins. Used by the benchmark, not by missions."""
+    obj = _FimObjective(req)
+    sel = _Selector(req)
+    phi = req.limits.max_turn_rad
+    rng = np.random.default_rng(seed)
+    best = plan_fim(req)
+    best_key = (_margin_violation(req, best), -obj.det(best))
+    cands = turn_window(req.headings, phi, 81)
+    for _ in range(starts):
+        h0 = np.asarray(req.headings) + rng.uniform(-phi, phi, len(req.headings))
+        h = sel.ascend(cands, h0, obj.coordinate_score)
+        width = 2 * phi / 80
+        for _ in range(3):
+            local = np.clip(h[:, None] + np.linspace(-width, width, 21)[None, :],
+                            (np.asarray(req.headings) - phi)[:, None],
+                            (np.asarray(req.headings) + phi)[:, None])
+            h = sel.ascend(local, h, obj.coordinate_score)
+            width /= 10.0
+        key = (_margin_violation(req, h), -obj.det(h))
+        if key[0] < best_key[0] - VIOLATION_TOL or (key[0] <= best_key[0] + VIOLATION_TOL and
+                                                    key[1] < best_key[1]):
+            best, best_key = h, key
+    return best
+
+
+def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
+                     rounds: int = 200) -> np.ndarray:
+    """Coordinate ascent where every UAV moves at once, for large swarms.
+
+    Each round, every UAV finds its best candidate given the others (one det per candidate:
+    (N, M) in a few array operations). If moving all improvers together improves the joint
+    objective (violation first, then det) they all move; otherwise the best half, quarter, ...
+    down to the single best improver, whose move alone is an exact improvement. Only pairs that can come near a distance
+    limit within one step are checked for violations.
+    """
+    lim = req.limits
+    n = len(headings)
+    ar = np.arange(n)
+    C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)  # 0 = incumbent
+    P = next_positions(req.positions[:, None, :], C, lim.step_m)  # (n, m, 2)
+    T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)  # (n, m, 3)
+    idx = np.zeros(n, dtype=int)
+    d_now = np.linalg.norm(req.positions[:, None, :] - req.positions[None, :, :], axis=-1)
+    margin = min(2.0 * lim.step_m, 0.25 * (lim.r_max_m - lim.r_min_m))
+    reach = 2.0 * lim.step_m + 1e-6
+    iu, ju = np.triu_indices(n, 1)
+    dn = d_now[iu, ju]
+    near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
+    pa, pb = iu[near], ju[near]
+
+    Px, Py = P[..., 0], P[..., 1]
+    m = C.shape[1]
+    flat_a = (pa[:, None] * m + np.arange(m)[None, :]).ravel()
+    flat_b = (pb[:, None] * m + np.arange(m)[None, :]).ravel()
+
+    def violations(choice):
+        if not len(pa):
+            return np.zeros(C.shape)
+        cx, cy = Px[ar, choice], Py[ar, choice]
+        da = np.hypot(Px[pa] - cx[pb][:, None], Py[pa] - cy[pb][:, None])
+        db = np.hypot(Px[pb] - cx[pa][:, None], Py[pb] - cy[pa][:, None])
+        # bincount is the fast scatter-add: one UAV is in many pairs
+        V = np.bincount(flat_a, selection_violation(da, lim).ravel(), minlength=n * m)
+        V += np.bincount(flat_b, selection_violation(db, lim).ravel(), minlength=n * m)
+        return V.reshape(n, m)
+
+    def joint(choice):
+        cx, cy = Px[ar, choice], Py[ar, choice]
+        v = float(np.sum(selection_violation(np.hypot(cx[pa] - cx[pb], cy[pa] - cy[pb]),
+                                             lim))) if len(pa) else 0.0
+        return v, float(det_sym(obj.prior + np.sum(T[ar, choice], axis=0)))
+
+    cur_v, cur_d = joint(idx)
+    for _ in range(rounds):
+        chosen = T[ar, idx]
+        S = obj.prior + np.sum(chosen, axis=0)
+        scores = det_sym((S[None, :] - chosen)[:, None, :] + T)
+        V = violations(idx)
+        ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
+        best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
+        vb, vi = V[ar, best], V[ar, idx]
+        sb, si = scores[ar, best], scores[ar, idx]
+        improve = (vb < vi - VIOLATION_TOL) | ((vb <= vi + VIOLATION_TOL) & (sb > si))
+        if not improve.any():
+            break
+        # Move the k best improvers together, halving k until the joint objective improves;
+        # k = 1 always does (an exact single-UAV improvement).
+        gain = (vi - vb) * HARD_WEIGHT + (sb - si)
+        order = np.argsort(-np.where(improve, gain, -np.inf), kind="stable")
+        k = int(improve.sum())
+        while k >= 1:
+            trial = idx.copy()
+            trial[order[:k]] = best[order[:k]]
+            tv, td = joint(trial)
+            if k == 1 or tv < cur_v - VIOLATION_TOL or (tv <= cur_v + VIOLATION_TOL and
+                                                        td > cur_d):
+                idx, cur_v, cur_d = trial, tv, td
+                break
+            k //= 2
+    return C[ar, idx]
 
 
 def _target_planner(req: PlanRequest, desired) -> np.ndarray:

@@ -45,24 +45,32 @@ def _timeit(fn, repeat: int) -> float:
 
 
 def _planner_requests(n: int, count: int, seed: int = 0):
-    """Planning problems as they occur mid-mission: UAVs around a fairly known source."""
-    from fusion.planners import Limits, PlanRequest
+    """Planning problems as they occur mid-mission: the requests of a real ``sim`` run of N
+    UAVs on the paper scenario (steps 6 to 6 + count), captured at the planner."""
+    from fusion import engine as engine_mod
+    from swarm.mission import run_mission
+    from swarm.scenario import Scenario, with_overrides
 
-    rng = np.random.default_rng([seed, n])
-    lim = Limits(416.67, math.radians(40.0), 100.0, 20000.0)
-    reqs = []
-    for _ in range(count):
-        spread = 3000.0 + 100.0 * n
-        # Lattice plus jitter: UAVs start legal (>= r_min apart), like a real swarm.
-        side = math.ceil(math.sqrt(n))
-        grid = np.array([[i % side, i // side] for i in range(n)], float) * (spread / side)
-        pos = grid + rng.uniform(-0.2, 0.2, (n, 2)) * (spread / side) - spread / 2
-        head = rng.uniform(-np.pi, np.pi, n)
-        est = rng.uniform(-2000, 2000, 2)
-        sd = rng.uniform(50, 1500, 2)
-        reqs.append(PlanRequest(pos, head, est, np.linalg.inv(np.diag(sd ** 2)), 3.0, 10.0, 3.0,
-                                lim, ids=tuple(range(1, n + 1))))
-    return reqs
+    captured = []
+    original = engine_mod.get_planner
+
+    def capturing(name):
+        plan = original(name)
+
+        def wrapped(req):
+            if req.step > 5:
+                captured.append(req)
+            return plan(req)
+
+        return wrapped
+
+    engine_mod.get_planner = capturing
+    try:
+        run_mission(with_overrides(Scenario(), uavs=n, steps=6 + count, seed=seed), "grid", "fim",
+                    keep_positions=False)
+    finally:
+        engine_mod.get_planner = original
+    return captured[:count]
 
 
 @benchmark("planner")
@@ -86,6 +94,21 @@ def bench_planner(quick: bool):
                                target=">= 1000x (N=3)" if n == 3 else "",
                                met=(t_ex / t_fim >= 1000) if n == 3 else None,
                                fim_ms=float(t_fim * 1e3), exhaustive_ms=float(t_ex * 1e3)))
+        if n >= 10:
+            from fusion.planners import plan_fim_reference
+
+            t = time.perf_counter()
+            refs = [plan_fim_reference(r, starts=2 if quick else 4) for r in reqs]
+            t_ref = (time.perf_counter() - t) / len(reqs)
+            ratios = [_FimObjective(r).det(plan_fim(r)) / _FimObjective(r).det(h)
+                      for r, h in zip(reqs, refs)]
+            worst = float(min(ratios))
+            rows.append(result(f"planner_fim_vs_multistart_det_N{n}", worst, "ratio (worst)",
+                               baseline=1.0, ratio=worst,
+                               target=">= 0.995 (N=100)" if n == 100 else "",
+                               met=(worst >= 0.995) if n == 100 else None,
+                               median_ratio=float(np.median(ratios)),
+                               reference_ms=t_ref * 1e3))
         rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
                            target="~10 ms (N=100)" if n == 100 else "",
                            met=(t_fim * 1e3 <= 15.0) if n == 100 else None))

@@ -5,7 +5,8 @@ Validation is strict: an unknown key, a wrong type or an impossible value raises
 ``ScenarioError`` with one line naming the field, which the CLI turns into exit code 2.
 
 Rule for more UAVs than the paper's three: UAV 4, 5, ... start on a 10-column square lattice
-whose first point is (3000, 1000) m, spacing ``max(300 m, 2 * r_min)``, row by row towards +y.
+whose first point is (3000, 1000) m, spacing ``max(1000 m, r_min + 2 v T + 100 m)`` (outside
+the planners' safety margin, so no pair starts cornered), row by row towards +y.
 Every UAV starts heading towards the centre of the search area.
 """
 
@@ -129,7 +130,7 @@ def start_position(scenario: Scenario, uav_id: int) -> tuple[float, float]:
     if uav_id <= len(starts):
         return tuple(float(v) for v in starts[uav_id - 1])
     i = uav_id - len(starts) - 1
-    spacing = max(300.0, 2.0 * scenario.uavs.r_min_m)
+    spacing = max(1000.0, scenario.uavs.r_min_m + 2.0 * scenario.uavs.step_m + 100.0)
     return (LATTICE_ORIGIN[0] + spacing * (i % LATTICE_COLUMNS),
             LATTICE_ORIGIN[1] + spacing * (i // LATTICE_COLUMNS))
 
