@@ -62,20 +62,36 @@ class UavAgent:
                                       position=self.pos, heading=self.heading, rss_db=z))
 
     # -- incoming ---------------------------------------------------------------------------
+    def reject(self, kind: str, text: str) -> None:
+        """Count a rejected input; report it (the first 50, then every 100th)."""
+        self.rejected += 1
+        if self.rejected <= 50 or self.rejected % 100 == 0:
+            self.event("reject", f"uav {self.id}: {text}"[:300], reason=kind,
+                       count=self.rejected)
+
     def on_waypoint(self, payload: bytes) -> None:
         try:
             wp = decode(payload, Waypoint)
         except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.rejected += 1
-            self.event("reject", f"uav {self.id}: malformed waypoint: {exc}", reason="malformed")
+            self.reject("malformed", f"malformed waypoint: {exc}")
             return
         if wp.uav_id != self.id or wp.run != self.run or wp.sender != "fusion" or not (
                 math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
-            self.rejected += 1
-            self.event("reject", f"uav {self.id}: waypoint rejected (sender {wp.sender!r}, "
-                                 f"uav {wp.uav_id})", reason="invalid")
+            self.reject("invalid", f"waypoint rejected (sender {wp.sender!r}, uav {wp.uav_id})")
             return
         self.command = wp
+
+    def on_estimate(self, payload: bytes):
+        """The fusion's estimate (our tick), or None for anything that is not one."""
+        try:
+            est = decode(payload, Estimate)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            self.reject("malformed", f"malformed estimate: {exc}")
+            return None
+        if est.sender != "fusion" or est.run != self.run:
+            self.reject("invalid", f"estimate from {est.sender!r} of run {est.run!r}")
+            return None
+        return est
 
     def advance_to(self, step: int) -> None:
         """Fly to the pose of ``step``: the command for that step if there is one, else loiter."""
@@ -128,14 +144,6 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     return 0
 
 
-def _estimate_step(payload: bytes):
-    try:
-        est = decode(payload, Estimate)
-    except (msgspec.ValidationError, msgspec.DecodeError):
-        return None
-    return est if est.sender == "fusion" else None
-
-
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
     steps = agent.sc.run.steps
     while not stop:
@@ -146,7 +154,7 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
         if tag == "wp":
             agent.on_waypoint(payload)
             continue
-        est = _estimate_step(payload)
+        est = agent.on_estimate(payload)
         if est is None:
             continue
         steps = est.mission_steps or steps
@@ -188,7 +196,7 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) 
     while not stop and t0 is None:
         item = inbox.get(0.2)
         if item and item[0] == "est":
-            est = _estimate_step(item[2])
+            est = agent.on_estimate(item[2])
             if est is not None:
                 t0, steps = est.t0_wall, est.mission_steps or steps
                 agent.step = est.step
@@ -214,6 +222,6 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) 
     while not stop and time.time() < end:
         item = inbox.get(0.2)
         if item and item[0] == "est":
-            est = _estimate_step(item[2])
+            est = agent.on_estimate(item[2])
             if est is not None and est.step >= steps:
                 return

@@ -49,10 +49,14 @@ class SampleGate:
     def _check(self, key, payload, current_step, members) -> RssSample:
         try:
             s = decode(payload, RssSample)
-        except msgspec.DecodeError as exc:
-            raise Rejected("malformed", f"not JSON on {key}: {exc}") from None
-        except msgspec.ValidationError as exc:
+        except msgspec.ValidationError as exc:  # (a subclass of DecodeError: catch it first)
+            if "out of range" in str(exc):  # 1e999: JSON's only way to say inf
+                raise Rejected("non_finite", f"infinite number on {key}: {exc}") from None
             raise Rejected("schema", f"schema violation on {key}: {exc}") from None
+        except msgspec.DecodeError as exc:
+            if "out of range" in str(exc):
+                raise Rejected("non_finite", f"infinite number on {key}: {exc}") from None
+            raise Rejected("malformed", f"not JSON on {key}: {exc}") from None
         parts = key.split("/")
         key_id = parts[3] if len(parts) > 3 else ""
         if s.run != self.run:

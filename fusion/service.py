@@ -21,6 +21,9 @@ from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
 from swarm.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode
 
 
+EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
+
+
 class FusionService:
     """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus."""
 
@@ -107,7 +110,9 @@ class FusionService:
         try:
             s = self.gate.check(key, payload, self.step + 1, self.members)
         except Rejected as exc:
-            self.event("reject", str(exc), reason=exc.kind, key=key)
+            n = self.gate.counts[exc.kind]
+            if n <= EVENTS_PER_KIND or n % 100 == 0:  # a flood must not become an event flood
+                self.event("reject", str(exc)[:300], reason=exc.kind, key=key[:200], count=n)
             return
         self.gate.accept(s)
         target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections import Counter, defaultdict
+from collections import Counter
 
 import numpy as np
 
@@ -42,22 +42,35 @@ def scenario_of(rec):
     return None
 
 
-def trace_of(rec) -> list[dict]:
-    """``--trace`` records from a recording: estimate of step k, UAV poses of step k's samples."""
-    positions: dict[int, dict[str, list[float]]] = defaultdict(dict)
-    for s in decoded(rec, "/rss"):
+def sample_index(rec) -> dict[tuple[int, int], dict]:
+    """RSS samples by (uav id, seq): only those on their own UAV's key with a matching
+    sender, and the first of any repeats, which is the one a fusion would have accepted."""
+    out: dict[tuple[int, int], dict] = {}
+    for m in rec.by_topic("/rss"):
+        s = _json(m)
         try:
-            positions[int(s["step"])][str(s["uav_id"])] = [float(v) for v in s["position"]]
-        except (KeyError, TypeError, ValueError):
+            j, seq = int(s["uav_id"]), int(s["seq"])
+            ok = (m.topic.split("/")[-2] == str(j) and s.get("sender") == f"uav/{j}")
+        except (KeyError, TypeError, ValueError, IndexError):
             continue
+        if ok:
+            out.setdefault((j, seq), s)
+    return out
+
+
+def trace_of(rec) -> list[dict]:
+    """``--trace`` records from a recording: estimate of step k, poses of the samples it fused."""
+    samples = sample_index(rec)
     out = {}
     for e in decoded(rec, "/fusion/estimate"):
         k = e.get("step", 0)
-        if not isinstance(k, int) or k < 1:
+        if not isinstance(k, int) or k < 1 or e.get("sender") != "fusion":
             continue  # (a step's estimate may be repeated for a joiner: the last one counts)
-        fused = {str(f[0]) for f in e.get("fused", [])}
-        uavs = {j: p for j, p in sorted(positions.get(k, {}).items(), key=lambda t: int(t[0]))
-                if j in fused}
+        uavs = {}
+        for ref in sorted(e.get("fused", []), key=lambda r: r[0]):
+            s = samples.get((int(ref[0]), int(ref[1])))
+            if s is not None:
+                uavs[str(ref[0])] = [float(v) for v in s["position"]]
         out[k] = {"step": k, "estimate": list(e["estimate"]), "P": [list(r) for r in e["P"]],
                   "uavs": uavs}
     return [out[k] for k in sorted(out)]

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from fusion.engine import FusionEngine, Sample
-from logs.analysis import decoded, scenario_of
+from logs.analysis import decoded, sample_index, scenario_of
 from logs.reader import read_recording
 from swarm.errors import RecordingError
 
@@ -24,7 +24,7 @@ from swarm.errors import RecordingError
 def _last_per_step(estimates):
     out = {}
     for e in estimates:
-        if isinstance(e.get("step"), int) and e["step"] >= 1:
+        if isinstance(e.get("step"), int) and e["step"] >= 1 and e.get("sender") == "fusion":
             out[e["step"]] = e
     return [out[k] for k in sorted(out)]
 
@@ -40,12 +40,7 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
     est_name = estimator or rec_est
     plan_name = planner or rec_plan
     counterfactual = (est_name, plan_name) != (rec_est, rec_plan)
-    samples = {}
-    for s in decoded(rec, "/rss"):
-        try:
-            samples[(int(s["uav_id"]), int(s["seq"]))] = s
-        except (KeyError, TypeError, ValueError):
-            continue
+    samples = sample_index(rec)
     waypoints = {}
     for w in decoded(rec, "/waypoint"):
         if w.get("sender") == "fusion":
