@@ -54,7 +54,8 @@ class SampleGate:
                 raise Rejected("non_finite", f"infinite number on {key}: {exc}") from None
             raise Rejected("schema", f"schema violation on {key}: {exc}") from None
         except msgspec.DecodeError as exc:
-            if "out of range" in str(exc):
+            # Python's json writes NaN and Infinity as bare tokens, which JSON does not have
+            if "out of range" in str(exc) or b"NaN" in payload or b"Infinity" in payload:
                 raise Rejected("non_finite", f"infinite number on {key}: {exc}") from None
             raise Rejected("malformed", f"not JSON on {key}: {exc}") from None
         parts = key.split("/")

@@ -76,29 +76,50 @@ def trace_of(rec) -> list[dict]:
     return [out[k] for k in sorted(out)]
 
 
+def _own_key(sender: str, topic: str) -> bool:
+    """Whether ``sender`` may publish on ``topic`` (a UAV on its own keys, etc.)."""
+    tail = topic.split("/", 2)[2] if topic.count("/") >= 2 else ""
+    if tail == "event":
+        return True
+    if sender.startswith("uav/"):
+        return tail == f"{sender}/rss"
+    if sender == "fusion":
+        return tail == "fusion/estimate" or (tail.startswith("uav/") and tail.endswith("/waypoint"))
+    return tail == "truth"
+
+
 def loss_report(rec) -> dict:
-    """Messages each sender says it sent (its 'bye' event) against those recorded."""
-    recorded: Counter = Counter()
-    max_seq: dict[str, int] = {}
+    """Messages each process says it sent against those recorded (distinct sequence numbers).
+
+    Senders are the processes that held a liveliness token or said goodbye; the sent count is
+    what the 'bye' event declares, else the highest sequence seen (a crashed process). Messages
+    from anyone else (spoofed, unknown) are not the recording's to account for.
+    """
+    known = set()
+    for m in rec.messages:
+        if "/alive/" in m.topic:
+            role_id = m.topic.split("/alive/", 1)[1]
+            known.add("fusion" if role_id.startswith("fusion/") else role_id)
+    seqs: dict[str, set] = {}
     declared: dict[str, int] = {}
     for m in rec.messages:
-        if "/alive/" in m.topic or m.topic.startswith("/viz") or m.topic.startswith("/foxglove"):
+        if "/alive/" in m.topic or not m.topic.startswith("swarm/"):
             continue
         d = _json(m)
-        if not isinstance(d, dict) or "sender" not in d:
+        if not isinstance(d, dict) or not isinstance(d.get("seq"), int):
             continue
-        sender = str(d["sender"])
-        recorded[sender] += 1
-        seq = d.get("seq")
-        if isinstance(seq, int):
-            max_seq[sender] = max(max_seq.get(sender, 0), seq)
+        sender = str(d.get("sender"))
+        if not _own_key(sender, m.topic):
+            continue
+        seqs.setdefault(sender, set()).add(d["seq"])
         if d.get("kind") == "bye" and isinstance(d.get("detail", {}).get("sent"), int):
             declared[sender] = d["detail"]["sent"]
     per = {}
-    for sender in sorted(set(recorded) | set(declared)):
-        sent = declared.get(sender, max_seq.get(sender, 0))
-        per[sender] = {"sent": sent, "recorded": recorded[sender],
-                       "lost": max(0, sent - recorded[sender]),
+    for sender in sorted(known | set(declared)):
+        got = seqs.get(sender, set())
+        sent = declared.get(sender, max(got, default=0))
+        recorded = sum(1 for q in got if 1 <= q <= sent)
+        per[sender] = {"sent": sent, "recorded": recorded, "lost": sent - recorded,
                        "declared": sender in declared}
     return {"lost": sum(p["lost"] for p in per.values()), "senders": per}
 

@@ -27,8 +27,9 @@ def hostile_batch(run_id: str, step: int, last: dict) -> list[tuple[str, bytes, 
         (k, b"{not json", "malformed"),
         (k, json.dumps({"run": run_id, "sender": "uav/1"}).encode(), "schema"),
         (k, sample(rss_db="loud"), "schema"),
-        (k, sample(rss_db=1e999), "non_finite"),
-        (k, sample(position=[1e999, 0.0]), "non_finite"),
+        (k, sample(rss_db=float("nan")), "non_finite"),  # json writes a bare NaN token
+        (k, sample(position=[float("inf"), 0.0]), "non_finite"),  # ... and Infinity
+        (k, sample(rss_db=-1.5).replace(b"-1.5", b"1e999"), "non_finite"),  # valid JSON, inf
         (k, sample(rss_db=5000.0), "out_of_range"),
         (k, sample(position=[1e12, 0.0]), "out_of_range"),
         (k, sample(position=[base["position"][0] + 5000.0, base["position"][1]]), "jump"),
