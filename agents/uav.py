@@ -47,6 +47,10 @@ class UavAgent:
         self.command: Waypoint | None = None
         self.step = 0  # last step measured
         self.rejected = 0
+        # What a restarted fusion needs to resume exactly: our samples, and which were fused.
+        self.samples: list[RssSample] = []
+        self.fused: dict[int, int] = {}  # step -> seq of our sample fused at that step
+        self.last_fusion_seq = 0
 
     # -- outgoing ---------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -57,9 +61,18 @@ class UavAgent:
     def measure_and_publish(self, step: int) -> None:
         self.step = step
         z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sc.channel)
-        self.publish("rss", RssSample(run=self.run, sender=self.me.sender, step=step,
-                                      seq=self.me.next(), t_wall=time.time(), uav_id=self.id,
-                                      position=self.pos, heading=self.heading, rss_db=z))
+        sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
+                           t_wall=time.time(), uav_id=self.id, position=self.pos,
+                           heading=self.heading, rss_db=z)
+        self.samples.append(sample)
+        self.publish("rss", sample)
+
+    def history(self) -> bytes:
+        """Reply to ``uav/J/history``: our samples and which steps fused them."""
+        return msgspec.json.encode({"uav_id": self.id, "samples": self.samples,
+                                    "fused": {str(k): v for k, v in self.fused.items()},
+                                    "last_fusion_seq": self.last_fusion_seq,
+                                    "pose": [*self.pos, self.heading]})
 
     # -- incoming ---------------------------------------------------------------------------
     def reject(self, kind: str, text: str) -> None:
@@ -91,6 +104,10 @@ class UavAgent:
         if est.sender != "fusion" or est.run != self.run:
             self.reject("invalid", f"estimate from {est.sender!r} of run {est.run!r}")
             return None
+        for ref in est.fused:
+            if ref.uav_id == self.id:
+                self.fused[est.step] = ref.seq
+        self.last_fusion_seq = max(self.last_fusion_seq, est.seq)
         return est
 
     def advance_to(self, step: int) -> None:
@@ -126,6 +143,9 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
+        queryable = session.declare_queryable(keys.history(uav_id),
+                                              lambda q: inbox.put(("query", "", q, False, None)))
+        inbox.on_query = lambda q: q.reply(keys.history(uav_id), agent.history())
         token = session.liveliness().declare_token(keys.alive("uav", uav_id))
         agent.event("join", f"uav {uav_id} up at ({agent.pos[0]:.1f}, {agent.pos[1]:.1f})",
                     position=list(agent.pos))
@@ -137,6 +157,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
                     sent=agent.me.seq + 1, rejected=agent.rejected)
         time.sleep(0.05)  # let the reliable queue drain before the session closes
         token.undeclare()
+        queryable.undeclare()
         for s in subs:
             s.undeclare()
     finally:

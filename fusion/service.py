@@ -18,7 +18,12 @@ import numpy as np
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
 from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
-from swarm.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode
+from swarm.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
+                            encode)
+
+
+def decode_sample(d: dict) -> RssSample:
+    return msgspec.convert(d, RssSample)
 
 
 EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
@@ -118,6 +123,54 @@ class FusionService:
         target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
         target[s.uav_id] = s
 
+    def resume(self, timeout: float = 3.0) -> bool:
+        """Rebuild the state of a fusion that died, from the UAVs' own histories.
+
+        Every UAV keeps its samples and which step fused each (it saw the estimates). Fusing
+        the same samples in the same steps again gives the same state bit for bit; samples
+        published but never fused (the step in progress) become this step's pending ones.
+        Returns False when no UAV answered (nothing to resume: start afresh).
+        """
+        import json
+
+        histories = []
+        for reply in self.session.get(f"{self.keys.prefix}/uav/*/history", timeout=timeout):
+            if reply.ok is None:
+                continue
+            try:
+                h = json.loads(reply.ok.payload.to_bytes())
+                histories.append(h)
+            except ValueError:
+                continue
+        if not histories:
+            return False
+        by_step: dict[int, list] = {}
+        last_seq = 0
+        for h in histories:
+            samples = {s["seq"]: s for s in h.get("samples", [])}
+            for step, seq in h.get("fused", {}).items():
+                if seq in samples:
+                    by_step.setdefault(int(step), []).append(samples[seq])
+            last_seq = max(last_seq, int(h.get("last_fusion_seq", 0)))
+        k_last = max(by_step, default=0)
+        for k in range(1, k_last + 1):
+            batch = sorted(by_step.get(k, []), key=lambda s: s["uav_id"])
+            for s in batch:
+                self.gate.accept(decode_sample(s))
+            self.engine.update(k, [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
+                                          s["rss_db"]) for s in batch])
+        self.step = k_last
+        self.me.seq = last_seq  # carry on the sequence the UAVs saw
+        pending = self._early.setdefault(k_last + 1, {})
+        for h in histories:
+            for s in h.get("samples", []):
+                if s["step"] == k_last + 1 and s["seq"] not in h.get("fused", {}).values():
+                    key = self.keys.rss(s["uav_id"])
+                    self.handle(("rss", key, msgspec.json.encode(s), False, None), pending)
+        self.event("resume", f"fusion resumed at step {k_last} from {len(histories)} UAV "
+                             f"histories", step=k_last, uavs=len(histories))
+        return True
+
     def wait_for_members(self, expect: int, timeout: float) -> None:
         """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``)."""
         end = time.monotonic() + timeout
@@ -179,7 +232,7 @@ class FusionService:
 def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
          expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
          converge_m: float | None = None, pace_s: float = 0.0,
-         wait_recorder: float = 0.0) -> int:
+         wait_recorder: float = 0.0, resume: bool = False) -> int:
     session = open_session(config)
     try:
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
@@ -191,13 +244,19 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                                                         history=True)]
         if wait_recorder > 0:
             _wait_token(session, f"{keys.prefix}/alive/recorder/*", wait_recorder, stop)
-        svc.wait_for_members(expect, timeout=60.0)
+        if resume:  # collect the tokens that are there, whatever their number
+            svc.wait_for_members(expect or 10**9, timeout=1.0)
+        else:
+            svc.wait_for_members(expect, timeout=60.0)
+        resumed = svc.resume() if resume else None
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
-                           f"{'real time' if realtime else 'lockstep'}",
-                  members=sorted(svc.members))
-        svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
+                           f"{'real time' if realtime else 'lockstep'}"
+                           + (f", resumed at step {svc.step}" if resumed else ""),
+                  members=sorted(svc.members), resumed=bool(resumed))
+        if not resumed:
+            svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
         while not stop:
             pending = svc.gather(stop)
             if stop:

@@ -80,6 +80,7 @@ class Inbox:
 
     def __init__(self):
         self._q: queue.Queue = queue.Queue()
+        self.on_query = None  # queries put here are answered by get(), in the caller's thread
 
     def callback(self, tag: str):
         def cb(sample):
@@ -90,10 +91,20 @@ class Inbox:
         return cb
 
     def get(self, timeout: float | None):
-        try:
-            return self._q.get(timeout=timeout)
-        except queue.Empty:
-            return None
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            try:
+                item = self._q.get(timeout=left)
+            except queue.Empty:
+                return None
+            if item[0] == "query" and self.on_query is not None:
+                try:
+                    self.on_query(item[2])
+                finally:
+                    del item
+                continue
+            return item
 
     def put(self, item) -> None:
         self._q.put(item)

@@ -72,6 +72,10 @@ class Launcher:
                 return c
         return None
 
+    def find_last(self, name: str) -> Child | None:
+        found = [c for c in self.children if c.name == name]
+        return found[-1] if found else None
+
     def died(self) -> list[Child]:
         """Children that exited when nobody asked them to."""
         return [c for c in self.children if c.proc.poll() is not None and not c.expected_exit]

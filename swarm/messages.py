@@ -131,6 +131,9 @@ class Keys:
     def rss(self, uav_id) -> str:
         return f"{self.prefix}/uav/{uav_id}/rss"
 
+    def history(self, uav_id) -> str:
+        return f"{self.prefix}/uav/{uav_id}/history"
+
     def waypoint(self, uav_id) -> str:
         return f"{self.prefix}/uav/{uav_id}/waypoint"
 

@@ -174,17 +174,30 @@ def run_main(args) -> int:
         for j in range(1, n + 1):
             launcher.spawn(f"uav-{j}", "uav", "--id", str(j), *common, *mode)
         watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n, launcher)
-        launcher.spawn("fusion", "fusion", *common, "--expect", str(n), "--estimator",
-                       args.estimator, "--planner", args.planner, "--deadline",
-                       str(args.deadline), "--pace", str(args.pace), *mode,
-                       *(["--converge-m", str(args.converge_m)] if args.converge_m else []))
+        fusion_args = [*common, "--estimator", args.estimator, "--planner", args.planner,
+                       "--deadline", str(args.deadline), "--pace", str(args.pace), *mode,
+                       *(["--converge-m", str(args.converge_m)] if args.converge_m else [])]
+        launcher.spawn("fusion", "fusion", *fusion_args, "--expect", str(n))
         uav_dead_seen = set()
+        restarts = 0
         with progress_bar(f"run {run_id}", total=sc.run.steps,
                           enabled=not args.quiet) as advance:
             last_progress = time.monotonic()
             last_step = -1
             while not watch.final:
                 watch.pump(0.1)
+                fusion = launcher.find_last("fusion")
+                if fusion.proc.poll() is not None and not fusion.expected_exit:
+                    if restarts >= args.restarts:
+                        raise SwarmError(f"fusion died (exit code {fusion.proc.returncode}) "
+                                         f"after {restarts} restart(s); see {log_path}")
+                    restarts += 1
+                    fusion.expected_exit = True
+                    event("fault", f"fusion died (exit code {fusion.proc.returncode}); "
+                                   f"restart {restarts} resumes from the UAVs' histories",
+                          child="fusion", code=fusion.proc.returncode, restart=restarts)
+                    launcher.spawn("fusion", "fusion", *fusion_args, "--resume")
+                    last_progress = time.monotonic()
                 _check_children(launcher)
                 for c in launcher.died():
                     if c.name.startswith("uav-") and c.name not in uav_dead_seen:

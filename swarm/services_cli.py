@@ -83,7 +83,7 @@ def cmd_fusion(args) -> int:
     return main(config_from_args(args), sc, _run_id(args), args.estimator, args.planner,
                 StopFlag(), expect=args.expect, deadline_s=args.deadline,
                 realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
-                pace_s=args.pace, wait_recorder=args.wait_recorder)
+                pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume)
 
 
 def cmd_record(args) -> int:
@@ -115,6 +115,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once the filter's sqrt(trace P) is under M metres")
+    p.add_argument("--restarts", type=int, default=3, metavar="R",
+                   help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--pace", type=float, default=0.0, metavar="S",
                    help="lockstep: at most one step per S seconds (demos, fault tests)")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
@@ -151,6 +153,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
                    help="lockstep: at most one step per S seconds (demos, fault tests)")
     p.add_argument("--wait-recorder", type=float, default=0.0, metavar="S",
                    help="wait up to S s for a recorder's token before step 1")
+    p.add_argument("--resume", action="store_true",
+                   help="rebuild a dead fusion's state from the UAVs' histories, carry on")
     p.set_defaults(func=cmd_fusion)
 
     p = sub.add_parser("record", help="record the bus to MCAP")

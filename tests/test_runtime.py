@@ -171,9 +171,9 @@ def test_no_orphans_after_launcher_sigkill(tmp_path):
     assert rec.complete
 
 
-def test_fusion_crash_stops_the_run_cleanly(tmp_path):
+def test_fusion_crash_without_restarts_stops_the_run_cleanly(tmp_path):
     run_id = rid("fcrash")
-    p = _launch(tmp_path, run_id, 100000)
+    p = _launch(tmp_path, run_id, 100000, ["--restarts", "0"])
     try:
         _wait_for_step(tmp_path, run_id)
         fusion = [pid for pid in processes_with(run_id)

@@ -1,0 +1,93 @@
+"""Process faults: kill, pause and restart services mid-run; check the record afterwards."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+import uuid
+
+from helpers import SWARM, kill_all, processes_with, swarm_json, wait_gone
+from logs.reader import read_recording
+
+
+def _role_pids(run_id: str, needle: bytes) -> list[int]:
+    out = []
+    for pid in processes_with(run_id):
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if needle in cmd:
+            out.append(pid)
+    return out
+
+
+def _wait_step(mcap, step, timeout=60.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            rec = read_recording(mcap)
+            steps = [json.loads(m.data).get("step", 0) for m in rec.by_topic("/fusion/estimate")]
+            if steps and max(steps) >= step:
+                return
+        except Exception:
+            pass
+        time.sleep(0.2)
+    raise TimeoutError(f"step {step} not reached")
+
+
+def _run(tmp_path, run_id, steps, *extra):
+    return subprocess.Popen([*SWARM, "run", "--steps", str(steps), "--out", str(tmp_path),
+                             "--run-id", run_id, "--json", "--trace", "--quiet", "--no-report",
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_path):
+    run_id = f"t-fres-{uuid.uuid4().hex[:8]}"
+    steps = 40
+    p = _run(tmp_path, run_id, steps, "--pace", "0.1")
+    try:
+        _wait_step(tmp_path / f"{run_id}.mcap", 12)
+        (pid,) = _role_pids(run_id, b" fusion ")
+        t_kill = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        out, err = p.communicate(timeout=180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        left = wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert left == []
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    clean = swarm_json("sim", "--steps", str(steps), "--trace", "--quiet")
+    assert s["trace"][-1] == clean["trace"][-1]  # the final estimate, bit for bit
+    assert s["trace"] == clean["trace"]  # and every step on the way
+    kinds = [e["kind"] for e in s["events"]]
+    assert "resume" in kinds and "fault" in kinds
+
+
+def test_paused_uav_is_slow_not_dead(tmp_path):
+    run_id = f"t-stop-{uuid.uuid4().hex[:8]}"
+    steps = 30
+    p = _run(tmp_path, run_id, steps, "--pace", "0.05", "--deadline", "30")
+    try:
+        _wait_step(tmp_path / f"{run_id}.mcap", 8)
+        (pid,) = _role_pids(run_id, b"--id 2 ")
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(3.0)  # well under the 10 s lease: the token stays, the step waits
+        os.kill(pid, signal.SIGCONT)
+        out, err = p.communicate(timeout=180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    kinds = [e["kind"] for e in s["events"]]
+    assert "leave" not in kinds
+    clean = swarm_json("sim", "--steps", str(steps), "--trace", "--quiet")
+    assert s["trace"] == clean["trace"]  # a slow UAV changes timing, not results
+    assert s["lost"] == 0
