@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from logs.reader import Recording, read_recording
+from logs.reader import Recording, merge_messages, read_recording
 from swarm import __version__
 from swarm.errors import UsageError
 
@@ -73,20 +73,11 @@ def print_description(d: dict, stream) -> None:
 def write_recording(recordings: list[Recording], out: Path) -> int:
     """Write the messages of ``recordings`` as one finished MCAP file; returns the count."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    msgs = []
-    seen = set()
     schema_data = {}
     for rec in recordings:
-        by_name = {s.name: s for s in rec.schemas.values()}
-        for name, s in by_name.items():
-            schema_data.setdefault(name, (s.encoding, s.data))
-        for m in rec.messages:
-            key = (m.topic, m.publish_time, m.data)
-            if key in seen:
-                continue
-            seen.add(key)
-            msgs.append(m)
-    msgs.sort(key=lambda m: m.log_time)
+        for s in rec.schemas.values():
+            schema_data.setdefault(s.name, (s.encoding, s.data))
+    msgs = merge_messages(recordings)
     with open(out, "wb") as fh:
         w = Writer(fh, compression=CompressionType.ZSTD)
         w.start(profile="", library=f"swarm {__version__}")

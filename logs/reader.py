@@ -112,3 +112,33 @@ def _take(rec: Recording, record) -> None:
         rec.metadata[record.name] = dict(record.metadata)
     elif isinstance(record, (Chunk, DataEnd)):
         pass
+
+
+def read_pieces(paths) -> Recording:
+    """The pieces of one run (a restarted recorder starts a new file) as one recording:
+    messages in log-time order, a message seen by two pieces kept once. ``complete`` only if
+    every piece is."""
+    recs = [read_recording(p) for p in paths]
+    if len(recs) == 1:
+        return recs[0]
+    merged = Recording(path=recs[0].path, metadata=recs[0].metadata,
+                       complete=all(r.complete for r in recs),
+                       problem="; ".join(f"{r.path.name}: {r.problem}" for r in recs if r.problem)
+                       or None, header_seen=True)
+    merged.messages = merge_messages(recs)
+    merged.size = sum(r.size for r in recs)
+    merged.bytes_read = sum(r.bytes_read for r in recs)
+    return merged
+
+
+def merge_messages(recordings: list[Recording]) -> list[RecordedMessage]:
+    """All messages in log-time order, one copy of anything two pieces both recorded."""
+    msgs, seen = [], set()
+    for rec in recordings:
+        for m in rec.messages:
+            key = (m.topic, m.publish_time, m.data)
+            if key not in seen:
+                seen.add(key)
+                msgs.append(m)
+    msgs.sort(key=lambda m: m.log_time)
+    return msgs

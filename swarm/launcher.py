@@ -116,9 +116,9 @@ class Launcher:
         for c in order:
             self.stop(c)
         for name in ("recorder", "router"):
-            c = self.find(name)
-            if c is not None:
-                self.stop(c, signal.SIGINT, timeout=10.0)
+            for c in self.children:
+                if c.name == name:
+                    self.stop(c, signal.SIGINT, timeout=10.0)
         for c in self.children:
             if c.proc.poll() is None:
                 self.kill(c)

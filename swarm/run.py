@@ -142,6 +142,7 @@ def run_main(args) -> int:
     me = Sender(run_id, "launcher")
     n = sc.uavs.count
     t_start = time.perf_counter()
+    pieces: list[Path] = []
     session = watch = None
     interrupted = False
     first_step_s = None
@@ -164,13 +165,22 @@ def run_main(args) -> int:
             pub_event.put(encode(Event(run=run_id, sender="launcher", step=0, seq=me.next(),
                                        t_wall=time.time(), kind=kind, text=text, detail=detail)))
 
-        launcher.spawn("recorder", "record", *common, "--output", str(mcap_path),
-                       "--estimator", args.estimator, "--planner", args.planner)
+        def start_recorder(path):
+            launcher.spawn("recorder", "record", *common, "--output", str(path),
+                           "--estimator", args.estimator, "--planner", args.planner)
+            pieces.append(path)
+
+        start_recorder(mcap_path)
         watch.wait_prefix("recorder/", 30.0, launcher)
         truth = draw_source(sc.run.seed, sc.area)
-        pub_truth.put(encode(Truth(run=run_id, sender="launcher", step=0, seq=me.next(),
-                                   t_wall=time.time(), source=(float(truth[0]), float(truth[1])),
-                                   seed=sc.run.seed, scenario=sc.to_dict())))
+
+        def publish_truth():  # every piece of a recording carries the truth
+            pub_truth.put(encode(Truth(run=run_id, sender="launcher", step=0, seq=me.next(),
+                                       t_wall=time.time(),
+                                       source=(float(truth[0]), float(truth[1])),
+                                       seed=sc.run.seed, scenario=sc.to_dict())))
+
+        publish_truth()
         for j in range(1, n + 1):
             launcher.spawn(f"uav-{j}", "uav", "--id", str(j), *common, *mode)
         watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n, launcher)
@@ -198,6 +208,17 @@ def run_main(args) -> int:
                           child="fusion", code=fusion.proc.returncode, restart=restarts)
                     launcher.spawn("fusion", "fusion", *fusion_args, "--resume")
                     last_progress = time.monotonic()
+                recorder = launcher.find_last("recorder")
+                if recorder.proc.poll() is not None and not recorder.expected_exit:
+                    # A new piece: the dead recorder's file is salvageable up to its last flush.
+                    recorder.expected_exit = True
+                    event("fault", f"recorder died (exit code {recorder.proc.returncode}); "
+                                   f"recording goes on in piece {len(pieces) + 1}",
+                          child="recorder", code=recorder.proc.returncode)
+                    start_recorder(out / f"{run_id}.{len(pieces) + 1}.mcap")
+                    watch.alive = {a for a in watch.alive if not a.startswith("recorder/")}
+                    watch.wait_prefix("recorder/", 30.0, launcher)
+                    publish_truth()
                 _check_children(launcher)
                 for c in launcher.died():
                     if c.name.startswith("uav-") and c.name not in uav_dead_seen:
@@ -245,7 +266,7 @@ def run_main(args) -> int:
             session.close()
         launcher.shutdown()
     wall = time.perf_counter() - t_start
-    summary = run_summary(mcap_path, sc, args, wall, first_step_s, interrupted)
+    summary = run_summary(pieces or [mcap_path], sc, args, wall, first_step_s, interrupted)
     if not args.no_report and mcap_path.exists():
         try:
             from logs.run_report import report_recording
@@ -261,12 +282,13 @@ def run_main(args) -> int:
     return 0
 
 
-def run_summary(mcap_path: Path, sc, args, wall: float, first_step_s, interrupted: bool) -> dict:
+def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool) -> dict:
     from logs.analysis import events_of, loss_report, members_of, result_of, trace_of
-    from logs.reader import read_recording
+    from logs.reader import read_pieces
     from swarm.mission import per_step_stats, steps_to_converge
 
-    rec = read_recording(mcap_path)
+    mcap_path = pieces[0]
+    rec = read_pieces(pieces)
     res = result_of(rec)
     loss = loss_report(rec)
     per = per_step_stats([res]) if res is not None else []
@@ -279,6 +301,7 @@ def run_summary(mcap_path: Path, sc, args, wall: float, first_step_s, interrupte
            "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
            "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
            "members": members_of(rec), "events": events_of(rec), "complete": rec.complete,
+           "pieces": [str(p) for p in pieces],
            "interrupted": interrupted, "mode": "realtime" if args.realtime else "lockstep"}
     if res is not None:
         out["truth"] = [float(v) for v in res.truth]

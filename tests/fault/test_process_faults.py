@@ -91,3 +91,37 @@ def test_paused_uav_is_slow_not_dead(tmp_path):
     clean = swarm_json("sim", "--steps", str(steps), "--trace", "--quiet")
     assert s["trace"] == clean["trace"]  # a slow UAV changes timing, not results
     assert s["lost"] == 0
+
+
+def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path):
+    run_id = f"t-rrec-{uuid.uuid4().hex[:8]}"
+    steps = 60
+    p = _run(tmp_path, run_id, steps, "--pace", "0.05")
+    try:
+        _wait_step(tmp_path / f"{run_id}.mcap", 15)
+        (pid,) = _role_pids(run_id, b" record ")
+        os.kill(pid, signal.SIGKILL)
+        out, err = p.communicate(timeout=180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    assert len(s["pieces"]) == 2
+    first, second = (read_recording(x) for x in s["pieces"])
+    assert not first.complete and second.complete
+    steps_of = lambda r: {json.loads(m.data)["step"] for m in r.by_topic("/fusion/estimate")}
+    assert max(steps_of(first)) >= 10 and steps in steps_of(second)
+    assert second.by_topic("/truth")  # each piece carries the truth
+    merged = tmp_path / "merged.mcap"
+    q = subprocess.run([*SWARM, "info", *s["pieces"], "--merge", str(merged), "--json"],
+                       capture_output=True, text=True, timeout=60)
+    assert q.returncode == 0, q.stderr
+    m = read_recording(merged)
+    assert m.complete
+    assert steps_of(m) == steps_of(first) | steps_of(second)
+    # the whole mission is there except what flew by while no recorder listened
+    assert len(steps_of(m)) >= steps - 15
+    assert s["trace"][-1]["step"] == steps
