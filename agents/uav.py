@@ -140,6 +140,8 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         def publish(kind, msg):
             pubs[kind].put(encode(msg))
 
+        if start is None:  # a restarted UAV rejoins where the fusion last saw or sent it
+            start, heading = _last_known_pose(session, keys, uav_id, heading)
         agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
@@ -163,6 +165,22 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     finally:
         session.close()
     return 0
+
+
+def _last_known_pose(session, keys: Keys, uav_id: int, heading):
+    """(position, heading) the fusion has for us, or (None, heading) for a fresh start."""
+    import json
+
+    try:
+        for reply in session.get(keys.poses, timeout=1.0):
+            if reply.ok is None:
+                continue
+            pose = json.loads(reply.ok.payload.to_bytes()).get(str(uav_id))
+            if pose and all(math.isfinite(v) for v in (*pose["position"], pose["heading"])):
+                return tuple(pose["position"]), float(pose["heading"])
+    except Exception:  # no fusion yet, or a garbled answer: start fresh
+        pass
+    return None, heading
 
 
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:

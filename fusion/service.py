@@ -58,6 +58,8 @@ class FusionService:
         self.t0 = time.time()
         self.step = 0
         self._step_started = 0.0
+        self.poses: dict[int, dict] = {}  # where each UAV is (last sample) or is sent next
+        self.inbox.on_query = self._answer_poses
 
     # -- publishing -------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -120,8 +122,17 @@ class FusionService:
                 self.event("reject", str(exc)[:300], reason=exc.kind, key=key[:200], count=n)
             return
         self.gate.accept(s)
+        self.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
+                                "step": s.step}
         target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
         target[s.uav_id] = s
+
+    def _answer_poses(self, query) -> None:
+        """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins there."""
+        import json
+
+        query.reply(self.keys.poses, json.dumps(
+            {str(j): p for j, p in self.poses.items()}).encode())
 
     def resume(self, timeout: float = 3.0) -> bool:
         """Rebuild the state of a fusion that died, from the UAVs' own histories.
@@ -157,6 +168,8 @@ class FusionService:
             batch = sorted(by_step.get(k, []), key=lambda s: s["uav_id"])
             for s in batch:
                 self.gate.accept(decode_sample(s))
+                self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
+                                           "step": k}
             self.engine.update(k, [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
                                           s["rss_db"]) for s in batch])
         self.step = k_last
@@ -216,6 +229,8 @@ class FusionService:
         self.engine.update(k, samples)
         commands = self.engine.plan(k, samples) if k < self.steps else {}
         for j, cmd in commands.items():
+            self.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
+                             "step": k + 1}
             self._waypoint_pub(j).put(encode(Waypoint(
                 run=self.run, sender="fusion", step=k + 1, seq=self.me.next(),
                 t_wall=time.time(), uav_id=j, waypoint=cmd.waypoint, heading=cmd.heading)))
@@ -249,6 +264,8 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         else:
             svc.wait_for_members(expect, timeout=60.0)
         resumed = svc.resume() if resume else None
+        queryable = session.declare_queryable(
+            keys.poses, lambda q: svc.inbox.put(("query", "", q, False, None)))
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
@@ -267,6 +284,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                   rejected=dict(svc.gate.counts))
         time.sleep(0.05)
         token.undeclare()
+        queryable.undeclare()
         for s in subs:
             s.undeclare()
     finally:

@@ -142,6 +142,10 @@ class Keys:
         return f"{self.prefix}/fusion/estimate"
 
     @property
+    def poses(self) -> str:
+        return f"{self.prefix}/fusion/poses"
+
+    @property
     def truth(self) -> str:
         return f"{self.prefix}/truth"
 

@@ -125,3 +125,45 @@ def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path):
     # the whole mission is there except what flew by while no recorder listened
     assert len(steps_of(m)) >= steps - 15
     assert s["trace"][-1]["step"] == steps
+
+
+def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path):
+    run_id = f"t-urej-{uuid.uuid4().hex[:8]}"
+    steps = 50
+    p = _run(tmp_path, run_id, steps, "--pace", "0.1")
+    try:
+        mcap = tmp_path / f"{run_id}.mcap"
+        _wait_step(mcap, 10)
+        (pid,) = _role_pids(run_id, b"--id 2 ")
+        argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")[:-1]
+        os.kill(pid, signal.SIGKILL)
+        time.sleep(1.5)
+        again = subprocess.Popen([a.decode() for a in argv], stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        out, err = p.communicate(timeout=180)
+        again.wait(30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        wait_gone(run_id, 10)
+        kill_all(run_id)
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    rec = read_recording(s["mcap"])
+    events = [json.loads(m.data) for m in rec.by_topic("/event")]
+    assert [e for e in events if e["kind"] == "leave" and e["detail"].get("uav") == 2]
+    assert len([e for e in events if e["kind"] == "join" and e["detail"].get("uav") == 2]) == 2
+    assert not [e for e in events if e["kind"] == "reject"]  # no jump: it came back in place
+    ests = {json.loads(m.data)["step"]: json.loads(m.data) for m in rec.by_topic("/fusion/estimate")}
+    fused2 = [k for k, e in ests.items() if 2 in [f[0] for f in e["fused"]]]
+    gap = [k for k in range(1, steps + 1) if k not in fused2]
+    assert gap and max(fused2) == steps  # out for a while, then back to the end
+    # its first sample after the restart is where the fusion last saw or sent it
+    samples = sorted((json.loads(m.data) for m in rec.by_topic("/uav/2/rss")),
+                     key=lambda d: d["t_wall"])
+    before = [x for x in samples if x["step"] < gap[0]]
+    after = [x for x in samples if x["step"] > gap[-1]]
+    d = ((after[0]["position"][0] - before[-1]["position"][0]) ** 2 +
+         (after[0]["position"][1] - before[-1]["position"][1]) ** 2) ** 0.5
+    assert d <= 416.67 * 2 + 1.0
+    assert ests[steps]["members"] == [1, 2, 3]
