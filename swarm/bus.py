@@ -59,7 +59,11 @@ def config_from_args(args, mode: str = "client") -> "zenoh.Config":
 
 
 def open_session(conf, retries: float = 10.0):
-    """Open a session, retrying while the router is not up yet (services may start first)."""
+    """Open a session, retrying while the router is not up yet (services may start first).
+
+    Zenoh's own logging follows RUST_LOG (e.g. ``RUST_LOG=zenoh=debug``), as in its examples.
+    """
+    zenoh.try_init_log_from_env()
     deadline = time.monotonic() + retries
     while True:
         try:

@@ -53,9 +53,13 @@ class Launcher:
             args += ["--zenoh-config", self.zenoh_config]
         return args
 
+    configs: dict[str, str] | None = None  # --secure: one Zenoh config file per process
+
     def spawn(self, name: str, *args: str, zenoh_args: bool = True) -> Child:
         argv = [sys.executable, "-m", "swarm.cli", *args]
-        if zenoh_args:
+        if self.configs is not None:
+            argv += ["--zenoh-config", self.configs[name]]
+        elif zenoh_args:
             argv += self._zenoh_args()
         child = Child(name, argv)
         env = dict(os.environ, SWARM_PARENT_PID=str(os.getpid()))

@@ -21,8 +21,9 @@ def main(config, stop: StopFlag, ready=None) -> int:
 
 def router_config(listen=(), config_file=None):
     """Router mode, listening on ``listen`` (default tcp/0.0.0.0:7447), no multicast scouting."""
-    listen = list(listen) or [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
-    return make_config("router", listen=listen, config_file=config_file)
+    if not listen and not config_file:
+        listen = [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
+    return make_config("router", listen=list(listen), config_file=config_file)
 
 
 def run_from_args(args) -> int:
@@ -34,8 +35,9 @@ def run_from_args(args) -> int:
         conf.insert_json5("connect/endpoints", json.dumps(args.connect))
 
     def ready(session):
-        print(f"swarm router {session.info.zid()} listening on "
-              f"{', '.join(args.listen) or f'tcp/0.0.0.0:{DEFAULT_PORT}'}", file=sys.stderr,
+        where = ', '.join(args.listen) or (args.zenoh_config and f"the endpoints of "
+                                           f"{args.zenoh_config}") or f"tcp/0.0.0.0:{DEFAULT_PORT}"
+        print(f"swarm router {session.info.zid()} listening on {where}", file=sys.stderr,
               flush=True)
 
     return main(conf, stop, ready)

@@ -134,8 +134,20 @@ def run_main(args) -> int:
     if args.connect:
         endpoints = list(args.connect)
     else:
-        endpoints = [f"tcp/127.0.0.1:{free_port()}"]
+        endpoints = [f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{free_port()}"]
     launcher = Launcher(run_id, scen_path, log_path, endpoints, args.zenoh_config)
+    own_config = args.zenoh_config
+    if args.secure:
+        if args.connect:
+            raise UsageError("--secure makes its own router and certificates; it cannot "
+                             "--connect (give each process a --zenoh-config instead)")
+        from swarm.security import write_configs
+
+        configs = write_configs(out / "certs" / run_id, run_id, list(range(1, sc.uavs.count + 1)),
+                                endpoints[0])
+        configs.pop("_pki")
+        launcher.configs = configs
+        own_config = configs["launcher"]
     common = ["--scenario", str(scen_path), "--run-id", run_id]
     mode = ["--realtime", "--speed", str(args.speed)] if args.realtime else []
     keys = Keys(run_id)
@@ -152,11 +164,13 @@ def run_main(args) -> int:
           f"{mcap_path}", file=human, flush=True)
     try:
         if not args.connect:
-            router = launcher.spawn("router", "router", "--listen", endpoints[0], zenoh_args=False)
+            router = (launcher.spawn("router", "router") if args.secure else
+                      launcher.spawn("router", "router", "--listen", endpoints[0],
+                                     zenoh_args=False))
             host, port = endpoints[0].split("/", 1)[1].rsplit(":", 1)
             wait_port(host, int(port), 15.0, router)
-        session = open_session(make_config("client", connect=endpoints,
-                                           config_file=args.zenoh_config))
+        session = open_session(make_config("client", connect=[] if args.secure else endpoints,
+                                           config_file=own_config))
         watch = _Watch(session, keys)
         pub_truth = reliable_publisher(session, keys.truth)
         pub_event = reliable_publisher(session, keys.event)

@@ -115,6 +115,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once the filter's sqrt(trace P) is under M metres")
+    p.add_argument("--secure", action="store_true",
+                   help="TLS on every link, a certificate per process, access control")
     p.add_argument("--restarts", type=int, default=3, metavar="R",
                    help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--pace", type=float, default=0.0, metavar="S",
