@@ -226,12 +226,14 @@ def run_main(args) -> int:
                 if recorder.proc.poll() is not None and not recorder.expected_exit:
                     # A new piece: the dead recorder's file is salvageable up to its last flush.
                     recorder.expected_exit = True
-                    event("fault", f"recorder died (exit code {recorder.proc.returncode}); "
-                                   f"recording goes on in piece {len(pieces) + 1}",
-                          child="recorder", code=recorder.proc.returncode)
+                    t_dead = time.time()
                     start_recorder(out / f"{run_id}.{len(pieces) + 1}.mcap")
                     watch.alive = {a for a in watch.alive if not a.startswith("recorder/")}
                     watch.wait_prefix("recorder/", 30.0, launcher)
+                    # said once the new recorder listens, so that the recording has it
+                    event("fault", f"recorder died (exit code {recorder.proc.returncode}); "
+                                   f"recording goes on in piece {len(pieces)}",
+                          child="recorder", code=recorder.proc.returncode, seen_at=t_dead)
                     publish_truth()
                 _check_children(launcher)
                 for c in launcher.died():

@@ -42,7 +42,7 @@ def hostile_batch(run_id: str, step: int, last: dict) -> list[tuple[str, bytes, 
     ]
 
 
-def test_hostile_messages_are_rejected_and_change_nothing(tmp_path):
+def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report):
     run_id = f"t-bad-{uuid.uuid4().hex[:8]}"
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -107,3 +107,9 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path):
     uav_rejects = [e for e in events if e["kind"] == "reject" and e["sender"].startswith("uav/")]
     assert uav_rejects, "the UAVs did not report the garbage they were sent"
     assert summary["lost"] == 0
+    from fault.conftest import delivery
+
+    d = delivery(rec)
+    for kind, n in sorted(expected.items()):
+        fault_report(fault=f"bad input: {kind}", injected=n,
+                     rejected=final["rejected"].get(kind, 0), survived=True, **d)

@@ -71,7 +71,7 @@ def _step(evs_ests):
     return max((e["step"] for e in evs_ests[1]), default=0)
 
 
-def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path):
+def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path, fault_report):
     assert is_root()
     prefix = f"sw{uuid.uuid4().hex[:5]}"
     run_id = f"t-net-{prefix}"
@@ -150,5 +150,13 @@ def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path):
     assert fused and fused <= recorded  # every delivered sample is in the recording
     during = [e for k, e in ests.items() if 3 not in [f[0] for f in e["fused"]] and k > 8]
     assert during, "the run went on during the cut"
-    (tmp_path / "fault_report.json").write_text(json.dumps(report))
-    print("network fault report:", json.dumps(report))
+    from fault.conftest import delivery
+
+    d = delivery(rec)
+    assert d["lost"] == 0
+    fault_report(fault="link down (uav 3)", injected=1, survived=True, **d,
+                 detect_s=report["hard_cut"]["detect_s"],
+                 recover_s=report["hard_cut"]["recover_s"])
+    fault_report(fault="iptables DROP (uav 2)", injected=1, survived=True, **d,
+                 detect_s=report["silent_cut"]["detect_s"],
+                 recover_s=report["silent_cut"]["recover_s"])

@@ -7,8 +7,17 @@ import subprocess
 import time
 import uuid
 
+from fault.conftest import delivery
 from helpers import SWARM, kill_all, processes_with, swarm_json, wait_gone
-from logs.reader import read_recording
+from logs.reader import read_pieces, read_recording
+
+
+def _first_after(rec, suffix, t_wall, pred=lambda d: True):
+    """Receive time (s) of the first message on ``suffix`` logged after ``t_wall``."""
+    for m in sorted(rec.by_topic(suffix), key=lambda m: m.log_time):
+        if m.log_time / 1e9 > t_wall and pred(json.loads(m.data)):
+            return m.log_time / 1e9
+    return None
 
 
 def _role_pids(run_id: str, needle: bytes) -> list[int]:
@@ -43,14 +52,15 @@ def _run(tmp_path, run_id, steps, *extra):
                              *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_path):
+def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_path,
+                                                                          fault_report):
     run_id = f"t-fres-{uuid.uuid4().hex[:8]}"
     steps = 40
     p = _run(tmp_path, run_id, steps, "--pace", "0.1")
     try:
         _wait_step(tmp_path / f"{run_id}.mcap", 12)
         (pid,) = _role_pids(run_id, b" fusion ")
-        t_kill = time.monotonic()
+        t_kill = time.time()
         os.kill(pid, signal.SIGKILL)
         out, err = p.communicate(timeout=180)
     finally:
@@ -66,9 +76,14 @@ def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_pa
     assert s["trace"] == clean["trace"]  # and every step on the way
     kinds = [e["kind"] for e in s["events"]]
     assert "resume" in kinds and "fault" in kinds
+    rec = read_pieces(s["pieces"])
+    detect = _first_after(rec, "/event", t_kill, lambda d: d["kind"] == "fault")
+    back = _first_after(rec, "/fusion/estimate", t_kill)
+    fault_report(fault="fusion SIGKILL + resume", injected=1, survived=True, **delivery(rec),
+                 detect_s=detect - t_kill, recover_s=back - t_kill)
 
 
-def test_paused_uav_is_slow_not_dead(tmp_path):
+def test_paused_uav_is_slow_not_dead(tmp_path, fault_report):
     run_id = f"t-stop-{uuid.uuid4().hex[:8]}"
     steps = 30
     p = _run(tmp_path, run_id, steps, "--pace", "0.05", "--deadline", "30")
@@ -77,6 +92,7 @@ def test_paused_uav_is_slow_not_dead(tmp_path):
         (pid,) = _role_pids(run_id, b"--id 2 ")
         os.kill(pid, signal.SIGSTOP)
         time.sleep(3.0)  # well under the 10 s lease: the token stays, the step waits
+        t_cont = time.time()
         os.kill(pid, signal.SIGCONT)
         out, err = p.communicate(timeout=180)
     finally:
@@ -91,15 +107,20 @@ def test_paused_uav_is_slow_not_dead(tmp_path):
     clean = swarm_json("sim", "--steps", str(steps), "--trace", "--quiet")
     assert s["trace"] == clean["trace"]  # a slow UAV changes timing, not results
     assert s["lost"] == 0
+    rec = read_recording(s["mcap"])
+    back = _first_after(rec, "/fusion/estimate", t_cont)
+    fault_report(fault="uav SIGSTOP 3 s/SIGCONT", injected=1, survived=True, **delivery(rec),
+                 detect_s="slow, no leave", recover_s=back - t_cont)
 
 
-def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path):
+def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path, fault_report):
     run_id = f"t-rrec-{uuid.uuid4().hex[:8]}"
     steps = 60
     p = _run(tmp_path, run_id, steps, "--pace", "0.05")
     try:
         _wait_step(tmp_path / f"{run_id}.mcap", 15)
         (pid,) = _role_pids(run_id, b" record ")
+        t_kill = time.time()
         os.kill(pid, signal.SIGKILL)
         out, err = p.communicate(timeout=180)
     finally:
@@ -125,9 +146,18 @@ def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path):
     # the whole mission is there except what flew by while no recorder listened
     assert len(steps_of(m)) >= steps - 15
     assert s["trace"][-1]["step"] == steps
+    rec = read_pieces(s["pieces"])
+    fault = [json.loads(m.data) for m in second.by_topic("/event")
+             if json.loads(m.data)["kind"] == "fault"]
+    assert fault and fault[0]["detail"]["child"] == "recorder"
+    back = min(x.log_time for x in second.messages) / 1e9
+    d = delivery(rec)
+    # samples fused while no recorder listened are not in the recording: that is the cost
+    fault_report(fault="recorder SIGKILL", injected=1, survived=True, **d,
+                 detect_s=fault[0]["detail"]["seen_at"] - t_kill, recover_s=back - t_kill)
 
 
-def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path):
+def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path, fault_report):
     run_id = f"t-urej-{uuid.uuid4().hex[:8]}"
     steps = 50
     p = _run(tmp_path, run_id, steps, "--pace", "0.1")
@@ -136,8 +166,10 @@ def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path):
         _wait_step(mcap, 10)
         (pid,) = _role_pids(run_id, b"--id 2 ")
         argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")[:-1]
+        t_kill = time.time()
         os.kill(pid, signal.SIGKILL)
         time.sleep(1.5)
+        t_restart = time.time()
         again = subprocess.Popen([a.decode() for a in argv], stdin=subprocess.DEVNULL,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         out, err = p.communicate(timeout=180)
@@ -167,3 +199,8 @@ def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path):
          (after[0]["position"][1] - before[-1]["position"][1]) ** 2) ** 0.5
     assert d <= 416.67 * 2 + 1.0
     assert ests[steps]["members"] == [1, 2, 3]
+    left_at = _first_after(rec, "/event", t_kill, lambda e: e["kind"] == "leave")
+    joined_at = _first_after(rec, "/event", t_restart,
+                             lambda e: e["kind"] == "join" and e["sender"] == "fusion")
+    fault_report(fault="uav SIGKILL + restart", injected=1, survived=True, **delivery(rec),
+                 detect_s=left_at - t_kill, recover_s=joined_at - t_restart)

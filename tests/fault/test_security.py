@@ -42,7 +42,7 @@ def _session_receives(conf, key: str, seconds: float) -> int:
     return len(got)
 
 
-def test_strangers_get_nothing_and_a_uav_publishes_only_on_its_own_keys(tmp_path):
+def test_strangers_get_nothing_and_a_uav_publishes_only_on_its_own_keys(tmp_path, fault_report):
     run_id = f"t-acl-{uuid.uuid4().hex[:8]}"
     p = subprocess.Popen([*SWARM, "run", "--secure", "--steps", "80", "--pace", "0.1", "--out",
                           str(tmp_path), "--run-id", run_id, "--json", "--quiet", "--no-report"],
@@ -93,3 +93,9 @@ def test_strangers_get_nothing_and_a_uav_publishes_only_on_its_own_keys(tmp_path
     final = json.loads(rec.by_topic("/fusion/estimate")[-1].data)
     assert final["rejected"] == {}  # nothing forged even reached the fusion's gate
     assert summary["lost"] == 0
+    from fault.conftest import delivery
+
+    d = delivery(rec)
+    fault_report(fault="stranger, no certificate", injected=2, rejected=2, survived=True, **d)
+    fault_report(fault="uav-1 forging uav-2/fusion", injected=40, rejected=40, survived=True,
+                 **d)
