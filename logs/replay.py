@@ -93,8 +93,6 @@ def replay(session, messages, rate: float = 1.0, as_fast: bool = False, loop: bo
 def replay_main(args) -> int:
     from swarm.bus import StopFlag, config_from_args, open_session
 
-    if not (args.rate > 0):
-        raise UsageError(f"--rate must be > 0, got {args.rate}")
     if args.start is not None and args.end is not None and args.end < args.start:
         raise UsageError("--end must not be before --start")
     t_read = time.perf_counter()

@@ -21,25 +21,17 @@ def _as_child() -> None:
 
 
 def _realtime(p) -> None:
+    from swarm.cli import _positive_float
+
     p.add_argument("--realtime", action="store_true", help="run on wall clocks (default: lockstep)")
-    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+    p.add_argument("--speed", type=_positive_float, default=1.0, metavar="X",
                    help="real-time speed-up: a period lasts T / X seconds")
 
 
 def cmd_run(args) -> int:
     from swarm.run import run_main
 
-    _check_speed(args)
     return run_main(args)
-
-
-def _check_speed(args) -> None:
-    import math
-
-    from swarm.errors import UsageError
-
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise UsageError(f"--speed must be a finite number > 0, got {args.speed}")
 
 
 def cmd_router(args) -> int:
@@ -66,7 +58,6 @@ def cmd_uav(args) -> int:
     from agents.uav import main
     from swarm.bus import StopFlag, config_from_args
 
-    _check_speed(args)
     sc = _scenario(args)
     start = tuple(args.start) if args.start else None
     return main(config_from_args(args), sc, _run_id(args), args.id, StopFlag(),
@@ -78,7 +69,6 @@ def cmd_fusion(args) -> int:
     from fusion.service import main
     from swarm.bus import StopFlag, config_from_args
 
-    _check_speed(args)
     sc = _scenario(args)
     return main(config_from_args(args), sc, _run_id(args), args.estimator, args.planner,
                 StopFlag(), expect=args.expect, deadline_s=args.deadline,
@@ -104,6 +94,8 @@ def cmd_record(args) -> int:
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
+    from swarm.cli import _nonneg_int, _positive_float
+
     add_log_commands(sub, add_zenoh)
     p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
     add_mission(p)
@@ -111,13 +103,13 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     add_zenoh(p)
     add_run_id(p)
     _realtime(p)
-    p.add_argument("--deadline", type=float, default=10.0, metavar="S",
+    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once the filter's sqrt(trace P) is under M metres")
     p.add_argument("--secure", action="store_true",
                    help="TLS on every link, a certificate per process, access control")
-    p.add_argument("--restarts", type=int, default=3, metavar="R",
+    p.add_argument("--restarts", type=_nonneg_int, default=3, metavar="R",
                    help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--pace", type=float, default=0.0, metavar="S",
                    help="lockstep: at most one step per S seconds (demos, fault tests)")
@@ -147,7 +139,7 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     _realtime(p)
     p.add_argument("--expect", type=int, default=0, metavar="N",
                    help="wait for N UAV tokens before step 1 (default: start with whoever is up)")
-    p.add_argument("--deadline", type=float, default=10.0, metavar="S",
+    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
                    help="lockstep: close a step after S s without every member's sample")
     p.add_argument("--converge-m", type=float, metavar="M",
                    help="stop early once sqrt(trace P) is under M metres")
@@ -190,7 +182,7 @@ def cmd_rerun(args) -> int:
 
 
 def add_log_commands(sub, add_zenoh) -> None:
-    from swarm.cli import ESTIMATOR_CHOICES, PLANNER_CHOICES
+    from swarm.cli import ESTIMATOR_CHOICES, PLANNER_CHOICES, _positive_float
 
     p = sub.add_parser("info", help="what is in a recording (also a truncated one)")
     p.add_argument("files", nargs="+", metavar="FILE", help="MCAP file(s)")
@@ -201,7 +193,8 @@ def add_log_commands(sub, add_zenoh) -> None:
 
     p = sub.add_parser("replay", help="republish a recording over Zenoh")
     p.add_argument("file", metavar="FILE")
-    p.add_argument("--rate", type=float, default=1.0, metavar="X", help="time scale (2 = twice as fast)")
+    p.add_argument("--rate", type=_positive_float, default=1.0, metavar="X",
+                   help="time scale (2 = twice as fast)")
     p.add_argument("--max", action="store_true", help="as fast as possible")
     p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
     p.add_argument("--topics", action="append", default=[], metavar="GLOB",
