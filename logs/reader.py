@@ -132,11 +132,18 @@ def read_pieces(paths) -> Recording:
 
 
 def merge_messages(recordings: list[Recording]) -> list[RecordedMessage]:
-    """All messages in log-time order, one copy of anything two pieces both recorded."""
+    """All messages in log-time order, one copy of anything two pieces both recorded.
+
+    A bus message (it carries sender and sequence) is the same message wherever and whenever
+    it was recorded: its bytes identify it. Anything else (liveliness, derived channels) also
+    needs the same publish time."""
+    from swarm.messages import kind_of_key
+
     msgs, seen = [], set()
     for rec in recordings:
         for m in rec.messages:
-            key = (m.topic, m.publish_time, m.data)
+            key = ((m.topic, m.data) if kind_of_key(m.topic) is not None else
+                   (m.topic, m.publish_time, m.data))
             if key not in seen:
                 seen.add(key)
                 msgs.append(m)

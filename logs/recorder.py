@@ -145,11 +145,14 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
 
 
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
-         truth_scenario=None) -> int:
+         truth_scenario=None, backfill: bool = False) -> int:
     """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped.
 
     ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
     multi-machine runs, where no launcher does it); the fusion never reads it.
+    ``backfill``: a recorder that replaces a dead one first asks every UAV for its sample
+    history and records those samples too (same bytes; merging pieces keeps one copy), so
+    no RSS sample is lost to the gap.
     """
     import zenoh
 
@@ -182,6 +185,9 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
             f"{prefix}/alive/recorder/{os.getpid()}" if run_id else f"swarm/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")
+        if backfill and run_id:
+            for key, payload, t_ns, ts in backfill_samples(session, prefix):
+                q.put((key, payload, t_ns, ts))
 
         def write(item):
             key, payload, t_ns, ts = item
@@ -239,3 +245,27 @@ def publish_truth(session, scenario, run_id: str, sender: str) -> None:
                          source=(float(truth[0]), float(truth[1])), seed=scenario.run.seed,
                          scenario=scenario.to_dict())))
     pub.undeclare()
+
+
+def backfill_samples(session, prefix: str, timeout: float = 3.0):
+    """Every UAV's samples from its history queryable, as (key, bytes, log ns, None).
+
+    The bytes are the sample re-encoded by the same encoder the UAV used, so they equal what
+    it published (msgspec writes fields in order and floats as shortest round-trip)."""
+    import msgspec
+
+    from swarm.messages import RssSample, encode
+
+    out = []
+    for reply in session.get(f"{prefix}/uav/*/history", timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            hist = msgspec.json.decode(reply.ok.payload.to_bytes())
+            for s in hist.get("samples", []):
+                sample = msgspec.convert(s, RssSample)
+                out.append((f"{prefix}/uav/{sample.uav_id}/rss", encode(sample),
+                            int(sample.t_wall * 1e9) or time.time_ns(), None))
+        except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
+            continue
+    return out

@@ -179,9 +179,10 @@ def run_main(args) -> int:
             pub_event.put(encode(Event(run=run_id, sender="launcher", step=0, seq=me.next(),
                                        t_wall=time.time(), kind=kind, text=text, detail=detail)))
 
-        def start_recorder(path):
+        def start_recorder(path, backfill=False):
             launcher.spawn("recorder", "record", *common, "--output", str(path),
-                           "--estimator", args.estimator, "--planner", args.planner)
+                           "--estimator", args.estimator, "--planner", args.planner,
+                           *(["--backfill"] if backfill else []))
             pieces.append(path)
 
         start_recorder(mcap_path)
@@ -227,7 +228,7 @@ def run_main(args) -> int:
                     # A new piece: the dead recorder's file is salvageable up to its last flush.
                     recorder.expected_exit = True
                     t_dead = time.time()
-                    start_recorder(out / f"{run_id}.{len(pieces) + 1}.mcap")
+                    start_recorder(out / f"{run_id}.{len(pieces) + 1}.mcap", backfill=True)
                     watch.alive = {a for a in watch.alive if not a.startswith("recorder/")}
                     watch.wait_prefix("recorder/", 30.0, launcher)
                     # said once the new recorder listens, so that the recording has it

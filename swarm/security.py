@@ -135,6 +135,8 @@ def acl(run_id: str, uav_ids: list[int]) -> dict:
           *receive([f"{p}/**"]), *watch_alive,
           send([f"{p}/truth", f"{p}/event"]),
           _rule("", ["liveliness_token"], [f"{p}/alive/recorder/*"], flows=("ingress",)),
+          _rule("", ["query"], [f"{p}/uav/*/history"], flows=("ingress",)),  # --backfill
+          _rule("", ["reply"], [f"{p}/uav/*/history"], flows=("egress",)),
           _rule("", ["declare_queryable", "reply"], [f"{p}/recorder/status"],
                 flows=("ingress",)),
           _rule("", ["query"], [f"{p}/recorder/status"], flows=("egress",)))

@@ -90,7 +90,8 @@ def cmd_record(args) -> int:
         f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
     return main(config_from_args(args), out, run_id, meta, stop,
-                foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None)
+                foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
+                backfill=args.backfill)
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
@@ -158,6 +159,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     add_run_id(p)
     p.add_argument("--output", metavar="FILE.mcap", help="the file (default: OUT/<run>-<time>.mcap)")
     p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
+    p.add_argument("--backfill", action="store_true",
+                   help="also record every UAV's sample history (a recorder replacing a dead one)")
     p.add_argument("--publish-truth", action="store_true",
                    help="publish the scenario's ground truth once ready (multi-machine runs)")
     p.set_defaults(func=cmd_record)

@@ -150,9 +150,9 @@ def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path, fa
     fault = [json.loads(m.data) for m in second.by_topic("/event")
              if json.loads(m.data)["kind"] == "fault"]
     assert fault and fault[0]["detail"]["child"] == "recorder"
-    back = min(x.log_time for x in second.messages) / 1e9
+    back = min(x.log_time for x in second.by_topic("/fusion/estimate")) / 1e9  # live again
     d = delivery(rec)
-    # samples fused while no recorder listened are not in the recording: that is the cost
+    assert d["lost"] == 0  # the new recorder backfilled the gap from the UAVs' histories
     fault_report(fault="recorder SIGKILL", injected=1, survived=True, **d,
                  detect_s=fault[0]["detail"]["seen_at"] - t_kill, recover_s=back - t_kill)
 
