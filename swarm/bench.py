@@ -27,11 +27,20 @@ def benchmark(name):
     return register
 
 
+def _plain(v):
+    """numpy scalars to Python ones, so that every row is JSON."""
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
 def result(name, value, unit, baseline=None, ratio=None, target="", met=None, **extra):
     row = {"name": name, "value": value, "unit": unit, "baseline": baseline, "ratio": ratio,
            "target": target, "met": met}
     row.update(extra)
-    return row
+    return {k: _plain(v) for k, v in row.items()}
 
 
 def _timeit(fn, repeat: int) -> float:

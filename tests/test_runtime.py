@@ -211,3 +211,27 @@ def test_uav_crash_run_goes_on(tmp_path):
     kinds = {e["kind"] for e in s["events"]}
     assert "leave" in kinds and "fault" in kinds
     assert s["lost"] == 0  # what uav 3 sent before dying was recorded (its seq has no gap)
+
+
+def test_realtime_mode_runs_on_wall_clocks(tmp_path):
+    run_id = rid("rt")
+    t = time.monotonic()
+    try:
+        s = swarm_json("run", "--realtime", "--speed", "20", "--steps", "16", "--out",
+                       str(tmp_path), "--run-id", run_id, "--quiet", "--no-report", "--trace")
+    finally:
+        assert wait_gone(run_id) == []
+    wall = time.monotonic() - t
+    period = 10.0 / 20
+    assert wall >= 16 * period * 0.9  # it did wait for the clock
+    assert [r["step"] for r in s["trace"]] == list(range(1, 17))
+    assert s["lost"] == 0 and s["mode"] == "realtime"
+    rec = read_recording(s["mcap"])
+    times = sorted(m.log_time for m in rec.by_topic("/fusion/estimate"))[1:]
+    gaps = np.diff(times) / 1e9
+    assert abs(np.median(gaps) - period) < 0.1  # one estimate per period
+    # UAVs measured on their own clocks: their samples of a step are close in time
+    by_step = {}
+    for m in rec.by_topic("/rss"):
+        by_step.setdefault(json.loads(m.data)["step"], []).append(m.log_time / 1e9)
+    assert max(max(v) - min(v) for v in by_step.values()) < period

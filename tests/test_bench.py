@@ -1,0 +1,19 @@
+"""swarm bench --json runs and prints the contract's shape (quick mode, planner only)."""
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_json_shape():
+    p = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", "--quick", "--only",
+                        "planner", "--json"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    out = json.loads(p.stdout)
+    assert set(out) == {"machine", "results"}
+    names = {r["name"] for r in out["results"]}
+    assert "planner_fim_time_N100" in names and "planner_fim_vs_exhaustive_det_N3" in names
+    for r in out["results"]:
+        assert {"name", "value", "unit", "baseline", "ratio", "target", "met"} <= set(r)
+    det = [r for r in out["results"] if r["name"] == "planner_fim_vs_exhaustive_det_N3"][0]
+    assert det["value"] >= 0.999 and det["met"] is True
