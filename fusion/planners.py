@@ -34,6 +34,8 @@ from fusion.fim import det_sym, rank_one_terms, sym_terms
 PLANNERS = ("fim", "straight", "circle", "random", "exhaustive")
 DEFAULT_PLANNER = "fim"
 VIOLATION_TOL = 1e-6  # violations this close count as equal
+MULTISTARTS = 3  # extra seeded starts of the coordinate ascent for 3 < N <= MULTISTART_MAX_N
+MULTISTART_MAX_N = 30
 
 
 @dataclass(frozen=True)
@@ -275,7 +277,19 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (vectorised).
     ascend = ((lambda c, h0: sel.ascend(c, h0, obj.coordinate_score)) if n <= 3 else
               (lambda c, h0: _parallel_ascent(req, obj, c, h0)))
-    h = ascend(turn_window(req.headings, phi, grid_count), start)
+    grid = turn_window(req.headings, phi, grid_count)
+    h = ascend(grid, start)
+    if 3 < n <= MULTISTART_MAX_N:
+        # Coordinate ascent can stall in a poor local optimum: a few more seeded starts.
+        rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
+        best_key = (_margin_violation(req, h), -obj.det(h))
+        for _ in range(MULTISTARTS):
+            h0 = np.asarray(req.headings) + rng.uniform(-phi, phi, n)
+            cand = ascend(grid, h0)
+            key = (_margin_violation(req, cand), -obj.det(cand))
+            if key[0] < best_key[0] - VIOLATION_TOL or (
+                    key[0] <= best_key[0] + VIOLATION_TOL and key[1] < best_key[1]):
+                h, best_key = cand, key
     width = 2 * phi / (grid_count - 1)
     lo = np.asarray(req.headings) - phi
     hi = np.asarray(req.headings) + phi
