@@ -275,7 +275,7 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     else:
         start = np.array(req.headings, float)
     # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (vectorised).
-    ascend = ((lambda c, h0: sel.ascend(c, h0, obj.coordinate_score)) if n <= 3 else
+    ascend = ((lambda c, h0: _sequential_ascent(req, obj, c, h0)) if n <= 3 else
               (lambda c, h0: _parallel_ascent(req, obj, c, h0)))
     grid = turn_window(req.headings, phi, grid_count)
     h = ascend(grid, start)
@@ -326,6 +326,45 @@ def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.n
                                                     key[1] < best_key[1]):
             best, best_key = h, key
     return best
+
+
+def _sequential_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
+                       sweeps: int = 50) -> np.ndarray:
+    """Coordinate ascent, one UAV at a time, on the det-FIM objective.
+
+    The same choice rule as ``_Selector.ascend`` (least violation, then largest det, the
+    incumbent winning ties), with every candidate's position and information term computed
+    once per call instead of once per coordinate update.
+    """
+    lim = req.limits
+    n = len(headings)
+    ar = np.arange(n)
+    C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)  # 0 = incumbent
+    P = next_positions(req.positions[:, None, :], C, lim.step_m)  # (n, m, 2)
+    T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)  # (n, m, 3)
+    idx = np.zeros(n, dtype=int)
+    for _ in range(sweeps):
+        changed = False
+        for j in range(n):
+            chosen = T[ar, idx]
+            base = obj.prior + np.sum(np.delete(chosen, j, axis=0), axis=0)
+            score = det_sym(base[None, :] + T[j])
+            if n > 1:
+                others = np.delete(P[ar, idx], j, axis=0)
+                d = np.hypot(P[j][:, None, 0] - others[None, :, 0],
+                             P[j][:, None, 1] - others[None, :, 1])
+                viol = np.sum(selection_violation(d, lim), axis=1)
+            else:
+                viol = np.zeros(len(score))
+            k = _Selector.pick(viol, score)
+            i = idx[j]
+            if k != i and (viol[k] < viol[i] - VIOLATION_TOL or
+                           (viol[k] <= viol[i] + VIOLATION_TOL and score[k] > score[i])):
+                idx[j] = k
+                changed = True
+        if not changed:
+            break
+    return C[ar, idx]
 
 
 def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,

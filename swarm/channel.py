@@ -25,14 +25,19 @@ STREAM_PLANNER = 4
 def rss_mean(source, positions, pt_dbm, pl0_db, d0_m, exponent):
     """Noise-free RSS (dB) at ``positions`` for a source at ``source``.
 
-    ``Pr = Pt - PL(d0) - 10 lambda log10(d / d0)`` (eq. 4-5). Distances below d0 are clamped
-    to d0: the log-distance law is a far-field model and must not blow up at the source.
+    ``Pr = Pt - PL(d0) - 10 lambda log10(d / d0)`` (eq. 4-5), computed as
+    ``5 lambda log10(d^2 / d0^2)`` (no square root: this is the grid filter's inner loop).
+    Distances below d0 are clamped to d0: the log-distance law is a far-field model and must
+    not blow up at the source.
 
     source: (2,) or (..., 2); positions: (..., 2). Returns shape broadcast(...).
     """
-    d = np.linalg.norm(np.asarray(source, float) - np.asarray(positions, float), axis=-1)
-    d = np.maximum(d, d0_m)
-    return pt_dbm - pl0_db - 10.0 * exponent * np.log10(d / d0_m)
+    s = np.asarray(source, float)
+    u = np.asarray(positions, float)
+    dx = s[..., 0] - u[..., 0]
+    dy = s[..., 1] - u[..., 1]
+    d2 = np.maximum(dx * dx + dy * dy, d0_m * d0_m)
+    return (pt_dbm - pl0_db) - (5.0 * exponent) * np.log10(d2 / (d0_m * d0_m))
 
 
 def rss_jacobian(source, positions, exponent, d0_m):
