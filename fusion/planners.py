@@ -264,7 +264,6 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     """
     n = len(req.positions)
     obj = _FimObjective(req)
-    sel = _Selector(req)
     phi = req.limits.max_turn_rad
     if n <= 3:
         start = _joint_grid_best(req, obj, 9)

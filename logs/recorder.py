@@ -124,7 +124,6 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
 
     import msgspec
     import numpy
-    import zenoh
 
     from swarm.scenario import to_toml
 

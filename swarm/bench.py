@@ -7,7 +7,6 @@ Each benchmark returns result rows ``{"name", "value", "unit", "baseline", "rati
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import sys
@@ -269,7 +268,6 @@ def _run_json(*args) -> dict:
 
 
 def _step_time_from_recording(path: str) -> float:
-    from logs.analysis import decoded
     from logs.reader import read_recording
 
     rec = read_recording(path)

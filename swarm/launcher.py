@@ -11,7 +11,6 @@ a valid MCAP file) and the router, and kills whatever is left.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket

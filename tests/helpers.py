@@ -38,6 +38,16 @@ def wait_gone(text: str, timeout: float = 10.0) -> list[int]:
     return processes_with(text)
 
 
+def reap(proc, run_id: str, timeout: float = 10.0) -> list[int]:
+    """After a test's run: kill the launcher if still up, wait for every process of the run to
+    go, kill stragglers. Returns the PIDs that were still there (an orphan is a failure)."""
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+    left = wait_gone(run_id, timeout)
+    kill_all(run_id)
+    return left
+
+
 def kill_all(text: str) -> None:
     for pid in processes_with(text):
         try:

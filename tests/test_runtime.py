@@ -10,8 +10,7 @@ import uuid
 import numpy as np
 import pytest
 
-from helpers import SWARM, Bus, kill_all, processes_with, start, swarm_json, wait_gone
-from logs.analysis import loss_report, trace_of
+from helpers import SWARM, Bus, kill_all, processes_with, reap, start, swarm_json, wait_gone
 from logs.reader import read_recording
 from swarm.bus import free_port
 
@@ -143,10 +142,7 @@ def test_no_orphans_after_sigint_and_valid_mcap(tmp_path):
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
     finally:
-        if p.poll() is None:
-            p.kill()
-        left = wait_gone(run_id, 10)
-        kill_all(run_id)
+        left = reap(p, run_id)
     assert left == []
     assert p.returncode == 130
     summary = json.loads(out)
@@ -182,10 +178,7 @@ def test_fusion_crash_without_restarts_stops_the_run_cleanly(tmp_path):
         os.kill(fusion[0], signal.SIGKILL)
         out, err = p.communicate(timeout=60)
     finally:
-        if p.poll() is None:
-            p.kill()
-        left = wait_gone(run_id, 10)
-        kill_all(run_id)
+        left = reap(p, run_id)
     assert left == []
     assert p.returncode == 1
     assert "fusion died" in err
@@ -202,10 +195,7 @@ def test_uav_crash_run_goes_on(tmp_path):
         os.kill(uav3[0], signal.SIGKILL)
         out, err = p.communicate(timeout=120)
     finally:
-        if p.poll() is None:
-            p.kill()
-        left = wait_gone(run_id, 10)
-        kill_all(run_id)
+        left = reap(p, run_id)
     assert left == [] and p.returncode == 0, err
     s = json.loads(out)
     kinds = {e["kind"] for e in s["events"]}

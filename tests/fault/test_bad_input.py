@@ -6,7 +6,7 @@ import subprocess
 import time
 import uuid
 
-from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone
+from helpers import SWARM, Bus, kill_all, start, swarm_json
 from logs.reader import read_recording
 from swarm.bus import free_port, reliable_publisher
 
@@ -67,7 +67,7 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report
             item = bus.inbox.get(0.05)
             if item is None:
                 continue
-            tag, key, payload = item[0], item[1], item[2]
+            tag, payload = item[0], item[2]
             try:
                 msg = json.loads(payload)
             except ValueError:

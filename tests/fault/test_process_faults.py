@@ -8,7 +8,7 @@ import time
 import uuid
 
 from fault.conftest import delivery
-from helpers import SWARM, kill_all, processes_with, swarm_json, wait_gone
+from helpers import SWARM, processes_with, reap, swarm_json
 from logs.reader import read_pieces, read_recording
 
 
@@ -64,10 +64,7 @@ def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_pa
         os.kill(pid, signal.SIGKILL)
         out, err = p.communicate(timeout=180)
     finally:
-        if p.poll() is None:
-            p.kill()
-        left = wait_gone(run_id, 10)
-        kill_all(run_id)
+        left = reap(p, run_id)
     assert left == []
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
@@ -96,10 +93,7 @@ def test_paused_uav_is_slow_not_dead(tmp_path, fault_report):
         os.kill(pid, signal.SIGCONT)
         out, err = p.communicate(timeout=180)
     finally:
-        if p.poll() is None:
-            p.kill()
-        wait_gone(run_id, 10)
-        kill_all(run_id)
+        reap(p, run_id)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     kinds = [e["kind"] for e in s["events"]]
@@ -124,10 +118,7 @@ def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path, fa
         os.kill(pid, signal.SIGKILL)
         out, err = p.communicate(timeout=180)
     finally:
-        if p.poll() is None:
-            p.kill()
-        wait_gone(run_id, 10)
-        kill_all(run_id)
+        reap(p, run_id)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     assert len(s["pieces"]) == 2
@@ -175,10 +166,7 @@ def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path, fault
         out, err = p.communicate(timeout=180)
         again.wait(30)
     finally:
-        if p.poll() is None:
-            p.kill()
-        wait_gone(run_id, 10)
-        kill_all(run_id)
+        reap(p, run_id)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     rec = read_recording(s["mcap"])
