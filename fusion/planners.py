@@ -383,11 +383,16 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     P = next_positions(req.positions[:, None, :], C, lim.step_m)  # (n, m, 2)
     T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)  # (n, m, 3)
     idx = np.zeros(n, dtype=int)
-    d_now = np.linalg.norm(req.positions[:, None, :] - req.positions[None, :, :], axis=-1)
+    # A pair's distance over all candidate choices stays within its incumbents' distance
+    # +- both UAVs' largest candidate displacement: pairs that cannot reach a limit (or its
+    # margin) are left out. Narrow refinement windows leave very few.
+    inc = P[:, 0, :]
+    d_inc = np.linalg.norm(inc[:, None, :] - inc[None, :, :], axis=-1)
+    disp = np.max(np.linalg.norm(P - inc[:, None, :], axis=-1), axis=1)
     margin = min(2.0 * lim.step_m, 0.25 * (lim.r_max_m - lim.r_min_m))
-    reach = 2.0 * lim.step_m + 1e-6
     iu, ju = np.triu_indices(n, 1)
-    dn = d_now[iu, ju]
+    dn = d_inc[iu, ju]
+    reach = disp[iu] + disp[ju] + 1e-6
     near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
     pa, pb = iu[near], ju[near]
 
