@@ -46,6 +46,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (0 <= value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
 def _add_mission(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("mission")
     g.add_argument("--scenario", metavar="FILE.toml", help="scenario file (default: the paper's)")
@@ -208,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"swarm {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a path we cannot create, read or write: the user's to fix
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except BrokenPipeError:
         return 0
 

@@ -100,3 +100,17 @@ def test_scenario_overrides_and_more_uav_rule():
     d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(25, 1)]
     assert d.min() >= sc.uavs.r_min_m and d.max() <= sc.uavs.r_max_m
     assert from_dict({"uavs": {"count": 1}}).uavs.count == 1
+
+
+@pytest.mark.parametrize("args", [["uav", "--id", "0"], ["fusion", "--expect", "-1"],
+                                  ["run", "--pace", "-1"], ["run", "--speed", "0"],
+                                  ["run", "--deadline", "nan"], ["run", "--restarts", "-2"],
+                                  ["run", "--run-id", "a/b"], ["uav", "--id", "1", "--run-id", "x y"],
+                                  ["run", "--out", "/proc/no/such/dir"],
+                                  ["replay", "/nonexistent.mcap"], ["rerun", "/nonexistent.mcap"],
+                                  ["run", "--scenario", "/nonexistent.toml"]])
+def test_bad_service_arguments_exit_2_with_one_line(args):
+    p = run_cli(*args)
+    assert p.returncode == 2, (args, p.stderr)
+    lines = [line for line in p.stderr.strip().splitlines() if "error" in line]
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
