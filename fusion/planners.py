@@ -327,6 +327,15 @@ def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.n
     return best
 
 
+def _candidates(req: PlanRequest, cands, headings):
+    """Candidate headings with the incumbent as column 0, their waypoints and FIM terms:
+    (n, m), (n, m, 2), (n, m, 3)."""
+    C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)
+    P = next_positions(req.positions[:, None, :], C, req.limits.step_m)
+    T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)
+    return C, P, T
+
+
 def _sequential_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
                        sweeps: int = 50) -> np.ndarray:
     """Coordinate ascent, one UAV at a time, on the det-FIM objective.
@@ -338,9 +347,7 @@ def _sequential_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     lim = req.limits
     n = len(headings)
     ar = np.arange(n)
-    C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)  # 0 = incumbent
-    P = next_positions(req.positions[:, None, :], C, lim.step_m)  # (n, m, 2)
-    T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)  # (n, m, 3)
+    C, P, T = _candidates(req, cands, headings)
     idx = np.zeros(n, dtype=int)
     for _ in range(sweeps):
         changed = False
@@ -373,15 +380,13 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     Each round, every UAV finds its best candidate given the others (one det per candidate:
     (N, M) in a few array operations). If moving all improvers together improves the joint
     objective (violation first, then det) they all move; otherwise the best half, quarter, ...
-    down to the single best improver, whose move alone is an exact improvement. Only pairs that can come near a distance
-    limit within one step are checked for violations.
+    down to the single best improver, whose move alone is an exact improvement. Only pairs
+    that can come near a distance limit within one step are checked for violations.
     """
     lim = req.limits
     n = len(headings)
     ar = np.arange(n)
-    C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)  # 0 = incumbent
-    P = next_positions(req.positions[:, None, :], C, lim.step_m)  # (n, m, 2)
-    T = rank_one_terms(req.estimate, P, req.exponent, req.d0_m, req.sigma_db)  # (n, m, 3)
+    C, P, T = _candidates(req, cands, headings)
     idx = np.zeros(n, dtype=int)
     # A pair's distance over all candidate choices stays within its incumbents' distance
     # +- both UAVs' largest candidate displacement: pairs that cannot reach a limit (or its
