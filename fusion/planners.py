@@ -488,14 +488,15 @@ def plan_circle(req: PlanRequest, radius_m: float | None = None) -> np.ndarray:
     """
     radius = radius_m or max(1000.0, 2.0 * req.limits.step_m)
     bearing, r = _bearing_to_estimate(req)
-    return _target_planner(req, bearing + 0.5 * math.pi * np.minimum(radius / np.maximum(r, 1e-9), 2.0))
+    turn = 0.5 * math.pi * np.minimum(radius / np.maximum(r, 1e-9), 2.0)
+    return _target_planner(req, bearing + turn)
 
 
 def plan_random(req: PlanRequest) -> np.ndarray:
     ids = req.ids or tuple(range(1, len(req.positions) + 1))
     phi = req.limits.max_turn_rad
-    offsets = np.array([np.random.default_rng([req.seed, STREAM_PLANNER, req.step, j]).uniform(-phi, phi)
-                        for j in ids])
+    offsets = np.array([np.random.default_rng([req.seed, STREAM_PLANNER, req.step, j])
+                        .uniform(-phi, phi) for j in ids])
     return _target_planner(req, np.asarray(req.headings, float) + offsets)
 
 

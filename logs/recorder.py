@@ -46,7 +46,8 @@ class McapRecorder:
         self._last_flush = time.monotonic()
         self._file = None
         self._writer: Writer | None = None
-        self.extra = []  # derived-channel producers: callables (topic, payload, t) -> [(topic, schema, enc, data)]
+        # derived-channel producers: (topic, payload, t) -> [(topic, schema, encoding, data)]
+        self.extra = []
 
     def start(self) -> "McapRecorder":
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -180,8 +181,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
         status_key = f"{prefix}/recorder/status" if run_id else "swarm/recorder/status"
         queryable = session.declare_queryable(status_key)
-        token = session.liveliness().declare_token(
-            f"{prefix}/alive/recorder/{os.getpid()}" if run_id else f"swarm/alive/recorder/{os.getpid()}")
+        token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")
         if backfill and run_id:

@@ -56,8 +56,9 @@ def paper_figure(results: list[dict], path: Path) -> Path:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 10))
     for ax, res, tag in zip(axes.ravel()[:3], results, "abc"):
+        plural = "s" if res["uavs"] > 1 else ""
         _draw_trajectories(ax, res["trace"], res.get("truth"),
-                           f"({tag}) waypoints of {res['uavs']} UAV{'s' if res['uavs'] > 1 else ''}")
+                           f"({tag}) waypoints of {res['uavs']} UAV{plural}")
     ax = axes.ravel()[3]
     for res in results:
         err, claim = _error_curves(res["trace"], res.get("truth"))

@@ -72,7 +72,8 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
         if counterfactual:
             continue
         compared["estimates"] += 1
-        if first_diff is None and (mine != list(e["estimate"]) or mine_p != [list(r) for r in e["P"]]):
+        recorded_p = [list(r) for r in e["P"]]
+        if first_diff is None and (mine != list(e["estimate"]) or mine_p != recorded_p):
             first_diff = {"step": k, "what": "estimate", "recorded": list(e["estimate"]),
                           "rerun": mine, "recorded_P": e["P"], "rerun_P": mine_p}
         if k < sc.run.steps:  # the live fusion plans after every step but the last

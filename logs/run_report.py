@@ -22,9 +22,10 @@ def text_summary(rec, res) -> str:
         k = len(res.errors)
         lines.append(f"steps {k}; final error {res.errors[-1]:.1f} m, sqrt(trace P) "
                      f"{res.sqrt_trace_p[-1]:.1f} m, NEES {res.nees[-1]:.2f}")
-        under = np.flatnonzero(res.errors > 100.0)
-        lines.append("error under 100 m from step "
-                     f"{(under[-1] + 2) if len(under) else 1}" if (not len(under) or under[-1] < k - 1)
+        from swarm.mission import steps_to_converge
+
+        first = steps_to_converge(res.errors)
+        lines.append(f"error stays under 100 m from step {first:.0f}" if np.isfinite(first)
                      else "error never stays under 100 m")
     kinds = Counter(e["kind"] for e in events_of(rec))
     lines.append("events: " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())))

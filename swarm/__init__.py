@@ -1,3 +1,4 @@
-"""Shared kernel of the UAV swarm simulator: scenario, channel model, messages, Zenoh helpers, CLI."""
+"""Shared kernel of the UAV swarm simulator: scenario, channel model, messages, Zenoh helpers,
+CLI, launcher."""
 
 __version__ = "0.1.0"

@@ -358,9 +358,9 @@ def bench_memory(quick: bool):
     for role, vals in sorted(roles.items()):
         rss = max(v[0] for v in vals)
         pss = max(v[1] for v in vals)
-        rows.append(result(f"memory_{role}_rss", rss, "MB", target="< 60 MB" if role == "uav" else "",
-                           met=(rss < 60.0) if role == "uav" else None, pss_mb=pss,
-                           processes=len(vals)))
+        uav = role == "uav"
+        rows.append(result(f"memory_{role}_rss", rss, "MB", target="< 60 MB" if uav else "",
+                           met=(rss < 60.0) if uav else None, pss_mb=pss, processes=len(vals)))
     return rows
 
 

@@ -112,7 +112,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     run: Run = msgspec.field(default_factory=Run)
 
     def start_positions(self) -> dict[int, tuple[float, float]]:
-        """Start position of every UAV id 1..count (the rule for extra UAVs is in the module doc)."""
+        """Start of every UAV id 1..count (the rule for extra UAVs is in the module doc)."""
         return {j: start_position(self, j) for j in range(1, self.uavs.count + 1)}
 
     def start_heading(self, position: tuple[float, float]) -> float:

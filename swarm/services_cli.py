@@ -157,7 +157,8 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     add_output(p)
     add_zenoh(p)
     add_run_id(p)
-    p.add_argument("--output", metavar="FILE.mcap", help="the file (default: OUT/<run>-<time>.mcap)")
+    p.add_argument("--output", metavar="FILE.mcap",
+                   help="the file (default: OUT/<run>-<time>.mcap)")
     p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
     p.add_argument("--backfill", action="store_true",
                    help="also record every UAV's sample history (a recorder replacing a dead one)")
@@ -189,7 +190,8 @@ def add_log_commands(sub, add_zenoh) -> None:
 
     p = sub.add_parser("info", help="what is in a recording (also a truncated one)")
     p.add_argument("files", nargs="+", metavar="FILE", help="MCAP file(s)")
-    p.add_argument("--repair", metavar="OUT.mcap", help="write a finished copy of what was salvaged")
+    p.add_argument("--repair", metavar="OUT.mcap",
+                   help="write a finished copy of what was salvaged")
     p.add_argument("--merge", metavar="OUT.mcap", help="merge the files into one")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=cmd_info)

@@ -174,7 +174,7 @@ def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path, fault
     assert [e for e in events if e["kind"] == "leave" and e["detail"].get("uav") == 2]
     assert len([e for e in events if e["kind"] == "join" and e["detail"].get("uav") == 2]) == 2
     assert not [e for e in events if e["kind"] == "reject"]  # no jump: it came back in place
-    ests = {json.loads(m.data)["step"]: json.loads(m.data) for m in rec.by_topic("/fusion/estimate")}
+    ests = {d["step"]: d for d in (json.loads(m.data) for m in rec.by_topic("/fusion/estimate"))}
     fused2 = [k for k, e in ests.items() if 2 in [f[0] for f in e["fused"]]]
     gap = [k for k in range(1, steps + 1) if k not in fused2]
     assert gap and max(fused2) == steps  # out for a while, then back to the end
