@@ -180,12 +180,6 @@ class _FimObjective:
         t = self.terms(self.req.positions, headings)
         return float(det_sym(self.prior + np.sum(t, axis=0)))
 
-    def coordinate_score(self, j: int, cand, headings) -> np.ndarray:
-        req = self.req
-        others = np.delete(np.arange(len(headings)), j)
-        base = self.prior + np.sum(self.terms(req.positions[others], headings[others]), axis=0)
-        cand_terms = self.terms(np.broadcast_to(req.positions[j], (len(cand), 2)), cand)
-        return det_sym(base[None, :] + cand_terms)
 
 
 def _margin_violation(req: PlanRequest, headings) -> float:
@@ -281,49 +275,48 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     if 3 < n <= MULTISTART_MAX_N:
         # Coordinate ascent can stall in a poor local optimum: a few more seeded starts.
         rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
-        best_key = (_margin_violation(req, h), -obj.det(h))
         for _ in range(MULTISTARTS):
-            h0 = np.asarray(req.headings) + rng.uniform(-phi, phi, n)
-            cand = ascend(grid, h0)
-            key = (_margin_violation(req, cand), -obj.det(cand))
-            if key[0] < best_key[0] - VIOLATION_TOL or (
-                    key[0] <= best_key[0] + VIOLATION_TOL and key[1] < best_key[1]):
-                h, best_key = cand, key
-    width = 2 * phi / (grid_count - 1)
+            h = _better_of(req, obj, h, ascend(grid, np.asarray(req.headings)
+                                               + rng.uniform(-phi, phi, n)))
+    return _refine(req, ascend, h, 2 * phi / (grid_count - 1), refine)
+
+
+def _refine(req: PlanRequest, ascend, h, width: float, rounds: int) -> np.ndarray:
+    """``rounds`` of local ascent on 21-heading windows, 10x narrower each round, inside the
+    turn window."""
+    phi = req.limits.max_turn_rad
     lo = np.asarray(req.headings) - phi
     hi = np.asarray(req.headings) + phi
-    for _ in range(refine):
+    for _ in range(rounds):
         local = h[:, None] + np.linspace(-width, width, 21)[None, :]
-        local = np.clip(local, lo[:, None], hi[:, None])
-        h = ascend(local, h)
+        h = ascend(np.clip(local, lo[:, None], hi[:, None]), h)
         width /= 10.0
     return h
+
+
+def _better_of(req: PlanRequest, obj: "_FimObjective", best, cand) -> np.ndarray:
+    """The better of two heading sets: less margin violation, then larger det."""
+    vb, vc = _margin_violation(req, best), _margin_violation(req, cand)
+    if vc < vb - VIOLATION_TOL or (vc <= vb + VIOLATION_TOL and obj.det(cand) > obj.det(best)):
+        return cand
+    return best
 
 
 def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.ndarray:
     """Slow reference for large N: sequential coordinate ascent from several random starts
     (plus ``plan_fim``'s answer), best det wins. Used by the benchmark, not by missions."""
     obj = _FimObjective(req)
-    sel = _Selector(req)
     phi = req.limits.max_turn_rad
     rng = np.random.default_rng(seed)
+
+    def ascend(c, h0):
+        return _sequential_ascent(req, obj, c, h0)
+
     best = plan_fim(req)
-    best_key = (_margin_violation(req, best), -obj.det(best))
-    cands = turn_window(req.headings, phi, 81)
+    grid = turn_window(req.headings, phi, 81)
     for _ in range(starts):
         h0 = np.asarray(req.headings) + rng.uniform(-phi, phi, len(req.headings))
-        h = sel.ascend(cands, h0, obj.coordinate_score)
-        width = 2 * phi / 80
-        for _ in range(3):
-            local = np.clip(h[:, None] + np.linspace(-width, width, 21)[None, :],
-                            (np.asarray(req.headings) - phi)[:, None],
-                            (np.asarray(req.headings) + phi)[:, None])
-            h = sel.ascend(local, h, obj.coordinate_score)
-            width /= 10.0
-        key = (_margin_violation(req, h), -obj.det(h))
-        if key[0] < best_key[0] - VIOLATION_TOL or (key[0] <= best_key[0] + VIOLATION_TOL and
-                                                    key[1] < best_key[1]):
-            best, best_key = h, key
+        best = _better_of(req, obj, best, _refine(req, ascend, ascend(grid, h0), 2 * phi / 80, 3))
     return best
 
 
