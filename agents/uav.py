@@ -21,7 +21,7 @@ import time
 import msgspec
 
 from agents.kinematics import follow, loiter
-from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
+from swarm.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
 from swarm.channel import draw_source, measure
 from swarm.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
 
@@ -157,11 +157,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
             _lockstep_loop(agent, inbox, stop)
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
-        time.sleep(0.05)  # let the reliable queue drain before the session closes
-        token.undeclare()
-        queryable.undeclare()
-        for s in subs:
-            s.undeclare()
+        leave(token, queryable, *subs)
     finally:
         session.close()
     return 0

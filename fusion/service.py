@@ -17,7 +17,7 @@ import numpy as np
 
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
-from swarm.bus import Inbox, StopFlag, open_session, reliable_publisher
+from swarm.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
 from swarm.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
                             encode)
 
@@ -282,11 +282,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                 break
         svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
                   rejected=dict(svc.gate.counts))
-        time.sleep(0.05)
-        token.undeclare()
-        queryable.undeclare()
-        for s in subs:
-            s.undeclare()
+        leave(token, queryable, *subs)
     finally:
         session.close()
     return 0

@@ -179,7 +179,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     try:
         subs = [session.declare_subscriber(f"{prefix}/**", on_sample),
                 session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
-        status_key = f"{prefix}/recorder/status" if run_id else "swarm/recorder/status"
+        status_key = f"{prefix}/recorder/status"
         queryable = session.declare_queryable(status_key)
         token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:

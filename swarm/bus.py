@@ -74,6 +74,14 @@ def open_session(conf, retries: float = 10.0):
             time.sleep(0.2)
 
 
+def leave(*declared, drain_s: float = 0.05) -> None:
+    """A service's way out: let the reliable queue drain, then undeclare tokens, queryables
+    and subscribers (the caller closes the session)."""
+    time.sleep(drain_s)
+    for entity in declared:
+        entity.undeclare()
+
+
 def reliable_publisher(session, key: str):
     return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
                                      reliability=zenoh.Reliability.RELIABLE)

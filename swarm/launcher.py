@@ -69,12 +69,6 @@ class Launcher:
         self.children.append(child)
         return child
 
-    def find(self, name: str) -> Child | None:
-        for c in self.children:
-            if c.name == name:
-                return c
-        return None
-
     def find_last(self, name: str) -> Child | None:
         found = [c for c in self.children if c.name == name]
         return found[-1] if found else None

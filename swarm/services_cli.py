@@ -28,6 +28,18 @@ def _realtime(p) -> None:
                    help="real-time speed-up: a period lasts T / X seconds")
 
 
+def _fusion_options(p) -> None:
+    """Options of the fusion's loop, on ``swarm fusion`` and passed on by ``swarm run``."""
+    from swarm.cli import _nonneg_float, _positive_float
+
+    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
+                   help="lockstep: close a step after S s without every member's sample")
+    p.add_argument("--converge-m", type=_positive_float, metavar="M",
+                   help="stop early once the filter's sqrt(trace P) is under M metres")
+    p.add_argument("--pace", type=_nonneg_float, default=0.0, metavar="S",
+                   help="lockstep: at most one step per S seconds (demos, fault tests)")
+
+
 def cmd_run(args) -> int:
     from swarm.run import run_main
 
@@ -95,7 +107,7 @@ def cmd_record(args) -> int:
 
 
 def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
-    from swarm.cli import _nonneg_float, _nonneg_int, _positive_float, _positive_int
+    from swarm.cli import _nonneg_float, _nonneg_int, _positive_int
 
     add_log_commands(sub, add_zenoh)
     p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
@@ -104,16 +116,11 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     add_zenoh(p)
     add_run_id(p)
     _realtime(p)
-    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
-                   help="lockstep: close a step after S s without every member's sample")
-    p.add_argument("--converge-m", type=_positive_float, metavar="M",
-                   help="stop early once the filter's sqrt(trace P) is under M metres")
+    _fusion_options(p)
     p.add_argument("--secure", action="store_true",
                    help="TLS on every link, a certificate per process, access control")
     p.add_argument("--restarts", type=_nonneg_int, default=3, metavar="R",
                    help="restart a dead fusion up to R times; it resumes where it died")
-    p.add_argument("--pace", type=_nonneg_float, default=0.0, metavar="S",
-                   help="lockstep: at most one step per S seconds (demos, fault tests)")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
     p.add_argument("--no-report", action="store_true", help="skip the report PNG")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -140,12 +147,7 @@ def add_commands(sub, add_mission, add_output, add_zenoh, add_run_id) -> None:
     _realtime(p)
     p.add_argument("--expect", type=_nonneg_int, default=0, metavar="N",
                    help="wait for N UAV tokens before step 1 (default: start with whoever is up)")
-    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
-                   help="lockstep: close a step after S s without every member's sample")
-    p.add_argument("--converge-m", type=_positive_float, metavar="M",
-                   help="stop early once sqrt(trace P) is under M metres")
-    p.add_argument("--pace", type=_nonneg_float, default=0.0, metavar="S",
-                   help="lockstep: at most one step per S seconds (demos, fault tests)")
+    _fusion_options(p)
     p.add_argument("--wait-recorder", type=_nonneg_float, default=0.0, metavar="S",
                    help="wait up to S s for a recorder's token before step 1")
     p.add_argument("--resume", action="store_true",
