@@ -99,27 +99,18 @@ def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path, fault
         tl = Timeline(mcap)
         tl.wait(lambda e, s: _step((e, s)) >= 8, 90, "step 8")
 
-        # hard cut of uav 3
-        t_cut = time.monotonic()
-        hosts.link_down("uav3")
-        t_det = tl.wait(_membership(3, "leave"), 40, "uav 3 leave after hard cut")
-        step_at = _step(tl.events())
-        tl.wait(lambda e, s: _step((e, s)) >= step_at + 3, 60, "steps go on without uav 3")
-        t_heal = time.monotonic()
-        hosts.link_up("uav3")
-        t_back = tl.wait(lambda e, s: _count(3, "join")(e, s) >= 2, 60, "uav 3 back")
-        report["hard_cut"] = {"detect_s": t_det - t_cut, "recover_s": t_back - t_heal}
-
-        # silent cut of uav 2
-        t_cut = time.monotonic()
-        hosts.silent_cut("uav2")
-        t_det = tl.wait(_membership(2, "leave"), 40, "uav 2 leave after silent cut")
-        step_at = _step(tl.events())
-        tl.wait(lambda e, s: _step((e, s)) >= step_at + 3, 60, "steps go on without uav 2")
-        t_heal = time.monotonic()
-        hosts.heal_silent("uav2")
-        t_back = tl.wait(lambda e, s: _count(2, "join")(e, s) >= 2, 60, "uav 2 back")
-        report["silent_cut"] = {"detect_s": t_det - t_cut, "recover_s": t_back - t_heal}
+        # a hard cut of uav 3, then a silent one of uav 2: each detected, survived, healed
+        for label, uav, cut, heal in (("hard_cut", 3, hosts.link_down, hosts.link_up),
+                                      ("silent_cut", 2, hosts.silent_cut, hosts.heal_silent)):
+            t_cut = time.monotonic()
+            cut(f"uav{uav}")
+            t_det = tl.wait(_membership(uav, "leave"), 40, f"uav {uav} leave after {label}")
+            step_at = _step(tl.events())
+            tl.wait(lambda e, s: _step((e, s)) >= step_at + 3, 60, f"steps go on without {uav}")
+            t_heal = time.monotonic()
+            heal(f"uav{uav}")
+            t_back = tl.wait(lambda e, s: _count(uav, "join")(e, s) >= 2, 60, f"uav {uav} back")
+            report[label] = {"detect_s": t_det - t_cut, "recover_s": t_back - t_heal}
 
         tl.wait(lambda e, s: any(x["step"] == 60 for x in s), 120, "the last step")
         for name in ("fusion", "uav1", "uav2", "uav3"):
