@@ -197,6 +197,11 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
             continue  # an old estimate (e.g. a replay): not our clock
         if est.step >= steps:
             return
+        if agent.id not in est.members:
+            # The fusion has not seen our liveliness token yet (tokens and samples travel
+            # apart): a sample now would be refused as from an unknown sender. It repeats its
+            # estimate, with us listed, the moment it sees us join.
+            continue
         if agent.step > 0:
             if any(f.uav_id == agent.id for f in est.fused):
                 _await_command(agent, inbox, stop, est.step + 1)
@@ -232,7 +237,7 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) 
         item = inbox.get(0.2)
         if item and item[0] == "est":
             est = agent.on_estimate(item[2])
-            if est is not None:
+            if est is not None and agent.id in est.members:  # the fusion knows us: start
                 t0, steps = est.t0_wall, est.mission_steps or steps
                 agent.step = est.step
         elif item and item[0] == "wp":
