@@ -12,7 +12,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from swarm.channel import draw_guess, rss_jacobian, rss_mean
+from swarm.channel import draw_guess, log_residual_from_d2, rss_jacobian, rss_mean
 
 ESTIMATORS = ("grid", "ekf")
 DEFAULT_ESTIMATOR = "grid"
@@ -80,7 +80,8 @@ class GridEstimator:
 
     name = "grid"
 
-    def __init__(self, channel, area, size: int = 64, support_nats: float = 30.0):
+    def __init__(self, channel, area, size: int = 64, support_nats: float = 30.0,
+                 storage=None):
         self._ch = channel
         self._center = np.asarray(area.center_m, float)
         self._radius = float(area.radius_m)
@@ -88,6 +89,11 @@ class GridEstimator:
         self._support = float(support_nats)
         self._hist_pos: list[np.ndarray] = []
         self._hist_rss: list[np.ndarray] = []
+        # ``storage``: (points (size^2, 2), logp (size^2,)) rows of a batch of filters
+        # (fusion.batch), which updates all their log-posteriors in one array operation.
+        cells = self._size * self._size
+        self._points, self._logp = storage or (np.empty((cells, 2)), np.empty(cells))
+        self._w = None
         r = self._radius
         cx, cy = self._center
         self._build((cx - r, cx + r, cy - r, cy + r))
@@ -100,26 +106,35 @@ class GridEstimator:
         self._box = box
         self._dx = (x1 - x0) / n
         self._dy = (y1 - y0) / n
-        xs = x0 + (np.arange(n) + 0.5) * self._dx
-        ys = y0 + (np.arange(n) + 0.5) * self._dy
-        gx, gy = np.meshgrid(xs, ys, indexing="xy")
-        self._points = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        self._xs = x0 + (np.arange(n) + 0.5) * self._dx
+        self._ys = y0 + (np.arange(n) + 0.5) * self._dy
+        gx, gy = np.meshgrid(self._xs, self._ys, indexing="xy")
+        self._points[:, 0] = gx.ravel()
+        self._points[:, 1] = gy.ravel()
         inside = np.sum((self._points - self._center) ** 2, axis=-1) <= self._radius ** 2
-        self._logp = np.where(inside, 0.0, -np.inf)
+        self._logp[:] = np.where(inside, 0.0, -np.inf)
+        self._w = None
         if self._hist_pos:
-            self._logp = self._logp + self._loglik(np.concatenate(self._hist_pos),
-                                                   np.concatenate(self._hist_rss))
+            self._logp += self._loglik(np.concatenate(self._hist_pos),
+                                       np.concatenate(self._hist_rss))
 
     def _loglik(self, positions, rss) -> np.ndarray:
+        """Log-likelihood of samples at every cell: ``-0.5 sum ((rss - mean) / sigma)^2``.
+
+        The grid is a product of x and y centres, so squared distances are sums of an x and a
+        y table (the same floats as ``rss_mean`` computes) and every further pass works in
+        place: this is what a zoom (full-history rebuild) costs.
+        """
         ch = self._ch
-        # (cells, samples) residuals; chunked so a long history never needs a huge array.
-        out = np.zeros(len(self._points))
+        n = self._size
+        out = np.zeros(n * n)
         for start in range(0, len(rss), 256):
             pos = positions[start:start + 256]
-            pred = rss_mean(self._points[:, None, :], pos[None, :, :], ch.pt_dbm, ch.pl0_db,
-                            ch.d0_m, ch.path_loss_exponent)
-            r = (rss[start:start + 256][None, :] - pred) / ch.sigma_db
-            out -= 0.5 * np.sum(r * r, axis=1)
+            dx = self._xs[:, None] - pos[None, :, 0]
+            dy = self._ys[:, None] - pos[None, :, 1]
+            d2 = (dy * dy)[:, None, :] + (dx * dx)[None, :, :]
+            r = log_residual_from_d2(d2, rss[start:start + 256], ch)
+            out -= 0.5 * np.sum(r.reshape(n * n, -1), axis=1)
         return out
 
     def _zoom(self) -> None:
@@ -151,12 +166,15 @@ class GridEstimator:
         rss = np.asarray(rss, float).reshape(-1)
         self._hist_pos.append(positions.copy())
         self._hist_rss.append(rss.copy())
-        self._logp = self._logp + self._loglik(positions, rss)
+        self._logp += self._loglik(positions, rss)
+        self._w = None
         self._zoom()
 
     def _weights(self) -> np.ndarray:
-        w = np.exp(self._logp - np.max(self._logp))
-        return w / np.sum(w)
+        if self._w is None:  # estimate, covariance and the planner all need them
+            w = np.exp(self._logp - np.max(self._logp))
+            self._w = w / np.sum(w)
+        return self._w
 
     @property
     def estimate(self) -> np.ndarray:
