@@ -129,32 +129,62 @@ def _run_one(args) -> MissionResult:
     return run_mission(scenario, estimator, planner, seed, keep_positions=keep)
 
 
+def _run_batch(args) -> list[MissionResult]:
+    from swarm.batch_mission import run_missions
+
+    scenario, seeds, keep = args
+    return run_missions(scenario, seeds, keep_positions=keep)
+
+
+BATCH_CHUNK = 64  # runs per batched task: enough to amortise Python, small enough to share
+
+
 def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int | None = None,
-                progress=None, keep_positions: bool = False) -> list[MissionResult]:
+                progress=None, keep_positions: bool = False,
+                batched: bool | None = None) -> list[MissionResult]:
     """``runs`` missions with seeds seed, seed+1, ...; on every core (spawned workers).
 
-    Results come back in seed order whatever the scheduling, so statistics are
-    deterministic. ``progress(done)`` is called as runs finish.
+    The paper's case (grid + fim, N <= 3) runs as batches of missions advanced together
+    (``swarm.batch_mission``, bit for bit the same results); ``batched=False`` forces one
+    mission at a time. Results come back in seed order whatever the scheduling, so
+    statistics are deterministic. ``progress(done)`` is called as runs finish.
     """
     import multiprocessing as mp
     import os
 
+    from swarm.batch_mission import batch_supported
+
     base = scenario.run.seed
-    jobs = [(scenario, estimator, planner, base + r, keep_positions) for r in range(runs)]
+    if batched is None:
+        batched = batch_supported(scenario, estimator, planner)
     workers = workers or min(os.cpu_count() or 1, runs)
+    seeds = [base + r for r in range(runs)]
+    if batched:
+        chunk = max(1, min(BATCH_CHUNK, -(-runs // (2 * workers))))
+        jobs = [(scenario, seeds[i:i + chunk], keep_positions) for i in range(0, runs, chunk)]
+        work = _run_batch
+    else:
+        jobs = [(scenario, estimator, planner, s, keep_positions) for s in seeds]
+        work = _run_one
     results: list[MissionResult | None] = [None] * runs
-    if workers <= 1 or runs == 1:
-        for r, job in enumerate(jobs):
-            results[r] = _run_one(job)
-            if progress:
-                progress(r + 1)
-        return results  # type: ignore[return-value]
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(workers) as pool:
-        for done, res in enumerate(pool.imap_unordered(_run_one, jobs, chunksize=1), 1):
+    done = 0
+
+    def collect(out):
+        nonlocal done
+        for res in out if isinstance(out, list) else [out]:
             results[res.seed - base] = res
-            if progress:
-                progress(done)
+            done += 1
+        if progress:
+            progress(done)
+
+    if workers <= 1 or len(jobs) == 1:
+        for job in jobs:
+            collect(work(job))
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            for out in pool.imap_unordered(work, jobs, chunksize=1):
+                collect(out)
     return results  # type: ignore[return-value]
 
 

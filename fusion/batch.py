@@ -1,0 +1,206 @@
+"""The fusion engine of R independent missions at once: grid filters and the fim planner as
+array programs over runs (the Monte Carlo fast path).
+
+Every operation is the one the single-run code applies, elementwise, with an extra leading
+run axis, so each run's estimates and headings are bit for bit those of ``GridEstimator``
+and ``plan_fim`` (tests/test_batch.py checks it). What is data dependent and rare (a grid
+zoom, the fine joint grid when distance limits bind) runs through the single-run code for
+the runs that need it. The planner part covers N <= 3 (``plan_fim``'s joint-start regime);
+larger swarms take the one-run-at-a-time path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fusion.estimators import GridEstimator
+from fusion.fim import det_sym, rank_one_terms
+from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, next_positions,
+                             plan_exhaustive, selection_violation)
+from swarm.channel import log_residual_from_d2
+
+BATCH_MAX_UAVS = 3
+
+
+class GridBatch:
+    """R grid filters whose points and log-posteriors are rows of two shared arrays."""
+
+    def __init__(self, channel, area, runs: int, size: int = 64):
+        self._ch = channel
+        self._n = size
+        self.points = np.empty((runs, size * size, 2))
+        self.logp = np.empty((runs, size * size))
+        self.filters = [GridEstimator(channel, area, size, storage=(self.points[r], self.logp[r]))
+                        for r in range(runs)]
+
+    def update(self, positions, rss) -> None:
+        """One step's samples of every run: positions (R, m, 2), rss (R, m)."""
+        n, runs, m = self._n, len(self.filters), positions.shape[1]
+        xs = np.stack([f._xs for f in self.filters])
+        ys = np.stack([f._ys for f in self.filters])
+        dx = xs[:, :, None] - positions[:, None, :, 0]
+        dy = ys[:, :, None] - positions[:, None, :, 1]
+        d2 = (dy * dy)[:, :, None, :] + (dx * dx)[:, None, :, :]
+        r = log_residual_from_d2(d2, rss[:, None, None, :], self._ch)
+        out = np.zeros((runs, n * n))
+        out -= 0.5 * np.sum(r.reshape(runs, n * n, m), axis=2)
+        self.logp += out
+        for f, p, z in zip(self.filters, positions, rss):
+            f._hist_pos.append(p.copy())
+            f._hist_rss.append(z.copy())
+            f._w = None
+        # A filter zooms when its support fills less than half its box along an axis: check
+        # all at once, let the (few) that do rebuild through the single-run code.
+        support = self.filters[0]._support
+        keep = (self.logp > np.max(self.logp, axis=1, keepdims=True) - support)
+        keep = keep.reshape(runs, n, n)
+        for r in np.flatnonzero(_may_zoom(keep.any(axis=2), n) | _may_zoom(keep.any(axis=1), n)):
+            self.filters[r]._zoom()
+
+    def moments(self):
+        """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
+        return (np.stack([f.estimate for f in self.filters]),
+                np.stack([f.covariance for f in self.filters]))
+
+
+def _may_zoom(mask, n: int) -> np.ndarray:
+    """Runs whose support, padded by one cell as ``GridEstimator._zoom`` pads it, spans at
+    most half the grid along this axis: the runs whose ``_zoom`` would do anything."""
+    any_ = mask.any(axis=1)
+    first = np.argmax(mask, axis=1)
+    last = n - 1 - np.argmax(mask[:, ::-1], axis=1)
+    span = np.minimum(last + 2, n) - np.maximum(first - 1, 0)
+    return any_ & (span * 2 <= n)
+
+
+# -- the fim planner over runs (N <= 3) -----------------------------------------------------
+class BatchRequest:
+    """``PlanRequest`` with a leading run axis: positions (R, N, 2), headings (R, N),
+    estimate (R, 2), prior_information (R, 2, 2)."""
+
+    def __init__(self, positions, headings, estimate, prior_information, exponent, d0_m,
+                 sigma_db, limits: Limits):
+        self.positions, self.headings = positions, headings
+        self.estimate, self.prior_information = estimate, prior_information
+        self.exponent, self.d0_m, self.sigma_db, self.limits = exponent, d0_m, sigma_db, limits
+        m = prior_information
+        self.prior = np.stack([m[:, 0, 0], 0.5 * (m[:, 0, 1] + m[:, 1, 0]), m[:, 1, 1]], axis=-1)
+
+    def one(self, r: int) -> PlanRequest:
+        return PlanRequest(positions=self.positions[r], headings=self.headings[r],
+                           estimate=self.estimate[r],
+                           prior_information=self.prior_information[r],
+                           exponent=self.exponent, d0_m=self.d0_m, sigma_db=self.sigma_db,
+                           limits=self.limits)
+
+    def candidates(self, headings):
+        """Waypoints and FIM terms of candidate headings (R, N, M): (R, N, M, 2), (..., 3)."""
+        P = next_positions(self.positions[:, :, None, :], headings, self.limits.step_m)
+        T = rank_one_terms(self.estimate[:, None, None, :], P, self.exponent, self.d0_m,
+                           self.sigma_db)
+        return P, T
+
+
+def _turn_window(headings, max_turn: float, count: int):
+    return headings[..., None] + np.linspace(-max_turn, max_turn, count)
+
+
+def _pick(viol, score):
+    """``_Selector.pick`` along the last axis of every run."""
+    ok = viol <= np.min(viol, axis=-1, keepdims=True) + VIOLATION_TOL
+    return np.argmax(np.where(ok, score, -np.inf), axis=-1)
+
+
+def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
+    """``planners._joint_grid_best`` for every run: (R, N) headings."""
+    runs, n = req.headings.shape
+    cands = _turn_window(req.headings, req.limits.max_turn_rad, count)
+    P, T = req.candidates(cands)
+
+    def along(j, arr, extra=()):
+        shape = [runs] + [1] * n + list(extra)
+        shape[1 + j] = count
+        return arr.reshape(shape)
+
+    total = req.prior.reshape((runs,) + (1,) * n + (3,))
+    for j in range(n):
+        total = total + along(j, T[:, j], (3,))
+    score = det_sym(total)
+    viol = np.zeros((runs,) + (count,) * n)
+    for a in range(n):
+        for b in range(a + 1, n):
+            d = np.linalg.norm(P[:, a, :, None, :] - P[:, b, None, :, :], axis=-1)
+            shape = [runs] + [1] * n
+            shape[1 + a] = count
+            shape[1 + b] = count
+            viol = viol + selection_violation(d, req.limits).reshape(shape)
+    score = np.broadcast_to(score, viol.shape)
+    flat = _pick(viol.reshape(runs, -1), score.reshape(runs, -1))
+    idx = np.unravel_index(flat, (count,) * n)
+    return np.stack([cands[np.arange(runs), j, idx[j]] for j in range(n)], axis=1)
+
+
+def _margin_violation(req: BatchRequest, headings) -> np.ndarray:
+    w = next_positions(req.positions, headings, req.limits.step_m)
+    n = w.shape[1]
+    if n < 2:
+        return np.zeros(len(w))
+    d = np.linalg.norm(w[:, :, None, :] - w[:, None, :, :], axis=-1)
+    iu = np.triu_indices(n, 1)
+    return np.sum(selection_violation(d[:, iu[0], iu[1]], req.limits), axis=1)
+
+
+def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> np.ndarray:
+    """``planners._sequential_ascent`` for every run. A run that has stopped changing is at
+    a fixed point, so sweeping it along with the others leaves it as the single-run code
+    leaves it."""
+    lim = req.limits
+    runs, n = headings.shape
+    rr = np.arange(runs)[:, None]
+    ar = np.arange(n)[None, :]
+    C = np.concatenate([headings[:, :, None], cands], axis=2)
+    P, T = req.candidates(C)
+    idx = np.zeros((runs, n), dtype=int)
+    for _ in range(sweeps):
+        changed = np.zeros(runs, bool)
+        for j in range(n):
+            chosen = T[rr, ar, idx]
+            base = req.prior + np.sum(np.delete(chosen, j, axis=1), axis=1)
+            score = det_sym(base[:, None, :] + T[:, j])
+            if n > 1:
+                others = np.delete(P[rr, ar, idx], j, axis=1)
+                d = np.hypot(P[:, j, :, None, 0] - others[:, None, :, 0],
+                             P[:, j, :, None, 1] - others[:, None, :, 1])
+                viol = np.sum(selection_violation(d, lim), axis=2)
+            else:
+                viol = np.zeros(score.shape)
+            k = _pick(viol, score)
+            i = idx[:, j]
+            r1 = np.arange(runs)
+            vk, vi, sk, si = viol[r1, k], viol[r1, i], score[r1, k], score[r1, i]
+            move = (k != i) & ((vk < vi - VIOLATION_TOL) |
+                               ((vk <= vi + VIOLATION_TOL) & (sk > si)))
+            idx[move, j] = k[move]
+            changed |= move
+        if not changed.any():
+            break
+    return C[rr, ar, idx]
+
+
+def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
+    """``plan_fim`` for every run (N <= 3): (R, N) headings, bit for bit."""
+    runs, n = req.headings.shape
+    if n > BATCH_MAX_UAVS:
+        raise ValueError(f"the batched planner covers N <= {BATCH_MAX_UAVS} UAVs")
+    phi = req.limits.max_turn_rad
+    start = _joint_grid_best(req, 9)
+    for r in np.flatnonzero(_margin_violation(req, start) > 0):
+        start[r] = plan_exhaustive(req.one(r))  # distance limits bind: the fine joint grid
+    h = _sequential_ascent(req, _turn_window(req.headings, phi, grid_count), start)
+    lo, hi = req.headings - phi, req.headings + phi
+    width = 2 * phi / (grid_count - 1)
+    for _ in range(refine):
+        local = h[:, :, None] + np.linspace(-width, width, 21)
+        h = _sequential_ascent(req, np.clip(local, lo[:, :, None], hi[:, :, None]), h)
+        width /= 10.0
+    return h

@@ -1,0 +1,83 @@
+"""R missions advanced step by step together: the Monte Carlo fast path of ``swarm sim``.
+
+``run_missions(scenario, seeds)`` returns, for each seed, the ``MissionResult`` that
+``run_mission`` returns for it, bit for bit: the same sensor draws, the batched grid filters
+and fim planner of ``fusion.batch``, the same kinematics. It covers what the paper's Monte
+Carlo needs (the default grid estimator with the fim planner, N <= 3); anything else runs
+one mission at a time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.kinematics import follow
+from fusion.batch import BATCH_MAX_UAVS, BatchRequest, GridBatch, plan_fim_batch
+from fusion.estimators import nees
+from fusion.fim import accumulate
+from fusion.planners import Limits, next_positions
+from swarm.channel import draw_source, noise_db, rss_mean
+from swarm.mission import MissionResult, pcrlb_prior
+
+
+def batch_supported(scenario, estimator: str, planner: str) -> bool:
+    return estimator == "grid" and planner == "fim" and scenario.uavs.count <= BATCH_MAX_UAVS
+
+
+def run_missions(scenario, seeds, keep_positions: bool = False,
+                 on_step=None) -> list[MissionResult]:
+    seeds = [int(s) for s in seeds]
+    runs, steps, ch = len(seeds), scenario.run.steps, scenario.channel
+    limits = Limits.from_scenario(scenario)
+    starts = scenario.start_positions()
+    ids = sorted(starts)
+    truth = np.stack([draw_source(s, scenario.area) for s in seeds])
+    pos = np.array([[starts[j] for j in ids]] * runs, float)  # (R, N, 2)
+    head = np.array([[scenario.start_heading(starts[j]) for j in ids]] * runs, float)
+    grids = GridBatch(ch, scenario.area, runs)
+    est = np.zeros((steps, runs, 2))
+    cov = np.zeros((steps, runs, 2, 2))
+    pcrlb = np.zeros((steps, runs))
+    j_true = [pcrlb_prior(scenario.area)] * runs
+    positions_log: list[list[dict]] = [[] for _ in range(runs)]
+    clipped = [0] * runs
+    for i in range(steps):
+        k = i + 1
+        mean = rss_mean(truth[:, None, :], pos, ch.pt_dbm, ch.pl0_db, ch.d0_m,
+                        ch.path_loss_exponent)
+        rss = np.array([[float(mean[r, a]) + noise_db(seeds[r], j, k, ch.sigma_db)
+                         for a, j in enumerate(ids)] for r in range(runs)])
+        grids.update(pos, rss)
+        est[i], cov[i] = grids.moments()
+        for r in range(runs):
+            j_true[r] = accumulate(j_true[r], truth[r], pos[r], ch.path_loss_exponent,
+                                   ch.d0_m, ch.sigma_db)
+            pcrlb[i, r] = np.trace(np.linalg.inv(j_true[r]))
+            if keep_positions:
+                positions_log[r].append({j: (float(pos[r, a, 0]), float(pos[r, a, 1]))
+                                         for a, j in enumerate(ids)})
+        prior = np.stack([np.linalg.inv(c) for c in cov[i]])
+        h = plan_fim_batch(BatchRequest(pos, head, est[i], prior, ch.path_loss_exponent,
+                                        ch.d0_m, ch.sigma_db, limits))
+        wp = next_positions(pos, h, limits.step_m)
+        for r in range(runs):
+            for a in range(len(ids)):
+                new_pos, new_head, problem = follow(
+                    (float(pos[r, a, 0]), float(pos[r, a, 1])), float(head[r, a]),
+                    (float(wp[r, a, 0]), float(wp[r, a, 1])), float(h[r, a]),
+                    limits.step_m, limits.max_turn_rad)
+                clipped[r] += problem is not None
+                pos[r, a], head[r, a] = new_pos, new_head
+        if on_step is not None:
+            on_step(k)
+    results = []
+    for r, seed in enumerate(seeds):
+        e, c = est[:, r], cov[:, r]
+        errors = np.linalg.norm(e - truth[r][None, :], axis=1)
+        results.append(MissionResult(
+            seed=seed, truth=truth[r], estimates=e.copy(), covariances=c.copy(), errors=errors,
+            sqrt_trace_p=np.sqrt(np.maximum(np.trace(c, axis1=1, axis2=2), 0.0)),
+            nees=np.array([nees(e[q], c[q], truth[r]) for q in range(steps)]),
+            pcrlb_trace=pcrlb[:, r].copy(), uav_positions=positions_log[r],
+            clipped=clipped[r]))
+    return results

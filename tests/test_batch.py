@@ -1,0 +1,37 @@
+"""The batched Monte Carlo path equals one mission at a time, bit for bit."""
+
+import numpy as np
+import pytest
+
+from swarm.batch_mission import batch_supported, run_missions
+from swarm.mission import monte_carlo, per_step_stats, run_mission
+from swarm.scenario import Scenario, with_overrides
+
+
+@pytest.mark.parametrize("uavs", [1, 2, 3])
+def test_batched_missions_equal_single_runs_bit_for_bit(uavs):
+    sc = with_overrides(Scenario(), uavs=uavs, steps=40, seed=100 * uavs)
+    seeds = range(sc.run.seed, sc.run.seed + 6)
+    batched = run_missions(sc, seeds, keep_positions=True)
+    for b, seed in zip(batched, seeds):
+        single = run_mission(sc, "grid", "fim", seed)
+        assert b.seed == seed
+        assert b.trace() == single.trace()  # estimates, P and UAV positions, every step
+        assert np.array_equal(b.pcrlb_trace, single.pcrlb_trace)
+        assert np.array_equal(b.nees, single.nees)
+        assert b.clipped == single.clipped
+    loop = [run_mission(sc, "grid", "fim", s, keep_positions=False) for s in seeds]
+    assert per_step_stats(batched) == per_step_stats(loop)
+
+
+def test_monte_carlo_takes_the_batched_path_and_keeps_seed_order():
+    sc = with_overrides(Scenario(), uavs=3, steps=12, seed=7)
+    assert batch_supported(sc, "grid", "fim")
+    assert not batch_supported(sc, "ekf", "fim") and not batch_supported(sc, "grid", "straight")
+    assert not batch_supported(with_overrides(sc, uavs=5), "grid", "fim")
+    done = []
+    fast = monte_carlo(sc, "grid", "fim", 9, workers=2, progress=done.append)
+    assert [r.seed for r in fast] == list(range(7, 16))
+    assert done[-1] == 9 and done == sorted(done)
+    slow = [run_mission(sc, "grid", "fim", s, keep_positions=False) for s in range(7, 16)]
+    assert per_step_stats(fast) == per_step_stats(slow)
