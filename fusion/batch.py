@@ -13,42 +13,40 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.estimators import GridEstimator
+from fusion.estimators import GridEstimator, grid_loglik, grid_moments
 from fusion.fim import det_sym, rank_one_terms
 from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, next_positions,
                              plan_exhaustive, selection_violation)
-from swarm.channel import log_residual_from_d2
 
 BATCH_MAX_UAVS = 3
 
 
 class GridBatch:
-    """R grid filters whose points and log-posteriors are rows of two shared arrays."""
+    """R grid filters whose log-posteriors are the rows of one array."""
+
+    BLOCK = 16  # runs per array operation: temporaries stay in cache
 
     def __init__(self, channel, area, runs: int, size: int = 64):
         self._ch = channel
         self._n = size
-        self.points = np.empty((runs, size * size, 2))
         self.logp = np.empty((runs, size * size))
-        self.filters = [GridEstimator(channel, area, size, storage=(self.points[r], self.logp[r]))
+        self.filters = [GridEstimator(channel, area, size, storage=self.logp[r])
                         for r in range(runs)]
+
+    def _grids(self):
+        return (np.stack([f._xs for f in self.filters]), np.stack([f._ys for f in self.filters]))
 
     def update(self, positions, rss) -> None:
         """One step's samples of every run: positions (R, m, 2), rss (R, m)."""
-        n, runs, m = self._n, len(self.filters), positions.shape[1]
-        xs = np.stack([f._xs for f in self.filters])
-        ys = np.stack([f._ys for f in self.filters])
-        dx = xs[:, :, None] - positions[:, None, :, 0]
-        dy = ys[:, :, None] - positions[:, None, :, 1]
-        d2 = (dy * dy)[:, :, None, :] + (dx * dx)[:, None, :, :]
-        r = log_residual_from_d2(d2, rss[:, None, None, :], self._ch)
-        out = np.zeros((runs, n * n))
-        out -= 0.5 * np.sum(r.reshape(runs, n * n, m), axis=2)
-        self.logp += out
+        n, runs = self._n, len(self.filters)
+        xs, ys = self._grids()
+        for a in range(0, runs, self.BLOCK):
+            b = a + self.BLOCK
+            self.logp[a:b] += grid_loglik(xs[a:b], ys[a:b], positions[a:b], rss[a:b], self._ch)
         for f, p, z in zip(self.filters, positions, rss):
             f._hist_pos.append(p.copy())
             f._hist_rss.append(z.copy())
-            f._w = None
+            f._moments = None
         # A filter zooms when its support fills less than half its box along an axis: check
         # all at once, let the (few) that do rebuild through the single-run code.
         support = self.filters[0]._support
@@ -59,8 +57,12 @@ class GridBatch:
 
     def moments(self):
         """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
-        return (np.stack([f.estimate for f in self.filters]),
-                np.stack([f.covariance for f in self.filters]))
+        xs, ys = self._grids()
+        mean, cov = grid_moments(self.logp, xs, ys)
+        cell = np.array([[f._dx ** 2 / 12.0, f._dy ** 2 / 12.0] for f in self.filters])
+        cov[:, 0, 0] += cell[:, 0]
+        cov[:, 1, 1] += cell[:, 1]
+        return mean, cov
 
 
 def _may_zoom(mask, n: int) -> np.ndarray:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from swarm.channel import draw_guess, log_residual_from_d2, rss_jacobian, rss_mean
+from swarm.channel import draw_guess, rss_jacobian, rss_mean
 
 ESTIMATORS = ("grid", "ekf")
 DEFAULT_ESTIMATOR = "grid"
@@ -76,6 +76,7 @@ class GridEstimator:
 
     estimate = posterior mean; covariance = posterior covariance plus the cell's own
     variance (dx^2/12, dy^2/12), so it never claims more than the grid can resolve.
+    Cells are stored row by row (row j at y = ys[j], column i at x = xs[i]).
     """
 
     name = "grid"
@@ -89,11 +90,10 @@ class GridEstimator:
         self._support = float(support_nats)
         self._hist_pos: list[np.ndarray] = []
         self._hist_rss: list[np.ndarray] = []
-        # ``storage``: (points (size^2, 2), logp (size^2,)) rows of a batch of filters
-        # (fusion.batch), which updates all their log-posteriors in one array operation.
-        cells = self._size * self._size
-        self._points, self._logp = storage or (np.empty((cells, 2)), np.empty(cells))
-        self._w = None
+        # ``storage``: a (size^2,) row of a batch of filters (fusion.batch), which updates
+        # all their log-posteriors in one array operation.
+        self._logp = np.empty(self._size ** 2) if storage is None else storage
+        self._moments = None
         r = self._radius
         cx, cy = self._center
         self._build((cx - r, cx + r, cy - r, cy + r))
@@ -108,34 +108,13 @@ class GridEstimator:
         self._dy = (y1 - y0) / n
         self._xs = x0 + (np.arange(n) + 0.5) * self._dx
         self._ys = y0 + (np.arange(n) + 0.5) * self._dy
-        gx, gy = np.meshgrid(self._xs, self._ys, indexing="xy")
-        self._points[:, 0] = gx.ravel()
-        self._points[:, 1] = gy.ravel()
-        inside = np.sum((self._points - self._center) ** 2, axis=-1) <= self._radius ** 2
-        self._logp[:] = np.where(inside, 0.0, -np.inf)
-        self._w = None
+        cx, cy = self._center
+        d2 = ((self._ys - cy) ** 2)[:, None] + ((self._xs - cx) ** 2)[None, :]
+        self._logp[:] = np.where(d2.ravel() <= self._radius ** 2, 0.0, -np.inf)
+        self._moments = None
         if self._hist_pos:
-            self._logp += self._loglik(np.concatenate(self._hist_pos),
-                                       np.concatenate(self._hist_rss))
-
-    def _loglik(self, positions, rss) -> np.ndarray:
-        """Log-likelihood of samples at every cell: ``-0.5 sum ((rss - mean) / sigma)^2``.
-
-        The grid is a product of x and y centres, so squared distances are sums of an x and a
-        y table (the same floats as ``rss_mean`` computes) and every further pass works in
-        place: this is what a zoom (full-history rebuild) costs.
-        """
-        ch = self._ch
-        n = self._size
-        out = np.zeros(n * n)
-        for start in range(0, len(rss), 256):
-            pos = positions[start:start + 256]
-            dx = self._xs[:, None] - pos[None, :, 0]
-            dy = self._ys[:, None] - pos[None, :, 1]
-            d2 = (dy * dy)[:, None, :] + (dx * dx)[None, :, :]
-            r = log_residual_from_d2(d2, rss[start:start + 256], ch)
-            out -= 0.5 * np.sum(r.reshape(n * n, -1), axis=1)
-        return out
+            self._logp += grid_loglik(self._xs, self._ys, np.concatenate(self._hist_pos),
+                                      np.concatenate(self._hist_rss), self._ch)
 
     def _zoom(self) -> None:
         n = self._size
@@ -166,30 +145,83 @@ class GridEstimator:
         rss = np.asarray(rss, float).reshape(-1)
         self._hist_pos.append(positions.copy())
         self._hist_rss.append(rss.copy())
-        self._logp += self._loglik(positions, rss)
-        self._w = None
+        self._logp += grid_loglik(self._xs, self._ys, positions, rss, self._ch)
+        self._moments = None
         self._zoom()
 
-    def _weights(self) -> np.ndarray:
-        if self._w is None:  # estimate, covariance and the planner all need them
-            w = np.exp(self._logp - np.max(self._logp))
-            self._w = w / np.sum(w)
-        return self._w
+    def _mean_cov(self):
+        if self._moments is None:  # the estimate, its covariance and the planner share them
+            mean, cov = grid_moments(self._logp, self._xs, self._ys)
+            self._moments = mean, cov + np.diag([self._dx ** 2 / 12.0, self._dy ** 2 / 12.0])
+        return self._moments
 
     @property
     def estimate(self) -> np.ndarray:
-        return self._weights() @ self._points
+        return self._mean_cov()[0].copy()
 
     @property
     def covariance(self) -> np.ndarray:
-        w = self._weights()
-        d = self._points - w @ self._points
-        cov = (d * w[:, None]).T @ d
-        return cov + np.diag([self._dx ** 2 / 12.0, self._dy ** 2 / 12.0])
+        return self._mean_cov()[1].copy()
 
     @property
     def box(self) -> tuple[float, float, float, float]:
         return self._box
+
+
+def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
+    """Log-likelihood ``-0.5 sum_s ((rss_s - mean_s) / sigma)^2`` of samples at every cell.
+
+    xs, ys: (..., n) cell centres of grids (a leading axis batches filters); positions
+    (..., m, 2), rss (..., m). Returns (..., n * n), rows of constant y.
+
+    With c = 5 lambda, ``rss - mean = c (log10 d^2 + q)``, q = (rss - Pt + PL0) / c -
+    log10 d0^2: per cell and sample that is a clamp, a logarithm, an add and a square (the
+    squared distances are sums of an x and a y table). This is what a zoom costs (the whole
+    history on the new grid), so the constants are folded out of the inner loop.
+    """
+    c = 5.0 * channel.path_loss_exponent
+    d0sq = channel.d0_m * channel.d0_m
+    q = (np.asarray(rss, float) - (channel.pt_dbm - channel.pl0_db)) / c - math.log10(d0sq)
+    n = xs.shape[-1]
+    lead = xs.shape[:-1]
+    out = np.zeros(lead + (n * n,))
+    for start in range(0, q.shape[-1], 64):  # bounded temporaries for a long history
+        pos = positions[..., start:start + 64, :]
+        # (..., samples, y, x): the sum over samples adds whole planes
+        dx = xs[..., None, :] - pos[..., :, None, 0]
+        dy = ys[..., None, :] - pos[..., :, None, 1]
+        d2 = (dy * dy)[..., :, :, None] + (dx * dx)[..., :, None, :]
+        np.maximum(d2, d0sq, out=d2)  # the far-field model is clamped inside d0
+        np.log10(d2, out=d2)
+        d2 += q[..., start:start + 64, None, None]
+        np.multiply(d2, d2, out=d2)
+        out += np.sum(d2, axis=-3).reshape(lead + (n * n,))
+    out *= -0.5 * (c / channel.sigma_db) ** 2
+    return out
+
+
+def grid_moments(logp, xs, ys):
+    """Posterior mean (..., 2) and covariance (..., 2, 2) of grids' log-densities (..., n*n).
+
+    Separable sums (marginals, then one cross term) instead of 4096 x 2 products: the same
+    numbers to rounding, a fraction of the memory traffic. The same code serves one filter
+    and a batch of them.
+    """
+    n = xs.shape[-1]
+    w = np.exp(logp - np.max(logp, axis=-1, keepdims=True))
+    w = (w / np.sum(w, axis=-1, keepdims=True)).reshape(logp.shape[:-1] + (n, n))
+    wx = np.sum(w, axis=-2)  # marginal over x: sum of the rows
+    wy = np.sum(w, axis=-1)
+    mx = np.sum(wx * xs, axis=-1)
+    my = np.sum(wy * ys, axis=-1)
+    cx = xs - mx[..., None]
+    cy = ys - my[..., None]
+    vxx = np.sum(wx * cx * cx, axis=-1)
+    vyy = np.sum(wy * cy * cy, axis=-1)
+    vxy = np.sum(np.sum(w * cx[..., None, :], axis=-1) * cy, axis=-1)
+    mean = np.stack([mx, my], axis=-1)
+    cov = np.stack([np.stack([vxx, vxy], axis=-1), np.stack([vxy, vyy], axis=-1)], axis=-2)
+    return mean, cov
 
 
 def initial_covariance(area) -> np.ndarray:

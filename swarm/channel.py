@@ -40,24 +40,6 @@ def rss_mean(source, positions, pt_dbm, pl0_db, d0_m, exponent):
     return (pt_dbm - pl0_db) - (5.0 * exponent) * np.log10(d2 / (d0_m * d0_m))
 
 
-def log_residual_from_d2(d2, rss, channel):
-    """``((rss - rss_mean) / sigma)^2`` from squared distances ``d2`` (..., m) to m samples.
-
-    The grid filter's inner loop: the same floats as ``rss_mean``, computed in place (``d2``
-    is overwritten and returned) because at 4096 cells x hundreds of samples the passes over
-    memory, not the logarithm, are the cost.
-    """
-    c = channel
-    d0sq = c.d0_m * c.d0_m
-    np.maximum(d2, d0sq, out=d2)
-    np.divide(d2, d0sq, out=d2)
-    np.log10(d2, out=d2)
-    np.multiply(d2, 5.0 * c.path_loss_exponent, out=d2)
-    np.subtract(c.pt_dbm - c.pl0_db, d2, out=d2)  # the mean RSS
-    np.subtract(rss, d2, out=d2)
-    np.divide(d2, c.sigma_db, out=d2)
-    return np.multiply(d2, d2, out=d2)
-
 
 def rss_jacobian(source, positions, exponent, d0_m):
     """d rss_mean / d source, one row per position (eq. 15): shape (..., 2).
