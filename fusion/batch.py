@@ -153,40 +153,43 @@ def _margin_violation(req: BatchRequest, headings) -> np.ndarray:
 
 
 def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> np.ndarray:
-    """``planners._sequential_ascent`` for every run. A run that has stopped changing is at
-    a fixed point, so sweeping it along with the others leaves it as the single-run code
-    leaves it."""
+    """``planners._sequential_ascent`` for every run. A run whose sweep changed nothing is
+    at a fixed point, where the single-run code stops: later sweeps leave it out."""
     lim = req.limits
     runs, n = headings.shape
-    rr = np.arange(runs)[:, None]
-    ar = np.arange(n)[None, :]
     C = np.concatenate([headings[:, :, None], cands], axis=2)
     P, T = req.candidates(C)
     idx = np.zeros((runs, n), dtype=int)
+    others = [np.array([o for o in range(n) if o != j], dtype=int) for j in range(n)]
+    act = np.arange(runs)
     for _ in range(sweeps):
-        changed = np.zeros(runs, bool)
+        if not len(act):
+            break
+        Pa, Ta, prior, ia = P[act], T[act], req.prior[act], idx[act]
+        ra = np.arange(len(act))
+        changed = np.zeros(len(act), bool)
         for j in range(n):
-            chosen = T[rr, ar, idx]
-            base = req.prior + np.sum(np.delete(chosen, j, axis=1), axis=1)
-            score = det_sym(base[:, None, :] + T[:, j])
+            o = others[j]
+            chosen = Ta[ra[:, None], o[None, :], ia[:, o]]  # (A, n - 1, 3)
+            score = det_sym((prior + np.sum(chosen, axis=1))[:, None, :] + Ta[:, j])
             if n > 1:
-                others = np.delete(P[rr, ar, idx], j, axis=1)
-                d = np.hypot(P[:, j, :, None, 0] - others[:, None, :, 0],
-                             P[:, j, :, None, 1] - others[:, None, :, 1])
+                opos = Pa[ra[:, None], o[None, :], ia[:, o]]
+                d = np.hypot(Pa[:, j, :, None, 0] - opos[:, None, :, 0],
+                             Pa[:, j, :, None, 1] - opos[:, None, :, 1])
                 viol = np.sum(selection_violation(d, lim), axis=2)
             else:
                 viol = np.zeros(score.shape)
             k = _pick(viol, score)
-            i = idx[:, j]
-            r1 = np.arange(runs)
-            vk, vi, sk, si = viol[r1, k], viol[r1, i], score[r1, k], score[r1, i]
+            i = ia[:, j]
+            vk, vi, sk, si = viol[ra, k], viol[ra, i], score[ra, k], score[ra, i]
             move = (k != i) & ((vk < vi - VIOLATION_TOL) |
                                ((vk <= vi + VIOLATION_TOL) & (sk > si)))
-            idx[move, j] = k[move]
+            ia[move, j] = k[move]
             changed |= move
-        if not changed.any():
-            break
-    return C[rr, ar, idx]
+        idx[act] = ia
+        act = act[changed]
+    rr = np.arange(runs)[:, None]
+    return C[rr, np.arange(n)[None, :], idx]
 
 
 def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:

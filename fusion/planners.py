@@ -195,28 +195,15 @@ def _joint_best(req: PlanRequest, cands, terms=None, scores=None) -> np.ndarray:
     """Exhaustive joint choice over per-UAV candidate headings ``cands`` (N, M), N <= 3.
 
     The score of a combination is det(prior + sum of ``terms``) (FIM) or the sum of the
-    separable per-UAV ``scores``; the least-violating combinations win first.
+    separable per-UAV ``scores``; the least-violating combinations win first, so scores are
+    only evaluated where the violation is minimal (often a small part of M^N), each
+    information entry as its own contiguous array.
     """
     n, count = cands.shape
-    wps = [next_positions(np.broadcast_to(req.positions[j], (count, 2)), cands[j],
-                          req.limits.step_m) for j in range(n)]
-
-    def along(j, arr, extra=()):
-        shape = [1] * n + list(extra)
-        shape[j] = count
-        return arr.reshape(shape)
-
-    if terms is not None:
-        total = sym_terms(req.prior_information).reshape((1,) * n + (3,))
-        for j in range(n):
-            total = total + along(j, terms[j], (3,))
-        score = det_sym(total)
-    else:
-        score = np.zeros((1,) * n)
-        for j in range(n):
-            score = score + along(j, scores[j])
-    viol = np.zeros((count,) * n)
     lim = req.limits
+    wps = [next_positions(np.broadcast_to(req.positions[j], (count, 2)), cands[j],
+                          lim.step_m) for j in range(n)]
+    viol = np.zeros((count,) * n)
     for a in range(n):
         for b in range(a + 1, n):
             d = np.linalg.norm(wps[a][:, None, :] - wps[b][None, :, :], axis=-1)
@@ -224,9 +211,36 @@ def _joint_best(req: PlanRequest, cands, terms=None, scores=None) -> np.ndarray:
             shape[a] = count
             shape[b] = count
             viol = viol + selection_violation(d, lim).reshape(shape)
-    score = np.broadcast_to(score, viol.shape)
-    flat = _Selector.pick(viol.ravel(), score.ravel())
-    idx = np.unravel_index(flat, (count,) * n)
+    ok = (viol <= np.min(viol) + VIOLATION_TOL).ravel()
+    if np.count_nonzero(ok) * 8 < ok.size:  # few least-violating sets: score only those
+        flat = np.flatnonzero(ok)
+        per_uav = np.unravel_index(flat, (count,) * n)
+
+        def entry(j, arr):
+            return arr[per_uav[j]]
+    else:  # most of them: broadcasting beats gathering
+        flat = None
+
+        def entry(j, arr):
+            shape = [1] * n
+            shape[j] = count
+            return arr.reshape(shape)
+
+    if terms is not None:
+        prior = sym_terms(req.prior_information)
+        total = [prior[e] + entry(0, terms[0][:, e]) for e in range(3)]
+        for j in range(1, n):
+            total = [total[e] + entry(j, terms[j][:, e]) for e in range(3)]
+        score = total[0] * total[2] - total[1] * total[1]
+    else:
+        score = 0.0 + entry(0, scores[0])
+        for j in range(1, n):
+            score = score + entry(j, scores[j])
+    if flat is not None:
+        best = flat[int(np.argmax(score))]
+    else:
+        best = int(np.argmax(np.where(ok, np.broadcast_to(score, viol.shape).ravel(), -np.inf)))
+    idx = np.unravel_index(best, (count,) * n)
     return np.array([cands[j][idx[j]] for j in range(n)])
 
 
