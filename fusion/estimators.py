@@ -243,10 +243,15 @@ def make_estimator(name: str, scenario, seed: int):
     raise ValueError(f"unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
 
 
-def nees(estimate, covariance, truth) -> float:
-    """Normalised estimation error squared e^T P^-1 e (2 on average for a consistent filter)."""
+def nees(estimate, covariance, truth):
+    """Normalised estimation error squared e^T P^-1 e (2 on average for a consistent filter).
+
+    Closed form for (..., 2) errors and (..., 2, 2) covariances; inf for a singular P."""
     e = np.asarray(estimate, float) - np.asarray(truth, float)
-    try:
-        return float(e @ np.linalg.solve(covariance, e))
-    except np.linalg.LinAlgError:
-        return math.inf
+    P = np.asarray(covariance, float)
+    det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] * P[..., 1, 0]
+    quad = (e[..., 0] * e[..., 0] * P[..., 1, 1] + e[..., 1] * e[..., 1] * P[..., 0, 0]
+            - e[..., 0] * e[..., 1] * (P[..., 0, 1] + P[..., 1, 0]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(det > 0, quad / np.where(det > 0, det, 1.0), np.inf)
+    return float(out) if out.ndim == 0 else out

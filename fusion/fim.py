@@ -22,9 +22,11 @@ def rank_one_terms(source, positions, exponent: float, d0_m: float, sigma_db: fl
 
 
 def measurement_information(source, positions, exponent: float, d0_m: float, sigma_db: float):
-    """``H^T R^-1 H`` (2, 2) of one step's samples taken at ``positions`` (n, 2)."""
-    H = rss_jacobian(source, np.atleast_2d(positions), exponent, d0_m)
-    return H.T @ H / (sigma_db * sigma_db)
+    """``H^T R^-1 H`` (..., 2, 2) of one step's samples taken at ``positions`` (..., n, 2):
+    the sum of their rank-one terms (a leading axis batches missions)."""
+    t = np.sum(rank_one_terms(source, np.asarray(positions, float), exponent, d0_m, sigma_db),
+               axis=-2)
+    return sym_matrix(t)
 
 
 def accumulate(information, source, positions, exponent: float, d0_m: float, sigma_db: float):
@@ -44,6 +46,35 @@ def sym_terms(matrix) -> np.ndarray:
     return np.array([m[0, 0], 0.5 * (m[0, 1] + m[1, 0]), m[1, 1]])
 
 
+def sym_matrix(terms) -> np.ndarray:
+    """(..., 2, 2) symmetric matrices from (..., 3) = (xx, xy, yy)."""
+    t = np.asarray(terms, float)
+    return np.stack([t[..., 0:2], t[..., 1:3]], axis=-2)
+
+
+def det_2x2(M) -> np.ndarray:
+    M = np.asarray(M, float)
+    return M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0]
+
+
+def inverse_2x2(M) -> np.ndarray:
+    """Inverse of (..., 2, 2) matrices in closed form: the same numbers for one matrix or a
+    batch (LAPACK per matrix costs more than the arithmetic). Singular -> LinAlgError."""
+    M = np.asarray(M, float)
+    det = det_2x2(M)
+    if not np.all(np.isfinite(det)) or np.any(det == 0.0):
+        raise np.linalg.LinAlgError("singular 2x2 matrix")
+    adj = np.stack([np.stack([M[..., 1, 1], -M[..., 0, 1]], axis=-1),
+                    np.stack([-M[..., 1, 0], M[..., 0, 0]], axis=-1)], axis=-2)
+    return adj / det[..., None, None]
+
+
+def trace_of_inverse(M) -> np.ndarray:
+    """trace(M^-1) of (..., 2, 2) matrices: the PCRLB's mean squared error bound."""
+    M = np.asarray(M, float)
+    return (M[..., 0, 0] + M[..., 1, 1]) / det_2x2(M)
+
+
 def information_from_covariance(P) -> np.ndarray:
     """``P^-1`` for a 2x2 covariance, the prior information the planners add to (eq. 14)."""
-    return np.linalg.inv(np.asarray(P, float))
+    return inverse_2x2(P)

@@ -14,9 +14,9 @@ import numpy as np
 from agents.kinematics import follow
 from fusion.batch import BATCH_MAX_UAVS, BatchRequest, GridBatch, plan_fim_batch
 from fusion.estimators import nees
-from fusion.fim import accumulate
+from fusion.fim import accumulate, inverse_2x2, trace_of_inverse
 from fusion.planners import Limits, next_positions
-from swarm.channel import draw_source, noise_db, rss_mean
+from swarm.channel import draw_source, noise_series, rss_mean
 from swarm.mission import MissionResult, pcrlb_prior
 
 
@@ -38,25 +38,25 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
     est = np.zeros((steps, runs, 2))
     cov = np.zeros((steps, runs, 2, 2))
     pcrlb = np.zeros((steps, runs))
-    j_true = [pcrlb_prior(scenario.area)] * runs
+    j_true = np.broadcast_to(pcrlb_prior(scenario.area), (runs, 2, 2))
+    noise = np.stack([np.stack([noise_series(s, j, steps, ch.sigma_db) for j in ids])
+                      for s in seeds])  # (R, N, K)
     positions_log: list[list[dict]] = [[] for _ in range(runs)]
     clipped = [0] * runs
     for i in range(steps):
         k = i + 1
-        mean = rss_mean(truth[:, None, :], pos, ch.pt_dbm, ch.pl0_db, ch.d0_m,
-                        ch.path_loss_exponent)
-        rss = np.array([[float(mean[r, a]) + noise_db(seeds[r], j, k, ch.sigma_db)
-                         for a, j in enumerate(ids)] for r in range(runs)])
+        rss = rss_mean(truth[:, None, :], pos, ch.pt_dbm, ch.pl0_db, ch.d0_m,
+                       ch.path_loss_exponent) + noise[:, :, i]
         grids.update(pos, rss)
         est[i], cov[i] = grids.moments()
-        for r in range(runs):
-            j_true[r] = accumulate(j_true[r], truth[r], pos[r], ch.path_loss_exponent,
-                                   ch.d0_m, ch.sigma_db)
-            pcrlb[i, r] = np.trace(np.linalg.inv(j_true[r]))
-            if keep_positions:
+        j_true = accumulate(j_true, truth[:, None, :], pos, ch.path_loss_exponent, ch.d0_m,
+                            ch.sigma_db)
+        pcrlb[i] = trace_of_inverse(j_true)
+        if keep_positions:
+            for r in range(runs):
                 positions_log[r].append({j: (float(pos[r, a, 0]), float(pos[r, a, 1]))
                                          for a, j in enumerate(ids)})
-        prior = np.stack([np.linalg.inv(c) for c in cov[i]])
+        prior = inverse_2x2(cov[i])
         h = plan_fim_batch(BatchRequest(pos, head, est[i], prior, ch.path_loss_exponent,
                                         ch.d0_m, ch.sigma_db, limits))
         wp = next_positions(pos, h, limits.step_m)
@@ -77,7 +77,7 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
         results.append(MissionResult(
             seed=seed, truth=truth[r], estimates=e.copy(), covariances=c.copy(), errors=errors,
             sqrt_trace_p=np.sqrt(np.maximum(np.trace(c, axis1=1, axis2=2), 0.0)),
-            nees=np.array([nees(e[q], c[q], truth[r]) for q in range(steps)]),
+            nees=nees(e, c, truth[r][None, :]),
             pcrlb_trace=pcrlb[:, r].copy(), uav_positions=positions_log[r],
             clipped=clipped[r]))
     return results

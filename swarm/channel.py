@@ -53,10 +53,19 @@ def rss_jacobian(source, positions, exponent, d0_m):
     return np.where(inside, 0.0, (-10.0 * exponent / LN10) * diff / d2)
 
 
+def noise_series(seed: int, uav_id: int, steps: int, sigma_db: float) -> np.ndarray:
+    """Shadowing noise eta of UAV ``uav_id`` at steps 1..``steps``: one seeded stream per
+    (seed, UAV), read in step order, so the noise at step k is a pure function of
+    (seed, id, k) and a whole mission's noise is one draw."""
+    rng = np.random.default_rng([seed, STREAM_NOISE, uav_id])
+    return sigma_db * rng.standard_normal(steps)
+
+
 def noise_db(seed: int, uav_id: int, step: int, sigma_db: float) -> float:
-    """Shadowing noise eta of UAV ``uav_id`` at ``step``: a pure function of (seed, id, step)."""
-    rng = np.random.default_rng([seed, STREAM_NOISE, uav_id, step])
-    return float(sigma_db * rng.standard_normal())
+    """Shadowing noise eta of UAV ``uav_id`` at ``step`` (>= 1)."""
+    if step < 1:
+        raise ValueError(f"steps count from 1, not {step}")
+    return float(noise_series(seed, uav_id, step, sigma_db)[step - 1])
 
 
 def measure(seed: int, uav_id: int, step: int, source, position, channel) -> float:

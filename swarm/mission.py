@@ -15,7 +15,7 @@ import numpy as np
 from agents.kinematics import follow
 from fusion.engine import FusionEngine, Sample
 from fusion.estimators import nees
-from fusion.fim import accumulate
+from fusion.fim import accumulate, trace_of_inverse
 from swarm.channel import draw_source, measure
 
 
@@ -72,7 +72,7 @@ def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
         cov[i] = engine.covariance
         upos = np.array([s.position for s in samples])
         j_true = accumulate(j_true, truth, upos, ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
-        pcrlb[i] = np.trace(np.linalg.inv(j_true))
+        pcrlb[i] = trace_of_inverse(j_true)
         if keep_positions:
             positions_log.append({j: pos for j, (pos, _) in poses.items()})
         commands = engine.plan(k, samples)
@@ -88,7 +88,7 @@ def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
     return MissionResult(
         seed=seed, truth=truth, estimates=est, covariances=cov, errors=errors,
         sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0.0)),
-        nees=np.array([nees(est[i], cov[i], truth) for i in range(steps)]),
+        nees=nees(est, cov, truth[None, :]),
         pcrlb_trace=pcrlb, uav_positions=positions_log, clipped=clipped)
 
 

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from fusion.fim import accumulate, det_sym, measurement_information, rank_one_terms, sym_terms
-from swarm.channel import noise_db, rss_jacobian, rss_mean
+from swarm.channel import noise_db, noise_series, rss_jacobian, rss_mean
 from swarm.scenario import Channel
 
 CH = Channel()
@@ -82,8 +82,13 @@ def test_noise_is_a_pure_function_of_seed_id_step():
     assert a == b
     assert len(set(a)) == len(a)
     assert noise_db(8, 1, 1, 3.0) != noise_db(7, 1, 1, 3.0)
-    draws = np.array([noise_db(0, 1, k, 3.0) for k in range(4000)])
-    assert abs(draws.mean()) < 0.2 and abs(draws.std() - 3.0) < 0.15
+    pooled = np.concatenate([noise_series(s, j, 4000, 3.0) for s in range(4) for j in (1, 2)])
+    assert abs(pooled.mean()) < 0.1 and abs(pooled.std() - 3.0) < 0.1  # 6 standard errors
+    draws = noise_series(0, 1, 4000, 3.0)
+    # a whole mission's series is the step-by-step draws, bit for bit
+    assert [noise_db(0, 1, k, 3.0) for k in (1, 17, 4000)] == [draws[0], draws[16], draws[3999]]
+    with pytest.raises(ValueError):
+        noise_db(0, 1, 0, 3.0)
 
 
 @pytest.mark.parametrize("d", [0.0, 1.0, 9.99])
