@@ -177,21 +177,25 @@ def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
     With c = 5 lambda, ``rss - mean = c (log10 d^2 + q)``, q = (rss - Pt + PL0) / c -
     log10 d0^2: per cell and sample that is a clamp, a logarithm, an add and a square (the
     squared distances are sums of an x and a y table). This is what a zoom costs (the whole
-    history on the new grid), so the constants are folded out of the inner loop.
+    history on the new grid), so the per-cell terms are float32: half the memory traffic
+    and a twice faster logarithm, for an error of ~1e-6 of the log-likelihood's range
+    (1e-3 nats over 300 samples, i.e. 0.1 % on a posterior weight). Offsets (x - u) are
+    taken in float64 first; sums over 64 samples are float32, their total float64.
     """
     c = 5.0 * channel.path_loss_exponent
     d0sq = channel.d0_m * channel.d0_m
     q = (np.asarray(rss, float) - (channel.pt_dbm - channel.pl0_db)) / c - math.log10(d0sq)
+    q = q.astype(np.float32)
     n = xs.shape[-1]
     lead = xs.shape[:-1]
     out = np.zeros(lead + (n * n,))
     for start in range(0, q.shape[-1], 64):  # bounded temporaries for a long history
         pos = positions[..., start:start + 64, :]
         # (..., samples, y, x): the sum over samples adds whole planes
-        dx = xs[..., None, :] - pos[..., :, None, 0]
-        dy = ys[..., None, :] - pos[..., :, None, 1]
+        dx = (xs[..., None, :] - pos[..., :, None, 0]).astype(np.float32)
+        dy = (ys[..., None, :] - pos[..., :, None, 1]).astype(np.float32)
         d2 = (dy * dy)[..., :, :, None] + (dx * dx)[..., :, None, :]
-        np.maximum(d2, d0sq, out=d2)  # the far-field model is clamped inside d0
+        np.maximum(d2, np.float32(d0sq), out=d2)  # the far-field model is clamped inside d0
         np.log10(d2, out=d2)
         d2 += q[..., start:start + 64, None, None]
         np.multiply(d2, d2, out=d2)
