@@ -159,23 +159,31 @@ def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> 
     runs, n = headings.shape
     C = np.concatenate([headings[:, :, None], cands], axis=2)
     P, T = req.candidates(C)
+    # each information entry and coordinate as its own contiguous (R, N, M) array
+    Txx, Txy, Tyy = (np.ascontiguousarray(T[..., e]) for e in range(3))
+    Px, Py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
     idx = np.zeros((runs, n), dtype=int)
     others = [np.array([o for o in range(n) if o != j], dtype=int) for j in range(n)]
     act = np.arange(runs)
     for _ in range(sweeps):
         if not len(act):
             break
-        Pa, Ta, prior, ia = P[act], T[act], req.prior[act], idx[act]
+        ia = idx[act]
+        axx, axy, ayy, ax, ay = Txx[act], Txy[act], Tyy[act], Px[act], Py[act]
+        pxx, pxy, pyy = req.prior[act, 0], req.prior[act, 1], req.prior[act, 2]
         ra = np.arange(len(act))
         changed = np.zeros(len(act), bool)
         for j in range(n):
             o = others[j]
-            chosen = Ta[ra[:, None], o[None, :], ia[:, o]]  # (A, n - 1, 3)
-            score = det_sym((prior + np.sum(chosen, axis=1))[:, None, :] + Ta[:, j])
+            at = (ra[:, None], o[None, :], ia[:, o])  # the others' chosen candidates
+            bxx = (pxx + np.sum(axx[at], axis=1))[:, None]
+            bxy = (pxy + np.sum(axy[at], axis=1))[:, None]
+            byy = (pyy + np.sum(ayy[at], axis=1))[:, None]
+            sxy = bxy + axy[:, j]
+            score = (bxx + axx[:, j]) * (byy + ayy[:, j]) - sxy * sxy
             if n > 1:
-                opos = Pa[ra[:, None], o[None, :], ia[:, o]]
-                d = np.hypot(Pa[:, j, :, None, 0] - opos[:, None, :, 0],
-                             Pa[:, j, :, None, 1] - opos[:, None, :, 1])
+                d = np.hypot(ax[:, j, :, None] - ax[at][:, None, :],
+                             ay[:, j, :, None] - ay[at][:, None, :])
                 viol = np.sum(selection_violation(d, lim), axis=2)
             else:
                 viol = np.zeros(score.shape)

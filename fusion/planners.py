@@ -95,8 +95,13 @@ def selection_violation(d, limits: "Limits"):
     not, and a real violation weighs HARD_WEIGHT times more than a margin intrusion.
     """
     margin = min(2.0 * limits.step_m, 0.25 * (limits.r_max_m - limits.r_min_m))
-    return (HARD_WEIGHT * pair_violation(d, limits.r_min_m, limits.r_max_m)
-            + pair_violation(d, limits.r_min_m + margin, limits.r_max_m - margin))
+    lo, hi = limits.r_min_m, limits.r_max_m
+    if d.size and np.max(d) <= hi - margin:
+        # No pair near r_max (the usual case): the r_max terms are exact zeros, left out.
+        return (HARD_WEIGHT * np.maximum(0.0, lo - d)
+                + np.maximum(0.0, (lo + margin) - d))
+    return (HARD_WEIGHT * pair_violation(d, lo, hi)
+            + pair_violation(d, lo + margin, hi - margin))
 
 
 def total_violation(waypoints, limits: Limits) -> float:
