@@ -114,20 +114,21 @@ def _pick(viol, score):
 
 
 def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
-    """``planners._joint_grid_best`` for every run: (R, N) headings."""
+    """``planners._joint_grid_best`` for every run: (R, N) headings (each information entry
+    as its own contiguous array, the same operations per combination)."""
     runs, n = req.headings.shape
     cands = _turn_window(req.headings, req.limits.max_turn_rad, count)
     P, T = req.candidates(cands)
 
-    def along(j, arr, extra=()):
-        shape = [runs] + [1] * n + list(extra)
+    def along(j, arr):
+        shape = [runs] + [1] * n
         shape[1 + j] = count
         return arr.reshape(shape)
 
-    total = req.prior.reshape((runs,) + (1,) * n + (3,))
+    total = [req.prior[:, e].reshape((runs,) + (1,) * n) for e in range(3)]
     for j in range(n):
-        total = total + along(j, T[:, j], (3,))
-    score = det_sym(total)
+        total = [total[e] + along(j, T[:, j, :, e]) for e in range(3)]
+    score = total[0] * total[2] - total[1] * total[1]
     viol = np.zeros((runs,) + (count,) * n)
     for a in range(n):
         for b in range(a + 1, n):

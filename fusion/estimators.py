@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from swarm.channel import draw_guess, rss_jacobian, rss_mean
 
@@ -29,6 +28,8 @@ class EkfEstimator:
     name = "ekf"
 
     def __init__(self, channel, x0, P0):
+        from filterpy.kalman import ExtendedKalmanFilter  # scipy: only when asked for
+
         self._ch = channel
         kf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
         kf.x = np.asarray(x0, float).reshape(2, 1).copy()
@@ -207,22 +208,22 @@ def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
 def grid_moments(logp, xs, ys):
     """Posterior mean (..., 2) and covariance (..., 2, 2) of grids' log-densities (..., n*n).
 
-    Separable sums (marginals, then one cross term) instead of 4096 x 2 products: the same
-    numbers to rounding, a fraction of the memory traffic. The same code serves one filter
-    and a batch of them.
+    Separable sums on the unnormalised weights (marginals, then one cross term), normalised
+    at the end: the same numbers to rounding as 4096 x 2 products, a fraction of the memory
+    traffic. The same code serves one filter and a batch of them.
     """
     n = xs.shape[-1]
-    w = np.exp(logp - np.max(logp, axis=-1, keepdims=True))
-    w = (w / np.sum(w, axis=-1, keepdims=True)).reshape(logp.shape[:-1] + (n, n))
-    wx = np.sum(w, axis=-2)  # marginal over x: sum of the rows
-    wy = np.sum(w, axis=-1)
-    mx = np.sum(wx * xs, axis=-1)
-    my = np.sum(wy * ys, axis=-1)
+    w = np.exp(logp - np.max(logp, axis=-1, keepdims=True)).reshape(logp.shape[:-1] + (n, n))
+    wy = np.sum(w, axis=-1)  # marginal over y: the row sums
+    wx = np.sum(w, axis=-2)
+    total = np.sum(wy, axis=-1)
+    mx = np.sum(wx * xs, axis=-1) / total
+    my = np.sum(wy * ys, axis=-1) / total
     cx = xs - mx[..., None]
     cy = ys - my[..., None]
-    vxx = np.sum(wx * cx * cx, axis=-1)
-    vyy = np.sum(wy * cy * cy, axis=-1)
-    vxy = np.sum(np.sum(w * cx[..., None, :], axis=-1) * cy, axis=-1)
+    vxx = np.sum(wx * cx * cx, axis=-1) / total
+    vyy = np.sum(wy * cy * cy, axis=-1) / total
+    vxy = np.sum(np.sum(w * cx[..., None, :], axis=-1) * cy, axis=-1) / total
     mean = np.stack([mx, my], axis=-1)
     cov = np.stack([np.stack([vxx, vxy], axis=-1), np.stack([vxy, vyy], axis=-1)], axis=-2)
     return mean, cov

@@ -123,6 +123,31 @@ def bench_planner(quick: bool):
     return rows
 
 
+@benchmark("montecarlo")
+def bench_montecarlo(quick: bool):
+    """``swarm sim --runs R --steps 100`` (N = 3, grid + fim) against the plain loop, one
+    mission after another in this process, on the same seeds; statistics compared."""
+    from swarm.mission import monte_carlo, per_step_stats, run_mission
+    from swarm.scenario import Scenario, with_overrides
+
+    runs, loop_runs = (128, 4) if quick else (1000, 16)
+    sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
+    t = time.perf_counter()
+    loop = [run_mission(sc, "grid", "fim", seed, keep_positions=False)
+            for seed in range(loop_runs)]
+    t_loop = (time.perf_counter() - t) / loop_runs
+    t = time.perf_counter()
+    fast = monte_carlo(sc, "grid", "fim", runs)
+    t_fast = (time.perf_counter() - t) / runs
+    same = per_step_stats(fast[:loop_runs]) == per_step_stats(loop)
+    ratio = t_loop / t_fast
+    return [result("montecarlo_speedup_N3", float(t_fast * runs), "s", baseline=t_loop * runs,
+                   ratio=float(ratio), target=">= 10x the plain loop, same statistics",
+                   met=bool(ratio >= 10.0 and same), runs=runs, steps=100,
+                   loop_ms_per_run=t_loop * 1e3, fast_ms_per_run=t_fast * 1e3,
+                   same_statistics=bool(same), workers=os.cpu_count())]
+
+
 def machine_info() -> dict:
     return {"python": platform.python_version(), "platform": platform.platform(),
             "cpus": os.cpu_count(), "numpy": np.__version__}
