@@ -30,16 +30,16 @@ class GridBatch:
         self._ch = channel
         self._n = size
         self.logp = np.empty((runs, size * size))
-        self.filters = [GridEstimator(channel, area, size, storage=self.logp[r])
-                        for r in range(runs)]
-
-    def _grids(self):
-        return (np.stack([f._xs for f in self.filters]), np.stack([f._ys for f in self.filters]))
+        self.xs = np.empty((runs, size))
+        self.ys = np.empty((runs, size))
+        self.cellvar = np.empty((runs, 2))
+        self.filters = [GridEstimator(channel, area, size, storage=(
+            self.logp[r], self.xs[r], self.ys[r], self.cellvar[r])) for r in range(runs)]
 
     def update(self, positions, rss) -> None:
         """One step's samples of every run: positions (R, m, 2), rss (R, m)."""
         n, runs = self._n, len(self.filters)
-        xs, ys = self._grids()
+        xs, ys = self.xs, self.ys
         for a in range(0, runs, self.BLOCK):
             b = a + self.BLOCK
             self.logp[a:b] += grid_loglik(xs[a:b], ys[a:b], positions[a:b], rss[a:b], self._ch)
@@ -57,11 +57,9 @@ class GridBatch:
 
     def moments(self):
         """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
-        xs, ys = self._grids()
-        mean, cov = grid_moments(self.logp, xs, ys)
-        cell = np.array([[f._dx ** 2 / 12.0, f._dy ** 2 / 12.0] for f in self.filters])
-        cov[:, 0, 0] += cell[:, 0]
-        cov[:, 1, 1] += cell[:, 1]
+        mean, cov = grid_moments(self.logp, self.xs, self.ys)
+        cov[:, 0, 0] += self.cellvar[:, 0]
+        cov[:, 1, 1] += self.cellvar[:, 1]
         return mean, cov
 
 

@@ -91,9 +91,11 @@ class GridEstimator:
         self._support = float(support_nats)
         self._hist_pos: list[np.ndarray] = []
         self._hist_rss: list[np.ndarray] = []
-        # ``storage``: a (size^2,) row of a batch of filters (fusion.batch), which updates
-        # all their log-posteriors in one array operation.
-        self._logp = np.empty(self._size ** 2) if storage is None else storage
+        # ``storage``: rows (logp (size^2,), xs (size,), ys (size,), cell variance (2,)) of a
+        # batch of filters (fusion.batch), which updates them all in one array operation.
+        n = self._size
+        self._logp, self._xs, self._ys, self._cellvar = storage or (
+            np.empty(n * n), np.empty(n), np.empty(n), np.empty(2))
         self._moments = None
         r = self._radius
         cx, cy = self._center
@@ -107,8 +109,9 @@ class GridEstimator:
         self._box = box
         self._dx = (x1 - x0) / n
         self._dy = (y1 - y0) / n
-        self._xs = x0 + (np.arange(n) + 0.5) * self._dx
-        self._ys = y0 + (np.arange(n) + 0.5) * self._dy
+        self._xs[:] = x0 + (np.arange(n) + 0.5) * self._dx
+        self._ys[:] = y0 + (np.arange(n) + 0.5) * self._dy
+        self._cellvar[:] = (self._dx ** 2 / 12.0, self._dy ** 2 / 12.0)
         cx, cy = self._center
         d2 = ((self._ys - cy) ** 2)[:, None] + ((self._xs - cx) ** 2)[None, :]
         self._logp[:] = np.where(d2.ravel() <= self._radius ** 2, 0.0, -np.inf)
@@ -153,7 +156,7 @@ class GridEstimator:
     def _mean_cov(self):
         if self._moments is None:  # the estimate, its covariance and the planner share them
             mean, cov = grid_moments(self._logp, self._xs, self._ys)
-            self._moments = mean, cov + np.diag([self._dx ** 2 / 12.0, self._dy ** 2 / 12.0])
+            self._moments = mean, cov + np.diag(self._cellvar)
         return self._moments
 
     @property
@@ -189,18 +192,24 @@ def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
     q = q.astype(np.float32)
     n = xs.shape[-1]
     lead = xs.shape[:-1]
-    out = np.zeros(lead + (n * n,))
+    out = None
     for start in range(0, q.shape[-1], 64):  # bounded temporaries for a long history
         pos = positions[..., start:start + 64, :]
         # (..., samples, y, x): the sum over samples adds whole planes
         dx = (xs[..., None, :] - pos[..., :, None, 0]).astype(np.float32)
         dy = (ys[..., None, :] - pos[..., :, None, 1]).astype(np.float32)
-        d2 = (dy * dy)[..., :, :, None] + (dx * dx)[..., :, None, :]
-        np.maximum(d2, np.float32(d0sq), out=d2)  # the far-field model is clamped inside d0
+        dx *= dx
+        dy *= dy
+        d2 = dy[..., :, :, None] + dx[..., :, None, :]
+        if np.any(np.min(dx, axis=-1) + np.min(dy, axis=-1) < d0sq):
+            np.maximum(d2, np.float32(d0sq), out=d2)  # the far-field model: clamped inside d0
         np.log10(d2, out=d2)
         d2 += q[..., start:start + 64, None, None]
         np.multiply(d2, d2, out=d2)
-        out += np.sum(d2, axis=-3).reshape(lead + (n * n,))
+        part = np.sum(d2, axis=-3, dtype=np.float32).reshape(lead + (n * n,))
+        out = part.astype(float) if out is None else out + part
+    if out is None:
+        return np.zeros(lead + (n * n,))
     out *= -0.5 * (c / channel.sigma_db) ** 2
     return out
 
