@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from fusion.estimators import GridEstimator, grid_loglik, grid_moments
-from fusion.fim import det_sym, rank_one_terms
+from fusion.fim import rank_one_entries
 from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, next_positions,
                              plan_exhaustive, selection_violation)
 
@@ -94,11 +94,15 @@ class BatchRequest:
                            limits=self.limits)
 
     def candidates(self, headings):
-        """Waypoints and FIM terms of candidate headings (R, N, M): (R, N, M, 2), (..., 3)."""
-        P = next_positions(self.positions[:, :, None, :], headings, self.limits.step_m)
-        T = rank_one_terms(self.estimate[:, None, None, :], P, self.exponent, self.d0_m,
-                           self.sigma_db)
-        return P, T
+        """Waypoints and FIM terms of candidate headings (R, N, M), entry by entry:
+        (x, y), (xx, xy, yy), each (R, N, M) (``next_positions`` and ``rank_one_terms``'
+        floats)."""
+        step = self.limits.step_m
+        px = self.positions[:, :, None, 0] + step * np.cos(headings)
+        py = self.positions[:, :, None, 1] + step * np.sin(headings)
+        t = rank_one_entries(self.estimate[:, None, None, 0], self.estimate[:, None, None, 1],
+                             px, py, self.exponent, self.d0_m, self.sigma_db)
+        return (px, py), t
 
 
 def _turn_window(headings, max_turn: float, count: int):
@@ -116,7 +120,7 @@ def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
     as its own contiguous array, the same operations per combination)."""
     runs, n = req.headings.shape
     cands = _turn_window(req.headings, req.limits.max_turn_rad, count)
-    P, T = req.candidates(cands)
+    (px, py), T = req.candidates(cands)
 
     def along(j, arr):
         shape = [runs] + [1] * n
@@ -125,12 +129,14 @@ def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
 
     total = [req.prior[:, e].reshape((runs,) + (1,) * n) for e in range(3)]
     for j in range(n):
-        total = [total[e] + along(j, T[:, j, :, e]) for e in range(3)]
+        total = [total[e] + along(j, T[e][:, j]) for e in range(3)]
     score = total[0] * total[2] - total[1] * total[1]
     viol = np.zeros((runs,) + (count,) * n)
     for a in range(n):
         for b in range(a + 1, n):
-            d = np.linalg.norm(P[:, a, :, None, :] - P[:, b, None, :, :], axis=-1)
+            ex = px[:, a, :, None] - px[:, b, None, :]
+            ey = py[:, a, :, None] - py[:, b, None, :]
+            d = np.sqrt(ex * ex + ey * ey)  # np.linalg.norm's floats
             shape = [runs] + [1] * n
             shape[1 + a] = count
             shape[1 + b] = count
@@ -157,10 +163,7 @@ def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> 
     lim = req.limits
     runs, n = headings.shape
     C = np.concatenate([headings[:, :, None], cands], axis=2)
-    P, T = req.candidates(C)
-    # each information entry and coordinate as its own contiguous (R, N, M) array
-    Txx, Txy, Tyy = (np.ascontiguousarray(T[..., e]) for e in range(3))
-    Px, Py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
+    (Px, Py), (Txx, Txy, Tyy) = req.candidates(C)
     idx = np.zeros((runs, n), dtype=int)
     others = [np.array([o for o in range(n) if o != j], dtype=int) for j in range(n)]
     act = np.arange(runs)

@@ -10,15 +10,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.channel import rss_jacobian
+from swarm.channel import LN10
+
+
+def rank_one_entries(sx, sy, px, py, exponent: float, d0_m: float, sigma_db: float):
+    """(xx, xy, yy) of ``g g^T / sigma^2``, each its own array, from source and position
+    coordinates (broadcast): the planners' inner loop, so no (..., 2) intermediates. The same
+    floats as ``rss_jacobian`` (g = c (s - u) / |s - u|^2, zero inside d0)."""
+    dx = sx - px
+    dy = sy - py
+    d2 = dx * dx + dy * dy
+    inside = d2 < d0_m * d0_m
+    d2 = np.where(inside, 1.0, d2)
+    c = -10.0 * exponent / LN10
+    gx = np.where(inside, 0.0, c * dx / d2)
+    gy = np.where(inside, 0.0, c * dy / d2)
+    inv_var = 1.0 / (sigma_db * sigma_db)
+    return gx * gx * inv_var, gx * gy * inv_var, gy * gy * inv_var
 
 
 def rank_one_terms(source, positions, exponent: float, d0_m: float, sigma_db: float):
     """(xx, xy, yy) of ``g g^T / sigma^2`` for every position: shape (..., 3)."""
-    g = rss_jacobian(source, positions, exponent, d0_m)
-    gx, gy = g[..., 0], g[..., 1]
-    inv_var = 1.0 / (sigma_db * sigma_db)
-    return np.stack([gx * gx, gx * gy, gy * gy], axis=-1) * inv_var
+    s = np.asarray(source, float)
+    u = np.asarray(positions, float)
+    return np.stack(rank_one_entries(s[..., 0], s[..., 1], u[..., 0], u[..., 1], exponent,
+                                     d0_m, sigma_db), axis=-1)
 
 
 def measurement_information(source, positions, exponent: float, d0_m: float, sigma_db: float):
