@@ -183,11 +183,13 @@ def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> 
             byy = (pyy + np.sum(ayy[at], axis=1))[:, None]
             sxy = bxy + axy[:, j]
             score = (bxx + axx[:, j]) * (byy + ayy[:, j]) - sxy * sxy
-            if n > 1:
-                d = np.hypot(ax[:, j, :, None] - ax[at][:, None, :],
-                             ay[:, j, :, None] - ay[at][:, None, :])
-                viol = np.sum(selection_violation(d, lim), axis=2)
-            else:
+            viol = None  # summed over the others in order, as np.sum does for a few terms
+            for q in o:
+                cq = ia[:, q]
+                v = selection_violation(np.hypot(ax[:, j] - ax[ra, q, cq][:, None],
+                                                 ay[:, j] - ay[ra, q, cq][:, None]), lim)
+                viol = v if viol is None else viol + v
+            if viol is None:
                 viol = np.zeros(score.shape)
             k = _pick(viol, score)
             i = ia[:, j]

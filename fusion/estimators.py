@@ -232,7 +232,7 @@ def grid_moments(logp, xs, ys):
     cy = ys - my[..., None]
     vxx = np.sum(wx * cx * cx, axis=-1) / total
     vyy = np.sum(wy * cy * cy, axis=-1) / total
-    vxy = np.sum(np.sum(w * cx[..., None, :], axis=-1) * cy, axis=-1) / total
+    vxy = np.sum(np.matmul(w, cx[..., :, None])[..., 0] * cy, axis=-1) / total
     mean = np.stack([mx, my], axis=-1)
     cov = np.stack([np.stack([vxx, vxy], axis=-1), np.stack([vxy, vyy], axis=-1)], axis=-2)
     return mean, cov
