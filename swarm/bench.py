@@ -132,13 +132,21 @@ def bench_montecarlo(quick: bool):
 
     runs, loop_runs = (128, 4) if quick else (1000, 16)
     sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
-    t = time.perf_counter()
-    loop = [run_mission(sc, "grid", "fim", seed, keep_positions=False)
-            for seed in range(loop_runs)]
-    t_loop = (time.perf_counter() - t) / loop_runs
+
+    def plain(seeds):
+        t = time.perf_counter()
+        out = [run_mission(sc, "grid", "fim", seed, keep_positions=False) for seed in seeds]
+        return out, time.perf_counter() - t
+
+    # the loop's runs half before and half after the fast run: a noisy machine's slow spell
+    # does not land on one side only
+    first, t_first = plain(range(loop_runs // 2))
     t = time.perf_counter()
     fast = monte_carlo(sc, "grid", "fim", runs)
     t_fast = (time.perf_counter() - t) / runs
+    second, t_second = plain(range(loop_runs // 2, loop_runs))
+    loop = first + second
+    t_loop = (t_first + t_second) / loop_runs
     same = per_step_stats(fast[:loop_runs]) == per_step_stats(loop)
     ratio = t_loop / t_fast
     return [result("montecarlo_speedup_N3", float(t_fast * runs), "s", baseline=t_loop * runs,

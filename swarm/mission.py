@@ -129,14 +129,26 @@ def _run_one(args) -> MissionResult:
     return run_mission(scenario, estimator, planner, seed, keep_positions=keep)
 
 
-def _run_batch(args) -> list[MissionResult]:
+_PROGRESS_QUEUE = None  # set in pool workers: batched missions report every step there
+
+
+def _set_progress_queue(queue) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+
+
+def _run_batch(args, on_steps=None) -> list[MissionResult]:
+    """A batch of missions; ``on_steps(n)`` (or the pool's queue) hears of every step."""
     from swarm.batch_mission import run_missions
 
     scenario, seeds, keep = args
-    return run_missions(scenario, seeds, keep_positions=keep)
+    queue = _PROGRESS_QUEUE
+    tell = on_steps or (queue.put if queue is not None else None)
+    on_step = None if tell is None else (lambda k: tell(len(seeds)))
+    return run_missions(scenario, seeds, keep_positions=keep, on_step=on_step)
 
 
-BATCH_CHUNK = 64  # runs per batched task: enough to amortise Python, small enough to share
+BATCH_CHUNK = 256  # most runs per batched task: amortises Python, bounds memory
 
 
 def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int | None = None,
@@ -147,10 +159,12 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
     The paper's case (grid + fim, N <= 3) runs as batches of missions advanced together
     (``swarm.batch_mission``, bit for bit the same results); ``batched=False`` forces one
     mission at a time. Results come back in seed order whatever the scheduling, so
-    statistics are deterministic. ``progress(done)`` is called as runs finish.
+    statistics are deterministic. ``progress(done)`` is called with the runs done so far
+    (fractional while batches are under way).
     """
     import multiprocessing as mp
     import os
+    import queue as queue_mod
 
     from swarm.batch_mission import batch_supported
 
@@ -160,31 +174,56 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
     workers = workers or min(os.cpu_count() or 1, runs)
     seeds = [base + r for r in range(runs)]
     if batched:
-        chunk = max(1, min(BATCH_CHUNK, -(-runs // (2 * workers))))
+        chunk = max(1, min(BATCH_CHUNK, -(-runs // workers)))
         jobs = [(scenario, seeds[i:i + chunk], keep_positions) for i in range(0, runs, chunk)]
         work = _run_batch
     else:
         jobs = [(scenario, estimator, planner, s, keep_positions) for s in seeds]
         work = _run_one
     results: list[MissionResult | None] = [None] * runs
-    done = 0
+    finished = 0
+    run_steps = 0  # steps advanced by runs of unfinished batches, summed over runs
 
     def collect(out):
-        nonlocal done
+        nonlocal finished
         for res in out if isinstance(out, list) else [out]:
             results[res.seed - base] = res
-            done += 1
+            finished += 1
+
+    def report():
         if progress:
-            progress(done)
+            progress(max(finished, min(run_steps / max(scenario.run.steps, 1), runs)))
+
+    def stepped(n):
+        nonlocal run_steps
+        run_steps += n
+        report()
 
     if workers <= 1 or len(jobs) == 1:
         for job in jobs:
-            collect(work(job))
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(min(workers, len(jobs))) as pool:
-            for out in pool.imap_unordered(work, jobs, chunksize=1):
-                collect(out)
+            collect(_run_batch(job, stepped) if batched else work(job))
+            report()
+        return results  # type: ignore[return-value]
+    ctx = mp.get_context("spawn")
+    steps_queue = ctx.Queue()
+    with ctx.Pool(min(workers, len(jobs)), initializer=_set_progress_queue,
+                  initargs=(steps_queue,)) as pool:
+        pending = [pool.apply_async(work, (job,)) for job in jobs]
+        while pending:
+            try:
+                run_steps += steps_queue.get(timeout=0.2)
+                while True:
+                    run_steps += steps_queue.get_nowait()
+            except queue_mod.Empty:
+                pass
+            still = []
+            for job in pending:
+                if job.ready():
+                    collect(job.get())  # a worker's exception surfaces here
+                else:
+                    still.append(job)
+            pending = still
+            report()
     return results  # type: ignore[return-value]
 
 
