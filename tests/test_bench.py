@@ -1,4 +1,4 @@
-"""swarm bench --json runs and prints the contract's shape (quick mode, planner only)."""
+"""swarm bench --json runs and prints the contract's shape (quick mode: planner, Monte Carlo)."""
 
 import json
 import subprocess
@@ -7,7 +7,8 @@ import sys
 
 def test_bench_json_shape():
     p = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", "--quick", "--only",
-                        "planner", "--json"], capture_output=True, text=True, timeout=600)
+                        "planner", "--only", "montecarlo", "--json"],
+                       capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout)
     assert set(out) == {"machine", "results"}
@@ -17,3 +18,6 @@ def test_bench_json_shape():
         assert {"name", "value", "unit", "baseline", "ratio", "target", "met"} <= set(r)
     det = [r for r in out["results"] if r["name"] == "planner_fim_vs_exhaustive_det_N3"][0]
     assert det["value"] >= 0.999 and det["met"] is True
+    mc = [r for r in out["results"] if r["name"] == "montecarlo_speedup_N3"][0]
+    # the fast path's statistics equal the plain loop's on the same seeds (speed: the bench's)
+    assert mc["same_statistics"] is True and mc["baseline"] > 0 and mc["ratio"] > 0
