@@ -418,15 +418,26 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     flat_a = (pa[:, None] * m + np.arange(m)[None, :]).ravel()
     flat_b = (pb[:, None] * m + np.arange(m)[None, :]).ravel()
 
-    def violations(choice):
+    rows = {}  # per near pair: a's candidates vs b's chosen waypoint ("a"), and vice versa
+
+    def violations(choice, moved=None):
+        """(n, m) violation of every candidate given the others' ``choice``; ``moved``: the
+        UAVs whose choice changed since the last call (only their pairs' rows change)."""
         if not len(pa):
             return np.zeros(C.shape)
         cx, cy = Px[ar, choice], Py[ar, choice]
-        da = np.hypot(Px[pa] - cx[pb][:, None], Py[pa] - cy[pb][:, None])
-        db = np.hypot(Px[pb] - cx[pa][:, None], Py[pb] - cy[pa][:, None])
+        if moved is None or not rows:
+            ra = rb = slice(None)
+            rows["a"], rows["b"] = np.empty((len(pa), m)), np.empty((len(pa), m))
+        else:
+            ra, rb = np.flatnonzero(np.isin(pb, moved)), np.flatnonzero(np.isin(pa, moved))
+        rows["a"][ra] = selection_violation(np.hypot(Px[pa[ra]] - cx[pb[ra]][:, None],
+                                                     Py[pa[ra]] - cy[pb[ra]][:, None]), lim)
+        rows["b"][rb] = selection_violation(np.hypot(Px[pb[rb]] - cx[pa[rb]][:, None],
+                                                     Py[pb[rb]] - cy[pa[rb]][:, None]), lim)
         # bincount is the fast scatter-add: one UAV is in many pairs
-        V = np.bincount(flat_a, selection_violation(da, lim).ravel(), minlength=n * m)
-        V += np.bincount(flat_b, selection_violation(db, lim).ravel(), minlength=n * m)
+        V = np.bincount(flat_a, rows["a"].ravel(), minlength=n * m)
+        V += np.bincount(flat_b, rows["b"].ravel(), minlength=n * m)
         return V.reshape(n, m)
 
     def joint(choice):
@@ -436,11 +447,12 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
         return v, float(det_sym(obj.prior + np.sum(T[ar, choice], axis=0)))
 
     cur_v, cur_d = joint(idx)
+    moved = None
     for _ in range(rounds):
         chosen = T[ar, idx]
         S = obj.prior + np.sum(chosen, axis=0)
         scores = det_sym((S[None, :] - chosen)[:, None, :] + T)
-        V = violations(idx)
+        V = violations(idx, moved)
         ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
         best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
         vb, vi = V[ar, best], V[ar, idx]
@@ -459,6 +471,7 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
             tv, td = joint(trial)
             if k == 1 or tv < cur_v - VIOLATION_TOL or (tv <= cur_v + VIOLATION_TOL and
                                                         td > cur_d):
+                moved = order[:k][trial[order[:k]] != idx[order[:k]]]
                 idx, cur_v, cur_d = trial, tv, td
                 break
             k //= 2
