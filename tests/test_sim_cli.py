@@ -1,6 +1,10 @@
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,3 +118,45 @@ def test_bad_service_arguments_exit_2_with_one_line(args):
     assert p.returncode == 2, (args, p.stderr)
     lines = [line for line in p.stderr.strip().splitlines() if "error" in line]
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        if d.name.isdigit() and int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+            out.append(int(d.name))
+    return out
+
+
+@pytest.mark.parametrize("whole_group", [False, True])
+def test_sim_interrupted_exits_130_and_leaves_no_worker(whole_group):
+    """Ctrl-C (the terminal signals the whole group) or SIGINT to the command alone."""
+    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "sim", "--runs", "2000",
+                          "--steps", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    try:
+        end = time.monotonic() + 60
+        while len(_children(p.pid)) < 2 and time.monotonic() < end:
+            time.sleep(0.1)
+        workers = _children(p.pid)
+        assert workers, "the Monte Carlo started no worker processes"
+        time.sleep(1.0)
+        if whole_group:
+            os.killpg(p.pid, signal.SIGINT)
+        else:
+            p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130
+    assert err.decode().strip().splitlines()[-1] == "swarm sim: interrupted"
+    end = time.monotonic() + 10
+    while any(Path(f"/proc/{w}").exists() for w in workers) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not [w for w in workers if Path(f"/proc/{w}").exists()]
