@@ -44,16 +44,14 @@ class GridBatch:
             b = a + self.BLOCK
             self.logp[a:b] += grid_loglik(xs[a:b], ys[a:b], positions[a:b], rss[a:b], self._ch)
         for f, p, z in zip(self.filters, positions, rss):
-            f._hist_pos.append(p.copy())
-            f._hist_rss.append(z.copy())
-            f._moments = None
+            f.remember(p, z)
         # A filter zooms when its support fills less than half its box along an axis: check
         # all at once, let the (few) that do rebuild through the single-run code.
-        support = self.filters[0]._support
+        support = self.filters[0].support_nats
         keep = (self.logp > np.max(self.logp, axis=1, keepdims=True) - support)
         keep = keep.reshape(runs, n, n)
         for r in np.flatnonzero(_may_zoom(keep.any(axis=2), n) | _may_zoom(keep.any(axis=1), n)):
-            self.filters[r]._zoom()
+            self.filters[r].zoom()
 
     def moments(self):
         """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
@@ -64,8 +62,8 @@ class GridBatch:
 
 
 def _may_zoom(mask, n: int) -> np.ndarray:
-    """Runs whose support, padded by one cell as ``GridEstimator._zoom`` pads it, spans at
-    most half the grid along this axis: the runs whose ``_zoom`` would do anything."""
+    """Runs whose support, padded by one cell as ``GridEstimator.zoom`` pads it, spans at
+    most half the grid along this axis: the runs whose ``zoom`` would do anything."""
     any_ = mask.any(axis=1)
     first = np.argmax(mask, axis=1)
     last = n - 1 - np.argmax(mask[:, ::-1], axis=1)

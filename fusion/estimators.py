@@ -88,7 +88,7 @@ class GridEstimator:
         self._center = np.asarray(area.center_m, float)
         self._radius = float(area.radius_m)
         self._size = int(size)
-        self._support = float(support_nats)
+        self.support_nats = float(support_nats)
         self._hist_pos: list[np.ndarray] = []
         self._hist_rss: list[np.ndarray] = []
         # ``storage``: rows (logp (size^2,), xs (size,), ys (size,), cell variance (2,)) of a
@@ -120,10 +120,11 @@ class GridEstimator:
             self._logp += grid_loglik(self._xs, self._ys, np.concatenate(self._hist_pos),
                                       np.concatenate(self._hist_rss), self._ch)
 
-    def _zoom(self) -> None:
+    def zoom(self) -> None:
+        """Shrink the box onto the posterior's support while it fills under half of it."""
         n = self._size
         for _ in range(64):
-            keep = (self._logp > np.max(self._logp) - self._support).reshape(n, n)
+            keep = (self._logp > np.max(self._logp) - self.support_nats).reshape(n, n)
             rows = np.flatnonzero(keep.any(axis=1))
             cols = np.flatnonzero(keep.any(axis=0))
             i0, i1 = max(cols[0] - 1, 0), min(cols[-1] + 2, n)
@@ -147,11 +148,15 @@ class GridEstimator:
         if len(positions) == 0:
             return
         rss = np.asarray(rss, float).reshape(-1)
-        self._hist_pos.append(positions.copy())
-        self._hist_rss.append(rss.copy())
         self._logp += grid_loglik(self._xs, self._ys, positions, rss, self._ch)
+        self.remember(positions, rss)
+        self.zoom()
+
+    def remember(self, positions, rss) -> None:
+        """Keep samples already added to the log-posterior, for the rebuilds of later zooms."""
+        self._hist_pos.append(np.array(positions, float))
+        self._hist_rss.append(np.array(rss, float))
         self._moments = None
-        self._zoom()
 
     def _mean_cov(self):
         if self._moments is None:  # the estimate, its covariance and the planner share them
