@@ -413,12 +413,22 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
     pa, pb = iu[near], ju[near]
 
-    Px, Py = P[..., 0], P[..., 1]
+    Px, Py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
+    Txx, Txy, Tyy = (np.ascontiguousarray(T[..., e]) for e in range(3))
     m = C.shape[1]
     flat_a = (pa[:, None] * m + np.arange(m)[None, :]).ravel()
     flat_b = (pb[:, None] * m + np.arange(m)[None, :]).ravel()
 
     rows = {}  # per near pair: a's candidates vs b's chosen waypoint ("a"), and vice versa
+
+    def pairs_of(side, moved):
+        """Indices of the near pairs whose ``side`` end is one of ``moved``."""
+        order, bounds = incidence[side]
+        return np.concatenate([order[bounds[u]:bounds[u + 1]] for u in moved])
+
+    incidence = {side: (np.argsort(ends, kind="stable"),
+                        np.searchsorted(np.sort(ends), np.arange(n + 1)))
+                 for side, ends in (("a", pa), ("b", pb))}
 
     def violations(choice, moved=None):
         """(n, m) violation of every candidate given the others' ``choice``; ``moved``: the
@@ -430,7 +440,7 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
             ra = rb = slice(None)
             rows["a"], rows["b"] = np.empty((len(pa), m)), np.empty((len(pa), m))
         else:
-            ra, rb = np.flatnonzero(np.isin(pb, moved)), np.flatnonzero(np.isin(pa, moved))
+            ra, rb = pairs_of("b", moved), pairs_of("a", moved)
         rows["a"][ra] = selection_violation(np.hypot(Px[pa[ra]] - cx[pb[ra]][:, None],
                                                      Py[pa[ra]] - cy[pb[ra]][:, None]), lim)
         rows["b"][rb] = selection_violation(np.hypot(Px[pb[rb]] - cx[pa[rb]][:, None],
@@ -451,7 +461,9 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
     for _ in range(rounds):
         chosen = T[ar, idx]
         S = obj.prior + np.sum(chosen, axis=0)
-        scores = det_sym((S[None, :] - chosen)[:, None, :] + T)
+        others = S[None, :] - chosen  # each UAV's det with the others' terms fixed
+        sxy = others[:, 1, None] + Txy
+        scores = (others[:, 0, None] + Txx) * (others[:, 2, None] + Tyy) - sxy * sxy
         V = violations(idx, moved)
         ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
         best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
