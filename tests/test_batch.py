@@ -1,11 +1,17 @@
 """The batched Monte Carlo path equals one mission at a time, bit for bit."""
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
+from fusion.batch import BatchRequest, plan_fim_batch
+from fusion.planners import Limits, plan_fim
 from swarm.batch_mission import batch_supported, run_missions
 from swarm.mission import monte_carlo, per_step_stats, run_mission
 from swarm.scenario import Scenario, with_overrides
+from tests.test_planners import LIM, random_request
 
 
 @pytest.mark.parametrize("uavs", [1, 2, 3])
@@ -35,3 +41,20 @@ def test_monte_carlo_takes_the_batched_path_and_keeps_seed_order():
     assert done[-1] == 9 and done == sorted(done)
     slow = [run_mission(sc, "grid", "fim", s, keep_positions=False) for s in range(7, 16)]
     assert per_step_stats(fast) == per_step_stats(slow)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3), tight=st.booleans())
+def test_batched_planner_equals_plan_fim_on_random_problems(seed, n, tight):
+    """Random problems, tight distance limits included (where the fine joint grid and the
+    least-violating rule decide): the batched planner picks plan_fim's headings exactly."""
+    rng = np.random.default_rng(seed)
+    lim = Limits(416.67, math.radians(40.0), 400.0, 1500.0) if tight else LIM
+    reqs = [random_request(rng, n, lim, spread=500.0 if tight else 5000.0) for _ in range(8)]
+    batch = BatchRequest(np.stack([r.positions for r in reqs]),
+                         np.stack([r.headings for r in reqs]),
+                         np.stack([r.estimate for r in reqs]),
+                         np.stack([r.prior_information for r in reqs]), 3.0, 10.0, 3.0, lim)
+    got = plan_fim_batch(batch)
+    for r, h in zip(reqs, got):
+        assert np.array_equal(h, plan_fim(r))
