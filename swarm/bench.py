@@ -175,6 +175,12 @@ def bench_main(args) -> int:
     if args.json:
         print(json.dumps(out))
     _table(rows, sys.stderr if args.json else sys.stdout)
+    if args.png:
+        from swarm.bench_plot import plot_bench
+
+        Path(args.png).parent.mkdir(parents=True, exist_ok=True)
+        if plot_bench(rows, out["machine"], args.png):
+            print(f"plot: {args.png}", file=sys.stderr)
     return 0
 
 

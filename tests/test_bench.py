@@ -5,9 +5,10 @@ import subprocess
 import sys
 
 
-def test_bench_json_shape():
+def test_bench_json_shape(tmp_path):
     p = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", "--quick", "--only",
-                        "planner", "--only", "montecarlo", "--json"],
+                        "planner", "--only", "montecarlo", "--json", "--png",
+                        str(tmp_path / "bench.png")],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout)
@@ -21,3 +22,4 @@ def test_bench_json_shape():
     mc = [r for r in out["results"] if r["name"] == "montecarlo_speedup_N3"][0]
     # the fast path's statistics equal the plain loop's on the same seeds (speed: the bench's)
     assert mc["same_statistics"] is True and mc["baseline"] > 0 and mc["ratio"] > 0
+    assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
