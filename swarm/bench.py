@@ -348,6 +348,18 @@ def bench_lockstep(quick: bool):
             if n == 3:
                 rows.append(result("run_to_first_step_N3", s["first_step_s"], "s",
                                    target="< 3 s", met=s["first_step_s"] < 3.0))
+        if not quick:
+            # 100 UAV processes (plus router, recorder, fusion) on this machine, lockstep
+            big = _run_json("--uavs", "100", "--steps", "5", "--out", out,
+                            "--run-id", "bench-100")
+            members = len(big.get("members", []))
+            rows.append(result("lockstep_100_uav_processes", members, "UAVs at the end",
+                               baseline=100, ratio=members / 100,
+                               target="complete, lost 0", met=bool(
+                                   big["complete"] and big["lost"] == 0 and members == 100),
+                               steps=big["steps"], lost=big["lost"],
+                               messages=big["messages"], first_step_s=big["first_step_s"],
+                               wall_s=big["wall_s"]))
     return rows
 
 
