@@ -182,7 +182,7 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
         work = _run_one
     results: list[MissionResult | None] = [None] * runs
     finished = 0
-    run_steps = 0  # steps advanced by runs of unfinished batches, summed over runs
+    run_steps = 0  # steps advanced by batched runs so far: a step of a batch of c runs adds c
 
     def collect(out):
         nonlocal finished
