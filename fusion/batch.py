@@ -14,9 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from fusion.estimators import GridEstimator, grid_loglik, grid_moments
-from fusion.fim import rank_one_entries
-from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, next_positions,
-                             plan_exhaustive, selection_violation)
+from fusion.fim import rank_one_entries, sym_terms
+from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, margin_violation,
+                             pick_least_violating, plan_exhaustive, selection_violation,
+                             turn_window)
 
 BATCH_MAX_UAVS = 3
 
@@ -55,10 +56,7 @@ class GridBatch:
 
     def moments(self):
         """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
-        mean, cov = grid_moments(self.logp, self.xs, self.ys)
-        cov[:, 0, 0] += self.cellvar[:, 0]
-        cov[:, 1, 1] += self.cellvar[:, 1]
-        return mean, cov
+        return grid_moments(self.logp, self.xs, self.ys, self.cellvar)
 
 
 def _may_zoom(mask, n: int) -> np.ndarray:
@@ -81,8 +79,7 @@ class BatchRequest:
         self.positions, self.headings = positions, headings
         self.estimate, self.prior_information = estimate, prior_information
         self.exponent, self.d0_m, self.sigma_db, self.limits = exponent, d0_m, sigma_db, limits
-        m = prior_information
-        self.prior = np.stack([m[:, 0, 0], 0.5 * (m[:, 0, 1] + m[:, 1, 0]), m[:, 1, 1]], axis=-1)
+        self.prior = sym_terms(prior_information)
 
     def one(self, r: int) -> PlanRequest:
         return PlanRequest(positions=self.positions[r], headings=self.headings[r],
@@ -103,21 +100,11 @@ class BatchRequest:
         return (px, py), t
 
 
-def _turn_window(headings, max_turn: float, count: int):
-    return headings[..., None] + np.linspace(-max_turn, max_turn, count)
-
-
-def _pick(viol, score):
-    """``_Selector.pick`` along the last axis of every run."""
-    ok = viol <= np.min(viol, axis=-1, keepdims=True) + VIOLATION_TOL
-    return np.argmax(np.where(ok, score, -np.inf), axis=-1)
-
-
 def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
     """``planners._joint_grid_best`` for every run: (R, N) headings (each information entry
     as its own contiguous array, the same operations per combination)."""
     runs, n = req.headings.shape
-    cands = _turn_window(req.headings, req.limits.max_turn_rad, count)
+    cands = turn_window(req.headings, req.limits.max_turn_rad, count)
     (px, py), T = req.candidates(cands)
 
     def along(j, arr):
@@ -140,19 +127,9 @@ def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
             shape[1 + b] = count
             viol = viol + selection_violation(d, req.limits).reshape(shape)
     score = np.broadcast_to(score, viol.shape)
-    flat = _pick(viol.reshape(runs, -1), score.reshape(runs, -1))
+    flat = pick_least_violating(viol.reshape(runs, -1), score.reshape(runs, -1))
     idx = np.unravel_index(flat, (count,) * n)
     return np.stack([cands[np.arange(runs), j, idx[j]] for j in range(n)], axis=1)
-
-
-def _margin_violation(req: BatchRequest, headings) -> np.ndarray:
-    w = next_positions(req.positions, headings, req.limits.step_m)
-    n = w.shape[1]
-    if n < 2:
-        return np.zeros(len(w))
-    d = np.linalg.norm(w[:, :, None, :] - w[:, None, :, :], axis=-1)
-    iu = np.triu_indices(n, 1)
-    return np.sum(selection_violation(d[:, iu[0], iu[1]], req.limits), axis=1)
 
 
 def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> np.ndarray:
@@ -189,7 +166,7 @@ def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> 
                 viol = v if viol is None else viol + v
             if viol is None:
                 viol = np.zeros(score.shape)
-            k = _pick(viol, score)
+            k = pick_least_violating(viol, score)
             i = ia[:, j]
             vk, vi, sk, si = viol[ra, k], viol[ra, i], score[ra, k], score[ra, i]
             move = (k != i) & ((vk < vi - VIOLATION_TOL) |
@@ -209,9 +186,9 @@ def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> 
         raise ValueError(f"the batched planner covers N <= {BATCH_MAX_UAVS} UAVs")
     phi = req.limits.max_turn_rad
     start = _joint_grid_best(req, 9)
-    for r in np.flatnonzero(_margin_violation(req, start) > 0):
+    for r in np.flatnonzero(margin_violation(req.positions, start, req.limits) > 0):
         start[r] = plan_exhaustive(req.one(r))  # distance limits bind: the fine joint grid
-    h = _sequential_ascent(req, _turn_window(req.headings, phi, grid_count), start)
+    h = _sequential_ascent(req, turn_window(req.headings, phi, grid_count), start)
     lo, hi = req.headings - phi, req.headings + phi
     width = 2 * phi / (grid_count - 1)
     for _ in range(refine):

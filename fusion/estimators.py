@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from fusion.fim import det_2x2
 from swarm.channel import draw_guess, rss_jacobian, rss_mean
 
 ESTIMATORS = ("grid", "ekf")
@@ -160,8 +161,7 @@ class GridEstimator:
 
     def _mean_cov(self):
         if self._moments is None:  # the estimate, its covariance and the planner share them
-            mean, cov = grid_moments(self._logp, self._xs, self._ys)
-            self._moments = mean, cov + np.diag(self._cellvar)
+            self._moments = grid_moments(self._logp, self._xs, self._ys, self._cellvar)
         return self._moments
 
     @property
@@ -219,8 +219,9 @@ def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
     return out
 
 
-def grid_moments(logp, xs, ys):
-    """Posterior mean (..., 2) and covariance (..., 2, 2) of grids' log-densities (..., n*n).
+def grid_moments(logp, xs, ys, cellvar):
+    """Posterior mean (..., 2) and covariance (..., 2, 2) of grids' log-densities (..., n*n),
+    the cells' own variances ``cellvar`` (..., 2) added to the diagonal.
 
     Separable sums on the unnormalised weights (marginals, then one cross term), normalised
     at the end: the same numbers to rounding as 4096 x 2 products, a fraction of the memory
@@ -235,8 +236,8 @@ def grid_moments(logp, xs, ys):
     my = np.sum(wy * ys, axis=-1) / total
     cx = xs - mx[..., None]
     cy = ys - my[..., None]
-    vxx = np.sum(wx * cx * cx, axis=-1) / total
-    vyy = np.sum(wy * cy * cy, axis=-1) / total
+    vxx = np.sum(wx * cx * cx, axis=-1) / total + cellvar[..., 0]
+    vyy = np.sum(wy * cy * cy, axis=-1) / total + cellvar[..., 1]
     vxy = np.sum(np.matmul(w, cx[..., :, None])[..., 0] * cy, axis=-1) / total
     mean = np.stack([mx, my], axis=-1)
     cov = np.stack([np.stack([vxx, vxy], axis=-1), np.stack([vxy, vyy], axis=-1)], axis=-2)
@@ -268,7 +269,7 @@ def nees(estimate, covariance, truth):
     Closed form for (..., 2) errors and (..., 2, 2) covariances; inf for a singular P."""
     e = np.asarray(estimate, float) - np.asarray(truth, float)
     P = np.asarray(covariance, float)
-    det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] * P[..., 1, 0]
+    det = det_2x2(P)
     quad = (e[..., 0] * e[..., 0] * P[..., 1, 1] + e[..., 1] * e[..., 1] * P[..., 0, 0]
             - e[..., 0] * e[..., 1] * (P[..., 0, 1] + P[..., 1, 0]))
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -10,21 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.channel import LN10
+from swarm.channel import rss_gradient
 
 
 def rank_one_entries(sx, sy, px, py, exponent: float, d0_m: float, sigma_db: float):
     """(xx, xy, yy) of ``g g^T / sigma^2``, each its own array, from source and position
-    coordinates (broadcast): the planners' inner loop, so no (..., 2) intermediates. The same
-    floats as ``rss_jacobian`` (g = c (s - u) / |s - u|^2, zero inside d0)."""
-    dx = sx - px
-    dy = sy - py
-    d2 = dx * dx + dy * dy
-    inside = d2 < d0_m * d0_m
-    d2 = np.where(inside, 1.0, d2)
-    c = -10.0 * exponent / LN10
-    gx = np.where(inside, 0.0, c * dx / d2)
-    gy = np.where(inside, 0.0, c * dy / d2)
+    coordinates (broadcast): the planners' inner loop, so no (..., 2) intermediates."""
+    gx, gy = rss_gradient(sx, sy, px, py, exponent, d0_m)
     inv_var = 1.0 / (sigma_db * sigma_db)
     return gx * gx * inv_var, gx * gy * inv_var, gy * gy * inv_var
 
@@ -57,9 +49,9 @@ def det_sym(terms):
 
 
 def sym_terms(matrix) -> np.ndarray:
-    """(xx, xy, yy) of a symmetric 2x2 matrix."""
+    """(xx, xy, yy) of symmetric 2x2 matrices (..., 2, 2): shape (..., 3)."""
     m = np.asarray(matrix, float)
-    return np.array([m[0, 0], 0.5 * (m[0, 1] + m[1, 0]), m[1, 1]])
+    return np.stack([m[..., 0, 0], 0.5 * (m[..., 0, 1] + m[..., 1, 0]), m[..., 1, 1]], axis=-1)
 
 
 def sym_matrix(terms) -> np.ndarray:

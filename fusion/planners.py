@@ -115,9 +115,15 @@ def total_violation(waypoints, limits: Limits) -> float:
 
 
 def turn_window(headings, max_turn: float, count: int):
-    """(N, count) candidate headings evenly spanning [h - max_turn, h + max_turn]."""
+    """(..., N, count) candidate headings evenly spanning [h - max_turn, h + max_turn]."""
     offsets = np.linspace(-max_turn, max_turn, count)
-    return np.asarray(headings, float)[:, None] + offsets[None, :]
+    return np.asarray(headings, float)[..., None] + offsets
+
+
+def pick_least_violating(viol, score):
+    """Along the last axis: the best-scoring candidate among the least-violating ones."""
+    ok = viol <= np.min(viol, axis=-1, keepdims=True) + VIOLATION_TOL
+    return np.argmax(np.where(ok, score, -np.inf), axis=-1)
 
 
 class _Selector:
@@ -142,8 +148,7 @@ class _Selector:
 
     @staticmethod
     def pick(viol, score) -> int:
-        ok = viol <= np.min(viol) + VIOLATION_TOL
-        return int(np.argmax(np.where(ok, score, -np.inf)))
+        return int(pick_least_violating(viol, score))
 
     def ascend(self, cands, headings, score, sweeps: int = 50) -> np.ndarray:
         """Coordinate ascent from ``headings`` over candidate arrays ``cands[j]``.
@@ -187,13 +192,20 @@ class _FimObjective:
 
 
 
+def margin_violation(positions, headings, limits: Limits):
+    """``selection_violation`` summed over the pairs of next waypoints: positions (..., N, 2),
+    headings (..., N) -> (...)."""
+    w = next_positions(positions, headings, limits.step_m)
+    n = w.shape[-2]
+    if n < 2:
+        return np.zeros(w.shape[:-2])
+    d = np.linalg.norm(w[..., :, None, :] - w[..., None, :, :], axis=-1)
+    iu, ju = np.triu_indices(n, 1)
+    return np.sum(selection_violation(d[..., iu, ju], limits), axis=-1)
+
+
 def _margin_violation(req: PlanRequest, headings) -> float:
-    w = next_positions(req.positions, headings, req.limits.step_m)
-    if len(w) < 2:
-        return 0.0
-    d = np.linalg.norm(w[:, None, :] - w[None, :, :], axis=-1)
-    iu = np.triu_indices(len(w), 1)
-    return float(np.sum(selection_violation(d[iu], req.limits)))
+    return float(margin_violation(req.positions, headings, req.limits))
 
 
 def _joint_best(req: PlanRequest, cands, terms=None, scores=None) -> np.ndarray:
@@ -421,14 +433,15 @@ def _parallel_ascent(req: PlanRequest, obj: "_FimObjective", cands, headings,
 
     rows = {}  # per near pair: a's candidates vs b's chosen waypoint ("a"), and vice versa
 
+    incidence = {}  # side -> near pairs ordered by that end's UAV, and where each UAV's start
+    for side, ends in (("a", pa), ("b", pb)):
+        order = np.argsort(ends, kind="stable")
+        incidence[side] = order, np.searchsorted(ends[order], np.arange(n + 1))
+
     def pairs_of(side, moved):
         """Indices of the near pairs whose ``side`` end is one of ``moved``."""
         order, bounds = incidence[side]
         return np.concatenate([order[bounds[u]:bounds[u + 1]] for u in moved])
-
-    incidence = {side: (np.argsort(ends, kind="stable"),
-                        np.searchsorted(np.sort(ends), np.arange(n + 1)))
-                 for side, ends in (("a", pa), ("b", pb))}
 
     def violations(choice, moved=None):
         """(n, m) violation of every candidate given the others' ``choice``; ``moved``: the

@@ -6,9 +6,8 @@ import json
 
 import numpy as np
 
-from fusion.estimators import nees
 from fusion.fim import accumulate, trace_of_inverse
-from swarm.mission import MissionResult, pcrlb_prior, per_step_stats
+from swarm.mission import MissionResult, mission_result, pcrlb_prior, per_step_stats
 from swarm.scenario import from_dict
 
 
@@ -141,14 +140,8 @@ def result_of(rec, seed: int | None = None) -> MissionResult | None:
             j = accumulate(j, truth, np.array(list(r["uavs"].values())), ch.path_loss_exponent,
                            ch.d0_m, ch.sigma_db)
         pc.append(float(trace_of_inverse(j)))
-    errors = np.linalg.norm(est - truth[None], axis=1)
-    return MissionResult(seed=truths[0].get("seed", 0), truth=truth, estimates=est,
-                         covariances=cov, errors=errors,
-                         sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0)),
-                         nees=np.asarray(nees(est, cov, truth[None, :])),
-                         pcrlb_trace=np.array(pc),
-                         uav_positions=[{int(k): tuple(v) for k, v in r["uavs"].items()}
-                                        for r in trace])
+    return mission_result(truths[0].get("seed", 0), truth, est, cov, pc,
+                          [{int(k): tuple(v) for k, v in r["uavs"].items()} for r in trace])
 
 
 def per_step_of(rec):

@@ -13,11 +13,10 @@ import numpy as np
 
 from agents.kinematics import follow
 from fusion.batch import BATCH_MAX_UAVS, BatchRequest, GridBatch, plan_fim_batch
-from fusion.estimators import nees
 from fusion.fim import accumulate, inverse_2x2, trace_of_inverse
 from fusion.planners import Limits, next_positions
 from swarm.channel import draw_source, noise_series, rss_mean
-from swarm.mission import MissionResult, pcrlb_prior
+from swarm.mission import MissionResult, mission_result, pcrlb_prior
 
 
 def batch_supported(scenario, estimator: str, planner: str) -> bool:
@@ -70,14 +69,6 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
                 pos[r, a], head[r, a] = new_pos, new_head
         if on_step is not None:
             on_step(k)
-    results = []
-    for r, seed in enumerate(seeds):
-        e, c = est[:, r], cov[:, r]
-        errors = np.linalg.norm(e - truth[r][None, :], axis=1)
-        results.append(MissionResult(
-            seed=seed, truth=truth[r], estimates=e.copy(), covariances=c.copy(), errors=errors,
-            sqrt_trace_p=np.sqrt(np.maximum(np.trace(c, axis1=1, axis2=2), 0.0)),
-            nees=nees(e, c, truth[r][None, :]),
-            pcrlb_trace=pcrlb[:, r].copy(), uav_positions=positions_log[r],
-            clipped=clipped[r]))
-    return results
+    return [mission_result(seed, truth[r], est[:, r].copy(), cov[:, r].copy(),
+                           pcrlb[:, r].copy(), positions_log[r], clipped[r])
+            for r, seed in enumerate(seeds)]

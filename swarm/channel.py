@@ -40,17 +40,26 @@ def rss_mean(source, positions, pt_dbm, pl0_db, d0_m, exponent):
     return (pt_dbm - pl0_db) - (5.0 * exponent) * np.log10(d2 / (d0_m * d0_m))
 
 
-
-def rss_jacobian(source, positions, exponent, d0_m):
-    """d rss_mean / d source, one row per position (eq. 15): shape (..., 2).
+def rss_gradient(sx, sy, px, py, exponent, d0_m):
+    """(d/dsx, d/dsy) of ``rss_mean`` from source and position coordinates (broadcast).
 
     ``-10 lambda / ln 10 * (s - u) / |s - u|^2``; zero inside d0, where the model is clamped.
     """
-    diff = np.asarray(source, float) - np.asarray(positions, float)
-    d2 = np.sum(diff * diff, axis=-1, keepdims=True)
+    dx = sx - px
+    dy = sy - py
+    d2 = dx * dx + dy * dy
     inside = d2 < d0_m * d0_m
     d2 = np.where(inside, 1.0, d2)
-    return np.where(inside, 0.0, (-10.0 * exponent / LN10) * diff / d2)
+    c = -10.0 * exponent / LN10
+    return np.where(inside, 0.0, c * dx / d2), np.where(inside, 0.0, c * dy / d2)
+
+
+def rss_jacobian(source, positions, exponent, d0_m):
+    """d rss_mean / d source, one row per position (eq. 15): shape (..., 2)."""
+    s = np.asarray(source, float)
+    u = np.asarray(positions, float)
+    return np.stack(rss_gradient(s[..., 0], s[..., 1], u[..., 0], u[..., 1], exponent, d0_m),
+                    axis=-1)
 
 
 def noise_series(seed: int, uav_id: int, steps: int, sigma_db: float) -> np.ndarray:

@@ -84,12 +84,23 @@ def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
             poses[j] = (new_pos, new_head)
         if on_step is not None:
             on_step(k)
-    errors = np.linalg.norm(est - truth[None, :], axis=1)
+    return mission_result(seed, truth, est, cov, pcrlb, positions_log, clipped)
+
+
+def mission_result(seed, truth, estimates, covariances, pcrlb_trace, uav_positions=(),
+                   clipped: int = 0) -> MissionResult:
+    """A MissionResult from per-step estimates (K, 2) and covariances (K, 2, 2): the true
+    error, the filter's claim sqrt(trace P) and the NEES derived from them."""
+    truth = np.asarray(truth, float)
+    est = np.asarray(estimates, float)
+    cov = np.asarray(covariances, float)
     return MissionResult(
-        seed=seed, truth=truth, estimates=est, covariances=cov, errors=errors,
+        seed=seed, truth=truth, estimates=est, covariances=cov,
+        errors=np.linalg.norm(est - truth[None, :], axis=1),
         sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0.0)),
-        nees=nees(est, cov, truth[None, :]),
-        pcrlb_trace=pcrlb, uav_positions=positions_log, clipped=clipped)
+        nees=np.asarray(nees(est, cov, truth[None, :])),
+        pcrlb_trace=np.asarray(pcrlb_trace, float), uav_positions=list(uav_positions),
+        clipped=clipped)
 
 
 def per_step_stats(results: list[MissionResult]) -> list[dict]:
