@@ -21,9 +21,9 @@ import time
 import msgspec
 
 from agents.kinematics import follow, loiter
-from swarm.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
-from swarm.channel import draw_source, measure
-from swarm.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
+from swarm.kernel.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
+from swarm.kernel.channel import draw_source, measure
+from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
 
 
 class UavAgent:
@@ -39,7 +39,7 @@ class UavAgent:
         self.truth = draw_source(scenario.run.seed, scenario.area)
         pos = start if start is not None else scenario.start_positions().get(uav_id)
         if pos is None:
-            from swarm.scenario import start_position
+            from swarm.kernel.scenario import start_position
 
             pos = start_position(scenario, uav_id)
         self.pos = (float(pos[0]), float(pos[1]))

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.estimators import GridEstimator, grid_loglik, grid_moments
+from fusion.estimators.grid import GridEstimator, grid_loglik, grid_moments
 from fusion.fim import rank_one_entries, sym_terms
-from fusion.planners import (VIOLATION_TOL, Limits, PlanRequest, margin_violation,
-                             pick_least_violating, plan_exhaustive, selection_violation,
-                             turn_window)
+from fusion.planners.base import Limits, PlanRequest
+from fusion.planners.constraints import (VIOLATION_TOL, margin_violation, pick_least_violating,
+                                         selection_violation, turn_window)
+from fusion.planners.joint import plan_exhaustive
 
 BATCH_MAX_UAVS = 3
 
@@ -101,7 +102,7 @@ class BatchRequest:
 
 
 def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
-    """``planners._joint_grid_best`` for every run: (R, N) headings (each information entry
+    """``planners.joint.joint_grid_best`` for every run: (R, N) headings (each information entry
     as its own contiguous array, the same operations per combination)."""
     runs, n = req.headings.shape
     cands = turn_window(req.headings, req.limits.max_turn_rad, count)
@@ -133,7 +134,7 @@ def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
 
 
 def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> np.ndarray:
-    """``planners._sequential_ascent`` for every run. A run whose sweep changed nothing is
+    """``planners.ascent.sequential_ascent`` for every run. A run whose sweep changed nothing is
     at a fixed point, where the single-run code stops: later sweeps leave it out."""
     lim = req.limits
     runs, n = headings.shape

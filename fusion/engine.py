@@ -2,6 +2,10 @@
 
 The in-process simulator and the Zenoh fusion service both drive this class, so a
 distributed lockstep run computes exactly what ``swarm sim`` computes.
+
+Data path of a step: ``update(k, samples)`` feeds the estimator (and the eq. 14 information
+recursion); ``plan(k, samples)`` gives the planner the UAVs that sent a sample, the estimate
+and P^-1 as prior information, and returns each UAV's waypoint for step k + 1.
 """
 
 from __future__ import annotations
@@ -10,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fusion.estimators import initial_covariance, make_estimator
+from fusion.estimators.base import initial_covariance
 from fusion.fim import accumulate, information_from_covariance
-from fusion.planners import Limits, PlanRequest, get_planner, next_positions
+from fusion.planners.base import Limits, PlanRequest, next_positions
+from fusion.registry import make_estimator, make_planner
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,7 @@ class FusionEngine:
         self.planner_name = planner
         self.seed = seed
         self.estimator = make_estimator(estimator, scenario, seed)
-        self._plan = get_planner(planner)
+        self.planner = make_planner(planner, scenario, seed)
         self.limits = Limits.from_scenario(scenario)
         # Paper eq. 14 recursion, prior information included (I_0 = P0^-1).
         self.information = np.linalg.inv(initial_covariance(scenario.area))
@@ -77,7 +82,7 @@ class FusionEngine:
                           exponent=ch.path_loss_exponent, d0_m=ch.d0_m, sigma_db=ch.sigma_db,
                           limits=self.limits, seed=self.seed, step=step,
                           ids=tuple(s.uav_id for s in samples))
-        h = np.asarray(self._plan(req), float)
+        h = np.asarray(self.planner.plan(req), float)
         wp = next_positions(pos, h, self.limits.step_m)
         return {s.uav_id: Command((float(wp[i, 0]), float(wp[i, 1])), float(h[i]))
                 for i, s in enumerate(samples)}

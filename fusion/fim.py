@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.channel import rss_gradient
+from swarm.kernel.channel import rss_gradient
 
 
 def rank_one_entries(sx, sy, px, py, exponent: float, d0_m: float, sigma_db: float):

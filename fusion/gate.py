@@ -12,7 +12,7 @@ from collections import Counter
 
 import msgspec
 
-from swarm.messages import RssSample, decode
+from swarm.kernel.messages import RssSample, decode
 
 RSS_RANGE_DB = (-300.0, 200.0)  # physically possible received powers, generously
 POSITION_LIMIT_M = 1e7  # beyond this a position is garbage (10 000 km)

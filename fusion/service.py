@@ -17,8 +17,8 @@ import numpy as np
 
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
-from swarm.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
-from swarm.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
+from swarm.kernel.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
+from swarm.kernel.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
                             encode)
 
 

@@ -7,8 +7,8 @@ import json
 import numpy as np
 
 from fusion.fim import accumulate, trace_of_inverse
-from swarm.mission import MissionResult, mission_result, pcrlb_prior, per_step_stats
-from swarm.scenario import from_dict
+from fusion.metrics import MissionResult, mission_result, pcrlb_prior, per_step_stats
+from swarm.kernel.scenario import from_dict
 
 
 def _json(m):

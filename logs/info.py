@@ -7,16 +7,13 @@ log-time order, duplicates (same topic, same payload, same publish time) dropped
 
 from __future__ import annotations
 
-import json
-import sys
 from collections import Counter
 from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from logs.reader import Recording, merge_messages, read_recording
+from logs.reader import Recording, merge_messages
 from swarm import __version__
-from swarm.errors import UsageError
 
 
 def describe(rec: Recording) -> dict:
@@ -99,25 +96,3 @@ def write_recording(recordings: list[Recording], out: Path) -> int:
                           publish_time=m.publish_time, sequence=seq[m.topic])
         w.finish()
     return len(msgs)
-
-
-def info_main(args) -> int:
-    recs = [read_recording(f) for f in args.files]
-    descs = [describe(r) for r in recs]
-    stream = sys.stderr if args.json else sys.stdout
-    out = {"files": descs}
-    if args.repair:
-        if len(recs) != 1:
-            raise UsageError("--repair takes exactly one FILE (use --merge for several)")
-        n = write_recording(recs, Path(args.repair))
-        out["repaired"] = {"path": args.repair, "messages": n}
-        print(f"wrote {args.repair}: {n} messages, finished file", file=stream)
-    if args.merge:
-        n = write_recording(recs, Path(args.merge))
-        out["merged"] = {"path": args.merge, "messages": n}
-        print(f"wrote {args.merge}: {n} messages from {len(recs)} files", file=stream)
-    for d in descs:
-        print_description(d, stream)
-    if args.json:
-        print(json.dumps(out, default=list))
-    return 0

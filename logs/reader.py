@@ -14,7 +14,7 @@ from pathlib import Path
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from swarm.errors import RecordingError
+from swarm.kernel.errors import RecordingError
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -137,7 +137,7 @@ def merge_messages(recordings: list[Recording]) -> list[RecordedMessage]:
     A bus message (it carries sender and sequence) is the same message wherever and whenever
     it was recorded: its bytes identify it. Anything else (liveliness, derived channels) also
     needs the same publish time."""
-    from swarm.messages import kind_of_key
+    from swarm.kernel.messages import kind_of_key
 
     msgs, seen = [], set()
     for rec in recordings:

@@ -23,7 +23,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
-from swarm.messages import KINDS, json_schema, kind_of_key, schema_name
+from swarm.kernel.messages import KINDS, json_schema, kind_of_key, schema_name
 
 LIVELINESS_SCHEMA = {"title": "swarm.Liveliness", "type": "object",
                      "properties": {"alive": {"type": "boolean"}}, "required": ["alive"]}
@@ -126,7 +126,7 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
     import msgspec
     import numpy
 
-    from swarm.scenario import to_toml
+    from swarm.kernel.scenario import to_toml
 
     versions = {"swarm": __version__, "python": platform.python_version(),
                 "numpy": numpy.__version__, "msgspec": msgspec.__version__}
@@ -156,7 +156,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     """
     import zenoh
 
-    from swarm.bus import open_session, timestamp_seconds
+    from swarm.kernel.bus import open_session, timestamp_seconds
 
     prefix = f"swarm/{run_id}" if run_id else "swarm"
     session = open_session(config)
@@ -234,9 +234,9 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:
     """Publish the ground truth of ``scenario`` on ``swarm/<run>/truth`` (reliable)."""
-    from swarm.bus import reliable_publisher
-    from swarm.channel import draw_source
-    from swarm.messages import Keys, Truth, encode
+    from swarm.kernel.bus import reliable_publisher
+    from swarm.kernel.channel import draw_source
+    from swarm.kernel.messages import Keys, Truth, encode
 
     truth = draw_source(scenario.run.seed, scenario.area)
     pub = reliable_publisher(session, Keys(run_id).truth)
@@ -253,7 +253,7 @@ def backfill_samples(session, prefix: str, timeout: float = 3.0):
     it published (msgspec writes fields in order and floats as shortest round-trip)."""
     import msgspec
 
-    from swarm.messages import RssSample, encode
+    from swarm.kernel.messages import RssSample, encode
 
     out = []
     for reply in session.get(f"{prefix}/uav/*/history", timeout=timeout):

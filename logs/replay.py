@@ -11,12 +11,8 @@ replayed unless a ``--topics`` pattern asks for them.
 from __future__ import annotations
 
 import fnmatch
-import json
-import sys
 import time
 
-from logs.reader import read_recording
-from swarm.errors import UsageError
 
 
 def select(messages, topics=(), exclude=(), start_s=None, end_s=None):
@@ -53,7 +49,7 @@ def remap(topic: str, new_run: str | None) -> str:
 def replay(session, messages, rate: float = 1.0, as_fast: bool = False, loop: bool = False,
            run_id: str | None = None, stop=None, progress=None) -> dict:
     """Publish ``messages`` (already selected); returns counts and the achieved rate."""
-    from swarm.bus import reliable_publisher
+    from swarm.kernel.bus import reliable_publisher
 
     pubs = {}
     sent = 0
@@ -88,31 +84,3 @@ def replay(session, messages, rate: float = 1.0, as_fast: bool = False, loop: bo
     wall = time.perf_counter() - t_begin
     return {"published": sent, "rounds": rounds, "wall_s": wall,
             "messages_per_s": sent / wall if wall > 0 else None}
-
-
-def replay_main(args) -> int:
-    from swarm.bus import StopFlag, config_from_args, open_session
-
-    if args.start is not None and args.end is not None and args.end < args.start:
-        raise UsageError("--end must not be before --start")
-    t_read = time.perf_counter()
-    rec = read_recording(args.file)
-    stream = sys.stderr if args.json else sys.stdout
-    if not rec.complete:
-        print(f"{args.file}: cut off ({rec.problem}); replaying the {len(rec.messages)} "
-              "salvaged messages", file=stream)
-    msgs = select(rec.messages, args.topics, args.exclude, args.start, args.end)
-    stop = StopFlag()
-    session = open_session(config_from_args(args))
-    try:
-        time.sleep(args.warmup)  # let subscriptions reach us before the first message
-        res = replay(session, msgs, args.rate, args.max, args.loop, args.run_id, stop)
-    finally:
-        session.close()
-    res["selected"] = len(msgs)
-    res["read_s"] = time.perf_counter() - t_read - res["wall_s"] - args.warmup
-    print(f"replayed {res['published']} of {len(rec.messages)} messages in {res['wall_s']:.2f} s"
-          f" ({res['messages_per_s'] or 0:.0f} msg/s)", file=stream)
-    if args.json:
-        print(json.dumps(res))
-    return 130 if stop else 0

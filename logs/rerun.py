@@ -10,15 +10,12 @@ run (waypoints are then not compared: the UAVs flew the recorded path).
 
 from __future__ import annotations
 
-import json
-import sys
 
 import numpy as np
 
 from fusion.engine import FusionEngine, Sample
 from logs.analysis import decoded, sample_index, scenario_of
-from logs.reader import read_recording
-from swarm.errors import RecordingError
+from swarm.kernel.errors import RecordingError
 
 
 def _last_per_step(estimates):
@@ -92,37 +89,3 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
             "counterfactual": counterfactual, "steps": len(ests), "compared": compared,
             "identical": (first_diff is None) if not counterfactual else None,
             "first_difference": first_diff, "per_step": rows}
-
-
-def rerun_main(args) -> int:
-    rec = read_recording(args.file)
-    res = rerun(rec, args.estimator, args.planner)
-    stream = sys.stderr if args.json else sys.stdout
-    if not rec.complete:
-        print(f"note: {args.file} is cut off ({rec.problem}); re-ran what was salvaged",
-              file=stream)
-    if res["counterfactual"]:
-        print(f"counterfactual: recorded {res['recorded']['estimator']}/"
-              f"{res['recorded']['planner']} vs. {res['rerun']['estimator']}/"
-              f"{res['rerun']['planner']} on the same {res['steps']} steps of samples",
-              file=stream)
-        print(f"{'step':>5} {'recorded err m':>15} {'rerun err m':>12}", file=stream)
-        rows = res["per_step"]
-        for r in rows[:: max(1, len(rows) // 12)] + rows[-1:]:
-            print(f"{r['step']:>5} {r.get('recorded_error_m', float('nan')):>15.1f} "
-                  f"{r.get('rerun_error_m', float('nan')):>12.1f}", file=stream)
-        code = 0
-    elif res["identical"]:
-        print(f"identical: {res['compared']['estimates']} estimates and "
-              f"{res['compared']['waypoints']} waypoints re-computed bit for bit", file=stream)
-        code = 0
-    else:
-        d = res["first_difference"]
-        print(f"DIFFERENT at step {d['step']} ({d['what']}): recorded {d['recorded']}, "
-              f"rerun {d['rerun']}", file=stream)
-        code = 1
-    if args.json:
-        if not args.per_step:
-            res.pop("per_step")
-        print(json.dumps(res))
-    return code

@@ -10,7 +10,7 @@ import numpy as np
 
 from logs.analysis import decoded, events_of, loss_report, result_of, trace_of
 from logs.reader import read_recording
-from swarm.errors import RecordingError
+from swarm.kernel.errors import RecordingError
 
 
 def text_summary(rec, res) -> str:
@@ -22,7 +22,7 @@ def text_summary(rec, res) -> str:
         k = len(res.errors)
         lines.append(f"steps {k}; final error {res.errors[-1]:.1f} m, sqrt(trace P) "
                      f"{res.sqrt_trace_p[-1]:.1f} m, NEES {res.nees[-1]:.2f}")
-        from swarm.mission import steps_to_converge
+        from fusion.metrics import steps_to_converge
 
         first = steps_to_converge(res.errors)
         lines.append(f"error stays under 100 m from step {first:.0f}" if np.isfinite(first)
@@ -38,7 +38,7 @@ def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Pat
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from logs.report import _draw_trajectories
+    from logs.plots import draw_trajectories
 
     rec = read_recording(path)
     res = result_of(rec)
@@ -47,7 +47,7 @@ def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Pat
         raise RecordingError(f"{path}: no fused estimates to report on")
     truth = res.truth if res is not None else None
     fig, axes = plt.subplots(2, 2, figsize=(13, 10))
-    _draw_trajectories(axes[0, 0], trace, truth, f"{path.stem}: trajectories")
+    draw_trajectories(axes[0, 0], trace, truth, f"{path.stem}: trajectories")
     ax = axes[0, 1]
     k = [r["step"] for r in trace]
     claim = [float(np.sqrt(max(np.trace(np.array(r["P"])), 0.0))) for r in trace]

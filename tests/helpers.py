@@ -72,7 +72,7 @@ class Bus:
     """A test's own Zenoh client session with a subscription queue."""
 
     def __init__(self, endpoint: str):
-        from swarm.bus import Inbox, make_config, open_session
+        from swarm.kernel.bus import Inbox, make_config, open_session
 
         self.session = open_session(make_config("client", connect=[endpoint]))
         self.inbox = Inbox()

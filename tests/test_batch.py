@@ -7,10 +7,13 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from fusion.batch import BatchRequest, plan_fim_batch
-from fusion.planners import Limits, plan_fim
-from swarm.batch_mission import batch_supported, run_missions
-from swarm.mission import monte_carlo, per_step_stats, run_mission
-from swarm.scenario import Scenario, with_overrides
+from fusion.metrics import per_step_stats
+from fusion.planners.base import Limits
+from fusion.planners.fim_planner import plan_fim
+from swarm.sim.batch import batch_supported, run_missions
+from swarm.kernel.scenario import Scenario, with_overrides
+from swarm.sim.mission import run_mission
+from swarm.sim.montecarlo import monte_carlo
 from tests.test_planners import LIM, random_request
 
 

@@ -3,8 +3,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from fusion.fim import accumulate, det_sym, measurement_information, rank_one_terms, sym_terms
-from swarm.channel import noise_db, noise_series, rss_jacobian, rss_mean
-from swarm.scenario import Channel
+from swarm.kernel.channel import noise_db, noise_series, rss_jacobian, rss_mean
+from swarm.kernel.scenario import Channel
 
 CH = Channel()
 coord = st.floats(-8000, 8000, allow_nan=False)

@@ -1,9 +1,12 @@
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from fusion.estimators import EkfEstimator, GridEstimator, initial_covariance, nees
-from swarm.channel import rss_jacobian, rss_mean
-from swarm.scenario import Area, Channel
+from fusion.estimators.base import initial_covariance
+from fusion.estimators.ekf import EkfEstimator
+from fusion.estimators.grid import GridEstimator
+from fusion.metrics import nees
+from swarm.kernel.channel import rss_jacobian, rss_mean
+from swarm.kernel.scenario import Area, Channel
 
 CH = Channel()
 

@@ -8,8 +8,8 @@ from hypothesis import given, settings, strategies as st
 from agents.uav import UavAgent
 from fusion.gate import Rejected, SampleGate
 from logs.foxglove import SceneDeriver
-from swarm.messages import RssSample, encode
-from swarm.scenario import Scenario
+from swarm.kernel.messages import RssSample, encode
+from swarm.kernel.scenario import Scenario
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats(allow_nan=True)

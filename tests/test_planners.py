@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from fusion.planners import (Limits, PlanRequest, _FimObjective, get_planner, next_positions,
-                             plan_exhaustive, plan_fim, total_violation, wrap_angle)
+from fusion.planners.base import Limits, PlanRequest, next_positions, wrap_angle
+from fusion.planners.constraints import total_violation
+from fusion.planners.fim_planner import plan_fim
+from fusion.planners.joint import plan_exhaustive
+from fusion.planners.objective import FimObjective
+from fusion.registry import make_planner
 
 LIM = Limits(416.67, math.radians(40.0), 100.0, 20000.0)
 
@@ -28,7 +32,7 @@ def test_fim_planner_within_0p1_percent_of_exhaustive_grid(n):
     rng = np.random.default_rng(100 + n)
     for _ in range(40):
         req = random_request(rng, n)
-        obj = _FimObjective(req)
+        obj = FimObjective(req)
         chosen = plan_fim(req)
         best = plan_exhaustive(req, step_deg=1.0)
         assert total_violation(next_positions(req.positions, chosen, req.limits.step_m), LIM) <= \
@@ -71,7 +75,7 @@ def test_constraints_never_violated_over_long_random_runs(seed, n, planner, r_mi
     gap = min(max(2 * r_min, 500.0), r_max / max(n - 1, 1))
     pos = np.array([[i * gap, 0.0] for i in range(n)]) + rng.uniform(-1e4, 1e4, 2)
     head = np.full(n, rng.uniform(-np.pi, np.pi))
-    plan = get_planner(planner)
+    plan = make_planner(planner, None, seed).plan
     est = rng.uniform(-1e4, 1e4, 2)
     for k in range(60):
         req = PlanRequest(pos, head, est, np.eye(2) * 1e-6, 3.0, 10.0, 3.0, lim, seed=seed,
@@ -109,5 +113,5 @@ def test_planner_scales_to_100_uavs():
     h = plan_fim(req)
     assert h.shape == (100,)
     assert np.all(np.abs(wrap_angle(h - req.headings)) <= LIM.max_turn_rad + 1e-12)
-    obj = _FimObjective(req)
+    obj = FimObjective(req)
     assert obj.det(h) >= obj.det(req.headings)

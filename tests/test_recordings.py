@@ -16,9 +16,9 @@ from mcap.reader import make_reader
 from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone
 from logs.info import write_recording
 from logs.reader import read_recording
-from swarm.bus import free_port
-from swarm.errors import RecordingError
-from swarm.messages import KINDS, decode, kind_of_key
+from swarm.kernel.bus import free_port
+from swarm.kernel.errors import RecordingError
+from swarm.kernel.messages import KINDS, decode, kind_of_key
 
 N, STEPS = 3, 12
 

@@ -12,7 +12,7 @@ import pytest
 
 from helpers import SWARM, Bus, kill_all, processes_with, reap, start, swarm_json, wait_gone
 from logs.reader import read_recording
-from swarm.bus import free_port
+from swarm.kernel.bus import free_port
 
 
 def rid(tag):
@@ -99,8 +99,8 @@ def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
     truth_src = np.array(json.loads(rec.by_topic("/truth")[0].data)["source"]) if rec.by_topic(
         "/truth") else None
     est = np.array(ests[-1]["estimate"])
-    from swarm.channel import draw_source
-    from swarm.scenario import Scenario
+    from swarm.kernel.channel import draw_source
+    from swarm.kernel.scenario import Scenario
 
     truth = draw_source(Scenario().run.seed, Scenario().area)
     assert np.linalg.norm(est - truth) < 100.0  # still converging with the changed swarm

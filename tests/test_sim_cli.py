@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm.mission import monte_carlo, per_step_stats, run_mission, steps_to_converge
-from swarm.scenario import Scenario, ScenarioError, from_dict, load, with_overrides
+from fusion.metrics import per_step_stats, steps_to_converge
+from swarm.sim.mission import run_mission
+from swarm.sim.montecarlo import monte_carlo
+from swarm.kernel.scenario import Scenario, ScenarioError, from_dict, load, with_overrides
 
 
 def run_cli(*args, input=None):

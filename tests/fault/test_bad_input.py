@@ -8,7 +8,7 @@ import uuid
 
 from helpers import SWARM, Bus, kill_all, start, swarm_json
 from logs.reader import read_recording
-from swarm.bus import free_port, reliable_publisher
+from swarm.kernel.bus import free_port, reliable_publisher
 
 STEPS = 25
 

@@ -10,7 +10,7 @@ import zenoh
 
 from helpers import SWARM, kill_all, swarm_json, wait_gone
 from logs.reader import read_recording
-from swarm.bus import make_config
+from swarm.kernel.bus import make_config
 
 
 def test_secure_run_equals_sim_and_loses_nothing(tmp_path):

@@ -14,12 +14,14 @@ import numpy as np
 from agents.kinematics import follow
 from fusion.batch import BATCH_MAX_UAVS, BatchRequest, GridBatch, plan_fim_batch
 from fusion.fim import accumulate, inverse_2x2, trace_of_inverse
-from fusion.planners import Limits, next_positions
-from swarm.channel import draw_source, noise_series, rss_mean
-from swarm.mission import MissionResult, mission_result, pcrlb_prior
+from fusion.metrics import MissionResult, mission_result, pcrlb_prior
+from fusion.planners.base import Limits, next_positions
+from swarm.kernel.channel import draw_source, noise_series, rss_mean
 
 
 def batch_supported(scenario, estimator: str, planner: str) -> bool:
+    """The built-in grid estimator and fim planner by name (a plug-in of another name runs
+    one mission at a time, even if it wraps them)."""
     return estimator == "grid" and planner == "fim" and scenario.uavs.count <= BATCH_MAX_UAVS
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from swarm.bus import DEFAULT_PORT, StopFlag, make_config, open_session
+from swarm.kernel.bus import DEFAULT_PORT, StopFlag, make_config, open_session
 
 
 def main(config, stop: StopFlag, ready=None) -> int:

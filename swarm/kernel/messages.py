@@ -9,8 +9,11 @@ Floats are written with the shortest repr that round-trips, so values cross the 
 from __future__ import annotations
 
 import math
+import re
 
 import msgspec
+
+from swarm.kernel.errors import UsageError
 
 SCHEMA_PREFIX = "swarm."
 
@@ -172,3 +175,13 @@ class Sender:
     def next(self) -> int:
         self.seq += 1
         return self.seq
+
+
+RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def check_run_id(run_id: str) -> str:
+    """A run id is one key chunk of ``swarm/<run>/``: no '/', no Zenoh wildcard."""
+    if not isinstance(run_id, str) or not RUN_ID_RE.match(run_id):
+        raise UsageError(f"--run-id {run_id!r}: use 1-64 letters, digits, '_', '-' or '.'")
+    return run_id

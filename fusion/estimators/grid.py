@@ -1,9 +1,4 @@
-"""Source-position estimators: the paper's EKF and a robust grid (point-mass) Bayes filter.
-
-Both take one step's samples as ``positions`` (n, 2) and ``rss`` (n,), n >= 0 varying from
-step to step (UAVs join and leave), and expose ``estimate`` (2,) and ``covariance`` (2, 2).
-The source is static, so there is no prediction step.
-"""
+"""The grid (point-mass) Bayes filter: the exact posterior of the source on an adaptive grid."""
 
 from __future__ import annotations
 
@@ -11,61 +6,10 @@ import math
 
 import numpy as np
 
-from fusion.fim import det_2x2
-from swarm.channel import draw_guess, rss_jacobian, rss_mean
-
-ESTIMATORS = ("grid", "ekf")
-DEFAULT_ESTIMATOR = "grid"
+from fusion.estimators.base import Estimator
 
 
-class EkfEstimator:
-    """The paper's EKF (eq. 9-10) on filterpy's ExtendedKalmanFilter.
-
-    State x = source (2, 1); F = I, Q = 0 (static source). z and h(x) are passed as columns
-    (n, 1) with R = sigma^2 I_n: filterpy then accepts a different n at every step, whereas a
-    1-D z would silently broadcast x into a (2, n) matrix.
-    """
-
-    name = "ekf"
-
-    def __init__(self, channel, x0, P0):
-        from filterpy.kalman import ExtendedKalmanFilter  # scipy: only when asked for
-
-        self._ch = channel
-        kf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
-        kf.x = np.asarray(x0, float).reshape(2, 1).copy()
-        kf.P = np.asarray(P0, float).copy()
-        kf.F = np.eye(2)
-        kf.Q = np.zeros((2, 2))
-        self._kf = kf
-
-    def _hx(self, x, positions):
-        ch = self._ch
-        return rss_mean(x[:, 0], positions, ch.pt_dbm, ch.pl0_db, ch.d0_m,
-                        ch.path_loss_exponent).reshape(-1, 1)
-
-    def _jacobian(self, x, positions):
-        return rss_jacobian(x[:, 0], positions, self._ch.path_loss_exponent, self._ch.d0_m)
-
-    def update(self, positions, rss) -> None:
-        positions = np.asarray(positions, float).reshape(-1, 2)
-        if len(positions) == 0:
-            return
-        z = np.asarray(rss, float).reshape(-1, 1)
-        R = np.eye(len(z)) * self._ch.sigma_db ** 2
-        self._kf.update(z, HJacobian=self._jacobian, Hx=self._hx, R=R,
-                        args=(positions,), hx_args=(positions,))
-
-    @property
-    def estimate(self) -> np.ndarray:
-        return self._kf.x[:, 0].copy()
-
-    @property
-    def covariance(self) -> np.ndarray:
-        return self._kf.P.copy()
-
-
-class GridEstimator:
+class GridEstimator(Estimator):
     """Point-mass Bayes filter on an adaptive grid: exact posterior, no linearisation.
 
     The posterior of the source given all samples so far is evaluated on a ``size`` x ``size``
@@ -82,6 +26,10 @@ class GridEstimator:
     """
 
     name = "grid"
+
+    @classmethod
+    def from_scenario(cls, scenario, seed: int) -> "GridEstimator":
+        return cls(scenario.channel, scenario.area)
 
     def __init__(self, channel, area, size: int = 64, support_nats: float = 30.0,
                  storage=None):
@@ -242,36 +190,3 @@ def grid_moments(logp, xs, ys, cellvar):
     mean = np.stack([mx, my], axis=-1)
     cov = np.stack([np.stack([vxx, vxy], axis=-1), np.stack([vxy, vyy], axis=-1)], axis=-2)
     return mean, cov
-
-
-def initial_covariance(area) -> np.ndarray:
-    """P0 "covering the disc": the covariance of (guess - source), both uniform in the disc.
-
-    Each is uniform in a disc of radius R (covariance R^2/4 I), independent, so the
-    difference has covariance R^2/2 I.
-    """
-    return np.eye(2) * (area.radius_m ** 2 / 2.0)
-
-
-def make_estimator(name: str, scenario, seed: int):
-    """Build the estimator ``name`` for a mission; the EKF starts at the seeded random guess."""
-    if name == "ekf":
-        return EkfEstimator(scenario.channel, draw_guess(seed, scenario.area),
-                            initial_covariance(scenario.area))
-    if name == "grid":
-        return GridEstimator(scenario.channel, scenario.area)
-    raise ValueError(f"unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
-
-
-def nees(estimate, covariance, truth):
-    """Normalised estimation error squared e^T P^-1 e (2 on average for a consistent filter).
-
-    Closed form for (..., 2) errors and (..., 2, 2) covariances; inf for a singular P."""
-    e = np.asarray(estimate, float) - np.asarray(truth, float)
-    P = np.asarray(covariance, float)
-    det = det_2x2(P)
-    quad = (e[..., 0] * e[..., 0] * P[..., 1, 1] + e[..., 1] * e[..., 1] * P[..., 0, 0]
-            - e[..., 0] * e[..., 1] * (P[..., 0, 1] + P[..., 1, 0]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(det > 0, quad / np.where(det > 0, det, 1.0), np.inf)
-    return float(out) if out.ndim == 0 else out

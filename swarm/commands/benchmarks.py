@@ -1,4 +1,4 @@
-"""``swarm bench``: the performance record, every figure a ratio measured in the same run.
+"""The benchmark suite of ``swarm bench``: the performance record, every figure a ratio measured in the same run.
 
 Each benchmark returns result rows ``{"name", "value", "unit", "baseline", "ratio", "target",
 "met"}``; ``--json`` prints ``{"machine": {...}, "results": [...]}``.
@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from fusion.planners.builtin import FimPlanner
 
 BENCHMARKS = {}
 
@@ -52,38 +54,36 @@ def _timeit(fn, repeat: int) -> float:
     return float(np.median(times))
 
 
+class RequestRecorder(FimPlanner):
+    """The fim planner, keeping every request it was given after step 5 (a plug-in: the
+    benchmark captures real mid-mission problems through the same door a user's planner
+    comes in)."""
+
+    captured: list = []
+
+    def plan(self, request):
+        if request.step > 5:
+            RequestRecorder.captured.append(request)
+        return super().plan(request)
+
+
 def _planner_requests(n: int, count: int, seed: int = 0):
     """Planning problems as they occur mid-mission: the requests of a real ``sim`` run of N
     UAVs on the paper scenario (steps 6 to 6 + count), captured at the planner."""
-    from fusion import engine as engine_mod
-    from swarm.mission import run_mission
-    from swarm.scenario import Scenario, with_overrides
+    from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.mission import run_mission
 
-    captured = []
-    original = engine_mod.get_planner
-
-    def capturing(name):
-        plan = original(name)
-
-        def wrapped(req):
-            if req.step > 5:
-                captured.append(req)
-            return plan(req)
-
-        return wrapped
-
-    engine_mod.get_planner = capturing
-    try:
-        run_mission(with_overrides(Scenario(), uavs=n, steps=6 + count, seed=seed), "grid", "fim",
-                    keep_positions=False)
-    finally:
-        engine_mod.get_planner = original
-    return captured[:count]
+    RequestRecorder.captured = []
+    run_mission(with_overrides(Scenario(), uavs=n, steps=6 + count, seed=seed), "grid",
+                f"{__name__}:RequestRecorder", keep_positions=False)
+    return RequestRecorder.captured[:count]
 
 
 @benchmark("planner")
 def bench_planner(quick: bool):
-    from fusion.planners import _FimObjective, plan_exhaustive, plan_fim
+    from fusion.planners.fim_planner import plan_fim, plan_fim_reference
+    from fusion.planners.joint import plan_exhaustive
+    from fusion.planners.objective import FimObjective
 
     rows = []
     count = 3 if quick else 10
@@ -92,7 +92,7 @@ def bench_planner(quick: bool):
         t_fim = np.median([_timeit(lambda r=r: plan_fim(r), 1 if quick else 3) for r in reqs])
         if n <= 3:
             t_ex = np.median([_timeit(lambda r=r: plan_exhaustive(r), 1) for r in reqs])
-            ratios = [_FimObjective(r).det(plan_fim(r)) / _FimObjective(r).det(plan_exhaustive(r))
+            ratios = [FimObjective(r).det(plan_fim(r)) / FimObjective(r).det(plan_exhaustive(r))
                       for r in reqs]
             worst = float(min(ratios))
             rows.append(result(f"planner_fim_vs_exhaustive_det_N{n}", worst, "ratio (worst)",
@@ -103,12 +103,10 @@ def bench_planner(quick: bool):
                                met=(t_ex / t_fim >= 1000) if n == 3 else None,
                                fim_ms=float(t_fim * 1e3), exhaustive_ms=float(t_ex * 1e3)))
         if n >= 10:
-            from fusion.planners import plan_fim_reference
-
             t = time.perf_counter()
             refs = [plan_fim_reference(r, starts=2 if quick else 4) for r in reqs]
             t_ref = (time.perf_counter() - t) / len(reqs)
-            ratios = [_FimObjective(r).det(plan_fim(r)) / _FimObjective(r).det(h)
+            ratios = [FimObjective(r).det(plan_fim(r)) / FimObjective(r).det(h)
                       for r, h in zip(reqs, refs)]
             worst = float(min(ratios))
             rows.append(result(f"planner_fim_vs_multistart_det_N{n}", worst, "ratio (worst)",
@@ -117,18 +115,36 @@ def bench_planner(quick: bool):
                                met=(worst >= 0.995) if n == 100 else None,
                                median_ratio=float(np.median(ratios)),
                                reference_ms=t_ref * 1e3))
+        if n == 3:
+            # the batched planner with one run vs the single-run one: why both exist
+            t_b1 = np.median([_timeit(lambda r=r: _plan_batch_of_one(r), 1 if quick else 3)
+                              for r in reqs])
+            rows.append(result("planner_batch_of_one_vs_single_N3", float(t_b1 / t_fim), "x",
+                               baseline=float(t_fim * 1e3), ratio=float(t_b1 / t_fim),
+                               target="(> 1: the live fusion keeps the single-run ascent)",
+                               batch_ms=float(t_b1 * 1e3)))
         rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
                            target="~10 ms (N=100)" if n == 100 else "",
                            met=(t_fim * 1e3 <= 15.0) if n == 100 else None))
     return rows
 
 
+def _plan_batch_of_one(r):
+    from fusion.batch import BatchRequest, plan_fim_batch
+
+    return plan_fim_batch(BatchRequest(r.positions[None], r.headings[None], r.estimate[None],
+                                       r.prior_information[None], r.exponent, r.d0_m,
+                                       r.sigma_db, r.limits))[0]
+
+
 @benchmark("montecarlo")
 def bench_montecarlo(quick: bool):
     """``swarm sim --runs R --steps 100`` (N = 3, grid + fim) against the plain loop, one
     mission after another in this process, on the same seeds; statistics compared."""
-    from swarm.mission import monte_carlo, per_step_stats, run_mission
-    from swarm.scenario import Scenario, with_overrides
+    from fusion.metrics import per_step_stats
+    from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.mission import run_mission
+    from swarm.sim.montecarlo import monte_carlo
 
     runs, loop_runs = (128, 4) if quick else (1000, 16)
     sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
@@ -162,7 +178,7 @@ def machine_info() -> dict:
 
 
 def bench_main(args) -> int:
-    from swarm.errors import UsageError
+    from swarm.kernel.errors import UsageError
 
     names = [n for n in BENCHMARKS if not args.only or any(n.startswith(o) for o in args.only)]
     if not names:
@@ -176,7 +192,7 @@ def bench_main(args) -> int:
         print(json.dumps(out))
     _table(rows, sys.stderr if args.json else sys.stdout)
     if args.png:
-        from swarm.bench_plot import plot_bench
+        from swarm.commands.bench_plot import plot_bench
 
         Path(args.png).parent.mkdir(parents=True, exist_ok=True)
         if plot_bench(rows, out["machine"], args.png):
@@ -219,8 +235,8 @@ class _Router:
     def __enter__(self):
         import subprocess
 
-        from swarm.bus import free_port
-        from swarm.launcher import Child, wait_port
+        from swarm.kernel.bus import free_port
+        from swarm.runtime.launcher import Child, wait_port
 
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
@@ -242,7 +258,7 @@ def echo_main(endpoint: str, key_in: str, key_out: str) -> int:
     """A separate echo process for the raw round trip: republish every sample it gets."""
     import queue
 
-    from swarm.bus import StopFlag, make_config, open_session, reliable_publisher
+    from swarm.kernel.bus import StopFlag, make_config, open_session, reliable_publisher
 
     stop = StopFlag()
     session = open_session(make_config("client", connect=[endpoint]))
@@ -266,11 +282,11 @@ def measure_rtt(endpoint: str, count: int = 300) -> float:
     import queue
     import subprocess
 
-    from swarm.bus import make_config, open_session, reliable_publisher
+    from swarm.kernel.bus import make_config, open_session, reliable_publisher
 
     tag = os.urandom(4).hex()
     key_in, key_out = f"bench/{tag}/ping", f"bench/{tag}/pong"
-    echo = subprocess.Popen([sys.executable, "-m", "swarm.bench", "echo", endpoint, key_in,
+    echo = subprocess.Popen([sys.executable, "-m", "swarm.commands.benchmarks", "echo", endpoint, key_in,
                              key_out], stdin=subprocess.DEVNULL)
     session = open_session(make_config("client", connect=[endpoint]))
     try:
@@ -322,8 +338,8 @@ def _step_time_from_recording(path: str) -> float:
 def bench_lockstep(quick: bool):
     import tempfile
 
-    from swarm.mission import run_mission
-    from swarm.scenario import Scenario, with_overrides
+    from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.mission import run_mission
 
     rows = []
     with _Router() as router:
@@ -421,7 +437,7 @@ def bench_recorder(quick: bool):
     import subprocess
     import tempfile
 
-    from swarm.bus import make_config, open_session, reliable_publisher
+    from swarm.kernel.bus import make_config, open_session, reliable_publisher
 
     count = 20000 if quick else 100000
     rows = []
@@ -440,7 +456,7 @@ def bench_recorder(quick: bool):
                     r.ok is not None for r in session.liveliness().get(f"{prefix}/alive/recorder/*",
                                                                        timeout=1.0)):
                 time.sleep(0.1)
-            from swarm.messages import RssSample, encode
+            from swarm.kernel.messages import RssSample, encode
 
             pub = reliable_publisher(session, f"{prefix}/uav/1/rss")
             msgs = [encode(RssSample(run=run_id, sender="uav/1", step=i, seq=i, t_wall=0.0,
@@ -453,10 +469,10 @@ def bench_recorder(quick: bool):
             t_pub = time.perf_counter() - t0
             got = 0
             end = time.monotonic() + 120
-            from swarm.run import _recorder_status
+            from swarm.runtime.watch import recorder_status
 
             while time.monotonic() < end:
-                st = _recorder_status(session, f"{prefix}/recorder/status")
+                st = recorder_status(session, f"{prefix}/recorder/status")
                 got = st["messages"] if st else 0
                 if got >= count:
                     break
@@ -495,5 +511,5 @@ def bench_recorder(quick: bool):
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "echo":
         sys.exit(echo_main(*sys.argv[2:]))
-    print("usage: python -m swarm.bench echo ENDPOINT KEY_IN KEY_OUT", file=sys.stderr)
+    print("usage: python -m swarm.commands.benchmarks echo ENDPOINT KEY_IN KEY_OUT", file=sys.stderr)
     sys.exit(2)

@@ -20,7 +20,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm.errors import SwarmError
+from swarm.kernel.errors import SwarmError
+
+PARENT_ENV = "SWARM_PARENT_PID"  # set for the children of a launcher
 
 
 @dataclass
@@ -61,7 +63,7 @@ class Launcher:
         elif zenoh_args:
             argv += self._zenoh_args()
         child = Child(name, argv)
-        env = dict(os.environ, SWARM_PARENT_PID=str(os.getpid()))
+        env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
         log = open(self.log_path, "ab")
         child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                                       env=env, start_new_session=True)
@@ -138,3 +140,27 @@ def wait_port(host: str, port: int, timeout: float, child: Child | None = None) 
 
 def new_run_id() -> str:
     return time.strftime("run-%Y%m%d-%H%M%S-", time.localtime()) + os.urandom(2).hex()
+
+
+def die_with_parent() -> None:
+    """In a child: get SIGTERM when the parent dies, so no process outlives its launcher."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() == 1:  # the parent already died before prctl
+            os._exit(1)
+    except OSError:
+        pass
+
+
+def as_child() -> None:
+    """In a service started by a launcher: die with it (SIGTERM via PR_SET_PDEATHSIG), and
+    exit at once if it is already gone."""
+    parent = os.environ.get(PARENT_ENV)
+    if parent:
+        die_with_parent()
+        if str(os.getppid()) != parent:
+            os._exit(1)

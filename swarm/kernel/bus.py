@@ -9,7 +9,6 @@ session keeps the interpreter alive).
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import socket
@@ -34,7 +33,7 @@ def make_config(mode: str = "client", connect=(), listen=(), config_file: str | 
         try:
             conf = zenoh.Config.from_file(config_file)
         except Exception as exc:  # zenoh raises ZError with the parser's message
-            from swarm.errors import UsageError
+            from swarm.kernel.errors import UsageError
 
             raise UsageError(f"--zenoh-config {config_file}: {exc}") from None
     else:
@@ -152,20 +151,6 @@ class StopFlag:
                 break
             time.sleep(min(left, 0.05))
         return self._set
-
-
-def die_with_parent() -> None:
-    """In a child: get SIGTERM when the parent dies, so no process outlives its launcher."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        PR_SET_PDEATHSIG = 1
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-        if os.getppid() == 1:  # the parent already died before prctl
-            os._exit(1)
-    except OSError:
-        pass
 
 
 def timestamp_seconds(ts) -> float | None:

@@ -1,0 +1,52 @@
+"""What an estimator is fed and what it reports: the plug-in interface.
+
+The source is static, so there is no prediction step. Every step the estimator is fed that
+step's samples, ``positions`` (n, 2) in metres and ``rss`` (n,) in dB, n >= 0 varying from
+step to step (UAVs join and leave; n = 0 must be accepted and change nothing). It reports the
+source estimate (2,) and its covariance (2, 2) (the planners use its inverse as the prior
+information, eq. 14), and ``nuisance()``: posterior mean and sd of any other parameter it
+estimates (e.g. an unknown transmit power), carried in every estimate message.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Estimator:
+    """Base class of a source estimator (a plug-in: see ``fusion.registry``).
+
+    ``from_scenario(scenario, seed)`` builds one for a mission (the channel the estimator
+    assumes is ``scenario.channel``; it never sees the truth).
+    """
+
+    name = "estimator"
+
+    @classmethod
+    def from_scenario(cls, scenario, seed: int) -> "Estimator":
+        raise NotImplementedError
+
+    def update(self, positions, rss) -> None:
+        raise NotImplementedError
+
+    @property
+    def estimate(self) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def covariance(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def nuisance(self) -> dict[str, tuple[float, float]]:
+        """{parameter: (posterior mean, posterior sd)} of what it estimates besides the
+        position (nothing by default)."""
+        return {}
+
+
+def initial_covariance(area) -> np.ndarray:
+    """P0 "covering the disc": the covariance of (guess - source), both uniform in the disc.
+
+    Each is uniform in a disc of radius R (covariance R^2/4 I), independent, so the
+    difference has covariance R^2/2 I.
+    """
+    return np.eye(2) * (area.radius_m ** 2 / 2.0)

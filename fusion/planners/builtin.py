@@ -1,0 +1,55 @@
+"""The built-in planners as plug-ins (registered under ``uav_swarm_rss.planners`` in
+pyproject.toml, found like any third-party one)."""
+
+from __future__ import annotations
+
+from fusion.planners.base import Planner, PlanRequest
+from fusion.planners.baselines import plan_circle, plan_random, plan_straight
+from fusion.planners.fim_planner import plan_fim
+from fusion.planners.joint import JOINT_MAX_UAVS, plan_exhaustive
+
+
+class FimPlanner(Planner):
+    """The paper's det-FIM maximisation (default)."""
+
+    name = "fim"
+
+    def plan(self, request: PlanRequest):
+        return plan_fim(request)
+
+
+class ExhaustivePlanner(Planner):
+    """det-FIM on the full joint 1-degree grid (reference, N <= 3)."""
+
+    name = "exhaustive"
+    max_uavs = JOINT_MAX_UAVS
+
+    def plan(self, request: PlanRequest):
+        return plan_exhaustive(request)
+
+
+class StraightPlanner(Planner):
+    """Fly at the estimate."""
+
+    name = "straight"
+
+    def plan(self, request: PlanRequest):
+        return plan_straight(request)
+
+
+class CirclePlanner(Planner):
+    """Orbit the estimate at max(1 km, 2 v T)."""
+
+    name = "circle"
+
+    def plan(self, request: PlanRequest):
+        return plan_circle(request)
+
+
+class RandomPlanner(Planner):
+    """A seeded random heading within the turn window."""
+
+    name = "random"
+
+    def plan(self, request: PlanRequest):
+        return plan_random(request)

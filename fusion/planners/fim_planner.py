@@ -1,0 +1,95 @@
+"""The paper's planner (eq. 16-17): maximise det(J + sum_j g_j g_j^T / sigma^2) over all
+headings jointly.
+
+Joint coarse grid start (N <= 3; the full 1-degree joint grid when the distance limits bind),
+coordinate ascent on a 1-degree grid, then a local refinement to 0.001 degree. For N > 3 the
+least-violating set is the one coordinate ascent reaches, not a proven optimum; a few seeded
+extra starts guard against a poor local optimum up to N = 30.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fusion.planners.ascent import parallel_ascent, sequential_ascent
+from fusion.planners.base import PlanRequest
+from fusion.planners.constraints import VIOLATION_TOL, request_violation, turn_window
+from fusion.planners.joint import JOINT_MAX_UAVS, joint_grid_best, plan_exhaustive
+from fusion.planners.objective import FimObjective
+from swarm.kernel.channel import STREAM_PLANNER
+
+MULTISTARTS = 3  # extra seeded starts of the coordinate ascent for 3 < N <= MULTISTART_MAX_N
+MULTISTART_MAX_N = 30
+
+
+def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
+    """Joint det-FIM maximisation (eq. 17) that scales to hundreds of UAVs.
+
+    Start: the joint optimum on a coarse 9-heading grid for N <= 3, else the current
+    headings. Then coordinate ascent (each UAV in turn takes its best heading given the
+    others: det(A + g g^T) is cheap for every candidate) on a ``grid_count`` grid, then
+    ``refine`` rounds of local ascent on grids 10x finer each time.
+    """
+    n = len(req.positions)
+    obj = FimObjective(req)
+    phi = req.limits.max_turn_rad
+    if n <= JOINT_MAX_UAVS:
+        start = joint_grid_best(req, obj, 9)
+        if request_violation(req, start) > 0:
+            # Distance limits bind: the least-violating set needs the fine joint grid
+            # (rare, and still ~20 ms for N = 3).
+            start = plan_exhaustive(req)
+    else:
+        start = np.array(req.headings, float)
+    # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (vectorised).
+    ascend = ((lambda c, h0: sequential_ascent(req, obj, c, h0)) if n <= JOINT_MAX_UAVS else
+              (lambda c, h0: parallel_ascent(req, obj, c, h0)))
+    grid = turn_window(req.headings, phi, grid_count)
+    h = ascend(grid, start)
+    if JOINT_MAX_UAVS < n <= MULTISTART_MAX_N:
+        # Coordinate ascent can stall in a poor local optimum: a few more seeded starts.
+        rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
+        for _ in range(MULTISTARTS):
+            h = better_of(req, obj, h, ascend(grid, np.asarray(req.headings)
+                                              + rng.uniform(-phi, phi, n)))
+    return refine_headings(req, ascend, h, 2 * phi / (grid_count - 1), refine)
+
+
+def refine_headings(req: PlanRequest, ascend, h, width: float, rounds: int) -> np.ndarray:
+    """``rounds`` of local ascent on 21-heading windows, 10x narrower each round, inside the
+    turn window."""
+    phi = req.limits.max_turn_rad
+    lo = np.asarray(req.headings) - phi
+    hi = np.asarray(req.headings) + phi
+    for _ in range(rounds):
+        local = h[:, None] + np.linspace(-width, width, 21)[None, :]
+        h = ascend(np.clip(local, lo[:, None], hi[:, None]), h)
+        width /= 10.0
+    return h
+
+
+def better_of(req: PlanRequest, obj: FimObjective, best, cand) -> np.ndarray:
+    """The better of two heading sets: less margin violation, then larger det."""
+    vb, vc = request_violation(req, best), request_violation(req, cand)
+    if vc < vb - VIOLATION_TOL or (vc <= vb + VIOLATION_TOL and obj.det(cand) > obj.det(best)):
+        return cand
+    return best
+
+
+def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.ndarray:
+    """Slow reference for large N: sequential coordinate ascent from several random starts
+    (plus ``plan_fim``'s answer), best det wins. Used by the benchmark, not by missions."""
+    obj = FimObjective(req)
+    phi = req.limits.max_turn_rad
+    rng = np.random.default_rng(seed)
+
+    def ascend(c, h0):
+        return sequential_ascent(req, obj, c, h0)
+
+    best = plan_fim(req)
+    grid = turn_window(req.headings, phi, 81)
+    for _ in range(starts):
+        h0 = np.asarray(req.headings) + rng.uniform(-phi, phi, len(req.headings))
+        best = better_of(req, obj, best, refine_headings(req, ascend, ascend(grid, h0),
+                                                         2 * phi / 80, 3))
+    return best

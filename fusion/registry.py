@@ -1,0 +1,115 @@
+"""Estimators and planners by name: the plug-in registry.
+
+A name is either one registered under the entry-point groups ``uav_swarm_rss.estimators`` /
+``uav_swarm_rss.planners`` (the built-in ones are registered there by pyproject.toml, exactly
+like a third-party package would register its own), or ``module:Name`` for a class (or, for a
+planner, a plain function ``plan(request) -> headings``) importable from ``sys.path``. So a
+researcher adds an estimator or planner without forking:
+
+    # my_planners.py
+    from fusion.planners.base import Planner
+    class ZigZag(Planner):
+        def plan(self, request): ...
+
+    swarm sim --planner my_planners:ZigZag      (or register it as an entry point)
+
+An unknown or broken name is a ``UsageError`` (exit 2, one line) before anything starts.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from fusion.estimators.base import Estimator
+from fusion.planners.base import Planner
+from swarm.kernel.errors import UsageError
+
+PLANNER_GROUP = "uav_swarm_rss.planners"
+ESTIMATOR_GROUP = "uav_swarm_rss.estimators"
+DEFAULT_PLANNER = "fim"
+DEFAULT_ESTIMATOR = "grid"
+
+# Only when the distribution's metadata is missing (a source tree that was never installed):
+# the same table pyproject.toml registers.
+_BUILTIN = {
+    PLANNER_GROUP: {"fim": "fusion.planners.builtin:FimPlanner",
+                    "straight": "fusion.planners.builtin:StraightPlanner",
+                    "circle": "fusion.planners.builtin:CirclePlanner",
+                    "random": "fusion.planners.builtin:RandomPlanner",
+                    "exhaustive": "fusion.planners.builtin:ExhaustivePlanner"},
+    ESTIMATOR_GROUP: {"grid": "fusion.estimators.grid:GridEstimator",
+                      "ekf": "fusion.estimators.ekf:EkfEstimator"},
+}
+
+
+def registered(group: str) -> dict[str, str]:
+    """{name: "module:attr"} of a group's entry points."""
+    found = {ep.name: ep.value for ep in entry_points(group=group)}
+    return found or dict(_BUILTIN[group])
+
+
+def planner_names() -> list[str]:
+    return sorted(registered(PLANNER_GROUP))
+
+
+def estimator_names() -> list[str]:
+    return sorted(registered(ESTIMATOR_GROUP))
+
+
+def _import(target: str, what: str, name: str):
+    module, _, attr = target.partition(":")
+    try:
+        obj = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except Exception as exc:  # ImportError, AttributeError, or the plug-in's own failure
+        raise UsageError(f"{what} {name!r}: cannot load {target}: "
+                         f"{type(exc).__name__}: {exc}") from None
+    return obj
+
+
+def _resolve(group: str, what: str, name: str):
+    table = registered(group)
+    if name in table:
+        return _import(table[name], what, name)
+    if ":" in name:
+        return _import(name, what, name)
+    raise UsageError(f"unknown {what} {name!r} (choose from {', '.join(sorted(table))}, "
+                     f"or give module:Name)")
+
+
+class FunctionPlanner(Planner):
+    """A plain function ``plan(request) -> headings`` as a Planner."""
+
+    function = None
+
+    def plan(self, request):
+        return type(self).function(request)
+
+
+def load_planner(name: str) -> type[Planner]:
+    """The Planner class called ``name``."""
+    obj = _resolve(PLANNER_GROUP, "planner", name)
+    if isinstance(obj, type) and issubclass(obj, Planner):
+        return obj
+    if callable(obj) and not isinstance(obj, type):
+        return type(f"FunctionPlanner_{getattr(obj, '__name__', 'plan')}", (FunctionPlanner,),
+                    {"function": staticmethod(obj), "name": name})
+    raise UsageError(f"planner {name!r}: {obj!r} is neither a Planner subclass nor a function")
+
+
+def load_estimator(name: str) -> type[Estimator]:
+    """The Estimator class called ``name``."""
+    obj = _resolve(ESTIMATOR_GROUP, "estimator", name)
+    if isinstance(obj, type) and issubclass(obj, Estimator):
+        return obj
+    raise UsageError(f"estimator {name!r}: {obj!r} is not an Estimator subclass")
+
+
+def make_estimator(name: str, scenario, seed: int) -> Estimator:
+    return load_estimator(name).from_scenario(scenario, seed)
+
+
+def make_planner(name: str, scenario, seed: int) -> Planner:
+    return load_planner(name)(scenario, seed)

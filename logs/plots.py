@@ -1,0 +1,40 @@
+"""Drawing helpers shared by the reports (matplotlib, Agg backend: no screen needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def draw_trajectories(ax, trace: list[dict], truth, title: str) -> None:
+    ids = sorted({j for rec in trace for j in rec["uavs"]}, key=int)
+    for j in ids:
+        pts = np.array([rec["uavs"][j] for rec in trace if j in rec["uavs"]]) / 1000.0
+        line, = ax.plot(pts[:, 0], pts[:, 1], ".-", ms=3, lw=1, label=f"UAV {j}")
+        ax.plot(pts[0, 0], pts[0, 1], "o", color=line.get_color(), ms=6)
+    est = np.array([rec["estimate"] for rec in trace]) / 1000.0
+    ax.plot(est[:, 0], est[:, 1], ":", color="grey", lw=1, label="estimate track")
+    ax.plot(est[-1, 0], est[-1, 1], "x", color="k", ms=9, mew=2, label="final estimate")
+    if truth is not None:
+        ax.plot(truth[0] / 1000.0, truth[1] / 1000.0, "*", color="red", ms=14, label="source")
+    ax.set_title(title)
+    ax.set_xlabel("x [km]")
+    ax.set_ylabel("y [km]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
+def error_curves(trace, truth):
+    est = np.array([rec["estimate"] for rec in trace])
+    P = np.array([rec["P"] for rec in trace])
+    err = np.linalg.norm(est - np.asarray(truth)[None, :], axis=1) if truth is not None else None
+    return err, np.sqrt(np.trace(P, axis1=1, axis2=2))

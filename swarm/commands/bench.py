@@ -1,0 +1,20 @@
+"""``swarm bench``: the benchmark suite (``swarm.commands.benchmarks``)."""
+
+from __future__ import annotations
+
+
+def cmd_bench(args) -> int:
+    from swarm.commands.benchmarks import bench_main
+
+    return bench_main(args)
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("bench", help="the benchmark suite")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    p.add_argument("--only", action="append", default=[], metavar="NAME",
+                   help="run only the benchmarks whose name starts with NAME")
+    p.add_argument("--png", default="logs/bench.png", metavar="FILE",
+                   help="the comparisons as a figure (default logs/bench.png; '' for none)")
+    p.set_defaults(func=cmd_bench)

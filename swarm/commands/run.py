@@ -1,0 +1,357 @@
+"""``swarm run``: the main job. Launch everything, follow the mission, check the recording.
+
+``RunJob.run`` is the sequence of named steps below; the supervision of children (restarts
+of a dead fusion or recorder) is ``swarm.runtime.supervisor.Supervisor``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
+                                    add_run_id, add_zenoh, check_plugins, load_scenario,
+                                    nonneg_int)
+from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.messages import check_run_id
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def interrupt_on_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP all mean: stop the mission, keep the recording.
+
+    Installed explicitly: a launcher started in the background of a script inherits SIGINT
+    ignored, and Python would then never raise KeyboardInterrupt.
+    """
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, handler)
+
+
+class RunJob:
+    """One ``swarm run``: the processes of a mission on this machine (or against --connect)."""
+
+    def __init__(self, args):
+        from swarm.kernel.messages import Keys, Sender
+        from swarm.runtime.launcher import new_run_id
+
+        self.args = args
+        self.sc = load_scenario(args)
+        check_plugins(args, self.sc)
+        self.run_id = check_run_id(args.run_id or new_run_id())
+        self.out = Path(args.out)
+        self.mcap_path = self.out / f"{self.run_id}.mcap"
+        self.scen_path = self.out / f"{self.run_id}.toml"
+        self.log_path = self.out / f"{self.run_id}.log"
+        self.keys = Keys(self.run_id)
+        self.me = Sender(self.run_id, "launcher")
+        self.human = sys.stderr if args.json else sys.stdout
+        self.pieces: list[Path] = []
+        self.session = self.watch = self.launcher = self.supervisor = None
+        self.truth = None
+        self.first_step_s = None
+        self.interrupted = False
+        self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]
+        self.mode = ["--realtime", "--speed", str(args.speed)] if args.realtime else []
+        self.fusion_args = [*self.common, "--estimator", args.estimator, "--planner",
+                            args.planner, "--deadline", str(args.deadline), "--pace",
+                            str(args.pace), *self.mode,
+                            *(["--converge-m", str(args.converge_m)] if args.converge_m else [])]
+
+    # -- the sequence ---------------------------------------------------------------------------
+    def run(self) -> int:
+        interrupt_on_signals()
+        self.t_start = time.perf_counter()
+        self.prepare_outputs()
+        self.announce()
+        try:
+            self.start_router()
+            self.connect()
+            self.start_recorder(self.mcap_path)
+            self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+            self.publish_truth()
+            self.start_uavs()
+            self.start_fusion()
+            self.follow_mission()
+            self.wind_down()
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            self.shutdown()
+        summary = self.summarize()
+        self.print_summary(summary)
+        return 130 if self.interrupted else 0
+
+    # -- the steps ------------------------------------------------------------------------------
+    def prepare_outputs(self) -> None:
+        from swarm.kernel.bus import free_port
+        from swarm.kernel.scenario import to_toml
+        from swarm.runtime.launcher import Launcher
+
+        args = self.args
+        if args.secure and args.connect:
+            raise UsageError("--secure makes its own router and certificates; it cannot "
+                             "--connect (give each process a --zenoh-config instead)")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.scen_path.write_text(to_toml(self.sc))
+        self.log_path.write_text("")
+        if args.connect:
+            self.endpoints = list(args.connect)
+        else:
+            scheme = "tls" if args.secure else "tcp"
+            self.endpoints = [f"{scheme}/127.0.0.1:{free_port()}"]
+        self.launcher = Launcher(self.run_id, self.scen_path, self.log_path, self.endpoints,
+                                 args.zenoh_config)
+        self.own_config = args.zenoh_config
+        if args.secure:
+            from swarm.runtime.security import write_configs
+
+            configs = write_configs(self.out / "certs" / self.run_id, self.run_id,
+                                    list(range(1, self.sc.uavs.count + 1)), self.endpoints[0])
+            configs.pop("_pki")
+            self.launcher.configs = configs
+            self.own_config = configs["launcher"]
+
+    def announce(self) -> None:
+        a, sc = self.args, self.sc
+        mode = f"real time x{a.speed}" if a.realtime else "lockstep"
+        print(f"swarm run {self.run_id}: {sc.uavs.count} UAVs, {sc.run.steps} steps, "
+              f"{a.estimator}/{a.planner}, {mode}; recording to {self.mcap_path}",
+              file=self.human, flush=True)
+
+    def start_router(self) -> None:
+        from swarm.runtime.launcher import wait_port
+
+        if self.args.connect:
+            return
+        ep = self.endpoints[0]
+        router = (self.launcher.spawn("router", "router") if self.args.secure else
+                  self.launcher.spawn("router", "router", "--listen", ep, zenoh_args=False))
+        host, port = ep.split("/", 1)[1].rsplit(":", 1)
+        wait_port(host, int(port), 15.0, router)
+
+    def connect(self) -> None:
+        from swarm.kernel.bus import make_config, open_session, reliable_publisher
+        from swarm.runtime.supervisor import Supervisor
+        from swarm.runtime.watch import BusWatch
+
+        connect = [] if self.args.secure else self.endpoints
+        self.session = open_session(make_config("client", connect=connect,
+                                                config_file=self.own_config))
+        self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
+                                     restart_recorder=self.restart_recorder, event=self.event,
+                                     restarts=self.args.restarts, log_path=self.log_path)
+        self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal)
+        self.pub_truth = reliable_publisher(self.session, self.keys.truth)
+        self.pub_event = reliable_publisher(self.session, self.keys.event)
+
+    def event(self, kind: str, text: str, **detail) -> None:
+        from swarm.kernel.messages import Event, encode
+
+        self.pub_event.put(encode(Event(run=self.run_id, sender="launcher", step=0,
+                                        seq=self.me.next(), t_wall=time.time(), kind=kind,
+                                        text=text, detail=detail)))
+
+    def start_recorder(self, path: Path, backfill: bool = False) -> None:
+        a = self.args
+        self.launcher.spawn("recorder", "record", *self.common, "--output", str(path),
+                            "--estimator", a.estimator, "--planner", a.planner,
+                            *(["--backfill"] if backfill else []))
+        self.pieces.append(path)
+
+    def restart_recorder(self, dead) -> None:
+        """A new piece: the dead recorder's file is salvageable up to its last flush."""
+        t_dead = time.time()
+        self.start_recorder(self.out / f"{self.run_id}.{len(self.pieces) + 1}.mcap",
+                            backfill=True)
+        self.watch.forget("recorder/")
+        self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+        # said once the new recorder listens, so that the recording has it
+        self.event("fault", f"recorder died (exit code {dead.proc.returncode}); recording "
+                            f"goes on in piece {len(self.pieces)}",
+                   child="recorder", code=dead.proc.returncode, seen_at=t_dead)
+        self.publish_truth()
+
+    def publish_truth(self) -> None:
+        """Every piece of a recording carries the truth (the fusion never reads it)."""
+        from swarm.kernel.channel import draw_source
+        from swarm.kernel.messages import Truth, encode
+
+        sc = self.sc
+        if self.truth is None:
+            self.truth = draw_source(sc.run.seed, sc.area)
+        self.pub_truth.put(encode(Truth(run=self.run_id, sender="launcher", step=0,
+                                        seq=self.me.next(), t_wall=time.time(),
+                                        source=(float(self.truth[0]), float(self.truth[1])),
+                                        seed=sc.run.seed, scenario=sc.to_dict())))
+
+    def start_uavs(self) -> None:
+        n = self.sc.uavs.count
+        for j in range(1, n + 1):
+            self.launcher.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
+        self.watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n,
+                              self.log_path)
+
+    def start_fusion(self) -> None:
+        self.launcher.spawn("fusion", "fusion", *self.fusion_args, "--expect",
+                            str(self.sc.uavs.count))
+
+    def restart_fusion(self) -> None:
+        self.launcher.spawn("fusion", "fusion", *self.fusion_args, "--resume")
+
+    def follow_mission(self) -> None:
+        """Until the final estimate: supervise, show progress, fail on a stalled mission."""
+        from swarm.commands.progress import progress_bar
+
+        a = self.args
+        with progress_bar(f"run {self.run_id}", total=self.sc.run.steps,
+                          enabled=not a.quiet) as advance:
+            last_progress = time.monotonic()
+            last_step = -1
+            while not self.watch.final:
+                self.watch.pump(0.1)
+                if self.supervisor.tend():
+                    last_progress = time.monotonic()
+                est = self.watch.last_estimate
+                if est and est.get("step", 0) != last_step:
+                    last_step = est["step"]
+                    last_progress = time.monotonic()
+                    if last_step >= 1 and self.first_step_s is None:
+                        self.first_step_s = time.perf_counter() - self.t_start
+                    err = float(np.linalg.norm(np.array(est["estimate"]) - self.truth))
+                    advance(last_step, info=f"members {len(est.get('members', []))}  "
+                                            f"error {err:8.1f} m")
+                if time.monotonic() - last_progress > max(60.0, 3 * a.deadline):
+                    raise SwarmError(f"no progress for {time.monotonic() - last_progress:.0f} s "
+                                     f"at step {last_step}; see {self.log_path}")
+
+    def wind_down(self) -> None:
+        """Mission over: the UAVs and the fusion finish by themselves; then wait until the
+        recorder has every sender's goodbye (nothing still in flight)."""
+        from swarm.runtime.watch import recorder_status
+
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and any(c.alive for c in self.launcher.children
+                                             if c.name not in ("router", "recorder")):
+            time.sleep(0.05)
+        self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
+        expected = {"launcher", "fusion"} | {
+            f"uav/{c.name[4:]}" for c in self.launcher.children
+            if c.name.startswith("uav-") and c.proc.poll() == 0}
+        status_key = f"{self.keys.prefix}/recorder/status"
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            st = recorder_status(self.session, status_key)
+            if st is not None and expected <= set(st.get("byes", [])):
+                break
+            time.sleep(0.1)
+
+    def shutdown(self) -> None:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
+        if self.watch is not None:
+            self.watch.close()
+        if self.session is not None:
+            self.session.close()
+        if self.launcher is not None:
+            self.launcher.shutdown()
+
+    def summarize(self) -> dict:
+        wall = time.perf_counter() - self.t_start
+        summary = run_summary(self.pieces or [self.mcap_path], self.sc, self.args, wall,
+                              self.first_step_s, self.interrupted)
+        if not self.args.no_report and self.mcap_path.exists():
+            try:
+                from logs.run_report import report_recording
+
+                summary["report"] = [str(p) for p in report_recording(self.mcap_path,
+                                                                       self.out,
+                                                                       json_mode=True)]
+            except Exception as exc:  # the report is a convenience; the recording is what counts
+                summary["report_error"] = str(exc)
+        return summary
+
+    def print_summary(self, summary: dict) -> None:
+        if self.args.json:
+            print(json.dumps(summary))
+        print_run_summary(summary, self.human)
+
+
+def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool) -> dict:
+    from fusion.metrics import per_step_stats, steps_to_converge
+    from logs.analysis import events_of, loss_report, members_of, result_of, trace_of
+    from logs.reader import read_pieces
+
+    mcap_path = pieces[0]
+    rec = read_pieces(pieces)
+    res = result_of(rec)
+    loss = loss_report(rec)
+    per = per_step_stats([res]) if res is not None else []
+    out = {"uavs": sc.uavs.count, "runs": 1, "steps": sc.run.steps, "seed": sc.run.seed,
+           "estimator": args.estimator, "planner": args.planner, "per_step": per,
+           "final": ({"median_error_m": per[-1]["median_error_m"],
+                      "frac_within_100m": per[-1]["frac_within_100m"],
+                      "median_steps_to_100m": (lambda s: s if np.isfinite(s) else None)(
+                          steps_to_converge(res.errors))} if per else {}),
+           "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
+           "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
+           "members": members_of(rec), "events": events_of(rec), "complete": rec.complete,
+           "pieces": [str(p) for p in pieces],
+           "interrupted": interrupted, "mode": "realtime" if args.realtime else "lockstep"}
+    if res is not None:
+        out["truth"] = [float(v) for v in res.truth]
+    if getattr(args, "trace", False):
+        out["trace"] = trace_of(rec)
+    return out
+
+
+def print_run_summary(s: dict, stream) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+
+    c = Console(file=stream)
+    if s["per_step"]:
+        from swarm.commands.progress import summary_table
+
+        summary_table(s, stream)
+    kinds = {}
+    for e in s["events"]:
+        kinds[e["kind"]] = kinds.get(e["kind"], 0) + 1
+    c.print(escape(f"recording {s['mcap']}: {s['messages']} messages, lost {s['lost']}, "
+                   f"{'complete' if s['complete'] else 'NOT complete'}; members {s['members']}; "
+                   f"events {kinds}; first step after {s['first_step_s'] or float('nan'):.2f} s"))
+    for p in s.get("report", []):
+        c.print(escape(f"wrote {p}"))
+    if s.get("interrupted"):
+        c.print("interrupted: the recording above was finished cleanly")
+
+
+def cmd_run(args) -> int:
+    return RunJob(args).run()
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
+    add_mission(p)
+    add_output(p)
+    add_zenoh(p)
+    add_run_id(p)
+    add_realtime(p)
+    add_fusion_loop(p)
+    p.add_argument("--secure", action="store_true",
+                   help="TLS on every link, a certificate per process, access control")
+    p.add_argument("--restarts", type=nonneg_int, default=3, metavar="R",
+                   help="restart a dead fusion up to R times; it resumes where it died")
+    p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
+    p.add_argument("--no-report", action="store_true", help="skip the report PNG")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)

@@ -1,0 +1,108 @@
+"""``swarm router``, ``swarm uav``, ``swarm fusion``, ``swarm record``: each service alone, for
+multi-machine use and docker-compose. Each service is ``main(config, ...)`` in its module; here
+is only the argument block."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
+                                    add_run_id, add_zenoh, check_plugins, load_scenario,
+                                    nonneg_float, nonneg_int, positive_int)
+from swarm.kernel.messages import check_run_id
+
+
+def cmd_router(args) -> int:
+    from swarm.runtime.launcher import as_child
+    from swarm.runtime.router import run_from_args
+
+    as_child()
+    return run_from_args(args)
+
+
+def cmd_uav(args) -> int:
+    from agents.uav import main
+    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.runtime.launcher import as_child
+
+    as_child()
+    sc = load_scenario(args)
+    start = tuple(args.start) if args.start else None
+    return main(config_from_args(args), sc, check_run_id(args.run_id), args.id, StopFlag(),
+                realtime=args.realtime, speed=args.speed, start=start)
+
+
+def cmd_fusion(args) -> int:
+    from fusion.service import main
+    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.runtime.launcher import as_child
+
+    as_child()
+    sc = load_scenario(args)
+    check_plugins(args, sc)
+    return main(config_from_args(args), sc, check_run_id(args.run_id), args.estimator,
+                args.planner, StopFlag(), expect=args.expect, deadline_s=args.deadline,
+                realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
+                pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume)
+
+
+def cmd_record(args) -> int:
+    from logs.recorder import main, run_metadata
+    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.runtime.launcher import as_child
+
+    as_child()
+    stop = StopFlag()
+    sc = load_scenario(args)
+    run_id = check_run_id(args.run_id) if args.run_id else None
+    out = Path(args.output) if args.output else Path(args.out) / (
+        f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+    meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
+    return main(config_from_args(args), out, run_id, meta, stop,
+                foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
+                backfill=args.backfill)
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
+    add_zenoh(p)
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("uav", help="one UAV agent process")
+    p.add_argument("--id", type=positive_int, required=True, metavar="J", help="UAV id (>= 1)")
+    p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"),
+                   help="start position in metres (default: the scenario's rule)")
+    add_mission(p)
+    add_zenoh(p)
+    add_run_id(p, default="demo")
+    add_realtime(p)
+    p.set_defaults(func=cmd_uav)
+
+    p = sub.add_parser("fusion", help="the fusion service (estimator + planner)")
+    add_mission(p)
+    add_zenoh(p)
+    add_run_id(p, default="demo")
+    add_realtime(p)
+    p.add_argument("--expect", type=nonneg_int, default=0, metavar="N",
+                   help="wait for N UAV tokens before step 1 (default: start with whoever is up)")
+    add_fusion_loop(p)
+    p.add_argument("--wait-recorder", type=nonneg_float, default=0.0, metavar="S",
+                   help="wait up to S s for a recorder's token before step 1")
+    p.add_argument("--resume", action="store_true",
+                   help="rebuild a dead fusion's state from the UAVs' histories, carry on")
+    p.set_defaults(func=cmd_fusion)
+
+    p = sub.add_parser("record", help="record the bus to MCAP")
+    add_mission(p)
+    add_output(p)
+    add_zenoh(p)
+    add_run_id(p)
+    p.add_argument("--output", metavar="FILE.mcap",
+                   help="the file (default: OUT/<run>-<time>.mcap)")
+    p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
+    p.add_argument("--backfill", action="store_true",
+                   help="also record every UAV's sample history (a recorder replacing a dead one)")
+    p.add_argument("--publish-truth", action="store_true",
+                   help="publish the scenario's ground truth once ready (multi-machine runs)")
+    p.set_defaults(func=cmd_record)

@@ -1,0 +1,77 @@
+"""Supervision of a run's children: what happens when one dies that nobody asked to stop.
+
+- the fusion: restarted (up to ``restarts`` times) with ``--resume``, so it rebuilds its
+  state from the UAVs' histories and carries on; past the budget the run fails;
+- the recorder: a new one starts on the next piece ``<run>.<n>.mcap`` (backfilled from the
+  UAVs' histories); the dead one's file is salvageable up to its last flush;
+- a UAV: reported as a fault event once (the fusion sees its token go and carries on);
+- the router: fatal.
+Every restart is a ``fault`` event on the bus, so the recording says what happened to it.
+The fault scheduler drives the same object: a child it keeps down on purpose is ``held``
+and not restarted until released.
+"""
+
+from __future__ import annotations
+
+from swarm.kernel.errors import SwarmError
+
+CORE = ("router", "recorder", "fusion")
+
+
+class Supervisor:
+    def __init__(self, launcher, *, restart_fusion, restart_recorder, event, restarts: int,
+                 log_path):
+        """``restart_fusion()`` and ``restart_recorder(dead_child)`` start the replacements;
+        ``event(kind, text, **detail)`` publishes an event."""
+        self.launcher = launcher
+        self.restart_fusion = restart_fusion
+        self.restart_recorder = restart_recorder
+        self.event = event
+        self.restarts_left = restarts
+        self.restarts = 0
+        self.log_path = log_path
+        self.held: set[str] = set()
+        self._reported: set[int] = set()  # pids whose death was reported
+
+    def hold(self, name: str) -> None:
+        """Keep ``name`` down (a fault window): its death is expected, no restart."""
+        self.held.add(name)
+
+    def release(self, name: str) -> None:
+        self.held.discard(name)
+
+    def check_fatal(self) -> None:
+        """Raise if a core child died and nobody will restart it (used while waiting)."""
+        for c in self.launcher.died():
+            if c.name in CORE and c.name not in self.held:
+                raise SwarmError(f"{c.name} died (exit code {c.proc.returncode}); see "
+                                 f"{self.log_path}")
+
+    def tend(self) -> bool:
+        """Restart or report whoever died; True when the fusion was restarted."""
+        restarted = False
+        fusion = self.launcher.find_last("fusion")
+        if (fusion is not None and "fusion" not in self.held and fusion.proc.poll() is not None
+                and not fusion.expected_exit):
+            if self.restarts >= self.restarts_left:
+                raise SwarmError(f"fusion died (exit code {fusion.proc.returncode}) after "
+                                 f"{self.restarts} restart(s); see {self.log_path}")
+            self.restarts += 1
+            fusion.expected_exit = True
+            self.event("fault", f"fusion died (exit code {fusion.proc.returncode}); restart "
+                                f"{self.restarts} resumes from the UAVs' histories",
+                       child="fusion", code=fusion.proc.returncode, restart=self.restarts)
+            self.restart_fusion()
+            restarted = True
+        recorder = self.launcher.find_last("recorder")
+        if (recorder is not None and "recorder" not in self.held
+                and recorder.proc.poll() is not None and not recorder.expected_exit):
+            recorder.expected_exit = True
+            self.restart_recorder(recorder)
+        self.check_fatal()
+        for c in self.launcher.died():
+            if c.name.startswith("uav-") and c.proc.pid not in self._reported:
+                self._reported.add(c.proc.pid)
+                self.event("fault", f"{c.name} exited with code {c.proc.returncode}",
+                           child=c.name, code=c.proc.returncode)
+        return restarted

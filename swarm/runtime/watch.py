@@ -1,0 +1,87 @@
+"""The launcher's view of the bus: the latest estimate and the liveliness tokens of a run."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from swarm.kernel.bus import Inbox
+from swarm.kernel.errors import SwarmError
+
+
+class BusWatch:
+    """Estimates and tokens of one run, through an Inbox (nothing runs in Zenoh callbacks).
+
+    ``check`` is called while waiting, so that a dead child ends a wait at once instead of
+    after its timeout (the supervisor's ``check_fatal``).
+    """
+
+    def __init__(self, session, keys, check=None):
+        self.inbox = Inbox()
+        self.session = session
+        self.keys = keys
+        self.check = check or (lambda: None)
+        self.alive: set[str] = set()
+        self.last_estimate: dict | None = None
+        self.final = False
+        self._subs = [
+            session.declare_subscriber(keys.estimate, self.inbox.callback("est")),
+            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**",
+                                                    self.inbox.callback("alive"), history=True),
+        ]
+
+    def pump(self, timeout: float) -> None:
+        item = self.inbox.get(timeout)
+        while item is not None:
+            tag, key, payload, deleted, _ = item
+            if tag == "alive":
+                role_id = key.split("/alive/", 1)[1]
+                (self.alive.discard if deleted else self.alive.add)(role_id)
+            elif tag == "est":
+                try:
+                    est = json.loads(payload)
+                except ValueError:
+                    est = None
+                if (isinstance(est, dict) and est.get("sender") == "fusion"
+                        and est.get("run") == self.keys.run):
+                    self.last_estimate = est
+                    if est.get("step", 0) >= 1 and est.get("step") == est.get("mission_steps"):
+                        self.final = True
+            item = self.inbox.get(0)
+
+    def forget(self, prefix: str) -> None:
+        """Drop the tokens starting with ``prefix`` (a child known dead)."""
+        self.alive = {a for a in self.alive if not a.startswith(prefix)}
+
+    def wait_alive(self, names: list[str], timeout: float, log_path) -> None:
+        end = time.monotonic() + timeout
+        while not set(names) <= self.alive:
+            if time.monotonic() > end:
+                missing = sorted(set(names) - self.alive)
+                raise SwarmError(f"timed out waiting for {', '.join(missing[:5])} to come up "
+                                 f"(see {log_path})")
+            self.check()
+            self.pump(0.05)
+
+    def wait_prefix(self, prefix: str, timeout: float, log_path) -> None:
+        end = time.monotonic() + timeout
+        while not any(a.startswith(prefix) for a in self.alive):
+            if time.monotonic() > end:
+                raise SwarmError(f"timed out waiting for {prefix}* (see {log_path})")
+            self.check()
+            self.pump(0.05)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
+def recorder_status(session, key: str) -> dict | None:
+    """What the recorder answering on ``key`` has recorded so far (None: no answer)."""
+    try:
+        for reply in session.get(key, timeout=1.0):
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())
+    except Exception:  # no recorder, or a garbled answer: the caller waits or gives up
+        return None
+    return None

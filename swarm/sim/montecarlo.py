@@ -1,0 +1,132 @@
+"""Monte Carlo: R missions on every core (``swarm sim --runs R``), and the sim JSON summary.
+
+Run r uses seed ``seed + r``, so any run can be reproduced alone. Results come back in seed
+order whatever the scheduling, so statistics are deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fusion.metrics import MissionResult, per_step_stats, steps_to_converge
+from swarm.sim.batch import batch_supported, run_missions
+from swarm.sim.mission import run_mission
+
+
+def _run_one(args) -> MissionResult:
+    scenario, estimator, planner, seed, keep = args
+    return run_mission(scenario, estimator, planner, seed, keep_positions=keep)
+
+
+_PROGRESS_QUEUE = None  # set in pool workers: batched missions report every step there
+
+
+def _set_progress_queue(queue) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+
+
+def _run_batch(args, on_steps=None) -> list[MissionResult]:
+    """A batch of missions; ``on_steps(n)`` (or the pool's queue) hears of every step."""
+    scenario, seeds, keep = args
+    queue = _PROGRESS_QUEUE
+    tell = on_steps or (queue.put if queue is not None else None)
+    on_step = None if tell is None else (lambda k: tell(len(seeds)))
+    return run_missions(scenario, seeds, keep_positions=keep, on_step=on_step)
+
+
+BATCH_CHUNK = 256  # most runs per batched task: amortises Python, bounds memory
+
+
+def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int | None = None,
+                progress=None, keep_positions: bool = False,
+                batched: bool | None = None) -> list[MissionResult]:
+    """``runs`` missions with seeds seed, seed+1, ...; on every core (spawned workers).
+
+    The paper's case (grid + fim, N <= 3) runs as batches of missions advanced together
+    (``swarm.sim.batch``, bit for bit the same results); ``batched=False`` forces one
+    mission at a time. Results come back in seed order whatever the scheduling, so
+    statistics are deterministic. ``progress(done)`` is called with the runs done so far
+    (fractional while batches are under way).
+    """
+    import multiprocessing as mp
+    import os
+    import queue as queue_mod
+
+    base = scenario.run.seed
+    if batched is None:
+        batched = batch_supported(scenario, estimator, planner)
+    workers = workers or min(os.cpu_count() or 1, runs)
+    seeds = [base + r for r in range(runs)]
+    if batched:
+        chunk = max(1, min(BATCH_CHUNK, -(-runs // workers)))
+        jobs = [(scenario, seeds[i:i + chunk], keep_positions) for i in range(0, runs, chunk)]
+        work = _run_batch
+    else:
+        jobs = [(scenario, estimator, planner, s, keep_positions) for s in seeds]
+        work = _run_one
+    results: list[MissionResult | None] = [None] * runs
+    finished = 0
+    run_steps = 0  # steps advanced by batched runs so far: a step of a batch of c runs adds c
+
+    def collect(out):
+        nonlocal finished
+        for res in out if isinstance(out, list) else [out]:
+            results[res.seed - base] = res
+            finished += 1
+
+    def report():
+        if progress:
+            progress(max(finished, min(run_steps / max(scenario.run.steps, 1), runs)))
+
+    def stepped(n):
+        nonlocal run_steps
+        run_steps += n
+        report()
+
+    if workers <= 1 or len(jobs) == 1:
+        for job in jobs:
+            collect(_run_batch(job, stepped) if batched else work(job))
+            report()
+        return results  # type: ignore[return-value]
+    ctx = mp.get_context("spawn")
+    steps_queue = ctx.Queue()
+    with ctx.Pool(min(workers, len(jobs)), initializer=_set_progress_queue,
+                  initargs=(steps_queue,)) as pool:
+        pending = [pool.apply_async(work, (job,)) for job in jobs]
+        while pending:
+            try:
+                run_steps += steps_queue.get(timeout=0.2)
+                while True:
+                    run_steps += steps_queue.get_nowait()
+            except queue_mod.Empty:
+                pass
+            still = []
+            for job in pending:
+                if job.ready():
+                    collect(job.get())  # a worker's exception surfaces here
+                else:
+                    still.append(job)
+            pending = still
+            report()
+    return results  # type: ignore[return-value]
+
+
+def summary(scenario, estimator: str, planner: str, results: list[MissionResult],
+            wall_s: float) -> dict:
+    """The JSON summary of DESIGN.md for a set of runs."""
+    per_step = per_step_stats(results)
+    final_err = np.array([r.errors[-1] for r in results])
+    conv = np.array([steps_to_converge(r.errors) for r in results])
+    return {
+        "uavs": scenario.uavs.count, "runs": len(results), "steps": scenario.run.steps,
+        "seed": scenario.run.seed, "estimator": estimator, "planner": planner,
+        "per_step": per_step,
+        "final": {"median_error_m": float(np.median(final_err)),
+                  "p95_error_m": float(np.percentile(final_err, 95)),
+                  "frac_within_100m": float(np.mean(final_err <= 100.0)),
+                  "median_steps_to_100m": (float(np.median(conv)) if np.isfinite(np.median(conv))
+                                           else None),
+                  "clipped_commands": int(sum(r.clipped for r in results))},
+        "wall_s": wall_s,
+    }

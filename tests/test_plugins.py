@@ -1,0 +1,80 @@
+"""Estimator and planner plug-ins, defined outside the project, through sim, run and rerun,
+by ``module:Name`` and by entry point."""
+
+import json
+import os
+import subprocess
+import uuid
+from pathlib import Path
+
+import pytest
+
+from helpers import SWARM, wait_gone
+
+PLUGINS = Path(__file__).resolve().parent / "plugins"
+
+
+def env_with(*paths):
+    extra = os.pathsep.join(str(p) for p in paths)
+    old = os.environ.get("PYTHONPATH")
+    return dict(os.environ, PYTHONPATH=extra + (os.pathsep + old if old else ""))
+
+
+def cli(*args, env, timeout=300):
+    return subprocess.run([*SWARM, *args], capture_output=True, text=True, env=env,
+                          timeout=timeout)
+
+
+def test_plugins_by_module_name_through_sim_run_and_rerun(tmp_path):
+    env = env_with(PLUGINS)
+    names = ["--planner", "demo_plugins:ZigZag", "--estimator", "demo_plugins:CoarseGrid"]
+    sim = cli("sim", "--steps", "8", "--trace", "--json", "--quiet", *names, env=env)
+    assert sim.returncode == 0, sim.stderr
+    s = json.loads(sim.stdout)
+    assert s["planner"] == "demo_plugins:ZigZag" and s["estimator"] == "demo_plugins:CoarseGrid"
+    default = json.loads(cli("sim", "--steps", "8", "--trace", "--json", "--quiet",
+                             env=env).stdout)
+    assert s["trace"] != default["trace"]  # the plug-ins did run
+    run_id = f"t-plug-{uuid.uuid4().hex[:8]}"
+    try:
+        run = cli("run", "--steps", "8", "--trace", "--json", "--quiet", "--no-report",
+                  "--out", str(tmp_path), "--run-id", run_id, *names, env=env)
+    finally:
+        assert wait_gone(run_id) == []
+    assert run.returncode == 0, run.stderr[-2000:]
+    r = json.loads(run.stdout)
+    assert r["trace"] == s["trace"]  # the fusion process loaded the same plug-ins
+    again = cli("rerun", r["mcap"], "--json", env=env)
+    assert again.returncode == 0, again.stdout + again.stderr
+    res = json.loads(again.stdout)
+    assert res["identical"] and res["rerun"]["planner"] == "demo_plugins:ZigZag"
+
+
+def test_plugins_found_by_entry_point_and_a_function_planner(tmp_path):
+    dist = tmp_path / "demo_plugins-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: demo-plugins\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(
+        "[uav_swarm_rss.planners]\nzigzag = demo_plugins:ZigZag\nspiral = demo_plugins:spiral\n"
+        "[uav_swarm_rss.estimators]\ncoarse = demo_plugins:CoarseGrid\n")
+    env = env_with(PLUGINS, tmp_path)
+    by_name = cli("sim", "--steps", "6", "--trace", "--json", "--quiet", "--planner",
+                  "zigzag", "--estimator", "coarse", env=env)
+    by_path = cli("sim", "--steps", "6", "--trace", "--json", "--quiet", "--planner",
+                  "demo_plugins:ZigZag", "--estimator", "demo_plugins:CoarseGrid", env=env)
+    assert by_name.returncode == 0, by_name.stderr
+    assert json.loads(by_name.stdout)["trace"] == json.loads(by_path.stdout)["trace"]
+    spiral = cli("sim", "--steps", "4", "--json", "--quiet", "--planner", "spiral", env=env)
+    assert spiral.returncode == 0, spiral.stderr
+    # the built-in ones are still there, found the same way
+    assert cli("sim", "--steps", "2", "--quiet", "--planner", "circle", env=env).returncode == 0
+
+
+@pytest.mark.parametrize("name,text", [("nope", "unknown planner 'nope'"),
+                                       ("no_such_module:X", "cannot load"),
+                                       ("demo_plugins:Missing", "cannot load"),
+                                       ("demo_plugins:CoarseGrid", "neither a Planner")])
+def test_bad_plugin_names_exit_2_with_one_line(name, text):
+    p = cli("sim", "--steps", "2", "--quiet", "--planner", name, env=env_with(PLUGINS))
+    assert p.returncode == 2
+    assert text in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
