@@ -21,7 +21,8 @@ import time
 import msgspec
 
 from agents.kinematics import follow, loiter
-from swarm.kernel.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
+from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
+                              reliable_publisher)
 from swarm.kernel.channel import draw_source, measure
 from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
 
@@ -134,6 +135,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     inbox = Inbox()
     pubs = {}
     try:
+        refuse_if_live(session, keys.alive("uav", uav_id), f"uav {uav_id} of run {run_id}")
         pubs["rss"] = reliable_publisher(session, keys.rss(uav_id))
         pubs["event"] = reliable_publisher(session, keys.event)
 
@@ -147,7 +149,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
         queryable = session.declare_queryable(keys.history(uav_id),
                                               lambda q: inbox.put(("query", "", q, False, None)))
-        inbox.on_query = lambda q: q.reply(keys.history(uav_id), agent.history())
+        inbox.on_query = lambda q: q.reply(keys.history(uav_id), agent.history(), encoding=JSON)
         token = session.liveliness().declare_token(keys.alive("uav", uav_id))
         agent.event("join", f"uav {uav_id} up at ({agent.pos[0]:.1f}, {agent.pos[1]:.1f})",
                     position=list(agent.pos))
@@ -160,7 +162,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         leave(token, queryable, *subs)
     finally:
         session.close()
-    return 0
+    return stop.exit_code
 
 
 def _last_known_pose(session, keys: Keys, uav_id: int, heading):

@@ -17,7 +17,8 @@ import numpy as np
 
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
-from swarm.kernel.bus import Inbox, StopFlag, leave, open_session, reliable_publisher
+from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
+                              reliable_publisher)
 from swarm.kernel.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
                             encode)
 
@@ -59,7 +60,7 @@ class FusionService:
         self.step = 0
         self._step_started = 0.0
         self.poses: dict[int, dict] = {}  # where each UAV is (last sample) or is sent next
-        self.inbox.on_query = self._answer_poses
+        self.inbox.on_query = self._answer
 
     # -- publishing -------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -127,12 +128,17 @@ class FusionService:
         target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
         target[s.uav_id] = s
 
-    def _answer_poses(self, query) -> None:
-        """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins there."""
+    def _answer(self, query) -> None:
+        """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
+        there; ``fusion/estimate``: the latest estimate, for any Zenoh tool's ``get``."""
         import json
 
+        if str(query.key_expr) == self.keys.estimate:
+            if self._last_estimate is not None:
+                query.reply(self.keys.estimate, encode(self._last_estimate), encoding=JSON)
+            return
         query.reply(self.keys.poses, json.dumps(
-            {str(j): p for j, p in self.poses.items()}).encode())
+            {str(j): p for j, p in self.poses.items()}).encode(), encoding=JSON)
 
     def resume(self, timeout: float = 3.0) -> bool:
         """Rebuild the state of a fusion that died, from the UAVs' own histories.
@@ -250,6 +256,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
          wait_recorder: float = 0.0, resume: bool = False) -> int:
     session = open_session(config)
     try:
+        refuse_if_live(session, Keys(run_id).alive("fusion", "*"), f"a fusion of run {run_id}")
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
                             speed, converge_m, pace_s)
         keys = svc.keys
@@ -264,8 +271,9 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         else:
             svc.wait_for_members(expect, timeout=60.0)
         resumed = svc.resume() if resume else None
-        queryable = session.declare_queryable(
-            keys.poses, lambda q: svc.inbox.put(("query", "", q, False, None)))
+        queryables = [session.declare_queryable(
+            key, lambda q: svc.inbox.put(("query", "", q, False, None)))
+            for key in (keys.poses, keys.estimate)]
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
@@ -282,10 +290,10 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                 break
         svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
                   rejected=dict(svc.gate.counts))
-        leave(token, queryable, *subs)
+        leave(token, *queryables, *subs)
     finally:
         session.close()
-    return 0
+    return stop.exit_code
 
 
 def _wait_token(session, key: str, timeout: float, stop) -> bool:

@@ -3,7 +3,9 @@
 Uses the schemas Foxglove publishes (``foxglove-schemas-protobuf``), protobuf-encoded:
 - ``/viz/scene`` foxglove.SceneUpdate, one per fused step: every UAV (sphere) and its trail
   (line strip), the estimate (sphere) with its 2-sigma uncertainty ellipse (line loop), the true
-  source (red cube) when recorded. Frame ``map``, metres.
+  source (red cube) when recorded. Frame ``map``, metres. Lines are drawn a fixed number of
+  pixels wide and the markers are sized from the ellipse (at most a third of its smaller
+  semi-axis), so the ellipse stays visible from the 7 km search disc down to a few metres.
 - ``/viz/log`` foxglove.Log: every bus event (joins, leaves, rejections, faults).
 The original bus channels are untouched; these are extra channels for the 3D and Log panels.
 """
@@ -39,6 +41,13 @@ def file_descriptor_set(message_class) -> bytes:
 
     add(message_class.DESCRIPTOR.file)
     return fds.SerializeToString()
+
+
+def marker_size(P, cap_m: float, sigmas: float = 2.0) -> float:
+    """A marker's size (m) that leaves the ``sigmas`` ellipse of P visible around it."""
+    semi_minor = sigmas * math.sqrt(max(float(np.min(np.linalg.eigvalsh(np.asarray(P, float)))),
+                                        0.0))
+    return float(min(cap_m, max(0.3 * semi_minor, 0.05)))
 
 
 def ellipse_points(center, P, sigmas: float = 2.0, count: int = 48) -> np.ndarray:
@@ -103,6 +112,7 @@ class SceneDeriver:
 
     def scene(self, est: dict, t_ns: int) -> bytes:
         up = self._SceneUpdate()
+        P = est["P"]
         for j, trail in sorted(self.trails.items()):
             r, g, b = COLORS[(j - 1) % len(COLORS)]
             e = up.entities.add()
@@ -112,11 +122,12 @@ class SceneDeriver:
             s = e.spheres.add()
             s.pose.position.x, s.pose.position.y = trail[-1]
             s.pose.orientation.w = 1.0
-            s.size.x = s.size.y = s.size.z = 150.0
+            s.size.x = s.size.y = s.size.z = marker_size(P, 150.0)
             s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, 1.0
             ln = e.lines.add()
             ln.type = 0  # LINE_STRIP
-            ln.thickness = 20.0
+            ln.thickness = 2.0  # pixels
+            ln.scale_invariant = True
             ln.pose.orientation.w = 1.0
             ln.color.r, ln.color.g, ln.color.b, ln.color.a = r, g, b, 0.8
             for x, y in trail:
@@ -139,14 +150,15 @@ class SceneDeriver:
         s = e.spheres.add()
         s.pose.position.x, s.pose.position.y = center
         s.pose.orientation.w = 1.0
-        s.size.x = s.size.y = s.size.z = 120.0
+        s.size.x = s.size.y = s.size.z = marker_size(P, 120.0)
         s.color.r, s.color.g, s.color.b, s.color.a = 0.1, 0.1, 0.1, 1.0
         ln = e.lines.add()
         ln.type = 1  # LINE_LOOP
-        ln.thickness = 15.0
+        ln.thickness = 3.0  # pixels
+        ln.scale_invariant = True
         ln.pose.orientation.w = 1.0
         ln.color.r, ln.color.g, ln.color.b, ln.color.a = 0.2, 0.2, 0.2, 1.0
-        for x, y in ellipse_points(center, est["P"]):
+        for x, y in ellipse_points(center, P):
             p = ln.points.add()
             p.x, p.y = float(x), float(y)
         e.metadata.add(key="step", value=str(est.get("step")))
@@ -158,7 +170,7 @@ class SceneDeriver:
             c = e.cubes.add()
             c.pose.position.x, c.pose.position.y = self.truth
             c.pose.orientation.w = 1.0
-            c.size.x = c.size.y = c.size.z = 200.0
+            c.size.x = c.size.y = c.size.z = marker_size(P, 200.0)
             c.color.r, c.color.a = 1.0, 1.0
         return up.SerializeToString()
 

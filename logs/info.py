@@ -1,12 +1,14 @@
-"""``swarm info FILE...``: what is in a recording, also one cut off mid-write.
+"""``swarm info FILE...``: what is in a recording, also one cut off mid-write or damaged.
 
-With ``--repair OUT`` it writes a finished copy of what could be salvaged; with several files
-(the pieces a restarted recorder leaves) ``--merge OUT`` writes them as one file, messages in
-log-time order, duplicates (same topic, same payload, same publish time) dropped.
+``write_recording`` writes a finished copy of what could be read (``--repair OUT``) or joins
+the pieces a restarted recorder leaves (``--merge OUT``): every record it could read is kept
+as it was (message bytes, log and publish times, sequence numbers, channel metadata, schemas,
+metadata and attachments); only a message that a later piece recorded again is kept once.
 """
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -14,45 +16,63 @@ from mcap.writer import CompressionType, Writer
 
 from logs.reader import Recording, merge_messages
 from swarm import __version__
+from swarm.kernel.files import temporary_beside
 
 
 def describe(rec: Recording) -> dict:
     counts = Counter(m.topic for m in rec.messages)
-    schema_of = {}
-    enc_of = {}
-    for m in rec.messages:
-        schema_of.setdefault(m.topic, m.schema)
-        enc_of.setdefault(m.topic, m.encoding)
     times = [m.log_time for m in rec.messages]
     t0, t1 = (min(times), max(times)) if times else (0, 0)
+    channels = {}
+    for c in rec.channels.values():
+        sc = rec.schemas.get(c.schema_id)
+        channels.setdefault(c.topic, {"topic": c.topic, "schema": sc.name if sc else "",
+                                      "encoding": c.message_encoding, "count": 0,
+                                      "metadata": dict(c.metadata)})
+    for topic, n in counts.items():
+        channels[topic]["count"] = n
     return {
         "path": str(rec.path),
         "complete": rec.complete,
         "problem": rec.problem,
+        "damaged": [{"offset": d.offset, "what": d.what, "detail": d.detail,
+                     "messages": d.messages} for d in rec.damaged],
+        "lost_in_damage": rec.lost_in_damage,
         "size_bytes": rec.size,
         "bytes_read": rec.bytes_read,
         "messages": len(rec.messages),
         "start_ns": t0,
         "end_ns": t1,
         "duration_s": (t1 - t0) / 1e9,
-        "channels": [{"topic": t, "schema": schema_of[t], "encoding": enc_of[t], "count": c}
-                     for t, c in sorted(counts.items())],
+        "channels": sorted(channels.values(), key=lambda c: c["topic"]),
         "schemas": sorted({(s.name, s.encoding) for s in rec.schemas.values()}),
         "metadata": rec.metadata,
+        "attachments": [{"name": a.name, "media_type": a.media_type, "bytes": len(a.data),
+                         "log_time": a.log_time} for a in rec.attachments],
     }
 
 
+def state_line(d: dict) -> str:
+    """One line: complete, or what is wrong with the file and what could be read."""
+    if d["complete"]:
+        return "complete"
+    what = "DAMAGED" if d["damaged"] else "CUT OFF"
+    lost = d["lost_in_damage"]
+    held = "" if not d["damaged"] else (
+        f", {lost} messages lost in damaged chunks" if lost is not None else
+        ", an unknown number of messages lost")
+    return (f"{what} ({d['problem']}): salvaged {d['messages']} messages{held}, read up to "
+            f"byte {d['bytes_read']} of {d['size_bytes']}")
+
+
 def print_description(d: dict, stream) -> None:
-    from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
-    from rich.markup import escape
+    from swarm.kernel.terminal import console
 
-    c = Console(file=stream, width=120)
-    state = "complete" if d["complete"] else (
-        f"CUT OFF ({d['problem']}): salvaged {d['messages']} messages, readable up to byte "
-        f"{d['bytes_read']} of {d['size_bytes']}")
-    c.print(f"[bold]{escape(d['path'])}[/bold]: {escape(state)}")
+    c = console(stream, width=120)
+    c.print(f"[bold]{escape(d['path'])}[/bold]: {escape(state_line(d))}")
     c.print(f"{d['messages']} messages over {d['duration_s']:.3f} s")
     t = Table()
     for col in ("topic", "schema", "encoding", "messages"):
@@ -65,34 +85,74 @@ def print_description(d: dict, stream) -> None:
     for name, data in d["metadata"].items():
         short = {k: (v if len(v) < 60 else v[:57] + "...") for k, v in data.items()}
         c.print(escape(f"metadata {name}: {short}"))
+    for a in d["attachments"]:
+        c.print(escape(f"attachment {a['name']} ({a['media_type']}, {a['bytes']} bytes)"))
 
 
-def write_recording(recordings: list[Recording], out: Path) -> int:
-    """Write the messages of ``recordings`` as one finished MCAP file; returns the count."""
+def write_recording(recordings: list[Recording], out: Path, overwrite: bool = False) -> int:
+    """Write what ``recordings`` hold as one finished MCAP file; returns the message count.
+
+    Written to a temporary file first and moved into place at the end, so a failure leaves
+    no half file; an existing ``out`` is replaced only with ``overwrite``.
+    """
     out.parent.mkdir(parents=True, exist_ok=True)
-    schema_data = {}
+    source = {}  # id(message) -> its recording, to map its channel
     for rec in recordings:
-        for s in rec.schemas.values():
-            schema_data.setdefault(s.name, (s.encoding, s.data))
+        for m in rec.messages:
+            source[id(m)] = rec
     msgs = merge_messages(recordings)
-    with open(out, "wb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD)
-        w.start(profile="", library=f"swarm {__version__}")
-        sids = {name: w.register_schema(name=name, encoding=enc, data=data)
-                for name, (enc, data) in schema_data.items()}
-        cids = {}
-        seq = Counter()
-        for rec in recordings[:1]:
-            for name, data in rec.metadata.items():
-                w.add_metadata(name, data)
-        for m in msgs:
-            cid = cids.get(m.topic)
-            if cid is None:
-                cid = cids[m.topic] = w.register_channel(topic=m.topic,
-                                                         message_encoding=m.encoding,
-                                                         schema_id=sids.get(m.schema, 0))
-            seq[m.topic] += 1
-            w.add_message(channel_id=cid, log_time=m.log_time, data=m.data,
-                          publish_time=m.publish_time, sequence=seq[m.topic])
-        w.finish()
+    tmp = temporary_beside(out)
+    try:
+        with open(tmp, "xb") as fh:
+            w = Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True)
+            w.start(profile="", library=f"swarm {__version__}")
+            schema_ids, channel_ids = {}, {}
+
+            def schema_id(rec, sid):
+                s = rec.schemas.get(sid)
+                if s is None:
+                    return 0
+                key = (s.name, s.encoding, s.data)
+                if key not in schema_ids:
+                    schema_ids[key] = w.register_schema(name=s.name, encoding=s.encoding,
+                                                        data=s.data)
+                return schema_ids[key]
+
+            def channel_id(rec, cid):
+                c = rec.channels[cid]
+                key = (c.topic, c.message_encoding, schema_id(rec, c.schema_id),
+                       tuple(sorted(c.metadata.items())))
+                if key not in channel_ids:
+                    channel_ids[key] = w.register_channel(topic=c.topic,
+                                                          message_encoding=c.message_encoding,
+                                                          schema_id=key[2],
+                                                          metadata=dict(c.metadata))
+                return channel_ids[key]
+
+            seen_meta = set()
+            for rec in recordings:
+                for name, data in rec.metadata.items():
+                    if name not in seen_meta:
+                        seen_meta.add(name)
+                        w.add_metadata(name, data)
+            attachments = []
+            for rec in recordings:
+                for a in rec.attachments:
+                    if a not in attachments:
+                        attachments.append(a)
+                        w.add_attachment(create_time=a.create_time, log_time=a.log_time,
+                                         name=a.name, media_type=a.media_type, data=a.data)
+            for m in msgs:
+                w.add_message(channel_id=channel_id(source[id(m)], m.channel_id),
+                              log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                              sequence=m.sequence)
+            w.finish()
+            fh.flush()
+            os.fsync(fh.fileno())
+        if overwrite:
+            os.replace(tmp, out)
+        else:
+            os.link(tmp, out)  # atomic, and fails if ``out`` exists: nothing is overwritten
+    finally:
+        tmp.unlink(missing_ok=True)
     return len(msgs)

@@ -38,3 +38,23 @@ def error_curves(trace, truth):
     P = np.array([rec["P"] for rec in trace])
     err = np.linalg.norm(est - np.asarray(truth)[None, :], axis=1) if truth is not None else None
     return err, np.sqrt(np.trace(P, axis1=1, axis2=2))
+
+
+def save_figure(fig, path, dpi: int = 110) -> None:
+    """Write a figure whole or not at all (a full disk must not leave half a PNG), and
+    close it."""
+    from pathlib import Path
+
+    from swarm.kernel.files import temporary_beside
+
+    path = Path(path)
+    tmp = temporary_beside(path)
+    try:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+

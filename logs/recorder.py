@@ -23,9 +23,20 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
+from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError, UsageError
 from swarm.kernel.messages import KINDS, json_schema, kind_of_key, schema_name
 
-LIVELINESS_SCHEMA = {"title": "swarm.Liveliness", "type": "object",
+
+class WriteFailed(SwarmError):
+    """The recording could not be written (disk full, read-only, I/O error)."""
+
+    exit_code = EXIT_WRITE_FAILED
+
+    def __init__(self, path, exc: OSError):
+        super().__init__(f"writing {path}: {exc.strerror or exc}")
+
+LIVELINESS_SCHEMA = {"$schema": "http://json-schema.org/draft-07/schema#",
+                     "title": "swarm.Liveliness", "type": "object",
                      "properties": {"alive": {"type": "boolean"}}, "required": ["alive"]}
 
 
@@ -33,8 +44,10 @@ class McapRecorder:
     """An MCAP writer with lazily registered channels. Lifecycle: start, add..., finish."""
 
     def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
-                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20):
+                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20,
+                 overwrite: bool = False):
         self.path = Path(path)
+        self.overwrite = overwrite
         self.metadata = metadata or {}
         self.flush_interval_s = flush_interval_s
         self.chunk_size = chunk_size
@@ -50,10 +63,16 @@ class McapRecorder:
         self.extra = []
 
     def start(self) -> "McapRecorder":
+        """Create the file (never over an existing one unless ``overwrite``) and write the
+        header, schemas and metadata."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        try:
+            self._file = open(self.path, "wb" if self.overwrite else "xb")
+        except FileExistsError:
+            raise UsageError(f"{self.path} exists: refusing to overwrite a recording "
+                             "(--overwrite replaces it)") from None
         self._writer = Writer(self._file, chunk_size=self.chunk_size,
-                              compression=CompressionType.ZSTD)
+                              compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile="", library=f"swarm {__version__}")
         for kind in KINDS:
             self._schemas[schema_name(kind)] = self._writer.register_schema(
@@ -112,12 +131,15 @@ class McapRecorder:
         self._last_flush = time.monotonic()
 
     def finish(self) -> None:
+        """Write the summary and footer; the file is closed even when that fails."""
         if self._writer is not None:
-            self._writer.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
-            self._writer = None
+            writer, self._writer = self._writer, None
+            try:
+                writer.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+            finally:
+                self._file.close()
 
 
 def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
@@ -145,7 +167,7 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
 
 
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
-         truth_scenario=None, backfill: bool = False) -> int:
+         truth_scenario=None, backfill: bool = False, overwrite: bool = False) -> int:
     """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped.
 
     ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
@@ -156,7 +178,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     """
     import zenoh
 
-    from swarm.kernel.bus import open_session, timestamp_seconds
+    from swarm.kernel.bus import JSON, open_session, timestamp_seconds
 
     prefix = f"swarm/{run_id}" if run_id else "swarm"
     session = open_session(config)
@@ -170,7 +192,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         alive = sample.kind != zenoh.SampleKind.DELETE
         q.put((str(sample.key_expr), json.dumps({"alive": alive}).encode(), time.time_ns(), None))
 
-    rec = McapRecorder(path, metadata).start()
+    rec = McapRecorder(path, metadata, overwrite=overwrite).start()
     if foxglove:
         from logs.foxglove import SceneDeriver
 
@@ -209,12 +231,17 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                     write(q.get_nowait())
             except queue.Empty:
                 pass
-            rec.maybe_flush()
+            except OSError as exc:  # disk full, read-only, I/O error: nothing more can be kept
+                raise WriteFailed(path, exc) from None
+            try:
+                rec.maybe_flush()
+            except OSError as exc:
+                raise WriteFailed(path, exc) from None
             query = queryable.try_recv()
             if query is not None:
                 status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
                           "counts": dict(rec.counts)}
-                query.reply(status_key, json.dumps(status).encode())
+                query.reply(status_key, json.dumps(status).encode(), encoding=JSON)
                 del query
         # Stopping: record what already arrived, then close the file properly.
         for s in subs:
@@ -224,12 +251,18 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 write(q.get_nowait())
         except queue.Empty:
             pass
+        except OSError as exc:
+            raise WriteFailed(path, exc) from None
         token.undeclare()
         queryable.undeclare()
     finally:
-        rec.finish()
-        session.close()
-    return 0
+        try:
+            rec.finish()
+        except OSError as exc:
+            raise WriteFailed(path, exc) from None
+        finally:
+            session.close()
+    return stop.exit_code
 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from logs.plots import draw_trajectories, error_curves, pyplot
+from logs.plots import draw_trajectories, error_curves, pyplot, save_figure
 from swarm.kernel.errors import UsageError
 
 
@@ -35,8 +35,7 @@ def paper_figure(results: list[dict], path: Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -66,8 +65,7 @@ def claim_figure(summaries: list[dict], path: Path) -> Path:
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -98,8 +96,7 @@ def report_sim_result(path: Path, out: Path) -> list[Path]:
         b.legend()
         fig.tight_layout()
         p = out / f"{path.stem}_run.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         made.append(p)
     made.append(claim_figure([data], out / f"{path.stem}_errors.png"))
     return made

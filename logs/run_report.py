@@ -8,16 +8,25 @@ from pathlib import Path
 
 import numpy as np
 
-from logs.analysis import decoded, events_of, loss_report, result_of, trace_of
+from logs.analysis import events_of, history_of, loss_report, result_of, trace_of
+from logs.info import describe, state_line
 from logs.reader import read_recording
 from swarm.kernel.errors import RecordingError
 
 
 def text_summary(rec, res) -> str:
     loss = loss_report(rec)
+    lost = f"lost (sent vs recorded, per sender's own count): {loss['lost']}"
+    if rec.damaged:
+        known = rec.lost_in_damage
+        lost += (f", and {known} messages in damaged parts of the file" if known is not None
+                 else ", and an unknown number in damaged parts of the file")
     lines = [f"recording {rec.path}: {len(rec.messages)} messages, "
-             f"{'complete' if rec.complete else 'cut off: ' + str(rec.problem)}",
-             f"lost (sent vs recorded, per sender's own count): {loss['lost']}"]
+             f"{state_line(describe(rec))}", lost]
+    skipped = history_of(rec).problems
+    if skipped:
+        lines.append(f"not part of the run's history: {len(skipped)} messages "
+                     f"(first: {skipped[0]})")
     if res is not None:
         k = len(res.errors)
         lines.append(f"steps {k}; final error {res.errors[-1]:.1f} m, sqrt(trace P) "
@@ -32,15 +41,18 @@ def text_summary(rec, res) -> str:
     return "\n".join(lines)
 
 
-def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Path]:
+def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
+    """Figures and text summary of a recording (a path or a Recording already read)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from logs.plots import draw_trajectories
+    from logs.plots import draw_trajectories, save_figure
+    from swarm.kernel.files import write_atomic
 
-    rec = read_recording(path)
+    rec = source if hasattr(source, "messages") else read_recording(source)
+    path = Path(rec.path)
     res = result_of(rec)
     trace = trace_of(rec)
     if not trace:
@@ -62,10 +74,10 @@ def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Pat
     ax.legend()
     ax.set_title("error vs. claim")
     ax = axes[1, 0]
-    est = decoded(rec, "/fusion/estimate")
-    ax.step([e["step"] for e in est], [len(e.get("members", [])) for e in est], where="post",
+    est = [e.msg for e in history_of(rec).estimates()]
+    ax.step([e.step for e in est], [len(e.members) for e in est], where="post",
             label="members (liveliness)")
-    ax.step([e["step"] for e in est], [len(e.get("fused", [])) for e in est], where="post",
+    ax.step([e.step for e in est], [len(e.fused) for e in est], where="post",
             label="samples fused")
     ax.set_xlabel("step k")
     ax.set_ylabel("UAVs")
@@ -84,11 +96,10 @@ def report_recording(path: Path, out: Path, json_mode: bool = False) -> list[Pat
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
     png = out / f"{path.stem}.png"
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
+    save_figure(fig, png, dpi=100)
     txt = out / f"{path.stem}_summary.txt"
     summary = text_summary(rec, res)
-    txt.write_text(summary + "\n")
+    write_atomic(txt, summary + "\n")
     if not json_mode:
         print(summary, file=sys.stdout)
     return [png, txt]

@@ -10,6 +10,8 @@ numpy only.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 
 from swarm.commands import bench, recordings, report, run, services, sim
@@ -32,23 +34,51 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def interrupt_on_signals() -> None:
+    """SIGTERM and SIGHUP stop a command like Ctrl-C does (cleanup runs, files are finished),
+    with the exit code of the signal. Installed explicitly, also for SIGINT: a command started
+    in the background of a script inherits SIGINT ignored. Services replace these with their
+    own stop flag."""
+    from swarm.kernel.errors import Interrupted
+
+    def handler(signum, frame):
+        raise Interrupted(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, handler)
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so that the interpreter's last flush
+    does not print a second error."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     from swarm.kernel.errors import SwarmError
     from swarm.kernel.scenario import ScenarioError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    interrupt_on_signals()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a reader that went away (| head) is seen here, not at exit
+        return code
     except (ScenarioError, SwarmError) as exc:
         code = 2 if isinstance(exc, ScenarioError) else exc.exit_code
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return code
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(f"swarm {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 0
+        return getattr(exc, "exit_code", 130)
+    except BrokenPipeError:  # the reader of our output left (| head -1): as cat would, quietly
+        _quiet_stdout()
+        return 128 + signal.SIGPIPE
     except OSError as exc:  # a path we cannot create, read or write: the user's to fix
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -5,7 +5,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-import yaml  # PyYAML comes with docker-compose's Debian package; see .ci/run
+import yaml
 
 from swarm.cli import build_parser
 
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_docker_compose_config_is_valid():
     exe = shutil.which("docker-compose")
-    assert exe, "docker-compose (Debian package) is installed by .ci/run"
+    assert exe, "docker-compose is missing (bash tests/run installs it)"
     p = subprocess.run([exe, "-f", str(ROOT / "docker-compose.yml"), "config", "-q"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
@@ -22,6 +22,7 @@ def test_docker_compose_config_is_valid():
 
 def test_compose_services_are_router_recorder_fusion_and_three_uavs():
     exe = shutil.which("docker-compose")
+    assert exe, "docker-compose is missing (bash tests/run installs it)"
     p = subprocess.run([exe, "-f", str(ROOT / "docker-compose.yml"), "config"],
                        capture_output=True, text=True, timeout=60, check=True)
     conf = yaml.safe_load(p.stdout)

@@ -46,7 +46,7 @@ def test_mcap_library_reads_every_message_with_valid_schemas(recorded_run):
                 continue
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
             js = json.loads(schema.data)
-            assert js.get("$ref") or js.get("type") == "object"
+            assert js.get("type") == "object" and "$ref" not in json.dumps(js)
             decode(message.data, KINDS[kind])  # the payload is valid for its class
             assert message.publish_time > 0 and message.log_time > 0
             counts[kind] += 1
@@ -155,13 +155,13 @@ def test_replay_filters_window_and_remap(recorded_run, tmp_path):
     from logs.replay import remap, select
 
     rec = read_recording(recorded_run["mcap"])
-    rss = select(rec.messages, topics=["swarm/*/uav/1/rss"])
+    rss = select(rec.messages, topics=["swarm/*/uav/1/rss"]).messages
     assert len(rss) == STEPS and all(m.topic.endswith("/uav/1/rss") for m in rss)
-    no_events = select(rec.messages, exclude=["*/event"])
+    no_events = select(rec.messages, exclude=["*/event"]).messages
     assert not any(m.topic.endswith("/event") for m in no_events)
     assert not any("/alive/" in m.topic or m.topic.startswith("/viz") for m in no_events)
     t0 = min(m.log_time for m in rec.messages)
-    window = select(rec.messages, start_s=0.2, end_s=0.5)
+    window = select(rec.messages, start_s=0.2, end_s=0.5).messages
     assert all(0.2 <= (m.log_time - t0) / 1e9 <= 0.5 for m in window)
     assert remap("swarm/abc/uav/1/rss", "new") == "swarm/new/uav/1/rss"
 

@@ -87,6 +87,8 @@ def plot_bench(rows, machine: dict, path: str) -> str | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from logs.plots import save_figure
+
     panels = (_planner, _montecarlo, _lockstep, _rates)
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
     drawn = [panel(ax, rows) for panel, ax in zip(panels, axes.ravel())]
@@ -98,6 +100,5 @@ def plot_bench(rows, machine: dict, path: str) -> str | None:
     fig.suptitle(f"swarm bench — {machine.get('cpus')} CPUs, Python {machine.get('python')}, "
                  f"numpy {machine.get('numpy')}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path

@@ -201,8 +201,9 @@ def bench_main(args) -> int:
 
 
 def _table(rows, stream) -> None:
-    from rich.console import Console
     from rich.table import Table
+
+    from swarm.kernel.terminal import console
 
     t = Table(title="swarm bench")
     for col in ("name", "value", "unit", "baseline", "ratio", "target", "met"):
@@ -218,7 +219,7 @@ def _table(rows, stream) -> None:
     for r in rows:
         t.add_row(*(fmt(r[c]) for c in ("name", "value", "unit", "baseline", "ratio", "target",
                                         "met")))
-    Console(file=stream, width=140).print(t)
+    console(stream, width=140).print(t)
 
 
 # -- distributed benchmarks --------------------------------------------------------------------

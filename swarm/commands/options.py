@@ -126,3 +126,49 @@ def check_plugins(args, scenario) -> None:
 def human(args):
     """Where human-readable output goes: stderr under --json, else stdout."""
     return sys.stderr if getattr(args, "json", False) else sys.stdout
+
+
+# What a mission needs, measured on this code (``swarm sim --uavs N --steps 2`` peak RSS):
+# the planner's pairwise work is ~2.5 kB per pair of UAVs when every pair is near a distance
+# limit (a large lattice beyond r_max), and a UAV process ~25 MB (proportional share).
+BASE_BYTES = 150e6
+PLANNER_BYTES_PER_PAIR = 2.6e3
+RESULT_BYTES_PER_RUN_STEP = 120
+UAV_PROCESS_BYTES = 30e6
+
+
+def available_memory() -> float:
+    """Bytes this machine can give a new job now (MemAvailable), or inf if unknown."""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return math.inf
+
+
+def check_resources(scenario, runs: int = 1, uav_processes: bool = False,
+                    workers: int | None = None) -> None:
+    """Refuse up front (exit 2) a job this machine cannot hold, instead of swapping for an
+    hour or being killed half-way: memory for the planner and the results, a process per
+    UAV for a distributed run, no more workers than cores."""
+    import os
+
+    from swarm.kernel.errors import UsageError
+
+    cores = os.cpu_count() or 1
+    if workers is not None and workers > cores:
+        raise UsageError(f"--workers {workers}: this machine has {cores} cores (more workers "
+                         "than cores only slow each other down)")
+    n = scenario.uavs.count
+    need = (BASE_BYTES + PLANNER_BYTES_PER_PAIR * n * n
+            + RESULT_BYTES_PER_RUN_STEP * runs * scenario.run.steps)
+    what = f"{n} UAVs" + (f", {runs} runs of {scenario.run.steps} steps" if runs > 1 else "")
+    if uav_processes:
+        need += UAV_PROCESS_BYTES * n
+        what += " as processes"
+    have = available_memory()
+    if need > 0.8 * have:
+        raise UsageError(f"{what} need about {need / 1e9:.1f} GB of memory; this machine has "
+                         f"{have / 1e9:.1f} GB available")

@@ -9,14 +9,15 @@ import sys
 @contextlib.contextmanager
 def progress_bar(label: str, total: int, enabled: bool = True, fields: str = ""):
     """Yields ``advance(done, **fields)``; draws nothing when disabled or not a terminal-less CI."""
-    from rich.console import Console
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
+
+    from swarm.kernel.terminal import console as terminal_console
 
     if not enabled:
         yield lambda done, **kw: None
         return
-    console = Console(file=sys.stderr)
+    console = terminal_console(sys.stderr)
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
     with Progress(*columns, console=console, transient=False) as prog:
@@ -30,10 +31,11 @@ def progress_bar(label: str, total: int, enabled: bool = True, fields: str = "")
 
 def summary_table(out: dict, stream) -> None:
     """A short human summary of a sim/run JSON result."""
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console(file=stream)
+    from swarm.kernel.terminal import console as terminal_console
+
+    console = terminal_console(stream)
     t = Table(title=f"N={out['uavs']} runs={out['runs']} {out['estimator']}/{out['planner']} "
                     f"seed={out['seed']}")
     for col in ("step", "median err m", "p95 err m", "true RMSE m", "mean sqrt(tr P) m",

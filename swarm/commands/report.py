@@ -50,6 +50,12 @@ def paper(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """Exit 0 when every figure was drawn from a complete file; 1 when a recording is cut
+    or damaged (the figures show what could be read, and the line says what is missing)."""
+    import sys
+
+    from logs.info import describe, state_line
+    from logs.reader import read_recording
     from logs.report import report_sim_result
     from logs.run_report import report_recording
 
@@ -59,20 +65,26 @@ def cmd_report(args) -> int:
         raise UsageError("give FILE(s) to report on, or --paper")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    made = []
+    made, incomplete = [], []
     for name in args.files:
         path = Path(name)
         if not path.exists():
             raise UsageError(f"{path}: no such file")
         if path.suffix == ".mcap":
-            made += report_recording(path, out, json_mode=args.json)
+            rec = read_recording(path)
+            made += report_recording(rec, out, json_mode=args.json)
+            if not rec.complete:
+                incomplete.append(f"{path}: {state_line(describe(rec))}")
         else:
             made += report_sim_result(path, out)
     stream = human(args)
     for p in made:
         print(f"wrote {p}", file=stream)
     if args.json:
-        print(json.dumps({"figures": [str(p) for p in made]}))
+        print(json.dumps({"figures": [str(p) for p in made], "incomplete": incomplete}))
+    if incomplete:
+        print(f"{incomplete[0]} (the figures show what could be read)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -7,34 +7,19 @@ of a dead fusion or recorder) is ``swarm.runtime.supervisor.Supervisor``.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
-                                    add_run_id, add_zenoh, check_plugins, load_scenario,
-                                    nonneg_int)
+                                    add_run_id, add_zenoh, check_plugins, check_resources,
+                                    load_scenario, nonneg_int)
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.kernel.messages import check_run_id
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def interrupt_on_signals() -> None:
-    """SIGINT, SIGTERM and SIGHUP all mean: stop the mission, keep the recording.
-
-    Installed explicitly: a launcher started in the background of a script inherits SIGINT
-    ignored, and Python would then never raise KeyboardInterrupt.
-    """
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, handler)
 
 
 class RunJob:
@@ -47,6 +32,7 @@ class RunJob:
         self.args = args
         self.sc = load_scenario(args)
         check_plugins(args, self.sc)
+        check_resources(self.sc, uav_processes=True)
         self.run_id = check_run_id(args.run_id or new_run_id())
         self.out = Path(args.out)
         self.mcap_path = self.out / f"{self.run_id}.mcap"
@@ -57,6 +43,8 @@ class RunJob:
         self.human = sys.stderr if args.json else sys.stdout
         self.pieces: list[Path] = []
         self.session = self.watch = self.launcher = self.supervisor = None
+        self.endpoints: list[str] = []
+        self.own_config = args.zenoh_config
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
@@ -69,13 +57,21 @@ class RunJob:
 
     # -- the sequence ---------------------------------------------------------------------------
     def run(self) -> int:
-        interrupt_on_signals()
+        """Every step in order. Nothing is written before the outputs are claimed (and, with
+        --connect, the router reached); Ctrl-C or SIGTERM at any point stops the children and
+        finishes the recording; the exit code says what happened (0 only when the mission
+        completed and its report was written)."""
         self.t_start = time.perf_counter()
-        self.prepare_outputs()
-        self.announce()
+        self.claim_outputs()
+        self.exit_code = 0
         try:
-            self.start_router()
-            self.connect()
+            if self.args.connect:
+                self.connect()  # an unreachable router: exit 2, nothing written
+            self.write_run_files()
+            self.announce()
+            if not self.args.connect:
+                self.start_router()
+                self.connect()
             self.start_recorder(self.mcap_path)
             self.watch.wait_prefix("recorder/", 30.0, self.log_path)
             self.publish_truth()
@@ -83,35 +79,70 @@ class RunJob:
             self.start_fusion()
             self.follow_mission()
             self.wind_down()
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             self.interrupted = True
+            self.exit_code = getattr(exc, "exit_code", 130)
         finally:
             self.shutdown()
+        if not self.mcap_path.exists():  # stopped before the recorder made its file
+            print(f"interrupted before the recording started: nothing recorded in {self.out}",
+                  file=self.human)
+            return self.exit_code
         summary = self.summarize()
         self.print_summary(summary)
-        return 130 if self.interrupted else 0
+        if summary.get("report_error"):
+            raise SwarmError(f"report not written: {summary['report_error']}")
+        return self.exit_code
 
     # -- the steps ------------------------------------------------------------------------------
-    def prepare_outputs(self) -> None:
-        from swarm.kernel.bus import free_port
-        from swarm.kernel.scenario import to_toml
-        from swarm.runtime.launcher import Launcher
+    def outputs(self) -> list[Path]:
+        """Every file a run with this id writes into --out (what --overwrite replaces)."""
+        r, out = self.run_id, self.out
+        fixed = [out / f"{r}{suffix}" for suffix in (".mcap", ".toml", ".log", ".png",
+                                                     "_summary.txt")]
+        pieces = sorted(p for p in out.glob(f"{r}.*.mcap") if p.name[len(r) + 1:-5].isdigit())
+        return [p for p in fixed if p.exists()] + pieces
+
+    def claim_outputs(self) -> None:
+        """Take the run id in --out for this process (a lock that goes with the process, so
+        two runs at once cannot interleave one file) and refuse to overwrite an earlier run's
+        files unless --overwrite. Writes nothing but the lock."""
+        import fcntl
+        import os
 
         args = self.args
         if args.secure and args.connect:
             raise UsageError("--secure makes its own router and certificates; it cannot "
                              "--connect (give each process a --zenoh-config instead)")
         self.out.mkdir(parents=True, exist_ok=True)
+        self.lock = open(self.out / f".{self.run_id}.lock", "a+")
+        os.set_inheritable(self.lock.fileno(), False)
+        try:
+            fcntl.flock(self.lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UsageError(f"run id {self.run_id!r} is in use by another swarm run writing "
+                             f"to {self.out}") from None
+        existing = self.outputs()
+        if existing and not args.overwrite:
+            raise UsageError(f"{existing[0]} exists: run {self.run_id!r} was already recorded "
+                             f"in {self.out} (another --run-id, or --overwrite to replace it)")
+        for p in existing:
+            p.unlink()
+
+    def write_run_files(self) -> None:
+        """The scenario every child reads, the log they write, and --secure's certificates."""
+        from swarm.kernel.bus import free_port
+        from swarm.kernel.scenario import to_toml
+        from swarm.runtime.launcher import Launcher
+
+        args = self.args
         self.scen_path.write_text(to_toml(self.sc))
         self.log_path.write_text("")
-        if args.connect:
-            self.endpoints = list(args.connect)
-        else:
+        if not args.connect:
             scheme = "tls" if args.secure else "tcp"
             self.endpoints = [f"{scheme}/127.0.0.1:{free_port()}"]
         self.launcher = Launcher(self.run_id, self.scen_path, self.log_path, self.endpoints,
                                  args.zenoh_config)
-        self.own_config = args.zenoh_config
         if args.secure:
             from swarm.runtime.security import write_configs
 
@@ -120,6 +151,8 @@ class RunJob:
             configs.pop("_pki")
             self.launcher.configs = configs
             self.own_config = configs["launcher"]
+        if self.supervisor is not None:  # connected first (--connect): it supervises these
+            self.supervisor.launcher = self.launcher
 
     def announce(self) -> None:
         a, sc = self.args, self.sc
@@ -140,16 +173,26 @@ class RunJob:
         wait_port(host, int(port), 15.0, router)
 
     def connect(self) -> None:
-        from swarm.kernel.bus import make_config, open_session, reliable_publisher
+        """Our own session, the supervisor and the bus watch. On someone else's router, a run
+        id that is already live there is refused (its tokens, estimates and recorder would be
+        taken for ours)."""
+        from swarm.kernel.bus import make_config, open_session, refuse_if_live, reliable_publisher
         from swarm.runtime.supervisor import Supervisor
         from swarm.runtime.watch import BusWatch
 
-        connect = [] if self.args.secure else self.endpoints
+        args = self.args
+        if args.connect:
+            self.endpoints = list(args.connect)
+        connect = [] if args.secure else self.endpoints
         self.session = open_session(make_config("client", connect=connect,
-                                                config_file=self.own_config))
+                                                config_file=self.own_config),
+                                    retries=3.0 if args.connect else 10.0)
+        if args.connect:
+            refuse_if_live(self.session, f"{self.keys.prefix}/alive/**",
+                           f"run id {self.run_id!r}")
         self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
                                      restart_recorder=self.restart_recorder, event=self.event,
-                                     restarts=self.args.restarts, log_path=self.log_path)
+                                     restarts=args.restarts, log_path=self.log_path)
         self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal)
         self.pub_truth = reliable_publisher(self.session, self.keys.truth)
         self.pub_event = reliable_publisher(self.session, self.keys.event)
@@ -227,7 +270,7 @@ class RunJob:
                     last_progress = time.monotonic()
                     if last_step >= 1 and self.first_step_s is None:
                         self.first_step_s = time.perf_counter() - self.t_start
-                    err = float(np.linalg.norm(np.array(est["estimate"]) - self.truth))
+                    err = math.dist(est["estimate"], self.truth)
                     advance(last_step, info=f"members {len(est.get('members', []))}  "
                                             f"error {err:8.1f} m")
                 if time.monotonic() - last_progress > max(60.0, 3 * a.deadline):
@@ -267,16 +310,17 @@ class RunJob:
 
     def summarize(self) -> dict:
         wall = time.perf_counter() - self.t_start
-        summary = run_summary(self.pieces or [self.mcap_path], self.sc, self.args, wall,
-                              self.first_step_s, self.interrupted)
-        if not self.args.no_report and self.mcap_path.exists():
-            try:
-                from logs.run_report import report_recording
+        pieces = [p for p in self.pieces or [self.mcap_path] if p.exists()]
+        summary = run_summary(pieces, self.sc, self.args, wall, self.first_step_s,
+                              self.interrupted)
+        if not self.args.no_report:
+            from logs.run_report import report_recording
 
+            try:
                 summary["report"] = [str(p) for p in report_recording(self.mcap_path,
                                                                        self.out,
                                                                        json_mode=True)]
-            except Exception as exc:  # the report is a convenience; the recording is what counts
+            except (OSError, SwarmError) as exc:  # said, and the exit code is not 0
                 summary["report_error"] = str(exc)
         return summary
 
@@ -300,7 +344,7 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
            "estimator": args.estimator, "planner": args.planner, "per_step": per,
            "final": ({"median_error_m": per[-1]["median_error_m"],
                       "frac_within_100m": per[-1]["frac_within_100m"],
-                      "median_steps_to_100m": (lambda s: s if np.isfinite(s) else None)(
+                      "median_steps_to_100m": (lambda s: s if math.isfinite(s) else None)(
                           steps_to_converge(res.errors))} if per else {}),
            "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
            "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
@@ -315,10 +359,11 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
 
 
 def print_run_summary(s: dict, stream) -> None:
-    from rich.console import Console
     from rich.markup import escape
 
-    c = Console(file=stream)
+    from swarm.kernel.terminal import console
+
+    c = console(stream)
     if s["per_step"]:
         from swarm.commands.progress import summary_table
 
@@ -353,5 +398,7 @@ def add_parsers(sub) -> None:
                    help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
     p.add_argument("--no-report", action="store_true", help="skip the report PNG")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the files of an earlier run with the same id in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

@@ -61,7 +61,7 @@ def cmd_record(args) -> int:
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
     return main(config_from_args(args), out, run_id, meta, stop,
                 foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
-                backfill=args.backfill)
+                backfill=args.backfill, overwrite=args.overwrite)
 
 
 def add_parsers(sub) -> None:
@@ -105,4 +105,6 @@ def add_parsers(sub) -> None:
                    help="also record every UAV's sample history (a recorder replacing a dead one)")
     p.add_argument("--publish-truth", action="store_true",
                    help="publish the scenario's ground truth once ready (multi-machine runs)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --output if it exists (default: refuse)")
     p.set_defaults(func=cmd_record)

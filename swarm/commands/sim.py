@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import time
 
-from swarm.commands.options import (add_mission, add_output, check_plugins, human,
-                                    load_scenario, positive_int)
+from swarm.commands.options import (add_mission, add_output, check_plugins, check_resources,
+                                    human, load_scenario, positive_int)
 from swarm.kernel.errors import UsageError
 
 
@@ -16,6 +16,7 @@ def cmd_sim(args) -> int:
 
     sc = load_scenario(args)
     check_plugins(args, sc)
+    check_resources(sc, runs=args.runs, workers=args.workers)
     if args.trace and args.runs != 1:
         raise UsageError("--trace needs a single run (--runs 1)")
     t0 = time.perf_counter()
@@ -32,11 +33,13 @@ def cmd_sim(args) -> int:
     if args.save:
         from pathlib import Path
 
+        from swarm.kernel.files import write_atomic
+
         Path(args.save).parent.mkdir(parents=True, exist_ok=True)
         res = dict(out)
         if args.runs == 1:
             res["trace"] = results[0].trace()
-        Path(args.save).write_text(json.dumps(res))
+        write_atomic(args.save, json.dumps(res))
     if args.json:
         print(json.dumps(out))
     summary_table(out, human(args))

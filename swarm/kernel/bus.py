@@ -10,13 +10,37 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import signal
 import socket
 import time
 
 import zenoh
 
+from swarm.kernel.errors import UsageError
+
 DEFAULT_PORT = 7447
+ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^/?#].*)$")
+HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+def check_endpoint(endpoint: str, flag: str = "--connect") -> str:
+    """A Zenoh endpoint ``<protocol>/<address>``; host:port protocols need a valid port."""
+    m = ENDPOINT_RE.match(endpoint or "")
+    ok = m is not None
+    if ok and m["proto"] in HOST_PORT_PROTOCOLS:
+        host, _, port = m["addr"].split("?")[0].split("#")[0].rpartition(":")
+        ok = bool(host) and port.isdigit() and 0 < int(port) < 65536
+    if not ok:
+        raise UsageError(f"{flag} {endpoint!r}: not a Zenoh endpoint (expected "
+                         f"<protocol>/<host>:<port>, e.g. tcp/198.18.0.1:7447)")
+    return endpoint
+
+
+def _zenoh_message(exc: Exception) -> str:
+    """A ZError's text without the Rust source location."""
+    return str(exc).split(" at /", 1)[0].strip()
 
 
 def free_port() -> int:
@@ -29,25 +53,31 @@ def free_port() -> int:
 def make_config(mode: str = "client", connect=(), listen=(), config_file: str | None = None,
                 extra: dict | None = None) -> "zenoh.Config":
     """A Zenoh config: the file (if any) first, then the flags, which win."""
+    for ep in connect:
+        check_endpoint(ep, "--connect")
+    for ep in listen:
+        check_endpoint(ep, "--listen")
     if config_file:
         try:
             conf = zenoh.Config.from_file(config_file)
         except Exception as exc:  # zenoh raises ZError with the parser's message
-            from swarm.kernel.errors import UsageError
-
-            raise UsageError(f"--zenoh-config {config_file}: {exc}") from None
+            raise UsageError(f"--zenoh-config {config_file}: {_zenoh_message(exc)}") from None
     else:
         conf = zenoh.Config()
         conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("mode", json.dumps(mode))
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if mode != "router" and not connect and not config_file:
-        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{DEFAULT_PORT}"]))
-    for key, value in (extra or {}).items():
-        conf.insert_json5(key, json.dumps(value))
+    try:
+        conf.insert_json5("mode", json.dumps(mode))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if mode != "router" and not connect and not config_file:
+            conf.insert_json5("connect/endpoints",
+                              json.dumps([f"tcp/127.0.0.1:{DEFAULT_PORT}"]))
+        for key, value in (extra or {}).items():
+            conf.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise UsageError(f"Zenoh configuration: {_zenoh_message(exc)}") from None
     return conf
 
 
@@ -67,9 +97,15 @@ def open_session(conf, retries: float = 10.0):
     while True:
         try:
             return zenoh.open(conf)
-        except zenoh.ZError:
+        except zenoh.ZError as exc:
             if time.monotonic() > deadline:
-                raise
+                try:
+                    where = ", ".join(json.loads(conf.get_json("connect/endpoints"))) or \
+                        "the configured endpoints"
+                except (zenoh.ZError, ValueError, TypeError):
+                    where = "the configured endpoints"
+                raise UsageError(f"cannot reach a Zenoh router at {where} "
+                                 f"({_zenoh_message(exc)})") from None
             time.sleep(0.2)
 
 
@@ -81,9 +117,27 @@ def leave(*declared, drain_s: float = 0.05) -> None:
         entity.undeclare()
 
 
-def reliable_publisher(session, key: str):
-    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+def reliable_publisher(session, key: str, encoding=JSON):
+    """Reliable, BLOCK congestion control (nothing dropped), payloads tagged with their
+    encoding (application/json) so that any Zenoh tool can decode them."""
+    return session.declare_publisher(key, encoding=encoding,
+                                     congestion_control=zenoh.CongestionControl.BLOCK,
                                      reliability=zenoh.Reliability.RELIABLE)
+
+
+def live_tokens(session, key: str, timeout: float = 2.0) -> list[str]:
+    """Keys of the liveliness tokens matching ``key`` that are held right now (the router
+    answers at once; the timeout only bounds a router that does not)."""
+    return sorted(str(r.ok.key_expr) for r in session.liveliness().get(key, timeout=timeout)
+                  if r.ok is not None)
+
+
+def refuse_if_live(session, key: str, what: str) -> None:
+    """A second process in the same role would take the first one's messages as its own."""
+    held = live_tokens(session, key)
+    if held:
+        raise UsageError(f"{what} is already live on this router ({held[0]}"
+                         f"{f' and {len(held) - 1} more' if len(held) > 1 else ''})")
 
 
 class Inbox:
@@ -130,12 +184,19 @@ class StopFlag:
 
     def __init__(self, install: bool = True):
         self._set = False
+        self.signum: int | None = None
         if install:
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):
         self._set = True
+        self.signum = signum
+
+    @property
+    def exit_code(self) -> int:
+        """0, or 128 + the signal that stopped the service (130 Ctrl-C, 143 SIGTERM)."""
+        return 128 + self.signum if self.signum else 0
 
     def __bool__(self) -> bool:
         return self._set

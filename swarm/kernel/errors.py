@@ -1,6 +1,9 @@
 """Errors that the CLI turns into one clear line and an exit code."""
 
 
+EXIT_WRITE_FAILED = 74  # sysexits' EX_IOERR: a service could not write its output (disk full)
+
+
 class SwarmError(Exception):
     """A failure the user can act on; ``exit_code`` is what the command returns."""
 
@@ -17,3 +20,13 @@ class RecordingError(SwarmError):
     """A recording cannot be read (exit 2: bad input)."""
 
     exit_code = 2
+
+
+class Interrupted(KeyboardInterrupt):
+    """Stopped by a signal: the exit code is 128 + its number (130 Ctrl-C, 143 SIGTERM,
+    129 SIGHUP), the shell's convention."""
+
+    def __init__(self, signum: int = 2):
+        super().__init__(signum)
+        self.signum = signum
+        self.exit_code = 128 + signum

@@ -116,8 +116,41 @@ def schema_name(kind: str) -> str:
     return SCHEMA_PREFIX + KINDS[kind].__name__
 
 
+JSON_SCHEMA_DIALECT = "http://json-schema.org/draft-07/schema#"
+
+
+def portable_schema(cls) -> dict:
+    """The JSON Schema of a message class in a form every consumer reads: draft-07 declared,
+    an object at the root, every ``$ref`` inlined (Foxglove does not follow a root ``$ref``)
+    and tuples as arrays of fixed length (Foxglove and draft-07 validators do not know
+    2020-12's ``prefixItems``)."""
+    raw = msgspec.json.schema(cls)
+    defs = raw.get("$defs", {})
+
+    def plain(node):
+        if isinstance(node, list):
+            return [plain(v) for v in node]
+        if not isinstance(node, dict):
+            return node
+        if "$ref" in node:
+            return plain(defs[node["$ref"].rsplit("/", 1)[1]])
+        out = {k: plain(v) for k, v in node.items() if k not in ("$defs",)}
+        if "prefixItems" in out:
+            items = out.pop("prefixItems")
+            out.pop("items", None)
+            if all(i == items[0] for i in items):  # homogeneous: one item schema
+                out["items"] = items[0]
+            else:  # draft-07's tuple form
+                out["items"] = items
+                out["additionalItems"] = False
+        return out
+
+    schema = plain(raw)
+    return {"$schema": JSON_SCHEMA_DIALECT, **schema}
+
+
 def json_schema(kind: str) -> bytes:
-    return msgspec.json.encode(msgspec.json.schema(KINDS[kind]))
+    return msgspec.json.encode(portable_schema(KINDS[kind]))
 
 
 def all_finite(*values: float) -> bool:

@@ -39,7 +39,16 @@ def _require(ok: bool, field: str, what: str) -> None:
 
 
 def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+def _in_range(value: float, lo: float, hi: float, field: str, why: str) -> None:
+    """A physical range check; the message says the range and why it is the range."""
+    _require(_finite(value) and lo <= value <= hi, field,
+             f"must be in [{lo:g}, {hi:g}] ({why}), got {value!r}")
+
+
+POSITION_LIMIT_M = 1e7  # 10 000 km: beyond this a coordinate is garbage (also the gate's limit)
 
 
 class Channel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -52,11 +61,12 @@ class Channel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     sigma_db: float = 3.0
 
     def __post_init__(self) -> None:
-        _require(_finite(self.pt_dbm, self.pl0_db), "pt_dbm/pl0_db", "must be finite")
-        _require(_finite(self.d0_m) and self.d0_m > 0, "d0_m", "must be > 0")
-        _require(_finite(self.path_loss_exponent) and self.path_loss_exponent > 0,
-                 "path_loss_exponent", "must be > 0")
-        _require(_finite(self.sigma_db) and self.sigma_db > 0, "sigma_db", "must be > 0")
+        _in_range(self.pt_dbm, -100.0, 100.0, "pt_dbm", "dBm: 0.1 pW to 10 MW")
+        _in_range(self.pl0_db, -50.0, 200.0, "pl0_db", "dB of path loss at d0")
+        _in_range(self.d0_m, 0.01, 1000.0, "d0_m", "the model's reference distance in metres")
+        _in_range(self.path_loss_exponent, 1.0, 10.0, "path_loss_exponent",
+                  "free space is 2, dense urban up to 6")
+        _in_range(self.sigma_db, 0.01, 50.0, "sigma_db", "shadowing std in dB")
 
 
 class Area(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -66,8 +76,10 @@ class Area(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     center_m: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _require(_finite(self.radius_m) and self.radius_m > 0, "radius_m", "must be > 0")
-        _require(_finite(*self.center_m), "center_m", "must be finite")
+        _in_range(self.radius_m, 1.0, 1e6, "radius_m", "metres: up to 1000 km")
+        for v in self.center_m:
+            _in_range(v, -POSITION_LIMIT_M, POSITION_LIMIT_M, "center_m",
+                      "metres from the origin")
 
 
 class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -81,13 +93,18 @@ class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     def __post_init__(self) -> None:
         _require(1 <= self.count <= 10000, "count", "must be between 1 and 10000")
-        _require(all(_finite(*p) for p in self.starts_m), "starts_m", "must be finite")
-        _require(_finite(self.speed_mps) and self.speed_mps > 0, "speed_mps", "must be > 0")
-        _require(_finite(self.period_s) and self.period_s > 0, "period_s", "must be > 0")
+        for p in self.starts_m:
+            for v in p:
+                _in_range(v, -POSITION_LIMIT_M, POSITION_LIMIT_M, "starts_m",
+                          "metres from the origin")
+        _in_range(self.speed_mps, 0.1, 1000.0, "speed_mps", "m/s: a UAV, not a rocket")
+        _in_range(self.period_s, 0.01, 3600.0, "period_s", "seconds between samples")
+        _require(self.step_m <= 1e5, "speed_mps * period_s",
+                 f"must be at most 100 km per step, got {self.step_m:g} m")
         _require(_finite(self.max_turn_deg) and 0 < self.max_turn_deg <= 180,
                  "max_turn_deg", "must be in (0, 180]")
-        _require(_finite(self.r_min_m) and self.r_min_m >= 0, "r_min_m", "must be >= 0")
-        _require(_finite(self.r_max_m) and self.r_max_m > 0, "r_max_m", "must be > 0")
+        _in_range(self.r_min_m, 0.0, POSITION_LIMIT_M, "r_min_m", "metres")
+        _in_range(self.r_max_m, 1.0, 2 * POSITION_LIMIT_M, "r_max_m", "metres")
         _require(self.r_min_m <= self.r_max_m, "r_min_m", "must be <= r_max_m")
 
     @property
@@ -150,6 +167,19 @@ def from_dict(data: dict, source: str = "scenario") -> Scenario:
         return msgspec.convert(data, Scenario)
     except msgspec.ValidationError as exc:
         raise ScenarioError(_error_line(exc, source)) from None
+    except (RecursionError, OverflowError, TypeError) as exc:  # absurd nesting or numbers
+        raise ScenarioError(f"{source}: not a scenario ({type(exc).__name__})") from None
+
+
+def from_toml(text: str, source: str = "scenario") -> Scenario:
+    """A scenario from TOML text (``source`` names it in error messages)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
+    return from_dict(data, source)
 
 
 def load(path: str | Path | None = None) -> Scenario:
@@ -158,14 +188,12 @@ def load(path: str | Path | None = None) -> Scenario:
         return Scenario()
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError(f"{p}: no such scenario file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{p}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
-    return from_dict(data, str(p))
+    return from_toml(text, str(p))
 
 
 def with_overrides(scenario: Scenario, *, uavs: int | None = None, seed: int | None = None,

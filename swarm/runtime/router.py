@@ -16,7 +16,7 @@ def main(config, stop: StopFlag, ready=None) -> int:
             pass
     finally:
         session.close()
-    return 0
+    return stop.exit_code
 
 
 def router_config(listen=(), config_file=None):

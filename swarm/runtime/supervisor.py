@@ -3,7 +3,9 @@
 - the fusion: restarted (up to ``restarts`` times) with ``--resume``, so it rebuilds its
   state from the UAVs' histories and carries on; past the budget the run fails;
 - the recorder: a new one starts on the next piece ``<run>.<n>.mcap`` (backfilled from the
-  UAVs' histories); the dead one's file is salvageable up to its last flush;
+  UAVs' histories); the dead one's file is salvageable up to its last flush. A recorder that
+  could not write (disk full, read-only: exit code EXIT_WRITE_FAILED) is not restarted, a
+  new one would fail the same way: the run fails, naming the cause;
 - a UAV: reported as a fault event once (the fusion sees its token go and carries on);
 - the router: fatal.
 Every restart is a ``fault`` event on the bus, so the recording says what happened to it.
@@ -13,7 +15,7 @@ and not restarted until released.
 
 from __future__ import annotations
 
-from swarm.kernel.errors import SwarmError
+from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError
 
 CORE = ("router", "recorder", "fusion")
 
@@ -33,6 +35,16 @@ class Supervisor:
         self.held: set[str] = set()
         self._reported: set[int] = set()  # pids whose death was reported
 
+    def child_error(self, command: str) -> str:
+        """The last error line a child running ``swarm <command>`` wrote to the run's log."""
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            lines = []
+        tag = f"swarm {command}: error: "
+        found = [line.split(tag, 1)[1] for line in lines if tag in line]
+        return found[-1] if found else f"see {self.log_path}"
+
     def hold(self, name: str) -> None:
         """Keep ``name`` down (a fault window): its death is expected, no restart."""
         self.held.add(name)
@@ -44,8 +56,9 @@ class Supervisor:
         """Raise if a core child died and nobody will restart it (used while waiting)."""
         for c in self.launcher.died():
             if c.name in CORE and c.name not in self.held:
-                raise SwarmError(f"{c.name} died (exit code {c.proc.returncode}); see "
-                                 f"{self.log_path}")
+                command = "record" if c.name == "recorder" else c.name
+                raise SwarmError(f"{c.name} died (exit code {c.proc.returncode}): "
+                                 f"{self.child_error(command)}")
 
     def tend(self) -> bool:
         """Restart or report whoever died; True when the fusion was restarted."""
@@ -66,6 +79,9 @@ class Supervisor:
         recorder = self.launcher.find_last("recorder")
         if (recorder is not None and "recorder" not in self.held
                 and recorder.proc.poll() is not None and not recorder.expected_exit):
+            if recorder.proc.returncode == EXIT_WRITE_FAILED:
+                raise SwarmError(f"the recorder stopped: {self.child_error('record')}; what it "
+                                 "flushed before is salvageable (swarm info --repair)")
             recorder.expected_exit = True
             self.restart_recorder(recorder)
         self.check_fatal()

@@ -27,7 +27,9 @@ pytestmark = pytest.mark.root
 
 def compose_services(run_id: str, pace: str) -> dict:
     env = dict(os.environ, RUN_ID=run_id, PACE=pace)
-    out = subprocess.run([shutil.which("docker-compose"), "-f", str(ROOT / "docker-compose.yml"),
+    exe = shutil.which("docker-compose")
+    assert exe, "docker-compose is missing (bash tests/run installs it)"
+    out = subprocess.run([exe, "-f", str(ROOT / "docker-compose.yml"),
                           "config"], capture_output=True, text=True, env=env, check=True,
                          timeout=60).stdout
     return yaml.safe_load(out)["services"]
