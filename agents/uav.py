@@ -20,6 +20,7 @@ import time
 
 import msgspec
 
+from agents.clock import Clock
 from agents.kinematics import follow, loiter
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
@@ -46,6 +47,7 @@ class UavAgent:
         self.pos = (float(pos[0]), float(pos[1]))
         self.heading = float(heading) if heading is not None else scenario.start_heading(self.pos)
         self.command: Waypoint | None = None
+        self.clock = Clock()
         self.step = 0  # last step measured
         self.rejected = 0
         # What a restarted fusion needs to resume exactly: our samples, and which were fused.
@@ -63,7 +65,7 @@ class UavAgent:
         self.step = step
         z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sc.channel)
         sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
-                           t_wall=time.time(), uav_id=self.id, position=self.pos,
+                           t_wall=self.clock.now(), uav_id=self.id, position=self.pos,
                            heading=self.heading, rss_db=z)
         self.samples.append(sample)
         self.publish("rss", sample)
@@ -93,6 +95,8 @@ class UavAgent:
                 math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
             self.reject("invalid", f"waypoint rejected (sender {wp.sender!r}, uav {wp.uav_id})")
             return
+        if wp.step <= self.step:
+            return  # for a step already flown: a resumed fusion's copy of what it sent before
         self.command = wp
 
     def on_estimate(self, payload: bytes):
@@ -121,10 +125,11 @@ class UavAgent:
                                                      cmd.heading, step_m, turn)
             if problem:
                 self.event("clip", f"uav {self.id}: command for step {step} clipped: {problem}",
-                           reason=problem)
+                           reason=problem, for_step=step)
         else:
             self.pos, self.heading = loiter(self.pos, self.heading, step_m, turn)
-            self.event("loiter", f"uav {self.id}: no command for step {step}, loitering")
+            self.event("loiter", f"uav {self.id}: no command for step {step}, loitering",
+                       for_step=step)
         self.command = None
 
 
@@ -142,9 +147,11 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         def publish(kind, msg):
             pubs[kind].put(encode(msg))
 
-        if start is None:  # a restarted UAV rejoins where the fusion last saw or sent it
-            start, heading = _last_known_pose(session, keys, uav_id, heading)
+        pose, last_seq = _previous_life(session, keys, uav_id)
+        if start is None and pose is not None:  # a restarted UAV rejoins where it was
+            start, heading = pose
         agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
+        agent.me.seq = last_seq  # (uav, seq) stays unique across restarts
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
         queryable = session.declare_queryable(keys.history(uav_id),
@@ -165,20 +172,50 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     return stop.exit_code
 
 
-def _last_known_pose(session, keys: Keys, uav_id: int, heading):
-    """(position, heading) the fusion has for us, or (None, heading) for a fresh start."""
+def _previous_life(session, keys: Keys, uav_id: int):
+    """What a restarted UAV takes from its previous life: ((position, heading) the fusion has
+    for it, or None for a fresh start; the highest sequence number it used, from the fusion's
+    gate and the recorder, so that (uav, seq) names one sample over the whole run)."""
     import json
 
-    try:
-        for reply in session.get(keys.poses, timeout=1.0):
-            if reply.ok is None:
-                continue
-            pose = json.loads(reply.ok.payload.to_bytes()).get(str(uav_id))
-            if pose and all(math.isfinite(v) for v in (*pose["position"], pose["heading"])):
-                return tuple(pose["position"]), float(pose["heading"])
-    except Exception:  # no fusion yet, or a garbled answer: start fresh
-        pass
-    return None, heading
+    pose, seq = None, 0
+    for key, pick in ((keys.poses, lambda d: d.get(str(uav_id))),
+                      (f"{keys.prefix}/recorder/status", lambda d: d)):
+        try:
+            for reply in session.get(key, timeout=1.0):
+                if reply.ok is None:
+                    continue
+                d = pick(json.loads(reply.ok.payload.to_bytes())) or {}
+                if key == keys.poses:
+                    if d and all(math.isfinite(v) for v in (*d["position"], d["heading"])):
+                        pose = (tuple(d["position"]), float(d["heading"]))
+                    seq = max(seq, int(d.get("seq", 0)))
+                else:
+                    seq = max(seq, int(d.get("max_seq", {}).get(f"uav/{uav_id}", 0)))
+        except Exception:  # nobody answers, or a garbled answer: nothing to continue from
+            continue
+    return pose, seq
+
+
+def _newest_estimate(agent: UavAgent, inbox: Inbox, est):
+    """Back from a pause, a UAV finds a backlog of ticks: act on the newest estimate only
+    (the older ones are steps already fused without it), taking every waypoint on the way."""
+    later = []
+    while True:
+        item = inbox.get(0)
+        if item is None:
+            break
+        if item[0] == "wp":
+            agent.on_waypoint(item[2])
+        elif item[0] == "est":
+            newer = agent.on_estimate(item[2])
+            if newer is not None and newer.step > est.step:
+                est = newer
+        else:
+            later.append(item)
+    for item in later:
+        inbox.put(item)
+    return est
 
 
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
@@ -194,6 +231,7 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
         est = agent.on_estimate(payload)
         if est is None:
             continue
+        est = _newest_estimate(agent, inbox, est)
         steps = est.mission_steps or steps
         if est.step < agent.step:
             continue  # an old estimate (e.g. a replay): not our clock
@@ -233,6 +271,7 @@ def _await_command(agent: UavAgent, inbox: Inbox, stop: StopFlag, step: int,
 def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) -> None:
     """Measure every T/speed s from the fusion's t0; fly whatever command is fresh, else loiter."""
     period = agent.sc.uavs.period_s / speed
+    clock = agent.clock
     t0 = None
     steps = agent.sc.run.steps
     while not stop and t0 is None:
@@ -246,11 +285,11 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) 
             agent.on_waypoint(item[2])
     if t0 is None:
         return
-    k = max(agent.step, int((time.time() - t0) / period)) + 1
+    k = max(agent.step, int((clock.now() - t0) / period)) + 1
     while not stop and k <= steps:
         tick = t0 + (k - 1) * period
-        while not stop and time.time() < tick:
-            item = inbox.get(max(0.0, min(0.2, tick - time.time())))
+        while not stop and clock.now() < tick:
+            item = inbox.get(max(0.0, min(0.2, tick - clock.now())))
             if item and item[0] == "wp":
                 agent.on_waypoint(item[2])
         if stop:
@@ -260,8 +299,8 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) 
         agent.measure_and_publish(k)
         k += 1
     # wait for the last estimate so the mission's end is seen by everyone
-    end = time.time() + period
-    while not stop and time.time() < end:
+    end = clock.now() + period
+    while not stop and clock.now() < end:
         item = inbox.get(0.2)
         if item and item[0] == "est":
             est = agent.on_estimate(item[2])

@@ -36,6 +36,7 @@ class SampleGate:
         self.step_m = step_m
         self.counts: Counter = Counter()
         self._last_seq: dict[int, int] = {}
+        self.highest_seq: dict[int, int] = {}  # of each UAV ever (kept when it leaves)
         self._last_pose: dict[int, tuple[int, tuple[float, float]]] = {}
 
     def check(self, key: str, payload: bytes, current_step: int, members) -> RssSample:
@@ -93,6 +94,7 @@ class SampleGate:
     def accept(self, s: RssSample) -> None:
         """Remember an accepted sample (only then: a rejected one must leave no trace)."""
         self._last_seq[s.uav_id] = s.seq
+        self.highest_seq[s.uav_id] = max(s.seq, self.highest_seq.get(s.uav_id, 0))
         self._last_pose[s.uav_id] = (s.step, s.position)
 
     def forget(self, uav_id: int) -> None:

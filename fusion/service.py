@@ -19,8 +19,8 @@ from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
-from swarm.kernel.messages import (Estimate, Event, FusedRef, Keys, RssSample, Sender, Waypoint,
-                            encode)
+from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, RssSample, Sender,
+                                   Waypoint, decode, encode)
 
 
 def decode_sample(d: dict) -> RssSample:
@@ -35,7 +35,7 @@ class FusionService:
 
     def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
                  deadline_s: float, realtime: bool, speed: float, converge_m: float | None,
-                 pace_s: float = 0.0):
+                 pace_s: float = 0.0, barrier_steps=(), barrier_timeout_s: float = 120.0):
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
@@ -61,6 +61,17 @@ class FusionService:
         self._step_started = 0.0
         self.poses: dict[int, dict] = {}  # where each UAV is (last sample) or is sent next
         self.inbox.on_query = self._answer
+        # Steps before which the fault scheduler gets the bus to itself (lockstep faults land
+        # exactly between two steps): announced on control, waited for until resumed.
+        self.barriers = set(barrier_steps)
+        self.barrier_timeout_s = barrier_timeout_s
+        self.resumed_steps: set[int] = set()
+        self._holding = False  # at a barrier the next estimate is the joiner's tick
+        self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
+            else None
+        self.published: list[tuple[str, str]] = []  # estimates and waypoints, as sent
+        self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
+        self._last_fused: list = []
 
     # -- publishing -------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -86,7 +97,9 @@ class FusionService:
                        members=sorted(self.members), fused=fused, estimator=e.estimator_name,
                        planner=e.planner_name, rejected=dict(self.gate.counts),
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0)
-        self.pub_estimate.put(encode(msg))
+        data = encode(msg)
+        self.pub_estimate.put(data)
+        self.published.append((self.keys.estimate, data.decode()))
         self._last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
@@ -102,7 +115,7 @@ class FusionService:
         elif not deleted and uav_id not in self.members:
             self.members.add(uav_id)
             self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
-            if self._last_estimate is not None:
+            if self._last_estimate is not None and not self._holding:
                 # A joiner ticks on estimates: repeat the last one so it sends its sample for
                 # the step being gathered now instead of waiting out the deadline. The others
                 # have already sent theirs and ignore an estimate they have seen.
@@ -114,6 +127,14 @@ class FusionService:
         tag, key, payload, deleted, _ts = item
         if tag == "alive":
             self._liveliness(key, deleted)
+            return
+        if tag == "ctl":
+            try:
+                c = decode(payload, Control)
+            except (msgspec.ValidationError, msgspec.DecodeError):
+                return
+            if c.action == "resume" and c.sender == "launcher" and c.run == self.run:
+                self.resumed_steps.add(c.at_step)
             return
         try:
             s = self.gate.check(key, payload, self.step + 1, self.members)
@@ -134,61 +155,118 @@ class FusionService:
         import json
 
         if str(query.key_expr) == self.keys.estimate:
-            if self._last_estimate is not None:
+            if self._last_estimate is not None and not self._holding:
                 query.reply(self.keys.estimate, encode(self._last_estimate), encoding=JSON)
             return
+        if str(query.key_expr) == self.keys.fusion_history:
+            query.reply(self.keys.fusion_history, msgspec.json.encode(
+                {"messages": self.published}), encoding=JSON)
+            return
         query.reply(self.keys.poses, json.dumps(
-            {str(j): p for j, p in self.poses.items()}).encode(), encoding=JSON)
+            {str(j): dict(p, seq=self.gate.highest_seq.get(j, 0))
+             for j, p in self.poses.items()}).encode(), encoding=JSON)
 
-    def resume(self, timeout: float = 3.0) -> bool:
-        """Rebuild the state of a fusion that died, from the UAVs' own histories.
-
-        Every UAV keeps its samples and which step fused each (it saw the estimates). Fusing
-        the same samples in the same steps again gives the same state bit for bit; samples
-        published but never fused (the step in progress) become this step's pending ones.
-        Returns False when no UAV answered (nothing to resume: start afresh).
-        """
+    def _ask(self, key: str, timeout: float) -> list[dict]:
+        """The decoded JSON replies to a query (the ones that decode)."""
         import json
 
-        histories = []
-        for reply in self.session.get(f"{self.keys.prefix}/uav/*/history", timeout=timeout):
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
             if reply.ok is None:
                 continue
             try:
-                h = json.loads(reply.ok.payload.to_bytes())
-                histories.append(h)
+                d = json.loads(reply.ok.payload.to_bytes())
             except ValueError:
                 continue
-        if not histories:
-            return False
-        by_step: dict[int, list] = {}
+            if isinstance(d, dict):
+                out.append(d)
+        return out
+
+    def resume(self, timeout: float = 3.0) -> bool:
+        """Rebuild the state of a fusion that died, from what the others kept.
+
+        Every UAV keeps its samples and which step fused each (it saw the estimates); the
+        recorder keeps every sample and every step's fused list (it is the only one left when
+        the UAVs died with the fusion). Fusing the same samples in the same steps again gives
+        the same state bit for bit; samples published but never fused (the step in progress)
+        become this step's pending ones. Returns False when nobody has anything (nothing was
+        fused yet: start afresh).
+        """
+        import json
+
+        histories = self._ask(f"{self.keys.prefix}/uav/*/history", timeout)
+        kept = self._ask(f"{self.keys.prefix}/recorder/history", timeout)
+        samples: dict[tuple[int, int], dict] = {}
+        fused: dict[int, set] = {}
         last_seq = 0
-        for h in histories:
-            samples = {s["seq"]: s for s in h.get("samples", [])}
-            for step, seq in h.get("fused", {}).items():
-                if seq in samples:
-                    by_step.setdefault(int(step), []).append(samples[seq])
-            last_seq = max(last_seq, int(h.get("last_fusion_seq", 0)))
-        k_last = max(by_step, default=0)
+        try:
+            for h in histories:
+                for s in h.get("samples", []):
+                    samples[(s["uav_id"], s["seq"])] = s
+                for step, seq in h.get("fused", {}).items():
+                    fused.setdefault(int(step), set()).add((int(h["uav_id"]), int(seq)))
+                last_seq = max(last_seq, int(h.get("last_fusion_seq", 0)))
+            for r in kept:
+                for text in r.get("samples", []):
+                    s = json.loads(text)
+                    samples.setdefault((s["uav_id"], s["seq"]), s)
+                for step, refs in r.get("fused", {}).items():
+                    fused.setdefault(int(step), set()).update((int(a), int(b)) for a, b in refs)
+        except (KeyError, TypeError, ValueError):
+            pass  # a garbled answer: resume from what was read
+        if not samples and not fused:
+            return False
+        k_last = max(fused, default=0)
+        gaps = 0
         for k in range(1, k_last + 1):
-            batch = sorted(by_step.get(k, []), key=lambda s: s["uav_id"])
+            refs = sorted(fused.get(k, ()))
+            batch = [samples[r] for r in refs if r in samples]
+            gaps += len(refs) - len(batch)
             for s in batch:
                 self.gate.accept(decode_sample(s))
                 self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
                                            "step": k}
-            self.engine.update(k, [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
-                                          s["rss_db"]) for s in batch])
+            self._last_batch = [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
+                                       s["rss_db"]) for s in batch]
+            self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
+            self.engine.update(k, self._last_batch)
         self.step = k_last
-        self.me.seq = last_seq  # carry on the sequence the UAVs saw
+        # carry on the sequence: past what the UAVs saw and what the recorder has of us
+        self.me.seq = max(last_seq, self._recorded_seq())
         pending = self._early.setdefault(k_last + 1, {})
-        for h in histories:
-            for s in h.get("samples", []):
-                if s["step"] == k_last + 1 and s["seq"] not in h.get("fused", {}).values():
-                    key = self.keys.rss(s["uav_id"])
-                    self.handle(("rss", key, msgspec.json.encode(s), False, None), pending)
+        done = set().union(*fused.values()) if fused else set()
+        for ref, s in sorted(samples.items()):
+            if s["step"] == k_last + 1 and ref not in done:
+                self.handle(("rss", self.keys.rss(s["uav_id"]), msgspec.json.encode(s), False,
+                             None), pending)
         self.event("resume", f"fusion resumed at step {k_last} from {len(histories)} UAV "
-                             f"histories", step=k_last, uavs=len(histories))
+                             f"histories{' and the recorder' if kept else ''}"
+                             + (f"; {gaps} fused samples nowhere to be found" if gaps else ""),
+                   step=k_last, uavs=len(histories), recorder=bool(kept), missing=gaps)
         return True
+
+    def _recorded_seq(self) -> int:
+        """The highest sequence number of ours a recorder has (0 without a recorder)."""
+        import json
+
+        try:
+            for reply in self.session.get(f"{self.keys.prefix}/recorder/status", timeout=1.0):
+                if reply.ok is not None:
+                    st = json.loads(reply.ok.payload.to_bytes())
+                    return int(st.get("max_seq", {}).get("fusion", 0))
+        except (ValueError, TypeError, AttributeError):
+            pass
+        return 0
+
+    def republish_tick(self, stop=None) -> bool:
+        """After a resume: publish again what the dead fusion published (or was about to) at
+        the end of its last step: the waypoints and the estimate that tick the UAVs. A UAV
+        that already got them ignores the copies; one that did not can go on."""
+        if self.step == 0:
+            self.hold_before(1, stop)
+            self.publish_estimate([])
+            return False
+        return self.publish_step(self._last_batch, self._last_fused, stop)
 
     def wait_for_members(self, expect: int, timeout: float) -> None:
         """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``)."""
@@ -220,9 +298,31 @@ class FusionService:
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
                 self.handle(item, pending)
-        return {j: s for j, s in pending.items() if j in self.members or self.realtime}
+        return {j: s for j, s in pending.items() if j in self.members}
 
-    def run_step(self, pending: dict) -> bool:
+    def hold_before(self, step: int, stop=None) -> None:
+        """Before the tick that starts ``step``: if it is a barrier, say so and wait until the
+        scheduler resumes it (its faults are in place), handling the bus meanwhile."""
+        if step not in self.barriers or step in self.resumed_steps:
+            return
+        self.pub_control.put(encode(Control(run=self.run, sender="fusion", step=self.step,
+                                            seq=self.me.next(), t_wall=time.time(),
+                                            action="barrier", at_step=step)))
+        end = time.monotonic() + self.barrier_timeout_s
+        later = self._early.setdefault(step, {})
+        self._holding = True
+        try:
+            while step not in self.resumed_steps and not stop and time.monotonic() < end:
+                item = self.inbox.get(0.1)
+                if item is not None:
+                    self.handle(item, later)
+        finally:
+            self._holding = False
+        if step not in self.resumed_steps and not stop:
+            self.event("barrier", f"no resume for step {step} after "
+                                  f"{self.barrier_timeout_s:g} s: going on", at_step=step)
+
+    def run_step(self, pending: dict, stop=None) -> bool:
         """Fuse, plan, publish. Returns True when the mission is over."""
         self.step += 1
         k = self.step
@@ -233,37 +333,68 @@ class FusionService:
             self.event("late", f"step {k}: no sample from uav {missing} by the deadline",
                        uavs=missing)
         self.engine.update(k, samples)
+        fused = [FusedRef(s.uav_id, pending[s.uav_id].seq) for s in samples]
+        return self.publish_step(samples, fused, stop)
+
+    def publish_step(self, samples: list, fused: list, stop=None) -> bool:
+        """Plan from step ``self.step``'s samples, then publish the waypoints of the next step
+        and this step's estimate (the UAVs' tick). True when the mission is over."""
+        k = self.step
+        self._last_batch, self._last_fused = samples, fused
         commands = self.engine.plan(k, samples) if k < self.steps else {}
-        for j, cmd in commands.items():
-            self.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
-                             "step": k + 1}
-            self._waypoint_pub(j).put(encode(Waypoint(
-                run=self.run, sender="fusion", step=k + 1, seq=self.me.next(),
-                t_wall=time.time(), uav_id=j, waypoint=cmd.waypoint, heading=cmd.heading)))
+        if len(commands) > 1:
+            self.report_infeasible(k, commands)
         converged = (self.converge_m is not None and
                      math.sqrt(max(np.trace(self.engine.covariance), 0.0)) < self.converge_m)
         final = k >= self.steps or converged
-        fused = [FusedRef(s.uav_id, pending[s.uav_id].seq) for s in samples]
+        if not final:
+            self.hold_before(k + 1, stop)
+        for j, cmd in commands.items():
+            self.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
+                             "step": k + 1}
+            data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
+                                   seq=self.me.next(), t_wall=time.time(), uav_id=j,
+                                   waypoint=cmd.waypoint, heading=cmd.heading))
+            self._waypoint_pub(j).put(data)
+            self.published.append((self.keys.waypoint(j), data.decode()))
         self.publish_estimate(fused, final=final)
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
         return final
 
+    def report_infeasible(self, k: int, commands: dict) -> None:
+        """Say when the planned waypoints break a distance limit: no heading set met them all
+        (the planner returned the least-violating one), so a checker knows it was not a bug."""
+        ids = sorted(commands)
+        wp = np.array([commands[j].waypoint for j in ids])
+        d = np.linalg.norm(wp[:, None, :] - wp[None, :, :], axis=-1)
+        lim = self.engine.limits
+        bad = [(ids[a], ids[b], float(d[a, b])) for a in range(len(ids))
+               for b in range(a + 1, len(ids))
+               if d[a, b] < lim.r_min_m - 1e-6 or d[a, b] > lim.r_max_m + 1e-6]
+        if bad:
+            self.event("infeasible", f"step {k}: no heading set keeps every pair within "
+                                     f"[{lim.r_min_m:g}, {lim.r_max_m:g}] m for step {k + 1}; "
+                                     f"{len(bad)} pair(s) outside", for_step=k + 1,
+                       pairs=[[a, b, dist] for a, b, dist in bad[:50]])
+
 
 def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
          expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
          converge_m: float | None = None, pace_s: float = 0.0,
-         wait_recorder: float = 0.0, resume: bool = False) -> int:
+         wait_recorder: float = 0.0, resume: bool = False, barrier_steps=()) -> int:
     session = open_session(config)
     try:
         refuse_if_live(session, Keys(run_id).alive("fusion", "*"), f"a fusion of run {run_id}")
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
-                            speed, converge_m, pace_s)
+                            speed, converge_m, pace_s, barrier_steps=barrier_steps)
         keys = svc.keys
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                         svc.inbox.callback("alive"),
                                                         history=True)]
+        if svc.barriers:
+            subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
         if wait_recorder > 0:
             _wait_token(session, f"{keys.prefix}/alive/recorder/*", wait_recorder, stop)
         if resume:  # collect the tokens that are there, whatever their number
@@ -273,21 +404,24 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         resumed = svc.resume() if resume else None
         queryables = [session.declare_queryable(
             key, lambda q: svc.inbox.put(("query", "", q, False, None)))
-            for key in (keys.poses, keys.estimate)]
+            for key in (keys.poses, keys.estimate, keys.fusion_history)]
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
                            f"{'real time' if realtime else 'lockstep'}"
                            + (f", resumed at step {svc.step}" if resumed else ""),
                   members=sorted(svc.members), resumed=bool(resumed))
-        if not resumed:
+        done = False
+        if resumed:
+            done = svc.republish_tick(stop)
+        else:
+            svc.hold_before(1, stop)
             svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
-        while not stop:
+        while not stop and not done:
             pending = svc.gather(stop)
             if stop:
                 break
-            if svc.run_step(pending):
-                break
+            done = svc.run_step(pending, stop)
         svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
                   rejected=dict(svc.gate.counts))
         leave(token, *queryables, *subs)

@@ -20,6 +20,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import msgspec
 from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
@@ -173,8 +174,10 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
     multi-machine runs, where no launcher does it); the fusion never reads it.
     ``backfill``: a recorder that replaces a dead one first asks every UAV for its sample
-    history and records those samples too (same bytes; merging pieces keeps one copy), so
-    no RSS sample is lost to the gap.
+    history and the fusion for its estimates and waypoints, and records those too (same
+    bytes; merging pieces keeps one copy), so nothing they keep is lost to the gap. A
+    ``backfill`` on the run's control key (the nemesis, after the recorder was cut off or
+    paused) does the same for what this recorder has not recorded.
     """
     import zenoh
 
@@ -198,17 +201,29 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 
         rec.extra.append(SceneDeriver(rec).derive)
     byes: set[str] = set()
+    max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
     try:
         subs = [session.declare_subscriber(f"{prefix}/**", on_sample),
                 session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
         status_key = f"{prefix}/recorder/status"
+        history_key = f"{prefix}/recorder/history"
         queryable = session.declare_queryable(status_key)
+        history_q = session.declare_queryable(history_key)
+        kept = RunMemory()  # what a resuming fusion may ask us for
         token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")
+        recorded: set[int] = set()  # bus messages a backfill must not record twice
+
+        def fill_gaps():
+            for key, payload, t_ns, ts in backfill_messages(session, prefix):
+                if hash((key, payload)) not in recorded:
+                    recorded.add(hash((key, payload)))
+                    q.put((key, payload, t_ns, ts))
+
         if backfill and run_id:
-            for key, payload, t_ns, ts in backfill_samples(session, prefix):
-                q.put((key, payload, t_ns, ts))
+            fill_gaps()
+        wanted = []  # a backfill asked for on control (after a cut or a pause of us)
 
         def write(item):
             key, payload, t_ns, ts = item
@@ -216,6 +231,14 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 return
             secs = timestamp_seconds(ts)
             rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
+            stamp = read_stamp(payload)
+            if stamp is not None and stamp.seq > max_seq.get(stamp.sender, 0):
+                max_seq[stamp.sender] = stamp.seq
+            if kind_of_key(key) in BACKFILLED:
+                recorded.add(hash((key, payload)))
+                kept.take(kind_of_key(key), payload)
+            elif key.endswith("/control") and b'"backfill"' in payload:
+                wanted.append(True)
             if key.endswith("/event") and b'"bye"' in payload:
                 try:
                     ev = json.loads(payload)
@@ -237,11 +260,18 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 rec.maybe_flush()
             except OSError as exc:
                 raise WriteFailed(path, exc) from None
+            if wanted and run_id:
+                wanted.clear()
+                fill_gaps()
             query = queryable.try_recv()
             if query is not None:
                 status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
-                          "counts": dict(rec.counts)}
+                          "counts": dict(rec.counts), "max_seq": max_seq}
                 query.reply(status_key, json.dumps(status).encode(), encoding=JSON)
+                del query
+            query = history_q.try_recv()
+            if query is not None:
+                query.reply(history_key, kept.answer(), encoding=JSON)
                 del query
         # Stopping: record what already arrived, then close the file properly.
         for s in subs:
@@ -255,6 +285,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
             raise WriteFailed(path, exc) from None
         token.undeclare()
         queryable.undeclare()
+        history_q.undeclare()
     finally:
         try:
             rec.finish()
@@ -263,6 +294,50 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         finally:
             session.close()
     return stop.exit_code
+
+
+BACKFILLED = ("rss", "estimate", "waypoint")  # what the processes keep and can send again
+
+
+class RunMemory:
+    """What the recorder keeps in memory for a fusion that resumes after a crash which took
+    the UAVs' histories with it (all of them down at once): every RSS sample and, per step,
+    the samples the fusion's last estimate of it lists as fused."""
+
+    def __init__(self):
+        self.samples: dict[tuple[int, int], str] = {}
+        self.fused: dict[int, list] = {}
+
+    def take(self, kind: str, payload: bytes) -> None:
+        try:
+            d = msgspec.json.decode(payload)
+            if kind == "rss":
+                self.samples.setdefault((int(d["uav_id"]), int(d["seq"])), payload.decode())
+            elif kind == "estimate" and d.get("sender") == "fusion" and d["step"] >= 1:
+                self.fused[int(d["step"])] = [[int(a), int(b)] for a, b in d["fused"]]
+        except (msgspec.DecodeError, KeyError, TypeError, ValueError, AttributeError):
+            pass  # not the fusion's or a UAV's: nothing to resume from
+
+    def answer(self) -> bytes:
+        return msgspec.json.encode({"samples": list(self.samples.values()),
+                                    "fused": {str(k): v for k, v in self.fused.items()}})
+
+
+class _Stamp(msgspec.Struct):
+    sender: str
+    seq: int
+
+
+_stamp = msgspec.json.Decoder(_Stamp)
+
+
+def read_stamp(payload: bytes):
+    """Sender and sequence number of a bus message, or None (about a microsecond: the
+    recorder reads them from every message for its status)."""
+    try:
+        return _stamp.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:
@@ -279,13 +354,13 @@ def publish_truth(session, scenario, run_id: str, sender: str) -> None:
     pub.undeclare()
 
 
-def backfill_samples(session, prefix: str, timeout: float = 3.0):
-    """Every UAV's samples from its history queryable, as (key, bytes, log ns, None).
+def backfill_messages(session, prefix: str, timeout: float = 3.0):
+    """What the processes keep of what they published, as (key, bytes, log ns, None): every
+    UAV's samples (its history queryable) and the fusion's estimates and waypoints (its).
 
-    The bytes are the sample re-encoded by the same encoder the UAV used, so they equal what
-    it published (msgspec writes fields in order and floats as shortest round-trip)."""
-    import msgspec
-
+    A sample's bytes are re-encoded by the same encoder the UAV used, so they equal what it
+    published (msgspec writes fields in order and floats as shortest round-trip); the
+    fusion keeps its bytes as sent."""
     from swarm.kernel.messages import RssSample, encode
 
     out = []
@@ -299,5 +374,16 @@ def backfill_samples(session, prefix: str, timeout: float = 3.0):
                 out.append((f"{prefix}/uav/{sample.uav_id}/rss", encode(sample),
                             int(sample.t_wall * 1e9) or time.time_ns(), None))
         except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
+            continue
+    for reply in session.get(f"{prefix}/fusion/history", timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            for key, text in msgspec.json.decode(reply.ok.payload.to_bytes())["messages"]:
+                data = text.encode()
+                stamp = msgspec.json.decode(data)
+                out.append((key, data, int(stamp.get("t_wall", 0) * 1e9) or time.time_ns(),
+                            None))
+        except (msgspec.DecodeError, KeyError, TypeError, ValueError, AttributeError):
             continue
     return out

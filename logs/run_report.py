@@ -97,9 +97,15 @@ def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
     fig.tight_layout()
     png = out / f"{path.stem}.png"
     save_figure(fig, png, dpi=100)
+    made = [png]
+    from logs.timeline import draw_timeline
+
+    timeline = draw_timeline(rec, out / f"{path.stem}_timeline.png")
+    if timeline is not None:
+        made.append(timeline)
     txt = out / f"{path.stem}_summary.txt"
     summary = text_summary(rec, res)
     write_atomic(txt, summary + "\n")
     if not json_mode:
         print(summary, file=sys.stdout)
-    return [png, txt]
+    return made + [txt]

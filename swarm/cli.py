@@ -14,9 +14,9 @@ import os
 import signal
 import sys
 
-from swarm.commands import bench, recordings, report, run, services, sim
+from swarm.commands import bench, faults, recordings, report, run, services, sim
 
-COMMAND_MODULES = (run, sim, services, recordings, report, bench)
+COMMAND_MODULES = (run, sim, services, recordings, report, faults, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

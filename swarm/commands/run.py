@@ -11,6 +11,7 @@ import math
 import signal
 import sys
 import time
+import zlib
 from pathlib import Path
 
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
@@ -45,6 +46,14 @@ class RunJob:
         self.session = self.watch = self.launcher = self.supervisor = None
         self.endpoints: list[str] = []
         self.own_config = args.zenoh_config
+        # --faults: the schedule (checked now, before anything starts), its nemesis, the
+        # network namespaces of its network kinds, and the guardian that heals if we die
+        self.schedule = self.nemesis = self.lab = self.guardian = None
+        self.port = None
+        if args.faults:
+            from swarm.commands.run_faults import load_schedule
+
+            self.schedule = load_schedule(args, self.sc)
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
@@ -54,6 +63,9 @@ class RunJob:
                             args.planner, "--deadline", str(args.deadline), "--pace",
                             str(args.pace), *self.mode,
                             *(["--converge-m", str(args.converge_m)] if args.converge_m else [])]
+        if self.schedule is not None and self.schedule.barrier_steps and not args.realtime:
+            self.fusion_args += ["--barrier-steps",
+                                 ",".join(map(str, self.schedule.barrier_steps))]
 
     # -- the sequence ---------------------------------------------------------------------------
     def run(self) -> int:
@@ -69,6 +81,8 @@ class RunJob:
                 self.connect()  # an unreachable router: exit 2, nothing written
             self.write_run_files()
             self.announce()
+            if self.schedule is not None:
+                self.prepare_faults()
             if not self.args.connect:
                 self.start_router()
                 self.connect()
@@ -99,7 +113,7 @@ class RunJob:
         """Every file a run with this id writes into --out (what --overwrite replaces)."""
         r, out = self.run_id, self.out
         fixed = [out / f"{r}{suffix}" for suffix in (".mcap", ".toml", ".log", ".png",
-                                                     "_summary.txt")]
+                                                     "_timeline.png", "_summary.txt")]
         pieces = sorted(p for p in out.glob(f"{r}.*.mcap") if p.name[len(r) + 1:-5].isdigit())
         return [p for p in fixed if p.exists()] + pieces
 
@@ -154,6 +168,52 @@ class RunJob:
         if self.supervisor is not None:  # connected first (--connect): it supervises these
             self.supervisor.launcher = self.launcher
 
+    def prepare_faults(self) -> None:
+        """The guardian first (it heals if we die from here on), then the namespaces of the
+        network faults, then the nemesis."""
+        from swarm.commands.run_faults import FaultHost, clock_dir
+        from swarm.runtime.faults import guardian
+        from swarm.runtime.faults.nemesis import Nemesis
+        from swarm.runtime.faults.netns import Lab
+
+        prefix = ""
+        if any(f.network for f in self.schedule.faults):
+            prefix = f"sw{zlib.crc32(self.run_id.encode()) % 16**6:06x}"
+        self.guardian = guardian.start(prefix)
+        if prefix:
+            names = ["recorder", "fusion"] + [f"uav-{j}" for j in range(1, self.sc.uavs.count + 1)]
+            self.lab = Lab(prefix, names, seed=zlib.crc32(self.run_id.encode())).create()
+        if "clock" in self.schedule.kinds:
+            clock_dir(self.out, self.run_id).mkdir(exist_ok=True)
+        self.nemesis = Nemesis(self.schedule, FaultHost(self), self.args.realtime)
+
+    def clock_file(self, uav_id: int) -> Path:
+        from swarm.commands.run_faults import clock_dir
+
+        return clock_dir(self.out, self.run_id) / f"uav-{uav_id}.offset"
+
+    def spawn(self, name: str, *args: str):
+        """A child of the run: in its own network namespace when the schedule has network
+        faults, with its clock file when it has clock faults."""
+        from agents.clock import CLOCK_FILE_ENV
+
+        wrap = connect = None
+        env = {}
+        if self.lab is not None and name in self.lab.links:
+            wrap = self.lab.exec_argv(name, [])
+            connect = [f"tcp/{self.lab.router_address(name)}:{self.port}"]
+        if self.schedule is not None and "clock" in self.schedule.kinds and \
+                name.startswith("uav-"):
+            env[CLOCK_FILE_ENV] = str(self.clock_file(int(name[4:])))
+        return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env)
+
+    def control(self, action: str, at_step: int) -> None:
+        from swarm.kernel.messages import Control, encode
+
+        self.pub_control.put(encode(Control(run=self.run_id, sender="launcher", step=0,
+                                            seq=self.me.next(), t_wall=time.time(),
+                                            action=action, at_step=at_step)))
+
     def announce(self) -> None:
         a, sc = self.args, self.sc
         mode = f"real time x{a.speed}" if a.realtime else "lockstep"
@@ -167,9 +227,14 @@ class RunJob:
         if self.args.connect:
             return
         ep = self.endpoints[0]
-        router = (self.launcher.spawn("router", "router") if self.args.secure else
-                  self.launcher.spawn("router", "router", "--listen", ep, zenoh_args=False))
         host, port = ep.split("/", 1)[1].rsplit(":", 1)
+        self.port = int(port)
+        listen = [ep] + [f"tcp/{a}:{port}" for a in (self.lab.listen_addresses()
+                                                     if self.lab is not None else [])]
+        router = (self.launcher.spawn("router", "router") if self.args.secure else
+                  self.launcher.spawn("router", "router",
+                                      *[a for e in listen for a in ("--listen", e)],
+                                      zenoh_args=False))
         wait_port(host, int(port), 15.0, router)
 
     def connect(self) -> None:
@@ -196,6 +261,7 @@ class RunJob:
         self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal)
         self.pub_truth = reliable_publisher(self.session, self.keys.truth)
         self.pub_event = reliable_publisher(self.session, self.keys.event)
+        self.pub_control = reliable_publisher(self.session, self.keys.control)
 
     def event(self, kind: str, text: str, **detail) -> None:
         from swarm.kernel.messages import Event, encode
@@ -206,9 +272,10 @@ class RunJob:
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         a = self.args
-        self.launcher.spawn("recorder", "record", *self.common, "--output", str(path),
-                            "--estimator", a.estimator, "--planner", a.planner,
-                            *(["--backfill"] if backfill else []))
+        self.spawn("recorder", "record", *self.common, "--output", str(path),
+                   "--estimator", a.estimator, "--planner", a.planner,
+                   *(["--backfill"] if backfill else []),
+                   *(["--faults", str(a.faults)] if a.faults else []))
         self.pieces.append(path)
 
     def restart_recorder(self, dead) -> None:
@@ -240,16 +307,15 @@ class RunJob:
     def start_uavs(self) -> None:
         n = self.sc.uavs.count
         for j in range(1, n + 1):
-            self.launcher.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
+            self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
         self.watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n,
                               self.log_path)
 
     def start_fusion(self) -> None:
-        self.launcher.spawn("fusion", "fusion", *self.fusion_args, "--expect",
-                            str(self.sc.uavs.count))
+        self.spawn("fusion", "fusion", *self.fusion_args, "--expect", str(self.sc.uavs.count))
 
     def restart_fusion(self) -> None:
-        self.launcher.spawn("fusion", "fusion", *self.fusion_args, "--resume")
+        self.spawn("fusion", "fusion", *self.fusion_args, "--resume")
 
     def follow_mission(self) -> None:
         """Until the final estimate: supervise, show progress, fail on a stalled mission."""
@@ -264,10 +330,14 @@ class RunJob:
                 self.watch.pump(0.1)
                 if self.supervisor.tend():
                     last_progress = time.monotonic()
+                if self.nemesis is not None:
+                    self.drive_nemesis()
                 est = self.watch.last_estimate
                 if est and est.get("step", 0) != last_step:
                     last_step = est["step"]
                     last_progress = time.monotonic()
+                    if self.nemesis is not None:
+                        self.nemesis.on_estimate(last_step)
                     if last_step >= 1 and self.first_step_s is None:
                         self.first_step_s = time.perf_counter() - self.t_start
                     err = math.dist(est["estimate"], self.truth)
@@ -277,11 +347,26 @@ class RunJob:
                     raise SwarmError(f"no progress for {time.monotonic() - last_progress:.0f} s "
                                      f"at step {last_step}; see {self.log_path}")
 
+    def drive_nemesis(self) -> None:
+        """Barriers the fusion waits at, the schedule's clock, real time's t0."""
+        n = self.nemesis
+        while self.watch.barriers:
+            n.on_barrier(self.watch.barriers.pop(0))
+        est = self.watch.last_estimate
+        if n.t0 is None and est and self.args.realtime and est.get("t0_wall"):
+            n.t0 = float(est["t0_wall"])
+        n.tick()
+
     def wind_down(self) -> None:
         """Mission over: the UAVs and the fusion finish by themselves; then wait until the
         recorder has every sender's goodbye (nothing still in flight)."""
         from swarm.runtime.watch import recorder_status
 
+        if self.nemesis is not None:
+            from swarm.commands.run_faults import check_schedule_done
+
+            self.nemesis.heal_all()  # windows still open at the end (each healed, said)
+            check_schedule_done(self.nemesis)
         end = time.monotonic() + 15.0
         while time.monotonic() < end and any(c.alive for c in self.launcher.children
                                              if c.name not in ("router", "recorder")):
@@ -299,14 +384,29 @@ class RunJob:
             time.sleep(0.1)
 
     def shutdown(self) -> None:
+        """Heal what is still open, stop every child, remove the namespaces; the guardian is
+        told all is done only then."""
+        import shutil
+
         for sig in STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
+        if self.nemesis is not None:
+            self.nemesis.heal_all()
         if self.watch is not None:
             self.watch.close()
         if self.session is not None:
             self.session.close()
         if self.launcher is not None:
             self.launcher.shutdown()
+        if self.lab is not None:
+            self.lab.close()
+        if self.schedule is not None:
+            from swarm.commands.run_faults import clock_dir
+
+            shutil.rmtree(clock_dir(self.out, self.run_id), ignore_errors=True)
+        if self.guardian is not None:
+            self.guardian.write("done\n")
+            self.guardian.close()
 
     def summarize(self) -> dict:
         wall = time.perf_counter() - self.t_start
@@ -400,5 +500,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--no-report", action="store_true", help="skip the report PNG")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier run with the same id in --out")
+    p.add_argument("--faults", metavar="FILE.toml",
+                   help="a fault schedule: kill, stop, pause, partition, loss, bandwidth, "
+                        "delay, clock, inject (see README); every fault healed by the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

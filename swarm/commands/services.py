@@ -9,8 +9,21 @@ from pathlib import Path
 
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, load_scenario,
-                                    nonneg_float, nonneg_int, positive_int)
+                                    nonneg_float, nonneg_int, positive_float, positive_int)
 from swarm.kernel.messages import check_run_id
+
+
+def step_list(text: str) -> tuple[int, ...]:
+    """``8,14,20``: steps (>= 1)."""
+    import argparse
+
+    try:
+        steps = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected steps like 8,14,20, got {text!r}") from None
+    if any(k < 1 for k in steps):
+        raise argparse.ArgumentTypeError(f"steps count from 1, got {text!r}")
+    return steps
 
 
 def cmd_router(args) -> int:
@@ -44,7 +57,8 @@ def cmd_fusion(args) -> int:
     return main(config_from_args(args), sc, check_run_id(args.run_id), args.estimator,
                 args.planner, StopFlag(), expect=args.expect, deadline_s=args.deadline,
                 realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
-                pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume)
+                pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume,
+                barrier_steps=args.barrier_steps)
 
 
 def cmd_record(args) -> int:
@@ -59,9 +73,23 @@ def cmd_record(args) -> int:
     out = Path(args.output) if args.output else Path(args.out) / (
         f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
+    if args.faults:
+        meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
     return main(config_from_args(args), out, run_id, meta, stop,
                 foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
                 backfill=args.backfill, overwrite=args.overwrite)
+
+
+def cmd_inject(args) -> int:
+    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.runtime.faults.inject import main
+    from swarm.runtime.launcher import as_child
+
+    as_child()
+    stop = StopFlag()
+    code = main(config_from_args(args), check_run_id(args.run_id), args.uav, args.input,
+                args.count, stop, timeout_s=args.timeout)
+    return code or stop.exit_code
 
 
 def add_parsers(sub) -> None:
@@ -91,7 +119,24 @@ def add_parsers(sub) -> None:
                    help="wait up to S s for a recorder's token before step 1")
     p.add_argument("--resume", action="store_true",
                    help="rebuild a dead fusion's state from the UAVs' histories, carry on")
+    p.add_argument("--barrier-steps", type=step_list, default=(), metavar="K,K,...",
+                   help="lockstep: before the tick of these steps, wait for the fault "
+                        "scheduler's resume on swarm/<run>/control (swarm run --faults)")
     p.set_defaults(func=cmd_fusion)
+
+    from swarm.runtime.faults.schedule import INJECT_INPUTS
+
+    p = sub.add_parser("inject", help="forge hostile input on a run's keys (fault injection)")
+    p.add_argument("--uav", type=positive_int, required=True, metavar="J",
+                   help="model the forgeries on this UAV's next sample")
+    p.add_argument("--input", required=True, choices=INJECT_INPUTS,
+                   help="what is wrong with them (one rejection kind of the fusion's gate)")
+    p.add_argument("--count", type=positive_int, default=1, metavar="N")
+    p.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
+                   help="give up when no sample of that UAV comes within S s")
+    add_zenoh(p)
+    add_run_id(p, default="demo")
+    p.set_defaults(func=cmd_inject)
 
     p = sub.add_parser("record", help="record the bus to MCAP")
     add_mission(p)
@@ -107,4 +152,6 @@ def add_parsers(sub) -> None:
                    help="publish the scenario's ground truth once ready (multi-machine runs)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace --output if it exists (default: refuse)")
+    p.add_argument("--faults", metavar="FILE.toml",
+                   help="the run's fault schedule, kept in the recording's metadata")
     p.set_defaults(func=cmd_record)

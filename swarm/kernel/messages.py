@@ -79,8 +79,17 @@ class Event(Header, kw_only=True):
     detail: dict = {}
 
 
+class Control(Header, kw_only=True):
+    """The fault scheduler's handshake with a lockstep fusion: the fusion says it is about to
+    start step ``at_step`` (``action`` "barrier") and waits for the launcher's "resume" of that
+    step, so that a scheduled fault lands exactly between two steps."""
+
+    action: str
+    at_step: int
+
+
 KINDS = {"rss": RssSample, "waypoint": Waypoint, "estimate": Estimate, "truth": Truth,
-         "event": Event}
+         "event": Event, "control": Control}
 
 _encoder = msgspec.json.Encoder()
 _decoders = {cls: msgspec.json.Decoder(cls) for cls in KINDS.values()}
@@ -109,6 +118,8 @@ def kind_of_key(key: str) -> str | None:
         return "truth"
     if tail == ["event"]:
         return "event"
+    if tail == ["control"]:
+        return "control"
     return None
 
 
@@ -182,12 +193,20 @@ class Keys:
         return f"{self.prefix}/fusion/poses"
 
     @property
+    def fusion_history(self) -> str:
+        return f"{self.prefix}/fusion/history"
+
+    @property
     def truth(self) -> str:
         return f"{self.prefix}/truth"
 
     @property
     def event(self) -> str:
         return f"{self.prefix}/event"
+
+    @property
+    def control(self) -> str:
+        return f"{self.prefix}/control"
 
     def alive(self, role: str, ident) -> str:
         return f"{self.prefix}/alive/{role}/{ident}"

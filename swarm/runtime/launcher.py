@@ -56,14 +56,22 @@ class Launcher:
 
     configs: dict[str, str] | None = None  # --secure: one Zenoh config file per process
 
-    def spawn(self, name: str, *args: str, zenoh_args: bool = True) -> Child:
-        argv = [sys.executable, "-m", "swarm.cli", *args]
+    def spawn(self, name: str, *args: str, zenoh_args: bool = True, wrap=None, connect=None,
+              env=None) -> Child:
+        """Start ``swarm <args>`` as child ``name``: in its own process group, dying with us.
+
+        ``wrap``: an argv prefix (``ip netns exec NS``: the child in a network namespace,
+        where ``connect`` gives the endpoints it reaches the router at); ``env``: extra
+        environment variables."""
+        argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *args]
         if self.configs is not None:
             argv += ["--zenoh-config", self.configs[name]]
+        elif connect is not None:
+            argv += [a for ep in connect for a in ("--connect", ep)]
         elif zenoh_args:
             argv += self._zenoh_args()
         child = Child(name, argv)
-        env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+        env = dict(os.environ, **{PARENT_ENV: str(os.getpid())}, **(env or {}))
         log = open(self.log_path, "ab")
         child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                                       env=env, start_new_session=True)
@@ -103,7 +111,14 @@ class Launcher:
             pass
 
     def shutdown(self) -> None:
-        """Stop everyone; recorder and router last. Leaves no process behind."""
+        """Stop everyone; recorder and router last. Leaves no process behind (a paused child
+        is continued first: a stopped process never acts on SIGTERM)."""
+        for c in self.children:
+            if c.alive:
+                try:
+                    os.killpg(c.proc.pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
         order = [c for c in self.children if c.name not in ("recorder", "router")]
         for c in order:
             c.expected_exit = True

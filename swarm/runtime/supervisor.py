@@ -33,6 +33,7 @@ class Supervisor:
         self.restarts = 0
         self.log_path = log_path
         self.held: set[str] = set()
+        self.planned: set[str] = set()  # a fault will kill these: restart, do not count it
         self._reported: set[int] = set()  # pids whose death was reported
 
     def child_error(self, command: str) -> str:
@@ -52,6 +53,11 @@ class Supervisor:
     def release(self, name: str) -> None:
         self.held.discard(name)
 
+    def expect_restart(self, name: str) -> None:
+        """``name``'s next death is a scheduled fault: restart it as usual, outside the
+        --restarts budget (which is for crashes nobody planned)."""
+        self.planned.add(name)
+
     def check_fatal(self) -> None:
         """Raise if a core child died and nobody will restart it (used while waiting)."""
         for c in self.launcher.died():
@@ -66,14 +72,17 @@ class Supervisor:
         fusion = self.launcher.find_last("fusion")
         if (fusion is not None and "fusion" not in self.held and fusion.proc.poll() is not None
                 and not fusion.expected_exit):
-            if self.restarts >= self.restarts_left:
+            planned = "fusion" in self.planned
+            if not planned and self.restarts >= self.restarts_left:
                 raise SwarmError(f"fusion died (exit code {fusion.proc.returncode}) after "
                                  f"{self.restarts} restart(s); see {self.log_path}")
-            self.restarts += 1
+            self.planned.discard("fusion")
+            self.restarts += not planned
             fusion.expected_exit = True
-            self.event("fault", f"fusion died (exit code {fusion.proc.returncode}); restart "
-                                f"{self.restarts} resumes from the UAVs' histories",
-                       child="fusion", code=fusion.proc.returncode, restart=self.restarts)
+            cause = "as scheduled" if planned else f"(exit code {fusion.proc.returncode})"
+            self.event("restart" if planned else "fault",
+                       f"fusion died {cause}; it resumes from the UAVs' histories",
+                       child="fusion", code=fusion.proc.returncode, planned=planned)
             self.restart_fusion()
             restarted = True
         recorder = self.launcher.find_last("recorder")
@@ -83,6 +92,7 @@ class Supervisor:
                 raise SwarmError(f"the recorder stopped: {self.child_error('record')}; what it "
                                  "flushed before is salvageable (swarm info --repair)")
             recorder.expected_exit = True
+            self.planned.discard("recorder")
             self.restart_recorder(recorder)
         self.check_fatal()
         for c in self.launcher.died():

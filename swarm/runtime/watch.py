@@ -24,8 +24,10 @@ class BusWatch:
         self.alive: set[str] = set()
         self.last_estimate: dict | None = None
         self.final = False
+        self.barriers: list[int] = []  # steps the fusion waits before, not yet handled
         self._subs = [
             session.declare_subscriber(keys.estimate, self.inbox.callback("est")),
+            session.declare_subscriber(keys.control, self.inbox.callback("ctl")),
             session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**",
                                                     self.inbox.callback("alive"), history=True),
         ]
@@ -37,6 +39,15 @@ class BusWatch:
             if tag == "alive":
                 role_id = key.split("/alive/", 1)[1]
                 (self.alive.discard if deleted else self.alive.add)(role_id)
+            elif tag == "ctl":
+                try:
+                    c = json.loads(payload)
+                except ValueError:
+                    c = None
+                if (isinstance(c, dict) and c.get("action") == "barrier"
+                        and c.get("sender") == "fusion" and c.get("run") == self.keys.run
+                        and isinstance(c.get("at_step"), int)):
+                    self.barriers.append(c["at_step"])
             elif tag == "est":
                 try:
                     est = json.loads(payload)

@@ -1,0 +1,251 @@
+"""``swarm check`` (a checker that knows only the recording) and ``swarm chaos`` (seeded
+random fault schedules, each run checked)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
+                                    nonneg_int, positive_int)
+from swarm.kernel.errors import UsageError
+
+
+# -- swarm check -------------------------------------------------------------------------------
+def check_files(files) -> dict:
+    """The verdict of a recording (its pieces joined) as the --json object."""
+    from logs.check import check
+    from logs.reader import read_pieces
+
+    return check(read_pieces(list(files))).as_dict()
+
+
+def print_verdict(v: dict, stream, title: str) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    from swarm.kernel.terminal import console
+
+    c = console(stream, width=130)
+    t = Table(title=escape(title))
+    for col in ("check", "verdict", "detail"):
+        t.add_column(col)
+    for ch in v["checks"]:
+        verdict = ("ok" if ch["ok"] else "WARNING") if ch.get("warning") else (
+            "ok" if ch["ok"] else "FAILED")
+        t.add_row(ch["name"], verdict, escape(ch["detail"]))
+    c.print(t)
+    for x in v["violations"][:50]:
+        c.print(escape(f"VIOLATION {x['check']} step {x['step']} {x['key']} seq {x['seq']}: "
+                       f"{x['text']}"))
+    if len(v["violations"]) > 50:
+        c.print(f"... and {len(v['violations']) - 50} more (--json lists them all)")
+    c.print(("OK: every invariant holds" if v["ok"] else
+             f"FAILED: {len(v['violations'])} violation(s)") +
+            (f"; {len(v['warnings'])} warning(s)" if v["warnings"] else ""))
+
+
+def cmd_check(args) -> int:
+    v = check_files(args.files)
+    if args.json:
+        print(json.dumps(v))
+    print_verdict(v, human(args), " + ".join(args.files))
+    return 0 if v["ok"] else 1
+
+
+# -- swarm chaos -------------------------------------------------------------------------------
+def chaos_kinds(args) -> list[str]:
+    from swarm.runtime.faults.chaos import default_kinds
+    from swarm.runtime.faults.netns import missing_capabilities
+    from swarm.runtime.faults.schedule import KINDS, NETWORK_KINDS
+
+    if args.kinds:
+        kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+        bad = [k for k in kinds if k not in KINDS]
+        if bad:
+            raise UsageError(f"--kinds: {bad[0]!r} is not one of {', '.join(KINDS)}")
+        if "clock" in kinds and not args.realtime:
+            raise UsageError("--kinds clock needs --realtime")
+        missing = missing_capabilities([k for k in kinds if k in NETWORK_KINDS])
+        if missing:
+            kind, why = sorted(missing.items())[0]
+            raise UsageError(f"--kinds {kind}: {why}")
+        return kinds
+    missing = missing_capabilities(NETWORK_KINDS)
+    kinds = default_kinds(args.realtime, network_ok=True)
+    return [k for k in kinds if k not in missing]  # what this machine can do, nothing else
+
+
+def recovery_times(files) -> list[float]:
+    """Seconds from each heal to the healed UAV's next fused sample (or the next estimate,
+    for the fusion and the recorder)."""
+    from logs.analysis import history_of
+    from logs.reader import read_pieces
+
+    h = history_of(read_pieces(list(files)))
+    ests = [(e.log_time, e.msg) for e in h.estimates()]
+    out = []
+    for e in h.of_kind("event"):
+        ev = e.msg
+        if ev.kind != "heal" or ev.sender != "launcher":
+            continue
+        targets = ev.detail.get("targets", [])
+        for t_est, est in ests:
+            if t_est <= e.log_time:
+                continue
+            uavs = [int(t[4:]) for t in targets if t.startswith("uav/")]
+            if not uavs or any(r.uav_id in uavs for r in est.fused):
+                out.append((t_est - e.log_time) / 1e9)
+                break
+    return out
+
+
+def run_one(args, kinds, seed: int, out: Path) -> dict:
+    """One chaos run: schedule, real `swarm run`, checker verdict, timeline."""
+    from swarm.runtime.faults.chaos import generate
+    from swarm.runtime.faults.schedule import to_toml
+
+    out.mkdir(parents=True, exist_ok=True)
+    entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
+                       realtime=args.realtime)
+    sched = out / "faults.toml"
+    sched.write_text(to_toml(entries))
+    run_id = f"chaos-{seed}"
+    run_args = ["--uavs", str(args.uavs), "--steps", str(args.steps), "--seed", str(seed),
+                "--deadline", str(args.deadline), "--pace", str(args.pace)]
+    if args.realtime:
+        run_args += ["--realtime", "--speed", str(args.speed)]
+    cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
+           "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
+    t = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.run_timeout)
+    wall = time.perf_counter() - t
+    row = {"seed": seed, "schedule": str(sched), "faults": len(entries),
+           "kinds": sorted({e["kind"] for e in entries}), "wall_s": wall,
+           "reproduce": f"swarm chaos --seed {seed} --runs 1 " + " ".join(
+               [f"--uavs {args.uavs}", f"--steps {args.steps}", f"--kinds {','.join(kinds)}",
+                f"--deadline {args.deadline}"] + (["--realtime", f"--speed {args.speed}"]
+                                                  if args.realtime else []))}
+    summary = None
+    if p.stdout.strip():
+        try:
+            summary = json.loads(p.stdout)
+        except ValueError:
+            summary = None
+    pieces = summary.get("pieces", []) if summary else [str(out / f"{run_id}.mcap")]
+    pieces = [x for x in pieces if Path(x).exists()]
+    row["mcap"] = pieces[0] if pieces else None
+    row["violations"] = []
+    if p.returncode != 0:
+        last = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
+        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
+                                  "text": f"swarm run exited {p.returncode}: {last}"})
+    if pieces:
+        try:
+            verdict = check_files(pieces)
+        except Exception as exc:  # a recording the checker cannot read is a failed run
+            verdict = {"ok": False, "violations": [{"check": "recording", "step": None,
+                                                    "key": pieces[0], "seq": None,
+                                                    "text": str(exc)}], "checks": [],
+                       "warnings": []}
+        (out / "verdict.json").write_text(json.dumps(verdict))
+        row["violations"] += verdict["violations"]
+        row["warnings"] = verdict["warnings"]
+        row["recovery_s"] = recovery_times(pieces)
+        from logs.reader import read_pieces
+        from logs.timeline import draw_timeline
+
+        tl = draw_timeline(read_pieces(pieces), out / "timeline.png")
+        row["timeline"] = str(tl) if tl else None
+    elif p.returncode == 0:
+        row["violations"].append({"check": "recording", "step": None, "key": "", "seq": None,
+                                  "text": "no recording was written"})
+    row["lost"] = summary.get("lost") if summary else None
+    row["ok"] = not row["violations"]
+    return row
+
+
+def cmd_chaos(args) -> int:
+    from swarm.commands.progress import progress_bar
+
+    kinds = chaos_kinds(args)
+    if not kinds:
+        raise UsageError("no fault kind this machine can inject was asked for")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stream = human(args)
+    print(f"swarm chaos: {args.runs} runs from seed {args.seed}, N={args.uavs}, "
+          f"{args.steps} steps, kinds {','.join(kinds)}; results in {out}", file=stream)
+    rows = []
+    t0 = time.perf_counter()
+    with progress_bar("chaos", total=args.runs, enabled=not args.quiet) as advance:
+        for r in range(args.runs):
+            seed = args.seed + r
+            row = run_one(args, kinds, seed, out / f"run-{seed}")
+            rows.append(row)
+            advance(r + 1, info=f"seed {seed}: {'ok' if row['ok'] else 'FAILED'}")
+    wall = time.perf_counter() - t0
+    summary = {"ok": all(r["ok"] for r in rows), "runs": rows, "kinds": kinds,
+               "wall_s": wall, "runs_per_minute": 60.0 * len(rows) / wall if wall else None}
+    from swarm.kernel.files import write_atomic
+
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    print_chaos_table(rows, stream)
+    for r in rows:
+        if not r["ok"]:
+            v = r["violations"][0]
+            print(f"seed {r['seed']} FAILED ({v['check']}: {v['text'][:160]}); reproduce with: "
+                  f"{r['reproduce']}", file=stream)
+    print(f"{sum(r['ok'] for r in rows)} of {len(rows)} runs passed in {wall:.0f} s; "
+          f"{out / 'summary.json'}", file=stream)
+    if args.json:
+        print(json.dumps(summary))
+    return 0 if summary["ok"] else 1
+
+
+def print_chaos_table(rows, stream) -> None:
+    from rich.table import Table
+
+    from swarm.kernel.terminal import console
+
+    t = Table(title="swarm chaos")
+    for col in ("run", "seed", "faults", "kinds", "verdict", "lost", "recovery s (max)"):
+        t.add_column(col)
+    for i, r in enumerate(rows):
+        rec = r.get("recovery_s") or []
+        t.add_row(str(i), str(r["seed"]), str(r["faults"]), ",".join(r["kinds"]),
+                  "ok" if r["ok"] else f"FAILED ({len(r['violations'])})",
+                  str(r["lost"]), f"{max(rec):.2f}" if rec else "-")
+    console(stream, width=130).print(t)
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("check", help="check a recording's invariants (exit 1 naming every "
+                                     "violation)")
+    p.add_argument("files", nargs="+", metavar="FILE.mcap",
+                   help="a recording, or the pieces of one run")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("chaos", help="seeded random fault schedules, each run for real and "
+                                     "checked")
+    p.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
+                   help="run r uses seed S + r (schedule and mission)")
+    p.add_argument("--runs", type=positive_int, default=5, metavar="R")
+    p.add_argument("--steps", type=int_at_least(8), default=40, metavar="K")
+    p.add_argument("--uavs", type=int_at_least(1, 60), default=3, metavar="N")
+    p.add_argument("--kinds", metavar="K1,K2", help="fault kinds to draw from (default: every "
+                                                    "kind this machine can inject)")
+    p.add_argument("--out", default="logs/chaos", metavar="DIR")
+    p.add_argument("--json", action="store_true", help="summary.json on stdout too")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--realtime", action="store_true", help="real-time runs (at_s/for_s)")
+    p.add_argument("--speed", type=float_in(1.0, 1000.0), default=20.0, metavar="X")
+    p.add_argument("--run-timeout", type=float_in(10.0, 86400.0), default=900.0, metavar="S",
+                   help="a run that takes longer fails")
+    add_fusion_loop(p)
+    p.set_defaults(func=cmd_chaos, deadline=2.0)
+

@@ -1,0 +1,313 @@
+"""A fault schedule (``swarm run --faults FILE.toml``): what to do to which process, when, and
+until when. Pure: parsing and validation, no processes.
+
+```toml
+[[fault]]
+step = 8             # lockstep: applied before step 8 is fused (real time: at_s = 12.5)
+kind = "kill"
+target = "uav/2"     # uav/J, a list of them, "uav/*", "fusion", "recorder", "router"
+until_step = 14      # windowed kinds end here (or for_s); a kill with until_step restarts then
+```
+
+Every entry is checked before anything starts; a bad one is a ``UsageError`` naming the entry
+and the field. Times: in lockstep an entry has ``step`` (and ``until_step`` or ``for_s``); in
+real time ``at_s`` (seconds after the mission's t0) and ``for_s``. The fusion drives lockstep
+steps, so a window on the fusion (or the router, without which nothing moves) is given in
+seconds (``for_s``): its steps would never come.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+
+from swarm.kernel.errors import UsageError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PROCESS_KINDS = ("kill", "stop", "pause")
+NETWORK_KINDS = ("partition", "loss", "bandwidth", "delay")
+KINDS = PROCESS_KINDS + NETWORK_KINDS + ("clock", "inject")
+WINDOWED = {"pause", "partition", "loss", "bandwidth", "delay", "clock"}  # must end
+RESTARTABLE = {"kill", "stop"}  # a window, when given, ends with a restart
+CORE_TARGETS = ("fusion", "recorder", "router")
+INJECT_INPUTS = ("malformed", "schema", "non_finite", "out_of_range", "jump", "duplicate",
+                 "stale", "future", "spoofed", "unknown_sender", "wrong_run")
+KIND_FIELDS = {  # the parameters each kind takes (and which of them it needs)
+    "kill": {}, "stop": {}, "pause": {},
+    "partition": {"mode": ("hard", "silent")},
+    "loss": {"percent": "required"},
+    "bandwidth": {"kbit": "required"},
+    "delay": {"ms": "required", "jitter_ms": "optional"},
+    "clock": {"offset_s": "required"},
+    "inject": {"input": INJECT_INPUTS, "count": "optional"},
+}
+TIME_FIELDS = ("step", "until_step", "at_s", "for_s")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One entry of the schedule, targets expanded to process names (uav/J, fusion, ...)."""
+
+    index: int  # 1-based position in the file, as errors and events name it
+    kind: str
+    targets: tuple[str, ...]
+    step: int | None = None
+    until_step: int | None = None
+    at_s: float | None = None
+    for_s: float | None = None
+    params: dict = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)  # the entry as written (carried by its events)
+
+    @property
+    def windowed(self) -> bool:
+        return self.until_step is not None or self.for_s is not None
+
+    @property
+    def network(self) -> bool:
+        return self.kind in NETWORK_KINDS
+
+    def describe(self) -> str:
+        when = (f"step {self.step}" if self.step is not None else f"{self.at_s:g} s")
+        end = (f" until step {self.until_step}" if self.until_step is not None else
+               f" for {self.for_s:g} s" if self.for_s is not None else "")
+        extra = "".join(f" {k}={v}" for k, v in self.params.items())
+        return f"{self.kind} {','.join(self.targets)}{extra} at {when}{end}"
+
+
+@dataclass(frozen=True)
+class Schedule:
+    faults: tuple[Fault, ...]
+    source: str = "faults"
+    text: str = ""  # the file as read, recorded in the MCAP metadata
+
+    @property
+    def kinds(self) -> set[str]:
+        return {f.kind for f in self.faults}
+
+    @property
+    def barrier_steps(self) -> list[int]:
+        """Lockstep steps before which the fusion waits for the scheduler."""
+        steps = set()
+        for f in self.faults:
+            steps.add(f.step)
+            if f.until_step is not None:
+                steps.add(f.until_step)
+        return sorted(s for s in steps if s is not None)
+
+
+def _fail(source: str, i: int, kind, field_name: str, what: str):
+    label = f"fault {i}" + (f" ({kind})" if isinstance(kind, str) else "")
+    raise UsageError(f"{source}: {label}: {field_name} {what}")
+
+
+def _number(v, integer: bool = False) -> bool:
+    if isinstance(v, bool):
+        return False
+    if integer:
+        return isinstance(v, int)
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def expand_targets(target, uavs: int, source: str, i: int, kind) -> tuple[str, ...]:
+    """``uav/J``, a list of them, ``uav/*`` (every UAV of the mission), or a core process."""
+    items = target if isinstance(target, list) else [target]
+    if not items:
+        _fail(source, i, kind, "target", "is an empty list")
+    out: list[str] = []
+    for t in items:
+        if not isinstance(t, str):
+            _fail(source, i, kind, "target", f"must be a string or a list of strings, not {t!r}")
+        if t == "uav/*":
+            out += [f"uav/{j}" for j in range(1, uavs + 1)]
+        elif t in CORE_TARGETS:
+            out.append(t)
+        elif t.startswith("uav/") and t[4:].isdigit() and 1 <= int(t[4:]) <= uavs:
+            out.append(f"uav/{int(t[4:])}")
+        else:
+            _fail(source, i, kind, "target", f"{t!r} is not uav/1..uav/{uavs}, uav/*, fusion, "
+                                             "recorder or router")
+    if len(set(out)) != len(out):
+        _fail(source, i, kind, "target", "names a process twice")
+    return tuple(out)
+
+
+def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "faults",
+          text: str = "") -> Schedule:
+    """A validated schedule from the TOML's data (``[[fault]]`` tables)."""
+    if not isinstance(data, dict) or set(data) - {"fault"}:
+        extra = sorted(set(data) - {"fault"}) if isinstance(data, dict) else []
+        raise UsageError(f"{source}: unknown key {extra[0]!r} (a schedule is [[fault]] tables)"
+                         if extra else f"{source}: not a fault schedule")
+    entries = data.get("fault", [])
+    if not isinstance(entries, list):
+        raise UsageError(f"{source}: 'fault' must be an array of tables ([[fault]])")
+    faults = []
+    for i, e in enumerate(entries, 1):
+        if not isinstance(e, dict):
+            _fail(source, i, None, "entry", "must be a table")
+        kind = e.get("kind")
+        if kind is None:
+            _fail(source, i, None, "kind", "is missing")
+        if kind not in KINDS:
+            _fail(source, i, None, "kind", f"{kind!r} is not one of {', '.join(KINDS)}")
+        allowed = {"kind", "target", *TIME_FIELDS, *KIND_FIELDS[kind]}
+        for k in e:
+            if k not in allowed:
+                _fail(source, i, kind, k, f"is not a field of a {kind} fault")
+        if "target" not in e:
+            _fail(source, i, kind, "target", "is missing")
+        targets = expand_targets(e["target"], uavs, source, i, kind)
+        params = _params(e, kind, source, i)
+        times = _times(e, kind, targets, source, i, steps=steps, realtime=realtime)
+        _kind_rules(kind, targets, times, realtime, source, i)
+        faults.append(Fault(index=i, kind=kind, targets=targets, params=params, raw=dict(e),
+                            **times))
+    return Schedule(tuple(faults), source, text)
+
+
+def _params(e: dict, kind: str, source: str, i: int) -> dict:
+    out = {}
+    for name, rule in KIND_FIELDS[kind].items():
+        v = e.get(name)
+        if v is None:
+            if rule == "required":
+                _fail(source, i, kind, name, "is missing")
+            continue
+        if isinstance(rule, tuple):
+            if v not in rule:
+                _fail(source, i, kind, name, f"{v!r} is not one of {', '.join(rule)}")
+        elif name == "count":
+            if not _number(v, integer=True) or not 1 <= v <= 100000:
+                _fail(source, i, kind, name, f"must be an integer in [1, 100000], got {v!r}")
+        elif name == "percent":
+            if not _number(v) or not 0 < v <= 100:
+                _fail(source, i, kind, name, f"must be a number in (0, 100], got {v!r}")
+        elif name == "kbit":
+            if not _number(v) or not 1 <= v <= 10_000_000:
+                _fail(source, i, kind, name, f"must be a number in [1, 1e7] kbit/s, got {v!r}")
+        elif name in ("ms", "jitter_ms"):
+            if not _number(v) or not 0 <= v <= 60000:
+                _fail(source, i, kind, name, f"must be a number in [0, 60000] ms, got {v!r}")
+        elif name == "offset_s":
+            if not _number(v) or v == 0 or abs(v) > 3600:
+                _fail(source, i, kind, name, f"must be a non-zero number of seconds in "
+                                             f"[-3600, 3600], got {v!r}")
+        out[name] = v
+    if kind == "partition":
+        out.setdefault("mode", "hard")
+    if kind == "inject":
+        out.setdefault("count", 1)
+    return out
+
+
+def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
+           realtime: bool) -> dict:
+    step, until, at_s, for_s = (e.get(k) for k in TIME_FIELDS)
+    if realtime:
+        if step is not None or until is not None:
+            _fail(source, i, kind, "step" if step is not None else "until_step",
+                  "is a lockstep time; a real-time run takes at_s and for_s")
+        if at_s is None:
+            _fail(source, i, kind, "at_s", "is missing (seconds after the mission starts)")
+        if not _number(at_s) or at_s < 0:
+            _fail(source, i, kind, "at_s", f"must be a number of seconds >= 0, got {at_s!r}")
+    else:
+        if at_s is not None:
+            _fail(source, i, kind, "at_s", "is a real-time time; a lockstep run takes step "
+                                           "(and until_step or for_s)")
+        if step is None:
+            _fail(source, i, kind, "step", "is missing")
+        if not _number(step, integer=True) or not 1 <= step <= steps:
+            _fail(source, i, kind, "step", f"must be a step of the mission (1..{steps}), "
+                                           f"got {step!r}")
+        if until is not None:
+            if not _number(until, integer=True):
+                _fail(source, i, kind, "until_step", f"must be an integer, got {until!r}")
+            if until <= step:
+                _fail(source, i, kind, "until_step", f"{until} ends the window before it "
+                                                     f"starts (step {step})")
+            if until > steps:
+                _fail(source, i, kind, "until_step", f"{until} is past the mission's last "
+                                                     f"step ({steps})")
+            if any(t in ("fusion", "router") for t in targets) and kind != "inject":
+                _fail(source, i, kind, "until_step", "cannot end a window on the "
+                      f"{'fusion' if 'fusion' in targets else 'router'}: it drives the "
+                      "steps (give for_s, in seconds)")
+    if for_s is not None:
+        if until is not None:
+            _fail(source, i, kind, "for_s", "and until_step both end the window: give one")
+        if not _number(for_s) or not 0 < for_s <= 3600:
+            _fail(source, i, kind, "for_s", f"must be a number of seconds in (0, 3600], "
+                                            f"got {for_s!r}")
+    return {"step": step, "until_step": until, "at_s": at_s, "for_s": for_s}
+
+
+def _kind_rules(kind: str, targets, times: dict, realtime: bool, source: str, i: int) -> None:
+    windowed = times["until_step"] is not None or times["for_s"] is not None
+    if kind in WINDOWED and not windowed:
+        _fail(source, i, kind, "until_step" if not realtime else "for_s",
+              "is missing: every fault of this kind is healed when its window ends")
+    if kind == "inject" and windowed:
+        _fail(source, i, kind, "until_step" if times["until_step"] is not None else "for_s",
+              "is not for an injection (it happens once; give count)")
+    if kind == "clock":
+        if not realtime:
+            _fail(source, i, kind, "kind", "needs --realtime: in lockstep the fusion is "
+                                           "every UAV's clock")
+        if any(not t.startswith("uav/") for t in targets):
+            _fail(source, i, kind, "target", "a clock fault is for UAVs")
+    if kind == "inject" and any(not t.startswith("uav/") for t in targets):
+        _fail(source, i, kind, "target", "inject forges samples on UAV keys: give uav/J")
+    if kind in ("kill", "stop") and "router" in targets and not windowed:
+        _fail(source, i, kind, "for_s", "is missing: nothing runs without the router (it is "
+                                        "restarted when the window ends)")
+
+
+def load(path, *, uavs: int, steps: int, realtime: bool) -> Schedule:
+    """Read and validate a schedule file (every error one line, exit 2)."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UsageError(f"{p}: no such fault schedule") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{p}: cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise UsageError(f"{p}: not valid TOML: nested too deeply") from None
+    return parse(data, uavs=uavs, steps=steps, realtime=realtime, source=str(p), text=text)
+
+
+def to_toml(faults: list[dict]) -> str:
+    """A schedule file from entries (the chaos generator's output): stable, byte for byte."""
+    lines = []
+    for e in faults:
+        lines.append("[[fault]]")
+        for k, v in e.items():
+            lines.append(f"{k} = {_toml(v)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    raise TypeError(v)
