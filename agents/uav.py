@@ -52,14 +52,16 @@ class UavAgent:
         self.rejected = 0
         # What a restarted fusion needs to resume exactly: our samples, and which were fused.
         self.samples: list[RssSample] = []
+        self.events: list[Event] = []
         self.fused: dict[int, int] = {}  # step -> seq of our sample fused at that step
         self.last_fusion_seq = 0
 
     # -- outgoing ---------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
-        self.publish("event", Event(run=self.run, sender=self.me.sender, step=self.step,
-                                    seq=self.me.next(), t_wall=time.time(), kind=kind,
-                                    text=text, detail=detail))
+        ev = Event(run=self.run, sender=self.me.sender, step=self.step, seq=self.me.next(),
+                   t_wall=time.time(), kind=kind, text=text, detail=detail)
+        self.events.append(ev)  # kept, like the samples, for a recorder that missed them
+        self.publish("event", ev)
 
     def measure_and_publish(self, step: int) -> None:
         self.step = step
@@ -73,6 +75,7 @@ class UavAgent:
     def history(self) -> bytes:
         """Reply to ``uav/J/history``: our samples and which steps fused them."""
         return msgspec.json.encode({"uav_id": self.id, "samples": self.samples,
+                                    "events": [encode(e).decode() for e in self.events],
                                     "fused": {str(k): v for k, v in self.fused.items()},
                                     "last_fusion_seq": self.last_fusion_seq,
                                     "pose": [*self.pos, self.heading]})

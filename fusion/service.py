@@ -69,15 +69,16 @@ class FusionService:
         self._holding = False  # at a barrier the next estimate is the joiner's tick
         self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
             else None
-        self.published: list[tuple[str, str]] = []  # estimates and waypoints, as sent
+        self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
         self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self._last_fused: list = []
 
     # -- publishing -------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
-        self.pub_event.put(encode(Event(run=self.run, sender="fusion", step=self.step,
-                                        seq=self.me.next(), t_wall=time.time(), kind=kind,
-                                        text=text, detail=detail)))
+        data = encode(Event(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
+                            t_wall=time.time(), kind=kind, text=text, detail=detail))
+        self.pub_event.put(data)
+        self.published.append((self.keys.event, data.decode()))
 
     def _waypoint_pub(self, uav_id: int):
         pub = self._waypoint_pubs.get(uav_id)
@@ -119,9 +120,11 @@ class FusionService:
                 # A joiner ticks on estimates: repeat the last one so it sends its sample for
                 # the step being gathered now instead of waiting out the deadline. The others
                 # have already sent theirs and ignore an estimate they have seen.
-                self.pub_estimate.put(encode(msgspec.structs.replace(
+                data = encode(msgspec.structs.replace(
                     self._last_estimate, seq=self.me.next(), t_wall=time.time(),
-                    members=sorted(self.members))))
+                    members=sorted(self.members)))
+                self.pub_estimate.put(data)
+                self.published.append((self.keys.estimate, data.decode()))
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
@@ -305,9 +308,11 @@ class FusionService:
         scheduler resumes it (its faults are in place), handling the bus meanwhile."""
         if step not in self.barriers or step in self.resumed_steps:
             return
-        self.pub_control.put(encode(Control(run=self.run, sender="fusion", step=self.step,
-                                            seq=self.me.next(), t_wall=time.time(),
-                                            action="barrier", at_step=step)))
+        data = encode(Control(run=self.run, sender="fusion", step=self.step,
+                              seq=self.me.next(), t_wall=time.time(), action="barrier",
+                              at_step=step))
+        self.pub_control.put(data)
+        self.published.append((self.keys.control, data.decode()))
         end = time.monotonic() + self.barrier_timeout_s
         later = self._early.setdefault(step, {})
         self._holding = True

@@ -168,14 +168,16 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
 
 
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
-         truth_scenario=None, backfill: bool = False, overwrite: bool = False) -> int:
+         truth_scenario=None, backfill: bool = False, overwrite: bool = False,
+         continues=()) -> int:
     """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped.
 
     ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
     multi-machine runs, where no launcher does it); the fusion never reads it.
-    ``backfill``: a recorder that replaces a dead one first asks every UAV for its sample
-    history and the fusion for its estimates and waypoints, and records those too (same
-    bytes; merging pieces keeps one copy), so nothing they keep is lost to the gap. A
+    ``backfill``: a recorder that replaces a dead one first asks every UAV for its samples
+    and events and the fusion for everything it sent, and records what it has not (same
+    bytes; merging pieces keeps one copy), so nothing they keep is lost to the gap; it reads
+    the run's earlier pieces (``continues``) first, so that it knows what they hold. A
     ``backfill`` on the run's control key (the nemesis, after the recorder was cut off or
     paused) does the same for what this recorder has not recorded.
     """
@@ -190,6 +192,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     def on_sample(sample):
         q.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
                sample.timestamp))
+
+    BACKFILL = "backfill"  # the tag of a queued message that came from someone's journal
 
     def on_alive(sample):
         alive = sample.kind != zenoh.SampleKind.DELETE
@@ -210,29 +214,38 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         queryable = session.declare_queryable(status_key)
         history_q = session.declare_queryable(history_key)
         kept = RunMemory()  # what a resuming fusion may ask us for
-        token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
-        if truth_scenario is not None and run_id:
-            publish_truth(session, truth_scenario, run_id, "recorder")
-        recorded: set[int] = set()  # bus messages a backfill must not record twice
+        recorded: set[int] = set()  # bus messages recorded: a backfill skips these
 
         def fill_gaps():
             for key, payload, t_ns, ts in backfill_messages(session, prefix):
                 if hash((key, payload)) not in recorded:
-                    recorded.add(hash((key, payload)))
-                    q.put((key, payload, t_ns, ts))
+                    q.put((key, payload, t_ns, ts, BACKFILL))
 
+        for earlier in continues:  # the pieces of this run before us: what we need not
+            from logs.reader import read_recording  # record again, and a resume may want
+
+            for m in read_recording(earlier).messages:
+                if kind_of_key(m.topic) in BACKFILLED:
+                    recorded.add(hash((m.topic, m.data)))
+                    kept.take(kind_of_key(m.topic), m.data)
         if backfill and run_id:
-            fill_gaps()
+            fill_gaps()  # before the token: "up" means "has what the others kept"
+        token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
+        if truth_scenario is not None and run_id:
+            publish_truth(session, truth_scenario, run_id, "recorder")
         wanted = []  # a backfill asked for on control (after a cut or a pause of us)
 
         def write(item):
-            key, payload, t_ns, ts = item
+            key, payload, t_ns, ts = item[:4]
             if "/recorder/" in key:
                 return
+            if len(item) > 4 and hash((key, payload)) in recorded:
+                return  # a backfilled copy of what arrived live meanwhile
             secs = timestamp_seconds(ts)
             rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
             stamp = read_stamp(payload)
-            if stamp is not None and stamp.seq > max_seq.get(stamp.sender, 0):
+            if stamp is not None and max_seq.get(stamp.sender, 0) < stamp.seq <= \
+                    max_seq.get(stamp.sender, 0) + PLAUSIBLE_SEQ_JUMP:
                 max_seq[stamp.sender] = stamp.seq
             if kind_of_key(key) in BACKFILLED:
                 recorded.add(hash((key, payload)))
@@ -296,7 +309,11 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     return stop.exit_code
 
 
-BACKFILLED = ("rss", "estimate", "waypoint")  # what the processes keep and can send again
+BACKFILLED = ("rss", "estimate", "waypoint", "event", "control")  # kept by their senders
+# A sender's sequence grows by one per message; the recorder may miss some (a cut), never
+# millions: a forgery with a huge sequence number (it cannot be told apart by content
+# without --secure) must not move the number a restarted process continues from.
+PLAUSIBLE_SEQ_JUMP = 10000
 
 
 class RunMemory:
@@ -373,6 +390,11 @@ def backfill_messages(session, prefix: str, timeout: float = 3.0):
                 sample = msgspec.convert(s, RssSample)
                 out.append((f"{prefix}/uav/{sample.uav_id}/rss", encode(sample),
                             int(sample.t_wall * 1e9) or time.time_ns(), None))
+            for text in hist.get("events", []):
+                data = text.encode()
+                t_wall = msgspec.json.decode(data).get("t_wall", 0)
+                out.append((f"{prefix}/event", data, int(t_wall * 1e9) or time.time_ns(),
+                            None))
         except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
             continue
     for reply in session.get(f"{prefix}/fusion/history", timeout=timeout):

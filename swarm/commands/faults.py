@@ -155,11 +155,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
         row["violations"] += verdict["violations"]
         row["warnings"] = verdict["warnings"]
         row["recovery_s"] = recovery_times(pieces)
-        from logs.reader import read_pieces
-        from logs.timeline import draw_timeline
-
-        tl = draw_timeline(read_pieces(pieces), out / "timeline.png")
-        row["timeline"] = str(tl) if tl else None
+        tl = out / f"{run_id}_timeline.png"  # drawn by the run's own report
+        row["timeline"] = str(tl) if tl.exists() else None
     elif p.returncode == 0:
         row["violations"].append({"check": "recording", "step": None, "key": "", "seq": None,
                                   "text": "no recording was written"})

@@ -45,6 +45,7 @@ class RunJob:
         self.pieces: list[Path] = []
         self.session = self.watch = self.launcher = self.supervisor = None
         self.endpoints: list[str] = []
+        self.journal: list = []  # (publisher, bytes) of every event and control we sent
         self.own_config = args.zenoh_config
         # --faults: the schedule (checked now, before anything starts), its nemesis, the
         # network namespaces of its network kinds, and the guardian that heals if we die
@@ -210,9 +211,10 @@ class RunJob:
     def control(self, action: str, at_step: int) -> None:
         from swarm.kernel.messages import Control, encode
 
-        self.pub_control.put(encode(Control(run=self.run_id, sender="launcher", step=0,
-                                            seq=self.me.next(), t_wall=time.time(),
-                                            action=action, at_step=at_step)))
+        data = encode(Control(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                              t_wall=time.time(), action=action, at_step=at_step))
+        self.journal.append((self.pub_control, data))
+        self.pub_control.put(data)
 
     def announce(self) -> None:
         a, sc = self.args, self.sc
@@ -266,15 +268,17 @@ class RunJob:
     def event(self, kind: str, text: str, **detail) -> None:
         from swarm.kernel.messages import Event, encode
 
-        self.pub_event.put(encode(Event(run=self.run_id, sender="launcher", step=0,
-                                        seq=self.me.next(), t_wall=time.time(), kind=kind,
-                                        text=text, detail=detail)))
+        data = encode(Event(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                            t_wall=time.time(), kind=kind, text=text, detail=detail))
+        self.journal.append((self.pub_event, data))  # republished into a new recorder piece
+        self.pub_event.put(data)
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         a = self.args
+        earlier = [x for p in self.pieces for x in ("--continues", str(p))]
         self.spawn("recorder", "record", *self.common, "--output", str(path),
                    "--estimator", a.estimator, "--planner", a.planner,
-                   *(["--backfill"] if backfill else []),
+                   *(["--backfill", *earlier] if backfill else []),
                    *(["--faults", str(a.faults)] if a.faults else []))
         self.pieces.append(path)
 
@@ -285,6 +289,9 @@ class RunJob:
                             backfill=True)
         self.watch.forget("recorder/")
         self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+        # what we said before goes into the new piece too (the old one lost its last second)
+        for pub, data in list(self.journal):
+            pub.put(data)
         # said once the new recorder listens, so that the recording has it
         self.event("fault", f"recorder died (exit code {dead.proc.returncode}); recording "
                             f"goes on in piece {len(self.pieces)}",

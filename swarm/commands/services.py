@@ -77,7 +77,7 @@ def cmd_record(args) -> int:
         meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
     return main(config_from_args(args), out, run_id, meta, stop,
                 foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
-                backfill=args.backfill, overwrite=args.overwrite)
+                backfill=args.backfill, overwrite=args.overwrite, continues=args.continues)
 
 
 def cmd_inject(args) -> int:
@@ -154,4 +154,7 @@ def add_parsers(sub) -> None:
                    help="replace --output if it exists (default: refuse)")
     p.add_argument("--faults", metavar="FILE.toml",
                    help="the run's fault schedule, kept in the recording's metadata")
+    p.add_argument("--continues", action="append", default=[], metavar="PIECE.mcap",
+                   help="an earlier piece of this run (repeatable): read first, so that a "
+                        "backfill records only what no piece has")
     p.set_defaults(func=cmd_record)

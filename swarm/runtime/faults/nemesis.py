@@ -115,8 +115,10 @@ class Nemesis:
                 else:
                     h.supervisor.expect_restart(t)  # the recovery under test
                 # a UAV stays down (or is respawned by the heal); a core process is the
-                # supervisor's to restart, now or when its window ends
+                # supervisor's to restart, now (inside the barrier) or when its window ends
                 h.signal_child(child_name(t), sig, expected=t.startswith("uav/"))
+                if not t.startswith("uav/") and not f.windowed:
+                    h.supervisor.tend()
             elif f.kind == "pause":
                 h.signal_child(child_name(t), signal.SIGSTOP)
             elif f.kind == "partition":
@@ -161,6 +163,7 @@ class Nemesis:
                 else:
                     h.supervisor.expect_restart(t)
                     h.supervisor.release(t)
+                    h.supervisor.tend()  # back before the step goes on
             elif f.kind == "pause":
                 h.signal_child(child_name(t), signal.SIGCONT)
             elif f.kind in ("partition", "loss", "bandwidth"):

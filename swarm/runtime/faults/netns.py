@@ -168,8 +168,11 @@ class Lab:
             self.uncut(name)
 
     def close(self) -> None:
+        for here_if, _, _, _ in self.links.values():
+            # both ends at once, now (a namespace's deletion frees its links only later)
+            sh("ip", "link", "del", here_if, check=False)
         for ns in reversed(self._made):
-            sh("ip", "netns", "del", ns, check=False)  # its links, rules and qdiscs go with it
+            sh("ip", "netns", "del", ns, check=False)  # its rules and qdiscs go with it
         for ns in self._made:
             shutil.rmtree(Path("/etc/netns") / ns, ignore_errors=True)
         self._made.clear()
@@ -192,7 +195,12 @@ def leftovers(prefix: str) -> list[str]:
 
 
 def remove_all(prefix: str) -> None:
-    """Remove every namespace and hosts file of ``prefix`` (the guardian's heal)."""
+    """Remove every link, namespace and hosts file of ``prefix`` (the guardian's heal)."""
+    tag = prefix[-6:]
+    for line in sh("ip", "-o", "link", "show", check=False).stdout.splitlines():
+        name = line.split(":")[1].strip().split("@")[0]
+        if name.startswith(tag + "h"):
+            sh("ip", "link", "del", name, check=False)
     out = sh("ip", "netns", "list", check=False).stdout
     for line in out.splitlines():
         ns = line.split()[0]
