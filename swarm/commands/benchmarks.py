@@ -509,6 +509,24 @@ def bench_recorder(quick: bool):
     return rows
 
 
+@benchmark("chaos")
+def bench_chaos(quick: bool):
+    """Chaos runs per minute: `swarm chaos` (N = 3, 40 steps), each run real and checked."""
+    import tempfile
+
+    runs, steps = (1, 20) if quick else (3, 40)
+    with tempfile.TemporaryDirectory() as out:
+        t = time.perf_counter()
+        p = _swarm("chaos", "--seed", "0", "--runs", str(runs), "--steps", str(steps),
+                   "--out", out, "--json", "--quiet", timeout=3600)
+        wall = time.perf_counter() - t
+        summary = json.loads(p.stdout) if p.stdout.strip() else {"ok": False, "runs": []}
+    per_min = 60.0 * runs / wall
+    return [result("chaos_runs_per_minute", per_min, "runs/min", target="(N=3, 40 steps)",
+                   met=None, passed=sum(r["ok"] for r in summary["runs"]), runs=runs,
+                   steps=steps, kinds=summary.get("kinds"), all_passed=bool(summary["ok"]))]
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "echo":
         sys.exit(echo_main(*sys.argv[2:]))
