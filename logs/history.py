@@ -108,10 +108,11 @@ class History:
                 run_id = next(iter(ids), None)
         h = cls(run_id)
         for m in sorted(rec.messages, key=lambda m: m.log_time):
-            h._take(m)
+            h.add(m)
         return h
 
-    def _take(self, m) -> None:
+    def add(self, m) -> None:
+        """Take one recorded (or live) message: into the history, or into the problems."""
         kind = kind_of_key(m.topic)
         alive = "/alive/" in m.topic and m.topic.startswith("swarm/")
         if kind is None and not alive:

@@ -14,9 +14,9 @@ import os
 import signal
 import sys
 
-from swarm.commands import bench, faults, recordings, report, run, services, sim
+from swarm.commands import bench, faults, recordings, report, run, services, sim, view
 
-COMMAND_MODULES = (run, sim, services, recordings, report, faults, bench)
+COMMAND_MODULES = (run, sim, services, recordings, report, faults, view, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

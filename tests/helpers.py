@@ -100,3 +100,22 @@ class Bus:
         for s in self.subs:
             s.undeclare()
         self.session.close()
+
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"]
+
+
+def chromium(url: str, *args: str, wrap=(), budget_ms: int = 3000, timeout: float = 60):
+    """Headless Chromium (Debian's package) on ``url`` with a fresh profile: returns the
+    completed process (``--dump-dom`` prints the DOM after the page's scripts ran)."""
+    import shutil
+    import tempfile
+
+    exe = shutil.which("chromium")
+    assert exe, "chromium is missing (bash tests/run installs it)"
+    with tempfile.TemporaryDirectory() as profile:
+        return subprocess.run([*wrap, exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                               f"--virtual-time-budget={budget_ms}", *args, url],
+                              capture_output=True, text=True, timeout=timeout)

@@ -21,8 +21,9 @@ ALLOWED = {
     "logs": {"swarm.kernel", "fusion"},
     "swarm.sim": {"swarm.kernel", "agents", "fusion"},
     "swarm.runtime": {"swarm.kernel", "agents", "fusion", "logs", "swarm.sim"},
+    "swarm.view": {"swarm.kernel", "fusion", "logs"},
     "swarm.commands": {"swarm.kernel", "agents", "fusion", "logs", "swarm.sim",
-                       "swarm.runtime"},
+                       "swarm.runtime", "swarm.view"},
 }
 COMMAND_FILES = {"swarm.cli", "swarm.__main__", "swarm.mctable"}  # the commands layer too
 

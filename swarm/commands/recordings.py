@@ -84,11 +84,16 @@ def cmd_replay(args) -> int:
     config = config_from_args(args)
     stop = StopFlag()
     session = open_session(config)
+    viewer = None
     try:
+        if args.view:
+            viewer = replay_viewer(args, rec, stream)
         time.sleep(args.warmup)  # let subscriptions reach us before the first message
         res = replay(session, sel.messages, args.rate, args.max, args.loop, args.run_id, stop)
     finally:
         session.close()
+        if viewer is not None:
+            viewer.shutdown()
     res["selected"] = len(sel.messages)
     res["skipped"] = dict(sel.skipped)
     res["read_s"] = time.perf_counter() - t_read - res["wall_s"] - args.warmup
@@ -97,6 +102,25 @@ def cmd_replay(args) -> int:
     if args.json:
         print(json.dumps(res))
     return stop.exit_code
+
+
+def replay_viewer(args, rec, stream):
+    """A viewer following the run being replayed (its remapped id with --run-id)."""
+    from logs.history import run_ids
+    from swarm.commands.view import check_view_ports, start_viewer
+    from swarm.runtime.launcher import Launcher
+
+    check_view_ports(args)
+    ids = sorted(run_ids(rec))
+    run_id = args.run_id or (ids[0] if ids else None)
+    if run_id is None:
+        raise UsageError(f"{args.file}: no run to view in it")
+    import tempfile
+
+    log = Path(tempfile.mkstemp(prefix="swarm-view-", suffix=".log")[1])
+    launcher = Launcher(run_id, None, log, list(args.connect), args.zenoh_config)
+    start_viewer(launcher, run_id, args, lambda text: print(text, file=stream, flush=True))
+    return launcher
 
 
 def cmd_rerun(args) -> int:
@@ -176,6 +200,9 @@ def add_parsers(sub) -> None:
                    help="wait S s after connecting before the first message (0 to 60)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     add_zenoh(p)
+    from swarm.commands.view import add_view_options
+
+    add_view_options(p)
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("rerun", help="re-fuse the recorded RSS offline and compare")

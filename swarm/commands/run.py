@@ -34,6 +34,10 @@ class RunJob:
         self.sc = load_scenario(args)
         check_plugins(args, self.sc)
         check_resources(self.sc, uav_processes=True)
+        if args.view:
+            from swarm.commands.view import check_view_ports
+
+            check_view_ports(args)
         self.run_id = check_run_id(args.run_id or new_run_id())
         self.out = Path(args.out)
         self.mcap_path = self.out / f"{self.run_id}.mcap"
@@ -89,6 +93,11 @@ class RunJob:
                 self.connect()
             self.start_recorder(self.mcap_path)
             self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+            if self.args.view:
+                from swarm.commands.view import start_viewer
+
+                start_viewer(self.launcher, self.run_id, self.args,
+                             lambda text: print(text, file=self.human, flush=True))
             self.publish_truth()
             self.start_uavs()
             self.start_fusion()
@@ -492,7 +501,10 @@ def cmd_run(args) -> int:
 
 
 def add_parsers(sub) -> None:
+    from swarm.commands.view import add_view_options
+
     p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
+    add_view_options(p)
     add_mission(p)
     add_output(p)
     add_zenoh(p)

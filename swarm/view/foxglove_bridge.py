@@ -1,0 +1,60 @@
+"""The viewer's Foxglove side: foxglove-sdk's WebSocket server (subprotocol
+``foxglove.sdk.v1``) with the channels a recording has.
+
+- ``/viz/scene`` (foxglove.SceneUpdate) and ``/viz/log`` (foxglove.Log), protobuf, made by
+  the recorder's own ``logs.foxglove.SceneDeriver`` from the same bus messages, so that
+  Foxglove (or Lichtblick) shows live what it shows for a recording;
+- every bus key as a JSON channel with its message kind's JSON Schema (draft-07, an object
+  at the root: what Foxglove reads).
+Each client has a bounded backlog in the SDK's server: a slow one loses its oldest messages.
+"""
+
+from __future__ import annotations
+
+from logs.foxglove import SceneDeriver, file_descriptor_set
+from swarm.kernel.messages import json_schema, kind_of_key, schema_name
+
+BACKLOG = 1024  # messages buffered per Foxglove client
+
+
+class FoxgloveBridge:
+    def __init__(self, host: str, port: int):
+        import foxglove
+        from foxglove_schemas_protobuf.Log_pb2 import Log
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        self._fg = foxglove
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(name="swarm view", host=host, port=port,
+                                            context=self.context,
+                                            message_backlog_size=BACKLOG)
+        self.channels = {}
+        self.deriver = SceneDeriver()
+        for topic, cls in (("/viz/scene", SceneUpdate), ("/viz/log", Log)):
+            self.channels[topic] = foxglove.Channel(
+                topic, message_encoding="protobuf", context=self.context,
+                schema=foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
+                                       data=file_descriptor_set(cls)))
+
+    def channel(self, topic: str):
+        ch = self.channels.get(topic)
+        if ch is None:
+            kind = kind_of_key(topic)
+            schema = None if kind is None else self._fg.Schema(
+                name=schema_name(kind), encoding="jsonschema", data=json_schema(kind))
+            ch = self.channels[topic] = self._fg.Channel(topic, message_encoding="json",
+                                                         schema=schema, context=self.context)
+        return ch
+
+    def log(self, topic: str, data: bytes, t_ns: int) -> None:
+        if kind_of_key(topic) is not None:
+            self.channel(topic).log(data, log_time=t_ns)
+        for d_topic, _schema, _enc, d_data in self.deriver.derive(topic, data, t_ns):
+            self.channels[d_topic].log(d_data, log_time=t_ns)
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    def close(self) -> None:
+        self.server.stop()
