@@ -182,7 +182,7 @@ function drawMembers(i) {
     row.dataset.uav = j; row.dataset.trail = (tr[j] || []).length;
     row.innerHTML = `<td style="color:${COLORS[(j - 1) % COLORS.length]}">● ${j}</td>` +
       `<td>${u ? u.position.map(v => v.toFixed(0)).join(", ") : "-"}</td>` +
-      `<td>${u ? (u.heading * 180 / Math.PI).toFixed(0) + "°" : "-"}</td>` +
+      `<td>${u ? (((u.heading * 180 / Math.PI) % 360 + 360) % 360).toFixed(0) + "°" : "-"}</td>` +
       `<td class="${age !== null && age > 5 ? "stale" : ""}">` +
       `${age === null ? "never" : age.toFixed(1) + " s ago"}</td>` +
       `<td>${(tr[j] || []).length}</td>`;
