@@ -604,6 +604,33 @@ def bench_viewer(quick: bool):
                    median_ms=float(np.median(pages_latency)) * 1e3 if pages_latency else None)]
 
 
+@benchmark("sweep")
+def bench_sweep(quick: bool):
+    """A 4-cell x 100-run sweep on the local cluster vs the same four `swarm sim` commands one
+    after another (each on every core), end to end from the command line."""
+    import tempfile
+
+    runs, steps = (20, 20) if quick else (100, 60)
+    cells = [(n, p) for n in (1, 2) for p in ("fim", "straight")]
+    with tempfile.TemporaryDirectory() as out:
+        f = Path(out) / "sweep.toml"
+        f.write_text(f"[sweep]\nruns = {runs}\nsteps = {steps}\nseed = 0\n[grid]\n"
+                     f"uavs = [1, 2]\nplanner = [\"fim\", \"straight\"]\n")
+        t = time.perf_counter()
+        for n, planner in cells:
+            p = _swarm("sim", "--runs", str(runs), "--steps", str(steps), "--uavs", str(n),
+                       "--planner", planner, "--quiet", "--json")
+            assert p.returncode == 0, p.stderr[-500:]
+        t_sims = time.perf_counter() - t
+        t = time.perf_counter()
+        p = _swarm("sweep", str(f), "--out", str(Path(out) / "s"), "--quiet", "--json")
+        t_sweep = time.perf_counter() - t
+        ok = p.returncode == 0
+    return [result("sweep_vs_sims_4x100", t_sweep, "s", baseline=t_sims,
+                   ratio=t_sweep / t_sims, target="<= 1.1x (4 sims one after another)",
+                   met=ok and t_sweep / t_sims <= 1.1, runs=runs, steps=steps, cells=4)]
+
+
 @benchmark("chaos")
 def bench_chaos(quick: bool):
     """Chaos runs per minute: `swarm chaos` (N = 3, 40 steps), each run real and checked."""
