@@ -39,6 +39,7 @@ class UavAgent:
         self.keys = Keys(run_id)
         self.me = Sender(run_id, f"uav/{uav_id}")
         self.truth = draw_source(scenario.run.seed, scenario.area)
+        self.sensor_ch = scenario.sensor_channel  # [truth] on [channel]: what it measures with
         pos = start if start is not None else scenario.start_positions().get(uav_id)
         if pos is None:
             from swarm.kernel.scenario import start_position
@@ -65,7 +66,7 @@ class UavAgent:
 
     def measure_and_publish(self, step: int) -> None:
         self.step = step
-        z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sc.channel)
+        z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
         sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
                            t_wall=self.clock.now(), uav_id=self.id, position=self.pos,
                            heading=self.heading, rss_db=z)

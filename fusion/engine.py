@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion.estimators.base import initial_covariance
-from fusion.fim import accumulate, information_from_covariance
+from fusion.fim import (accumulate, flat_prior_information, full_information,
+                        information_from_covariance, schur_position)
 from fusion.planners.base import Limits, PlanRequest, next_positions
 from fusion.registry import make_estimator, make_planner
 
@@ -45,9 +46,30 @@ class FusionEngine:
         self.estimator = make_estimator(estimator, scenario, seed)
         self.planner = make_planner(planner, scenario, seed)
         self.limits = Limits.from_scenario(scenario)
-        # Paper eq. 14 recursion, prior information included (I_0 = P0^-1).
-        self.information = np.linalg.inv(initial_covariance(scenario.area))
+        self.names = scenario.estimator.nuisance  # the channel parameters it estimates
+        # Paper eq. 14 recursion, prior information included (I_0 = P0^-1); with unknown
+        # channel parameters over (x, y, *names), the position's part its Schur complement.
+        self._full = np.linalg.inv(initial_covariance(scenario.area))
+        if self.names:
+            m = scenario.estimator
+            extra = [flat_prior_information(*(m.pt_range_dbm if n == "pt_dbm" else
+                                              m.exponent_range)) for n in self.names]
+            self._full = np.diag([*np.diag(self._full), *extra])
         self.step = 0
+
+    @property
+    def information(self) -> np.ndarray:
+        return schur_position(self._full)
+
+    def nuisance(self) -> dict[str, tuple[float, float]]:
+        """Posterior mean and sd of each channel parameter the estimator does not know."""
+        return self.estimator.nuisance()
+
+    def _exponent(self) -> float:
+        """The path-loss exponent to linearise at: the estimate's when it is unknown."""
+        if "path_loss_exponent" in self.names:
+            return self.estimator.nuisance()["path_loss_exponent"][0]
+        return self.scenario.channel.path_loss_exponent
 
     def update(self, step: int, samples: list[Sample]) -> None:
         """Fuse one step's samples (any number, in UAV-id order for determinism)."""
@@ -57,8 +79,13 @@ class FusionEngine:
         self.estimator.update(pos, rss)
         ch = self.scenario.channel
         if len(samples):
-            self.information = accumulate(self.information, self.estimator.estimate, pos,
-                                          ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
+            if self.names:
+                self._full = self._full + full_information(
+                    self.estimator.estimate, pos, self._exponent(), ch.d0_m, ch.sigma_db,
+                    self.names)
+            else:
+                self._full = accumulate(self._full, self.estimator.estimate, pos,
+                                        ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
         self.step = step
 
     @property
@@ -77,11 +104,16 @@ class FusionEngine:
         pos = np.array([s.position for s in samples], float)
         head = np.array([s.heading for s in samples], float)
         ch = self.scenario.channel
+        prior_full = None
+        if self.names:
+            _names, _mean, cov = self.estimator.joint()
+            prior_full = np.linalg.inv(cov)
         req = PlanRequest(positions=pos, headings=head, estimate=self.estimate,
                           prior_information=information_from_covariance(self.covariance),
-                          exponent=ch.path_loss_exponent, d0_m=ch.d0_m, sigma_db=ch.sigma_db,
+                          exponent=self._exponent(), d0_m=ch.d0_m, sigma_db=ch.sigma_db,
                           limits=self.limits, seed=self.seed, step=step,
-                          ids=tuple(s.uav_id for s in samples))
+                          ids=tuple(s.uav_id for s in samples), prior_full=prior_full,
+                          nuisance=self.names)
         h = np.asarray(self.planner.plan(req), float)
         wp = next_positions(pos, h, self.limits.step_m)
         return {s.uav_id: Command((float(wp[i, 0]), float(wp[i, 1])), float(h[i]))

@@ -86,3 +86,93 @@ def trace_of_inverse(M) -> np.ndarray:
 def information_from_covariance(P) -> np.ndarray:
     """``P^-1`` for a 2x2 covariance, the prior information the planners add to (eq. 14)."""
     return inverse_2x2(P)
+
+
+# -- unknown channel parameters ------------------------------------------------------------
+# The parameters are theta = (x, y, [Pt], [lambda]); one sample at u measures
+# h = Pt - PL0 - 10 lambda log10(|s - u| / d0), so its gradient is
+#   dh/dx, dh/dy: the position terms above (they scale with lambda),
+#   dh/dPt = 1,
+#   dh/dlambda = -10 log10(|s - u| / d0) = -5 log10(d^2 / d0^2)   (0 inside d0).
+# With J = [[A, B], [B^T, C]] the full information (A: position, C: the unknown channel
+# parameters), the information about the position when those are unknown is the Schur
+# complement A - B C^-1 B^T: the inverse of the position block of J^-1. It is never more
+# than A (an unknown Pt or lambda costs information), and equals A when B = 0.
+
+NUISANCE_NAMES = ("pt_dbm", "path_loss_exponent")
+
+
+def full_gradients(source, positions, exponent: float, d0_m: float, nuisance=()):
+    """(..., 2 + len(nuisance)) gradients of h with respect to (x, y, *nuisance)."""
+    s = np.asarray(source, float)
+    u = np.asarray(positions, float)
+    gx, gy = rss_gradient(s[..., 0], s[..., 1], u[..., 0], u[..., 1], exponent, d0_m)
+    cols = [gx, gy]
+    for name in nuisance:
+        if name == "pt_dbm":
+            cols.append(np.ones_like(gx))
+        elif name == "path_loss_exponent":
+            d2 = (s[..., 0] - u[..., 0]) ** 2 + (s[..., 1] - u[..., 1]) ** 2
+            cols.append(-5.0 * np.log10(np.maximum(d2, d0_m * d0_m) / (d0_m * d0_m)))
+        else:
+            raise ValueError(f"unknown channel parameter {name!r}")
+    return np.stack(cols, axis=-1)
+
+
+def full_information(source, positions, exponent: float, d0_m: float, sigma_db: float,
+                     nuisance=()):
+    """sum_s g_s g_s^T / sigma^2 over the samples at ``positions`` (..., n, 2): (..., k, k)."""
+    g = full_gradients(source, positions, exponent, d0_m, nuisance)
+    return np.einsum("...ni,...nj->...ij", g, g) / (sigma_db * sigma_db)
+
+
+def schur_position(J):
+    """The information about the position (..., 2, 2) in a full information (..., k, k)
+    whose other parameters are unknown: A - B C^-1 B^T."""
+    J = np.asarray(J, float)
+    if J.shape[-1] == 2:
+        return J
+    A, B, C = J[..., :2, :2], J[..., :2, 2:], J[..., 2:, 2:]
+    return A - B @ np.linalg.solve(C, np.swapaxes(B, -1, -2))
+
+
+def flat_prior_information(lo: float, hi: float) -> float:
+    """1 / variance of a flat prior on [lo, hi] (a Gaussian approximation of it)."""
+    return 12.0 / (hi - lo) ** 2
+
+
+class Pcrlb:
+    """The posterior Cramer-Rao bound of the source position along the flown path: the
+    information of the samples at the true source and the true channel, plus the prior's
+    (the disc, Gaussian-approximated; for the channel parameters the estimator does not
+    know, their flat priors), the position's part taken as the Schur complement.
+    ``add(truth, positions)`` returns trace(J_position^-1) after that step."""
+
+    def __init__(self, scenario):
+        self.ch = scenario.sensor_channel
+        self.nuisance = scenario.estimator.nuisance
+        r2 = scenario.area.radius_m ** 2
+        if not self.nuisance:
+            self.J = np.eye(2) * (4.0 / r2)
+            return
+        m = scenario.estimator
+        prior = [4.0 / r2, 4.0 / r2]
+        if m.pt_unknown:
+            prior.append(flat_prior_information(*m.pt_range_dbm))
+        if m.exponent_unknown:
+            prior.append(flat_prior_information(*m.exponent_range))
+        self.J = np.diag(prior)
+
+    def add(self, truth, positions) -> float:
+        ch = self.ch
+        if not self.nuisance:  # the known channel: exactly the eq. 14 recursion, as before
+            self.J = accumulate(self.J, truth, positions, ch.path_loss_exponent, ch.d0_m,
+                                ch.sigma_db)
+        else:
+            self.J = self.J + full_information(truth, positions, ch.path_loss_exponent,
+                                               ch.d0_m, ch.sigma_db, self.nuisance)
+        return self.current()
+
+    def current(self) -> float:
+        """trace(J_position^-1) now."""
+        return float(trace_of_inverse(schur_position(self.J)))

@@ -25,14 +25,21 @@ class MissionResult:
     pcrlb_trace: np.ndarray  # (K,) trace of the inverse of the information at the truth
     uav_positions: list[dict[int, tuple[float, float]]] = field(default_factory=list)
     clipped: int = 0
+    # per step, {parameter: (posterior mean, sd)} of the channel parameters it estimated
+    nuisance: list[dict] = field(default_factory=list)
 
     def trace(self) -> list[dict]:
-        """The ``--trace`` records of DESIGN.md: floats exactly as computed."""
-        return [{"step": i + 1,
-                 "estimate": [float(v) for v in self.estimates[i]],
-                 "P": [[float(v) for v in row] for row in self.covariances[i]],
-                 "uavs": {str(j): [float(p[0]), float(p[1])] for j, p in pos.items()}}
-                for i, pos in enumerate(self.uav_positions)]
+        """The ``--trace`` records of DESIGN.md: floats exactly as computed (and, when the
+        estimator estimated channel parameters, their posterior mean and sd)."""
+        out = [{"step": i + 1,
+                "estimate": [float(v) for v in self.estimates[i]],
+                "P": [[float(v) for v in row] for row in self.covariances[i]],
+                "uavs": {str(j): [float(p[0]), float(p[1])] for j, p in pos.items()}}
+               for i, pos in enumerate(self.uav_positions)]
+        for rec, nus in zip(out, self.nuisance):
+            if nus:
+                rec["nuisance"] = {k: [float(v[0]), float(v[1])] for k, v in nus.items()}
+        return out
 
 
 def nees(estimate, covariance, truth):
@@ -55,7 +62,7 @@ def pcrlb_prior(area) -> np.ndarray:
 
 
 def mission_result(seed, truth, estimates, covariances, pcrlb_trace, uav_positions=(),
-                   clipped: int = 0) -> MissionResult:
+                   clipped: int = 0, nuisance=()) -> MissionResult:
     """A MissionResult from per-step estimates (K, 2) and covariances (K, 2, 2): the true
     error, the filter's claim sqrt(trace P) and the NEES derived from them."""
     truth = np.asarray(truth, float)
@@ -67,7 +74,7 @@ def mission_result(seed, truth, estimates, covariances, pcrlb_trace, uav_positio
         sqrt_trace_p=np.sqrt(np.maximum(np.trace(cov, axis1=1, axis2=2), 0.0)),
         nees=np.asarray(nees(est, cov, truth[None, :])),
         pcrlb_trace=np.asarray(pcrlb_trace, float), uav_positions=list(uav_positions),
-        clipped=clipped)
+        clipped=clipped, nuisance=list(nuisance))
 
 
 def per_step_stats(results: list[MissionResult]) -> list[dict]:

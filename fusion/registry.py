@@ -37,9 +37,10 @@ _BUILTIN = {
                     "straight": "fusion.planners.builtin:StraightPlanner",
                     "circle": "fusion.planners.builtin:CirclePlanner",
                     "random": "fusion.planners.builtin:RandomPlanner",
-                    "exhaustive": "fusion.planners.builtin:ExhaustivePlanner"},
-    ESTIMATOR_GROUP: {"grid": "fusion.estimators.grid:GridEstimator",
-                      "ekf": "fusion.estimators.ekf:EkfEstimator"},
+                    "exhaustive": "fusion.planners.builtin:ExhaustivePlanner",
+                    "clairvoyant": "fusion.planners.builtin:ClairvoyantPlanner"},
+    ESTIMATOR_GROUP: {"grid": "fusion.estimators.builtin:GridFilter",
+                      "ekf": "fusion.estimators.builtin:EkfFilter"},
 }
 
 

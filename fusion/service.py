@@ -97,7 +97,8 @@ class FusionService:
                        information=tuple(tuple(float(v) for v in row) for row in info),
                        members=sorted(self.members), fused=fused, estimator=e.estimator_name,
                        planner=e.planner_name, rejected=dict(self.gate.counts),
-                       mission_steps=self.step if final else self.steps, t0_wall=self.t0)
+                       mission_steps=self.step if final else self.steps, t0_wall=self.t0,
+                       nuisance=e.nuisance() if self.step else {})
         data = encode(msg)
         self.pub_estimate.put(data)
         self.published.append((self.keys.estimate, data.decode()))

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.fim import accumulate, trace_of_inverse
-from fusion.metrics import MissionResult, mission_result, pcrlb_prior, per_step_stats
+from fusion.fim import Pcrlb
+from fusion.metrics import MissionResult, mission_result, per_step_stats
 from logs.history import History
 
 
@@ -37,8 +37,11 @@ def trace_of(rec) -> list[dict]:
             s = samples.get((ref.uav_id, ref.seq))
             if s is not None:
                 uavs[str(ref.uav_id)] = [float(v) for v in s.position]
-        out.append({"step": k, "estimate": list(e.estimate), "P": [list(r) for r in e.P],
-                    "uavs": uavs})
+        rec = {"step": k, "estimate": list(e.estimate), "P": [list(r) for r in e.P],
+               "uavs": uavs}
+        if e.nuisance:
+            rec["nuisance"] = {n: list(v) for n, v in e.nuisance.items()}
+        out.append(rec)
     return out
 
 
@@ -90,16 +93,13 @@ def result_of(rec) -> MissionResult | None:
     truth = np.array(truth_msg.source, float)
     est = np.array([r["estimate"] for r in trace], float)
     cov = np.array([r["P"] for r in trace], float)
-    ch = sc.channel
-    j = pcrlb_prior(sc.area)
-    pc = []
-    for r in trace:
-        if r["uavs"]:
-            j = accumulate(j, truth, np.array(list(r["uavs"].values())), ch.path_loss_exponent,
-                           ch.d0_m, ch.sigma_db)
-        pc.append(float(trace_of_inverse(j)))
+    bound = Pcrlb(sc)
+    pc = [bound.add(truth, np.array(list(r["uavs"].values()))) if r["uavs"] else
+          bound.current() for r in trace]
     return mission_result(truth_msg.seed, truth, est, cov, pc,
-                          [{int(k): tuple(v) for k, v in r["uavs"].items()} for r in trace])
+                          [{int(k): tuple(v) for k, v in r["uavs"].items()} for r in trace],
+                          nuisance=[{n: tuple(v) for n, v in r.get("nuisance", {}).items()}
+                                    for r in trace])
 
 
 def per_step_of(rec):

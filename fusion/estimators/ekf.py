@@ -59,3 +59,69 @@ class EkfEstimator(Estimator):
     @property
     def covariance(self) -> np.ndarray:
         return self._kf.P.copy()
+
+
+class NuisanceEkfEstimator(EkfEstimator):
+    """The EKF on [x, y, Pt] and [x, y, Pt, lambda] (whichever [estimator] says is unknown):
+    h = Pt - PL0 - 5 lambda log10(d^2 / d0^2), the Jacobian's extra columns 1 and
+    -5 log10(d^2 / d0^2). The unknowns start at the middle of their flat prior's range with
+    its variance ((hi - lo)^2 / 12), uncorrelated with the position."""
+
+    def __init__(self, channel, x0, P0, model):
+        from filterpy.kalman import ExtendedKalmanFilter
+
+        from fusion.fim import full_gradients
+
+        self._ch = channel
+        self._full_gradients = full_gradients
+        self.names = model.nuisance
+        start, var = list(x0), [P0[0, 0], P0[1, 1]]
+        for name, (lo, hi) in (("pt_dbm", model.pt_range_dbm),
+                               ("path_loss_exponent", model.exponent_range)):
+            if name in self.names:
+                start.append(0.5 * (lo + hi))
+                var.append((hi - lo) ** 2 / 12.0)
+        k = len(start)
+        kf = ExtendedKalmanFilter(dim_x=k, dim_z=1)
+        kf.x = np.asarray(start, float).reshape(k, 1)
+        kf.P = np.diag(var)
+        kf.P[:2, :2] = np.asarray(P0, float)
+        kf.F = np.eye(k)
+        kf.Q = np.zeros((k, k))
+        self._kf = kf
+
+    def _params(self, x):
+        ch = self._ch
+        i = 2
+        pt = lam = None
+        if "pt_dbm" in self.names:
+            pt, i = float(x[i, 0]), i + 1
+        if "path_loss_exponent" in self.names:
+            lam = float(x[i, 0])
+        return (ch.pt_dbm if pt is None else pt,
+                ch.path_loss_exponent if lam is None else lam)
+
+    def _hx(self, x, positions):
+        pt, lam = self._params(x)
+        ch = self._ch
+        return rss_mean(x[:2, 0], positions, pt, ch.pl0_db, ch.d0_m, lam).reshape(-1, 1)
+
+    def _jacobian(self, x, positions):
+        _, lam = self._params(x)
+        return self._full_gradients(x[:2, 0], positions, lam, self._ch.d0_m, self.names)
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._kf.x[:2, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._kf.P[:2, :2].copy()
+
+    def joint(self):
+        return (["x", "y", *self.names], self._kf.x[:, 0].copy(), self._kf.P.copy())
+
+    def nuisance(self) -> dict[str, tuple[float, float]]:
+        x, P = self._kf.x[:, 0], self._kf.P
+        return {name: (float(x[2 + i]), float(np.sqrt(max(P[2 + i, 2 + i], 0.0))))
+                for i, name in enumerate(self.names)}

@@ -33,8 +33,11 @@ class PlanRequest:
     """Everything a planner sees. Arrays are (N, 2) positions, (N,) headings in radians.
 
     ``estimate`` (2,) and ``prior_information`` (2, 2) = P^-1 of the estimator's position
-    covariance; ``exponent``, ``d0_m``, ``sigma_db`` are the channel the estimator assumes;
-    ``ids`` the UAV ids of the rows; ``seed`` and ``step`` for seeded choices.
+    covariance; ``exponent``, ``d0_m``, ``sigma_db`` are the channel the estimator assumes
+    (the exponent its current estimate when it is unknown); ``ids`` the UAV ids of the rows;
+    ``seed`` and ``step`` for seeded choices. When channel parameters are unknown,
+    ``nuisance`` names them and ``prior_full`` (k, k) is the information over (x, y,
+    *nuisance): the position's information is its Schur complement.
     """
 
     positions: np.ndarray
@@ -48,6 +51,8 @@ class PlanRequest:
     seed: int = 0
     step: int = 0
     ids: tuple[int, ...] = ()
+    prior_full: np.ndarray | None = None
+    nuisance: tuple[str, ...] = ()
 
 
 class Planner:

@@ -10,12 +10,33 @@ from fusion.planners.joint import JOINT_MAX_UAVS, plan_exhaustive
 
 
 class FimPlanner(Planner):
-    """The paper's det-FIM maximisation (default)."""
+    """The paper's det-FIM maximisation (default); with unknown channel parameters, of the
+    position's Schur complement of the full information."""
 
     name = "fim"
 
     def plan(self, request: PlanRequest):
+        if request.prior_full is not None:
+            from fusion.planners.nuisance import plan_fim_nuisance
+
+            return plan_fim_nuisance(request)
         return plan_fim(request)
+
+
+class ClairvoyantPlanner(FimPlanner):
+    """``fim`` given the true source: a bound on what any planner could do, not a planner a
+    real swarm can run (it uses the truth: never a default)."""
+
+    name = "clairvoyant"
+    uses_truth = True
+
+    def plan(self, request: PlanRequest):
+        import dataclasses
+
+        from swarm.kernel.channel import draw_source
+
+        truth = draw_source(self.seed, self.scenario.area)
+        return super().plan(dataclasses.replace(request, estimate=truth))
 
 
 class ExhaustivePlanner(Planner):

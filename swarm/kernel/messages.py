@@ -61,6 +61,8 @@ class Estimate(Header, kw_only=True):
     rejected: dict[str, int] = {}  # counts of rejected inputs so far, by kind
     mission_steps: int = 0
     t0_wall: float = 0.0  # real-time mode: wall time of step 0
+    # posterior (mean, sd) of each channel parameter the estimator does not know
+    nuisance: dict[str, tuple[float, float]] = {}
 
 
 class Truth(Header, kw_only=True):

@@ -122,11 +122,91 @@ class Run(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
         _require(1 <= self.steps <= 100000, "steps", "must be between 1 and 100000")
 
 
+KNOWN, UNKNOWN = "known", "unknown"
+
+
+class EstimatorModel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """What the estimator knows of the channel: ``[channel]`` is its model; a parameter it
+    does not know is estimated (its posterior is reported with every estimate) under a flat
+    prior on its range."""
+
+    pt: str = KNOWN  # "known" | "unknown": the source's transmit power
+    pt_range_dbm: tuple[float, float] = (-20.0, 80.0)  # 10 uW to 100 kW: a wide flat prior
+    exponent: str = KNOWN  # "known" | "unknown": the path-loss exponent lambda
+    exponent_range: tuple[float, float] = (2.0, 4.5)
+
+    def __post_init__(self) -> None:
+        for name in ("pt", "exponent"):
+            _require(getattr(self, name) in (KNOWN, UNKNOWN), name,
+                     f"must be \"known\" or \"unknown\", got {getattr(self, name)!r}")
+        lo, hi = self.pt_range_dbm
+        _in_range(lo, -100.0, 100.0, "pt_range_dbm", "dBm")
+        _in_range(hi, -100.0, 100.0, "pt_range_dbm", "dBm")
+        _require(hi - lo >= 1.0, "pt_range_dbm", f"must be [lo, hi] with hi >= lo + 1 dB, got "
+                                                 f"[{lo:g}, {hi:g}]")
+        lo, hi = self.exponent_range
+        _in_range(lo, 1.0, 10.0, "exponent_range", "path-loss exponents")
+        _in_range(hi, 1.0, 10.0, "exponent_range", "path-loss exponents")
+        _require(hi - lo >= 0.1, "exponent_range", f"must be [lo, hi] with hi >= lo + 0.1, "
+                                                   f"got [{lo:g}, {hi:g}]")
+
+    @property
+    def pt_unknown(self) -> bool:
+        return self.pt == UNKNOWN
+
+    @property
+    def exponent_unknown(self) -> bool:
+        return self.exponent == UNKNOWN
+
+    @property
+    def nuisance(self) -> tuple[str, ...]:
+        """The channel parameters the estimator does not know, in state order."""
+        return (("pt_dbm",) if self.pt_unknown else ()) + (
+            ("path_loss_exponent",) if self.exponent_unknown else ())
+
+
+class TruthChannel(msgspec.Struct, forbid_unknown_fields=True, frozen=True, omit_defaults=True):
+    """The channel the sensors measure with, where it differs from ``[channel]`` (the
+    estimator's model); an absent key is the same as there."""
+
+    pt_dbm: float | None = None
+    path_loss_exponent: float | None = None
+    sigma_db: float | None = None
+    pl0_db: float | None = None
+
+
 class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     channel: Channel = msgspec.field(default_factory=Channel)
     area: Area = msgspec.field(default_factory=Area)
     uavs: Uavs = msgspec.field(default_factory=Uavs)
     run: Run = msgspec.field(default_factory=Run)
+    estimator: EstimatorModel = msgspec.field(default_factory=EstimatorModel)
+    truth: TruthChannel = msgspec.field(default_factory=TruthChannel)
+
+    def __post_init__(self) -> None:
+        try:
+            self.sensor_channel
+        except ValueError as exc:
+            raise ValueError(f"truth: {exc}") from None
+
+    @property
+    def sensor_channel(self) -> Channel:
+        """The channel the UAVs' sensors measure with: ``[channel]`` with ``[truth]`` on top
+        (the estimator never sees this one unless it is the same)."""
+        over = {k: v for k, v in msgspec.structs.asdict(self.truth).items() if v is not None}
+        if not over:
+            return self.channel
+        return msgspec.structs.replace(self.channel, **over)
+
+    @property
+    def mismatched(self) -> bool:
+        """The sensors' channel differs from what the estimator assumes (beyond what it
+        estimates)."""
+        known = {"sigma_db", "pl0_db", "d0_m"} | ({"pt_dbm"} if not self.estimator.pt_unknown
+                                                 else set()) | (
+            {"path_loss_exponent"} if not self.estimator.exponent_unknown else set())
+        a, b = self.channel, self.sensor_channel
+        return any(getattr(a, k) != getattr(b, k) for k in known)
 
     def start_positions(self) -> dict[int, tuple[float, float]]:
         """Start of every UAV id 1..count (the rule for extra UAVs is in the module doc)."""
@@ -215,7 +295,8 @@ def to_toml(scenario: Scenario) -> str:
     for section, values in scenario.to_dict().items():
         lines.append(f"[{section}]")
         for key, value in values.items():
-            lines.append(f"{key} = {_toml_value(value)}")
+            if value is not None:
+                lines.append(f"{key} = {_toml_value(value)}")
         lines.append("")
     return "\n".join(lines)
 
@@ -229,4 +310,6 @@ def _toml_value(value) -> str:
         return str(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     raise TypeError(value)

@@ -22,20 +22,22 @@ from swarm.kernel.channel import draw_source, noise_series, rss_mean
 def batch_supported(scenario, estimator: str, planner: str) -> bool:
     """The built-in grid estimator and fim planner by name (a plug-in of another name runs
     one mission at a time, even if it wraps them)."""
-    return estimator == "grid" and planner == "fim" and scenario.uavs.count <= BATCH_MAX_UAVS
+    return (estimator == "grid" and planner == "fim" and scenario.uavs.count <= BATCH_MAX_UAVS
+            and not scenario.estimator.nuisance)
 
 
 def run_missions(scenario, seeds, keep_positions: bool = False,
                  on_step=None) -> list[MissionResult]:
     seeds = [int(s) for s in seeds]
-    runs, steps, ch = len(seeds), scenario.run.steps, scenario.channel
+    runs, steps, ch = len(seeds), scenario.run.steps, scenario.sensor_channel
+    model = scenario.channel  # what the estimator assumes (the grids, the planner)
     limits = Limits.from_scenario(scenario)
     starts = scenario.start_positions()
     ids = sorted(starts)
     truth = np.stack([draw_source(s, scenario.area) for s in seeds])
     pos = np.array([[starts[j] for j in ids]] * runs, float)  # (R, N, 2)
     head = np.array([[scenario.start_heading(starts[j]) for j in ids]] * runs, float)
-    grids = GridBatch(ch, scenario.area, runs)
+    grids = GridBatch(model, scenario.area, runs)
     est = np.zeros((steps, runs, 2))
     cov = np.zeros((steps, runs, 2, 2))
     pcrlb = np.zeros((steps, runs))
@@ -58,8 +60,8 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
                 positions_log[r].append({j: (float(pos[r, a, 0]), float(pos[r, a, 1]))
                                          for a, j in enumerate(ids)})
         prior = inverse_2x2(cov[i])
-        h = plan_fim_batch(BatchRequest(pos, head, est[i], prior, ch.path_loss_exponent,
-                                        ch.d0_m, ch.sigma_db, limits))
+        h = plan_fim_batch(BatchRequest(pos, head, est[i], prior, model.path_loss_exponent,
+                                        model.d0_m, model.sigma_db, limits))
         wp = next_positions(pos, h, limits.step_m)
         for r in range(runs):
             for a in range(len(ids)):

@@ -10,24 +10,25 @@ import numpy as np
 
 from agents.kinematics import follow
 from fusion.engine import FusionEngine, Sample
-from fusion.fim import accumulate, trace_of_inverse
-from fusion.metrics import MissionResult, mission_result, pcrlb_prior
+from fusion.fim import Pcrlb
+from fusion.metrics import MissionResult, mission_result
 from swarm.kernel.channel import draw_source, measure
 
 
 def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
                 keep_positions: bool = True, on_step=None) -> MissionResult:
     seed = scenario.run.seed if seed is None else seed
-    ch = scenario.channel
+    ch = scenario.sensor_channel  # what the sensors measure with ([truth] on [channel])
     truth = draw_source(seed, scenario.area)
     engine = FusionEngine(scenario, estimator, planner, seed)
     poses = {j: (p, scenario.start_heading(p)) for j, p in scenario.start_positions().items()}
     steps = scenario.run.steps
     est = np.zeros((steps, 2))
     cov = np.zeros((steps, 2, 2))
-    j_true = pcrlb_prior(scenario.area)
+    bound = Pcrlb(scenario)
     pcrlb = np.zeros(steps)
     positions_log = []
+    nuisance = []
     clipped = 0
     limits = engine.limits
     for i in range(steps):
@@ -37,9 +38,8 @@ def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
         engine.update(k, samples)
         est[i] = engine.estimate
         cov[i] = engine.covariance
-        upos = np.array([s.position for s in samples])
-        j_true = accumulate(j_true, truth, upos, ch.path_loss_exponent, ch.d0_m, ch.sigma_db)
-        pcrlb[i] = trace_of_inverse(j_true)
+        nuisance.append(engine.nuisance())
+        pcrlb[i] = bound.add(truth, np.array([s.position for s in samples]))
         if keep_positions:
             positions_log.append({j: pos for j, (pos, _) in poses.items()})
         commands = engine.plan(k, samples)
@@ -51,4 +51,4 @@ def run_mission(scenario, estimator: str, planner: str, seed: int | None = None,
             poses[j] = (new_pos, new_head)
         if on_step is not None:
             on_step(k)
-    return mission_result(seed, truth, est, cov, pcrlb, positions_log, clipped)
+    return mission_result(seed, truth, est, cov, pcrlb, positions_log, clipped, nuisance)

@@ -16,8 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fusion.fim import accumulate, trace_of_inverse
-from fusion.metrics import pcrlb_prior
+from fusion.fim import Pcrlb
 from logs.history import History
 
 EVENT_KEEP = 2000  # events kept for a page (the recording keeps them all)
@@ -136,15 +135,14 @@ class RunView:
         if self.truth is not None:
             frame["error_m"] = math.dist(est.estimate, self.truth)
             if self.scenario is not None and est.step >= 1:
-                ch = self.scenario.channel
                 if self._j_true is None:
-                    self._j_true = pcrlb_prior(self.scenario.area)
+                    self._j_true = Pcrlb(self.scenario)
                 pos = [u["position"] for u in uavs.values()]
-                if pos:
-                    self._j_true = accumulate(self._j_true, np.array(self.truth),
-                                              np.array(pos), ch.path_loss_exponent, ch.d0_m,
-                                              ch.sigma_db)
-                frame["pcrlb_m"] = math.sqrt(float(trace_of_inverse(self._j_true)))
+                bound = (self._j_true.add(np.array(self.truth), np.array(pos)) if pos else
+                         self._j_true.current())
+                frame["pcrlb_m"] = math.sqrt(bound)
+        if est.nuisance:
+            frame["nuisance"] = {n: list(v) for n, v in est.nuisance.items()}
         if self.frames and self.frames[-1]["step"] == est.step:
             self.frames[-1] = frame  # a step published again (a joiner's tick): the newer one
         else:
