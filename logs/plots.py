@@ -40,6 +40,36 @@ def error_curves(trace, truth):
     return err, np.sqrt(np.trace(P, axis1=1, axis2=2))
 
 
+NUISANCE_LABELS = {"pt_dbm": ("transmit power Pt", "dBm"),
+                   "path_loss_exponent": ("path-loss exponent λ", "")}
+
+
+def draw_nuisance(axes, trace: list[dict], true_values: dict) -> bool:
+    """The posterior mean ± 2 sd of each estimated channel parameter against step, beside its
+    true value (the sensors'); False when nothing was estimated."""
+    names = sorted({n for r in trace for n in r.get("nuisance", {})})
+    if not names:
+        return False
+    for ax, name in zip(axes, names):
+        pts = [(r["step"], *r["nuisance"][name]) for r in trace if name in r.get("nuisance", {})]
+        k = np.array([p[0] for p in pts])
+        m = np.array([p[1] for p in pts])
+        sd = np.array([p[2] for p in pts])
+        label, unit = NUISANCE_LABELS.get(name, (name, ""))
+        ax.plot(k, m, label="posterior mean")
+        ax.fill_between(k, m - 2 * sd, m + 2 * sd, alpha=0.25, label="± 2 sd")
+        if name in true_values:
+            ax.axhline(true_values[name], color="red", ls="--", label="true (the sensors')")
+        ax.set_xlabel("step k")
+        ax.set_ylabel(f"{label} [{unit}]" if unit else label)
+        ax.set_title(f"{label}: estimated")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in axes[len(names):]:
+        ax.axis("off")
+    return True
+
+
 def save_figure(fig, path, dpi: int = 110) -> None:
     """Write a figure whole or not at all (a full disk must not leave half a PNG), and
     close it."""

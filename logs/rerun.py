@@ -72,6 +72,11 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
         if first_diff is None and (mine != list(e.estimate) or mine_p != recorded_p):
             first_diff = {"step": k, "what": "estimate", "recorded": list(e.estimate),
                           "rerun": mine, "recorded_P": recorded_p, "rerun_P": mine_p}
+        if first_diff is None and e.nuisance:
+            again = {n: list(v) for n, v in engine.nuisance().items()}
+            if again != {n: list(v) for n, v in e.nuisance.items()}:
+                first_diff = {"step": k, "what": "channel-parameter posterior",
+                              "recorded": dict(e.nuisance), "rerun": again}
         if k < sc.run.steps:  # the live fusion plans after every step but the last
             for j, cmd in engine.plan(k, batch).items():
                 w = waypoints.get((k + 1, j))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from logs.analysis import events_of, history_of, loss_report, result_of, trace_of
+from logs.analysis import events_of, history_of, loss_report, result_of, scenario_of, trace_of
 from logs.info import describe, state_line
 from logs.reader import read_recording
 from swarm.kernel.errors import RecordingError
@@ -58,7 +58,8 @@ def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
     if not trace:
         raise RecordingError(f"{path}: no fused estimates to report on")
     truth = res.truth if res is not None else None
-    fig, axes = plt.subplots(2, 2, figsize=(13, 10))
+    estimated = any(r.get("nuisance") for r in trace)
+    fig, axes = plt.subplots(3 if estimated else 2, 2, figsize=(13, 15 if estimated else 10))
     draw_trajectories(axes[0, 0], trace, truth, f"{path.stem}: trajectories")
     ax = axes[0, 1]
     k = [r["step"] for r in trace]
@@ -94,6 +95,13 @@ def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
     ax.set_xlabel("step k")
     ax.set_title("events")
     ax.grid(True, alpha=0.3)
+    if estimated:
+        from logs.plots import draw_nuisance
+
+        sc = scenario_of(rec)
+        true = {} if sc is None else {n: getattr(sc.sensor_channel, n)
+                                      for n in ("pt_dbm", "path_loss_exponent")}
+        draw_nuisance(list(axes[2]), trace, true)
     fig.tight_layout()
     png = out / f"{path.stem}.png"
     save_figure(fig, png, dpi=100)

@@ -129,4 +129,21 @@ def summary(scenario, estimator: str, planner: str, results: list[MissionResult]
                                            else None),
                   "clipped_commands": int(sum(r.clipped for r in results))},
         "wall_s": wall_s,
+        **({"nuisance": nuisance_stats(scenario, results)} if results and results[0].nuisance
+           and results[0].nuisance[-1] else {}),
     }
+
+
+def nuisance_stats(scenario, results) -> dict:
+    """At the last step, per channel parameter the estimator estimated: the true value (the
+    sensors'), the median |posterior mean - true| and the mean posterior sd over the runs."""
+    true = scenario.sensor_channel
+    out = {}
+    for name in results[0].nuisance[-1]:
+        means = np.array([r.nuisance[-1][name][0] for r in results])
+        sds = np.array([r.nuisance[-1][name][1] for r in results])
+        v = getattr(true, name)
+        out[name] = {"true": float(v), "median_abs_error": float(np.median(np.abs(means - v))),
+                     "mean_sd": float(np.mean(sds)),
+                     "z_rms": float(np.sqrt(np.mean(((means - v) / np.maximum(sds, 1e-12)) ** 2)))}
+    return out
