@@ -1,20 +1,22 @@
 """The fim planner when channel parameters are unknown: maximise the determinant of the
-position's Schur complement of the full information.
+position's Schur complement of the full information, over a short straight look-ahead.
 
-With J = J_prior + sum_j g_j g_j^T / sigma^2 over (x, y, *nuisance) (g_j the full gradient
-at UAV j's next waypoint, at the current estimate), the objective is
-det(A - B C^-1 B^T) = det(J) / det(C). For one UAV's candidates with the others fixed
-(J0 = the rest), the matrix determinant lemma gives it per candidate in two quadratic forms:
+With J = J_prior + sum g g^T / sigma^2 over (x, y, *nuisance) (g the full gradient at a
+waypoint, at the current estimate), the objective is det(A - B C^-1 B^T) = det(J) / det(C).
 
-    det(J0 + g g^T / s^2) / det(C0 + c c^T / s^2)
-        = det(J0) / det(C0) * (1 + g^T J0^-1 g / s^2) / (1 + c^T C0^-1 c / s^2)
+Why a look-ahead: the one-step version of this objective is myopic in a way the known
+channel's is not. A sample far from the source measures Pt almost alone (its position
+gradient ~ 1/d vanishes, its Pt gradient stays 1), and while the posterior still couples Pt
+with the range, that sample buys position information through the coupling: one step at a
+time, flying away can score best. Measured (``python -m swarm.mctable --suite emitters``,
+Pt unknown, N = 1): one-step, 8 of 200 runs still beyond 100 m at step 60, some 20 km out.
+Scoring each UAV's candidate heading by the information of LOOKAHEAD_STEPS waypoints flown
+straight along it (the first is the one commanded) sees that closing in pays more.
 
-(c the nuisance part of g), so coordinate ascent costs O(k^2) per candidate. The joint
-coarse start (N <= 3) evaluates the full determinant of every combination. The search is
-``plan_fim``'s (joint coarse grid, 1-degree coordinate ascent, three refinements to
-0.001 degree) under the same least-violation rule; it is its own loop rather than a
-variant of ``ascent.sequential_ascent`` because that one is the 2x2 hot path of the
-default mission, kept as lean as it is.
+The search is ``plan_fim``'s (joint coarse grid for N <= 3, 1-degree coordinate ascent,
+three refinements to 0.001 degree) under the same least-violation rule on the next
+waypoints; each candidate's look-ahead information is a k x k matrix (k <= 4), so a score is
+one small determinant.
 """
 
 from __future__ import annotations
@@ -24,10 +26,12 @@ import itertools
 import numpy as np
 
 from fusion.fim import full_gradients
-from fusion.planners.base import PlanRequest, next_positions
+from fusion.planners.base import PlanRequest
 from fusion.planners.constraints import (VIOLATION_TOL, pick_least_violating,
                                          request_violation, selection_violation, turn_window)
 from fusion.planners.joint import JOINT_MAX_UAVS
+
+LOOKAHEAD_STEPS = 5  # 3: 97.5 % within 100 m at step 60 (N = 1); 5: 99 %; 10: 98.5 %
 
 
 class SchurObjective:
@@ -36,33 +40,30 @@ class SchurObjective:
         self.J0 = np.asarray(req.prior_full, float)
         self.inv_var = 1.0 / (req.sigma_db * req.sigma_db)
 
-    def grads(self, positions, headings):
-        """Full gradients (..., k) at the waypoints reached flying ``headings``."""
+    def information(self, positions, headings):
+        """(..., k, k) information of the look-ahead waypoints flown straight along
+        ``headings`` from ``positions`` (..., 2), and (..., 2) the first waypoint."""
         req = self.req
-        wp = next_positions(positions, headings, req.limits.step_m)
-        return full_gradients(req.estimate, wp, req.exponent, req.d0_m, req.nuisance)
+        h = np.asarray(headings, float)[..., None]
+        t = np.arange(1, LOOKAHEAD_STEPS + 1) * req.limits.step_m
+        u = np.asarray(positions, float)[..., None, :] + np.stack(
+            [t * np.cos(h), t * np.sin(h)], axis=-1)  # (..., H, 2)
+        g = full_gradients(req.estimate, u, req.exponent, req.d0_m, req.nuisance)
+        return self.inv_var * np.einsum("...ti,...tj->...ij", g, g), u[..., 0, :]
 
     def value(self, J) -> np.ndarray:
         """det of the Schur complement of (..., k, k) informations."""
         return np.linalg.det(J) / np.linalg.det(J[..., 2:, 2:])
-
-    def det(self, headings) -> float:
-        g = self.grads(self.req.positions, headings)
-        return float(self.value(self.J0 + self.inv_var * g.T @ g))
 
 
 def _joint_start(req: PlanRequest, obj: SchurObjective, count: int = 9) -> np.ndarray:
     """The best combination of ``count`` headings per UAV (N <= 3), least violation first."""
     n = len(req.positions)
     cands = turn_window(req.headings, req.limits.max_turn_rad, count)
-    G = np.stack([obj.grads(np.broadcast_to(req.positions[j], (count, 2)), cands[j])
-                  for j in range(n)])  # (n, count, k)
+    info, wp = obj.information(np.broadcast_to(req.positions[:, None, :], (n, count, 2)), cands)
     combos = np.array(list(itertools.product(range(count), repeat=n)))  # (count^n, n)
-    g = G[np.arange(n)[None, :], combos]  # (count^n, n, k)
-    J = obj.J0 + obj.inv_var * np.einsum("cni,cnj->cij", g, g)
+    J = obj.J0 + info[np.arange(n)[None, :], combos].sum(axis=1)
     score = obj.value(J)
-    wp = np.stack([next_positions(np.broadcast_to(req.positions[j], (count, 2)), cands[j],
-                                  req.limits.step_m) for j in range(n)])  # (n, count, 2)
     viol = np.zeros(len(combos))
     for a in range(n):
         for b in range(a + 1, n):
@@ -78,20 +79,14 @@ def _ascent(req: PlanRequest, obj: SchurObjective, cands, headings, sweeps: int 
     n = len(headings)
     ar = np.arange(n)
     C = np.concatenate([np.asarray(headings, float)[:, None], cands], axis=1)
-    P = next_positions(req.positions[:, None, :], C, lim.step_m)
-    G = full_gradients(req.estimate, P, req.exponent, req.d0_m, req.nuisance)  # (n, m, k)
-    outer = obj.inv_var * np.einsum("nmi,nmj->nmij", G, G)
+    info, P = obj.information(np.broadcast_to(req.positions[:, None, :], C.shape + (2,)), C)
     idx = np.zeros(n, dtype=int)
     for _ in range(sweeps):
         changed = False
         for j in range(n):
             others = [i for i in range(n) if i != j]
-            J0 = obj.J0 + (outer[others, idx[others]].sum(axis=0) if others else 0.0)
-            g = G[j]
-            q1 = np.einsum("mi,mi->m", g, np.linalg.solve(J0, g.T).T) * obj.inv_var
-            c = g[:, 2:]
-            q2 = np.einsum("mi,mi->m", c, np.linalg.solve(J0[2:, 2:], c.T).T) * obj.inv_var
-            score = (1.0 + q1) / (1.0 + q2)
+            J0 = obj.J0 + (info[others, idx[others]].sum(axis=0) if others else 0.0)
+            score = obj.value(J0[None] + info[j])
             if n > 1:
                 op = P[others, idx[others]]
                 d = np.hypot(P[j][:, None, 0] - op[None, :, 0], P[j][:, None, 1] - op[None, :, 1])

@@ -654,3 +654,36 @@ if __name__ == "__main__":
         sys.exit(echo_main(*sys.argv[2:]))
     print("usage: python -m swarm.commands.benchmarks echo ENDPOINT KEY_IN KEY_OUT", file=sys.stderr)
     sys.exit(2)
+
+
+@benchmark("emitters")
+def bench_emitters(quick: bool):
+    """The planner against its bound: fim's median steps until the error stays under 100 m,
+    against ``clairvoyant`` (fim given the true source: it uses the truth, a bound, not a
+    planner), N = 1..3, on the paper's channel and with Pt unknown (the prior's centre 6 dB
+    off); 200 runs (quick: 40), seeds 0.., 60 steps."""
+    from fusion.metrics import steps_to_converge
+    from swarm.kernel.scenario import EstimatorModel, Scenario, with_overrides
+    from swarm.sim.montecarlo import monte_carlo
+
+    runs = 40 if quick else 200
+    cases = {"paper": Scenario(),
+             "pt_unknown": Scenario(estimator=EstimatorModel(pt="unknown",
+                                                             pt_range_dbm=(4.0, 44.0)))}
+    rows = []
+    for label, base in cases.items():
+        for n in (1, 2, 3):
+            sc = with_overrides(base, uavs=n, steps=60, seed=0)
+            steps = {}
+            for planner in ("fim", "clairvoyant"):
+                t = time.perf_counter()
+                res = monte_carlo(sc, "grid", planner, runs)
+                steps[planner] = (float(np.median([steps_to_converge(r.errors) for r in res])),
+                                  time.perf_counter() - t)
+            (fim, t_fim), (clair, t_clair) = steps["fim"], steps["clairvoyant"]
+            rows.append(result(f"fim_vs_clairvoyant_steps_{label}_N{n}", fim, "steps",
+                               baseline=clair, ratio=fim / clair,
+                               target="<= 1.3x clairvoyant (which uses the truth)",
+                               met=bool(fim / clair <= 1.3), runs=runs, fim_wall_s=t_fim,
+                               clairvoyant_wall_s=t_clair))
+    return rows
