@@ -50,6 +50,9 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report
     bus = None
     run = None
     expected = {}
+    # files, not pipes: the services log every rejection, and a full pipe nobody reads
+    # would block the run until this loop gave up
+    out_f, err_f = open(tmp_path / "run.out", "w+"), open(tmp_path / "run.err", "w+")
     try:
         time.sleep(0.5)
         bus = Bus(ep)
@@ -58,7 +61,7 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report
         run = subprocess.Popen([*SWARM, "run", "--connect", ep, "--run-id", run_id, "--steps",
                                 str(STEPS), "--pace", "0.15", "--out", str(tmp_path), "--json",
                                 "--trace", "--quiet", "--no-report"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=out_f, stderr=err_f)
         pubs = {}
         last = None
         injected = 0
@@ -84,7 +87,8 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report
                 for k in (f"swarm/{run_id}/uav/1/waypoint", f"swarm/{run_id}/fusion/estimate"):
                     pub = pubs.get(k) or pubs.setdefault(k, reliable_publisher(bus.session, k))
                     pub.put(b"\x00\xffnot a message")
-        out, err = run.communicate(timeout=120)
+        run.wait(timeout=120)
+        out, err = (open(f.name).read() for f in (out_f, err_f))
         assert run.returncode == 0, err[-2000:]
     finally:
         if bus:

@@ -82,8 +82,8 @@ def test_fusion_killed_and_restarted_resumes_with_the_same_final_estimate(tmp_pa
 
 def test_paused_uav_is_slow_not_dead(tmp_path, fault_report):
     run_id = f"t-stop-{uuid.uuid4().hex[:8]}"
-    steps = 30
-    p = _run(tmp_path, run_id, steps, "--pace", "0.05", "--deadline", "30")
+    steps = 40  # paced so that the run is still going well after step 8 shows in the file
+    p = _run(tmp_path, run_id, steps, "--pace", "0.2", "--deadline", "30")
     try:
         _wait_step(tmp_path / f"{run_id}.mcap", 8)
         (pid,) = _role_pids(run_id, b"--id 2 ")
@@ -109,8 +109,8 @@ def test_paused_uav_is_slow_not_dead(tmp_path, fault_report):
 
 def test_recorder_killed_run_goes_on_in_a_new_piece_and_info_merges(tmp_path, fault_report):
     run_id = f"t-rrec-{uuid.uuid4().hex[:8]}"
-    steps = 60
-    p = _run(tmp_path, run_id, steps, "--pace", "0.05")
+    steps = 60  # (the recorder flushes once a second: seconds of run left after step 15)
+    p = _run(tmp_path, run_id, steps, "--pace", "0.1")
     try:
         _wait_step(tmp_path / f"{run_id}.mcap", 15)
         (pid,) = _role_pids(run_id, b" record ")
