@@ -31,7 +31,6 @@ Invariants:
 from __future__ import annotations
 
 import math
-import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -132,17 +131,14 @@ class Checker:
         return by_index
 
     def schedule_entries(self) -> list[dict]:
-        if sys.version_info >= (3, 11):
-            import tomllib
-        else:  # pragma: no cover
-            import tomli as tomllib
+        from swarm.kernel import toml_files
 
         text = self.rec.metadata.get("swarm.faults", {}).get("toml")
         if not text:
             return []
         try:
-            return list(tomllib.loads(text).get("fault", []))
-        except (tomllib.TOMLDecodeError, AttributeError):
+            return list(toml_files.parse(text, "metadata", ValueError).get("fault", []))
+        except (ValueError, AttributeError):
             self.fail("schedule", None, "metadata swarm.faults", None, "not a valid schedule")
             return []
 

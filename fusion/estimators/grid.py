@@ -51,8 +51,8 @@ class GridEstimator(Estimator):
         self._build((cx - r, cx + r, cy - r, cy + r))
 
     # -- grid bookkeeping -------------------------------------------------------------------
-    def _build(self, box) -> None:
-        """Lay the grid on ``box`` and evaluate the exact log-posterior on it."""
+    def _lay(self, box) -> np.ndarray:
+        """Lay the cells on ``box``; the log-prior per cell (0 in the disc, -inf outside)."""
         x0, x1, y0, y1 = box
         n = self._size
         self._box = box
@@ -61,10 +61,14 @@ class GridEstimator(Estimator):
         self._xs[:] = x0 + (np.arange(n) + 0.5) * self._dx
         self._ys[:] = y0 + (np.arange(n) + 0.5) * self._dy
         self._cellvar[:] = (self._dx ** 2 / 12.0, self._dy ** 2 / 12.0)
+        self._moments = None
         cx, cy = self._center
         d2 = ((self._ys - cy) ** 2)[:, None] + ((self._xs - cx) ** 2)[None, :]
-        self._logp[:] = np.where(d2.ravel() <= self._radius ** 2, 0.0, -np.inf)
-        self._moments = None
+        return np.where(d2.ravel() <= self._radius ** 2, 0.0, -np.inf)
+
+    def _build(self, box) -> None:
+        """Lay the grid on ``box`` and evaluate the exact log-posterior on it."""
+        self._logp[:] = self._lay(box)
         if self._hist_pos:
             self._logp += grid_loglik(self._xs, self._ys, np.concatenate(self._hist_pos),
                                       np.concatenate(self._hist_rss), self._ch)

@@ -188,17 +188,7 @@ class NuisanceGridEstimator(GridEstimator):
 
     # -- the grid ---------------------------------------------------------------------------
     def _build(self, box) -> None:
-        x0, x1, y0, y1 = box
-        n = self._size
-        self._box = box
-        self._dx = (x1 - x0) / n
-        self._dy = (y1 - y0) / n
-        self._xs[:] = x0 + (np.arange(n) + 0.5) * self._dx
-        self._ys[:] = y0 + (np.arange(n) + 0.5) * self._dy
-        self._cellvar[:] = (self._dx ** 2 / 12.0, self._dy ** 2 / 12.0)
-        cx, cy = self._center
-        d2 = ((self._ys - cy) ** 2)[:, None] + ((self._xs - cx) ** 2)[None, :]
-        self._prior = np.where(d2.ravel() <= self._radius ** 2, 0.0, -np.inf)
+        self._prior = self._lay(box)
         if len(self.lams) > 1:
             self.lams = np.linspace(*self.lam_range, LAMBDAS)  # the new cells: all of it
         self.G1[:], self.G2[:], self.GH[:] = 0.0, 0.0, 0.0

@@ -15,7 +15,7 @@ import numpy as np
 
 from fusion.fim import det_sym, rank_one_terms
 from fusion.planners.base import PlanRequest, next_positions
-from fusion.planners.constraints import (HARD_WEIGHT, VIOLATION_TOL, pick_least_violating,
+from fusion.planners.constraints import (HARD_WEIGHT, VIOLATION_TOL, ascent_choice,
                                          safety_margin, selection_violation)
 from fusion.planners.objective import FimObjective
 
@@ -47,17 +47,8 @@ def sequential_ascent(req: PlanRequest, obj: FimObjective, cands, headings,
             chosen = T[ar, idx]
             base = obj.prior + np.sum(np.delete(chosen, j, axis=0), axis=0)
             score = det_sym(base[None, :] + T[j])
-            if n > 1:
-                others = np.delete(P[ar, idx], j, axis=0)
-                d = np.hypot(P[j][:, None, 0] - others[None, :, 0],
-                             P[j][:, None, 1] - others[None, :, 1])
-                viol = np.sum(selection_violation(d, lim), axis=1)
-            else:
-                viol = np.zeros(len(score))
-            k = int(pick_least_violating(viol, score))
-            i = idx[j]
-            if k != i and (viol[k] < viol[i] - VIOLATION_TOL or
-                           (viol[k] <= viol[i] + VIOLATION_TOL and score[k] > score[i])):
+            k = ascent_choice(P, idx, j, score, lim)
+            if k != idx[j]:
                 idx[j] = k
                 changed = True
         if not changed:

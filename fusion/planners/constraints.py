@@ -87,6 +87,27 @@ def pick_least_violating(viol, score):
     return np.argmax(np.where(ok, score, -np.inf), axis=-1)
 
 
+def ascent_choice(waypoints, idx, j: int, score, limits: Limits) -> int:
+    """The candidate UAV j takes in a sweep of coordinate ascent: the best-scoring of those
+    least violating the distance limits to the others' chosen waypoints, kept only when it
+    violates less than the incumbent ``idx[j]`` or, as little, scores more.
+    ``waypoints`` (n, m, 2) are every UAV's candidates, ``score`` (m,) UAV j's."""
+    n = len(idx)
+    if n > 1:
+        others = np.delete(waypoints[np.arange(n), idx], j, axis=0)
+        d = np.hypot(waypoints[j][:, None, 0] - others[None, :, 0],
+                     waypoints[j][:, None, 1] - others[None, :, 1])
+        viol = np.sum(selection_violation(d, limits), axis=1)
+    else:
+        viol = np.zeros(len(score))
+    k = int(pick_least_violating(viol, score))
+    i = int(idx[j])
+    if k != i and (viol[k] < viol[i] - VIOLATION_TOL or
+                   (viol[k] <= viol[i] + VIOLATION_TOL and score[k] > score[i])):
+        return k
+    return i
+
+
 class CoordinateSelector:
     """Coordinate-wise choice among per-UAV candidates under the distance constraints.
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from fusion.fim import full_gradients
 from fusion.planners.base import PlanRequest
-from fusion.planners.constraints import (VIOLATION_TOL, pick_least_violating,
+from fusion.planners.constraints import (ascent_choice, pick_least_violating,
                                          request_violation, selection_violation, turn_window)
 from fusion.planners.joint import JOINT_MAX_UAVS
 
@@ -87,16 +87,8 @@ def _ascent(req: PlanRequest, obj: SchurObjective, cands, headings, sweeps: int 
             others = [i for i in range(n) if i != j]
             J0 = obj.J0 + (info[others, idx[others]].sum(axis=0) if others else 0.0)
             score = obj.value(J0[None] + info[j])
-            if n > 1:
-                op = P[others, idx[others]]
-                d = np.hypot(P[j][:, None, 0] - op[None, :, 0], P[j][:, None, 1] - op[None, :, 1])
-                viol = np.sum(selection_violation(d, lim), axis=1)
-            else:
-                viol = np.zeros(len(score))
-            k = int(pick_least_violating(viol, score))
-            i = idx[j]
-            if k != i and (viol[k] < viol[i] - VIOLATION_TOL or
-                           (viol[k] <= viol[i] + VIOLATION_TOL and score[k] > score[i])):
+            k = ascent_choice(P, idx, j, score, lim)
+            if k != idx[j]:
                 idx[j] = k
                 changed = True
         if not changed:

@@ -13,15 +13,11 @@ Every UAV starts heading towards the centre of the search area.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import msgspec
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from swarm.kernel import toml_files
 
 
 class ScenarioError(ValueError):
@@ -253,27 +249,14 @@ def from_dict(data: dict, source: str = "scenario") -> Scenario:
 
 def from_toml(text: str, source: str = "scenario") -> Scenario:
     """A scenario from TOML text (``source`` names it in error messages)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: not valid TOML: nested too deeply") from None
-    return from_dict(data, source)
+    return from_dict(toml_files.parse(text, source, ScenarioError), source)
 
 
 def load(path: str | Path | None = None) -> Scenario:
     """Load a TOML scenario (``None``: the paper's defaults)."""
     if path is None:
         return Scenario()
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
-    return from_toml(text, str(p))
+    return from_toml(toml_files.read_text(path, "scenario file", ScenarioError), str(Path(path)))
 
 
 def with_overrides(scenario: Scenario, *, uavs: int | None = None, seed: int | None = None,
@@ -296,20 +279,6 @@ def to_toml(scenario: Scenario) -> str:
         lines.append(f"[{section}]")
         for key, value in values.items():
             if value is not None:
-                lines.append(f"{key} = {_toml_value(value)}")
+                lines.append(f"{key} = {toml_files.literal(value)}")
         lines.append("")
     return "\n".join(lines)
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    raise TypeError(value)

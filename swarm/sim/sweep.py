@@ -27,16 +27,11 @@ import hashlib
 import itertools
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 SWEEP_KEYS = {"runs": int, "steps": int, "seed": int, "scenario": str}
 PLAIN_KEYS = {"uavs": int, "planner": str, "estimator": str}
@@ -174,16 +169,7 @@ def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sw
 
 def load_file(path) -> Sweep:
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"{p}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{p}: cannot read: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise UsageError(f"{p}: not valid TOML: {exc}") from None
+    data = toml_files.parse(toml_files.read_text(p, "sweep file", UsageError), str(p), UsageError)
     return parse(data, str(p), base_dir=p.parent)
 
 

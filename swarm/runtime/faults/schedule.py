@@ -19,15 +19,10 @@ seconds (``for_s``): its steps would never come.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 
+from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 PROCESS_KINDS = ("kill", "stop", "pause")
 NETWORK_KINDS = ("partition", "loss", "bandwidth", "delay")
@@ -273,18 +268,8 @@ def load(path, *, uavs: int, steps: int, realtime: bool) -> Schedule:
     from pathlib import Path
 
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"{p}: no such fault schedule") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{p}: cannot read: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"{p}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise UsageError(f"{p}: not valid TOML: nested too deeply") from None
+    text = toml_files.read_text(p, "fault schedule", UsageError)
+    data = toml_files.parse(text, str(p), UsageError)
     return parse(data, uavs=uavs, steps=steps, realtime=realtime, source=str(p), text=text)
 
 
@@ -294,20 +279,6 @@ def to_toml(faults: list[dict]) -> str:
     for e in faults:
         lines.append("[[fault]]")
         for k, v in e.items():
-            lines.append(f"{k} = {_toml(v)}")
+            lines.append(f"{k} = {toml_files.literal(v)}")
         lines.append("")
     return "\n".join(lines)
-
-
-def _toml(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    raise TypeError(v)
