@@ -75,7 +75,9 @@ class SceneDeriver:
                                      file_descriptor_set(SceneUpdate))
             recorder.register_schema("foxglove.Log", "protobuf", file_descriptor_set(Log))
 
-    def derive(self, topic: str, payload: bytes, t_ns: int):
+    def derive(self, topic: str, payload: bytes, t_ns: int, wanted=None):
+        """The derived messages of one bus message; ``wanted(topic)`` False skips building
+        one (the picture is kept up to date all the same)."""
         if topic.startswith("/viz"):
             return []
         try:
@@ -91,10 +93,12 @@ class SceneDeriver:
                 src = msg.get("source")
                 self.truth = (float(src[0]), float(src[1]))
             elif topic.endswith("/fusion/estimate"):
-                return [(SCENE_TOPIC, "foxglove.SceneUpdate", "protobuf",
-                         self.scene(msg, t_ns))]
+                if wanted is None or wanted(SCENE_TOPIC):
+                    return [(SCENE_TOPIC, "foxglove.SceneUpdate", "protobuf",
+                             self.scene(msg, t_ns))]
             elif topic.endswith("/event"):
-                return [(LOG_TOPIC, "foxglove.Log", "protobuf", self.log(msg, t_ns))]
+                if wanted is None or wanted(LOG_TOPIC):
+                    return [(LOG_TOPIC, "foxglove.Log", "protobuf", self.log(msg, t_ns))]
         except (KeyError, TypeError, ValueError, IndexError):
             return []  # malformed input is the gate's business; the picture just skips it
         return []

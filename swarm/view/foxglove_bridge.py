@@ -49,7 +49,10 @@ class FoxgloveBridge:
     def log(self, topic: str, data: bytes, t_ns: int) -> None:
         if kind_of_key(topic) is not None:
             self.channel(topic).log(data, log_time=t_ns)
-        for d_topic, _schema, _enc, d_data in self.deriver.derive(topic, data, t_ns):
+        # a scene is built only for a client subscribed to it (the viewer runs beside the
+        # swarm on the same cores)
+        for d_topic, _schema, _enc, d_data in self.deriver.derive(
+                topic, data, t_ns, wanted=lambda t: self.channels[t].has_sinks()):
             self.channels[d_topic].log(d_data, log_time=t_ns)
 
     @property
