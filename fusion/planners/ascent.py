@@ -5,8 +5,8 @@ ties).
 
 ``fusion.batch`` runs the same sequential ascent with a leading run axis for the Monte Carlo;
 the live fusion keeps this single-run version because the batched code with R = 1 costs more
-per plan (1.7 vs 1.3 ms for N = 3: ``swarm bench --only planner``, row
-planner_batch_of_one_vs_single_N3); tests/test_batch.py keeps the two equal.
+per plan (1.07-1.43x for N = 3 over runs, e.g. 1.7 vs 1.3 ms: ``swarm bench --only
+planner``, row planner_batch_of_one_vs_single_N3); tests/test_batch.py keeps the two equal.
 """
 
 from __future__ import annotations
