@@ -81,6 +81,7 @@ class Recording:
     size: int = 0
     header_seen: bool = False
     derived: dict = field(default_factory=dict)  # views computed from it once (its History)
+    pieces: list["Recording"] = field(default_factory=list)  # merged: its pieces, in order
 
     @property
     def complete(self) -> bool:
@@ -315,8 +316,15 @@ def read_pieces(paths) -> Recording:
     recs = [read_recording(p) for p in paths]
     if len(recs) == 1:
         return recs[0]
+    runs = {r.path.name: r.metadata.get("swarm.run", {}).get("run_id") for r in recs}
+    if len(set(runs.values())) > 1:
+        (a, ra), (b, rb) = [next((n, r) for n, r in runs.items() if r == x)
+                            for x in sorted(set(runs.values()), key=str)[:2]]
+        raise RecordingError(f"{a} is run {ra!r} and {b} is run {rb!r}: pieces of different "
+                             "runs are not one recording")
+    recs.sort(key=lambda r: min((m.log_time for m in r.messages), default=0))
     merged = Recording(path=recs[0].path, metadata=recs[0].metadata, header_seen=True,
-                       footer_seen=all(r.footer_seen for r in recs))
+                       footer_seen=all(r.footer_seen for r in recs), pieces=recs)
     for r in recs:
         merged.damaged += [Damage(d.offset, f"{r.path.name}: {d.what}", d.detail, d.messages)
                            for d in r.damaged]

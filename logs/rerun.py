@@ -23,18 +23,22 @@ from swarm.kernel.errors import RecordingError
 
 
 def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict:
-    h = history_of(rec)
-    sc = scenario_of(rec)
+    return rerun_history(history_of(rec), scenario_of(rec), str(rec.path), estimator, planner)
+
+
+def rerun_history(h, sc, path: str, estimator: str | None = None,
+                  planner: str | None = None) -> dict:
+    """``rerun`` of a run's ``History`` (``path`` names it in errors and in the result)."""
     if sc is None:
-        raise RecordingError(f"{rec.path}: no scenario recorded (no truth message, no metadata)")
+        raise RecordingError(f"{path}: no scenario recorded (no truth message, no metadata)")
     ests = h.last_estimate_per_step()
     unreadable = [p for p in h.problems if p.topic.endswith("/fusion/estimate")]
     hint = f" (unreadable: {unreadable[0]})" if unreadable else ""
     if not ests:
-        raise RecordingError(f"{rec.path}: no fused estimates recorded{hint}")
+        raise RecordingError(f"{path}: no fused estimates recorded{hint}")
     missing = [k for k in range(1, max(ests) + 1) if k not in ests]
     if missing:
-        raise RecordingError(f"{rec.path}: no readable estimate of step {missing[0]}, so the "
+        raise RecordingError(f"{path}: no readable estimate of step {missing[0]}, so the "
                              f"fusion's state cannot be re-computed past it{hint}")
     first = next(iter(ests.values()))
     rec_est, rec_plan = first.estimator, first.planner
@@ -54,7 +58,7 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
         for ref in e.fused:
             s = samples.get((ref.uav_id, ref.seq))
             if s is None:
-                raise RecordingError(f"{rec.path}: step {k} fused uav {ref.uav_id} seq "
+                raise RecordingError(f"{path}: step {k} fused uav {ref.uav_id} seq "
                                      f"{ref.seq}, which is not in the recording")
             batch.append(Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db))
         engine.update(k, batch)
@@ -89,7 +93,7 @@ def rerun(rec, estimator: str | None = None, planner: str | None = None) -> dict
                     first_diff = {"step": k, "what": f"waypoint of uav {j} for step {k + 1}",
                                   "recorded": [*w.waypoint, w.heading],
                                   "rerun": [*cmd.waypoint, cmd.heading]}
-    return {"file": str(rec.path), "recorded": {"estimator": rec_est, "planner": rec_plan},
+    return {"file": path, "recorded": {"estimator": rec_est, "planner": rec_plan},
             "rerun": {"estimator": est_name, "planner": plan_name},
             "counterfactual": counterfactual, "steps": len(ests), "compared": compared,
             "identical": (first_diff is None) if not counterfactual else None,

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from swarm.commands.options import human, int_at_least
-from swarm.kernel.errors import UsageError
+from swarm.kernel.errors import RecordingError, UsageError
 
 
 # -- swarm export ------------------------------------------------------------------------------
@@ -17,6 +17,9 @@ def cmd_export(args) -> int:
 
     tables = load(list(args.files))
     rec = tables.recording  # read now: a bad file is an error before anything is written
+    if tables.history.run_id is None or not tables.history.entries:
+        raise RecordingError(f"{args.files[0]}: not a swarm recording (no message of a "
+                             "swarm/<run>/... key): nothing to export")
     written = tables.export(Path(args.out), args.format, overwrite=args.overwrite)
     stream = human(args)
     counts = {p.stem: len(getattr(tables, p.stem)) for p in written}

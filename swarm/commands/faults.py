@@ -11,16 +11,23 @@ from pathlib import Path
 
 from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
                                     nonneg_int, positive_int)
-from swarm.kernel.errors import UsageError
+from swarm.kernel.errors import SwarmError, UsageError
 
 
 # -- swarm check -------------------------------------------------------------------------------
+EXIT_UNKNOWN = 3  # nothing was violated, but something could not be checked
+
+
 def check_files(files) -> dict:
     """The verdict of a recording (its pieces joined) as the --json object."""
-    from logs.check import check
+    from logs.checks import check
     from logs.reader import read_pieces
 
     return check(read_pieces(list(files))).as_dict()
+
+
+def verdict_exit(status: str) -> int:
+    return {"ok": 0, "failed": 1}.get(status, EXIT_UNKNOWN)
 
 
 def print_verdict(v: dict, stream, title: str) -> None:
@@ -34,17 +41,22 @@ def print_verdict(v: dict, stream, title: str) -> None:
     for col in ("check", "verdict", "detail"):
         t.add_column(col)
     for ch in v["checks"]:
-        verdict = ("ok" if ch["ok"] else "WARNING") if ch.get("warning") else (
-            "ok" if ch["ok"] else "FAILED")
-        t.add_row(ch["name"], verdict, escape(ch["detail"]))
+        word = {"ok": "ok", "failed": "FAILED", "unknown": "UNKNOWN"}[ch["status"]]
+        if ch.get("warning") and ch["status"] != "ok":
+            word = "WARNING"
+        t.add_row(ch["name"], word, escape(ch["detail"]))
     c.print(t)
     for x in v["violations"][:50]:
         c.print(escape(f"VIOLATION {x['check']} step {x['step']} {x['key']} seq {x['seq']}: "
                        f"{x['text']}"))
     if len(v["violations"]) > 50:
         c.print(f"... and {len(v['violations']) - 50} more (--json lists them all)")
-    c.print(("OK: every invariant holds" if v["ok"] else
-             f"FAILED: {len(v['violations'])} violation(s)") +
+    for u in v["unknown"][:20]:
+        c.print(escape(f"UNKNOWN {u}"))
+    c.print({"ok": "OK: every invariant holds",
+             "failed": f"FAILED: {len(v['violations'])} violation(s)",
+             "unknown": f"UNKNOWN: nothing violated, but {len(v['unknown'])} thing(s) could "
+                        "not be checked"}[v["status"]] +
             (f"; {len(v['warnings'])} warning(s)" if v["warnings"] else ""))
 
 
@@ -53,7 +65,7 @@ def cmd_check(args) -> int:
     if args.json:
         print(json.dumps(v))
     print_verdict(v, human(args), " + ".join(args.files))
-    return 0 if v["ok"] else 1
+    return verdict_exit(v["status"])
 
 
 # -- swarm chaos -------------------------------------------------------------------------------
@@ -121,7 +133,7 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
            "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
     t = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=args.run_timeout)
+    p, timed_out = run_bounded(cmd, args.run_timeout)
     wall = time.perf_counter() - t
     row = {"seed": seed, "schedule": str(sched), "faults": len(entries),
            "kinds": sorted({e["kind"] for e in entries}), "wall_s": wall,
@@ -139,20 +151,24 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     pieces = [x for x in pieces if Path(x).exists()]
     row["mcap"] = pieces[0] if pieces else None
     row["violations"] = []
-    if p.returncode != 0:
+    if timed_out:
+        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
+                                  "text": f"swarm run took longer than --run-timeout "
+                                          f"{args.run_timeout:g} s and was stopped"})
+    elif p.returncode != 0:
         last = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
         row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
                                   "text": f"swarm run exited {p.returncode}: {last}"})
     if pieces:
         try:
             verdict = check_files(pieces)
-        except Exception as exc:  # a recording the checker cannot read is a failed run
-            verdict = {"ok": False, "violations": [{"check": "recording", "step": None,
-                                                    "key": pieces[0], "seq": None,
-                                                    "text": str(exc)}], "checks": [],
-                       "warnings": []}
+        except SwarmError as exc:  # a recording the checker cannot read is a failed run
+            verdict = {"status": "failed", "ok": False, "unknown": [], "checks": [],
+                       "violations": [{"check": "recording", "step": None, "key": pieces[0],
+                                       "seq": None, "text": str(exc)}], "warnings": []}
         (out / "verdict.json").write_text(json.dumps(verdict))
         row["violations"] += verdict["violations"]
+        row["unknown"] = verdict["unknown"]
         row["warnings"] = verdict["warnings"]
         row["recovery_s"] = recovery_times(pieces)
         tl = out / f"{run_id}_timeline.png"  # drawn by the run's own report
@@ -161,8 +177,34 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
         row["violations"].append({"check": "recording", "step": None, "key": "", "seq": None,
                                   "text": "no recording was written"})
     row["lost"] = summary.get("lost") if summary else None
-    row["ok"] = not row["violations"]
+    row["status"] = "failed" if row["violations"] else "unknown" if row.get("unknown") else "ok"
+    row["ok"] = row["status"] == "ok"
     return row
+
+
+def run_bounded(cmd: list[str], timeout: float):
+    """Run ``cmd`` in its own process group; past ``timeout`` it is stopped as Ctrl-C stops a
+    run (SIGTERM: it heals and finishes its recording), then killed. (result, timed out)"""
+    import os
+    import signal
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err), False
+    except subprocess.TimeoutExpired:
+        for sig, wait in ((signal.SIGTERM, 60), (signal.SIGKILL, 10)):
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                out, err = proc.communicate(timeout=wait)
+                break
+            except subprocess.TimeoutExpired:
+                out, err = "", ""
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err), True
 
 
 def cmd_chaos(args) -> int:
@@ -183,24 +225,29 @@ def cmd_chaos(args) -> int:
             seed = args.seed + r
             row = run_one(args, kinds, seed, out / f"run-{seed}")
             rows.append(row)
-            advance(r + 1, info=f"seed {seed}: {'ok' if row['ok'] else 'FAILED'}")
+            advance(r + 1, info=f"seed {seed}: {row['status']}")
     wall = time.perf_counter() - t0
-    summary = {"ok": all(r["ok"] for r in rows), "runs": rows, "kinds": kinds,
+    status = ("failed" if any(r["status"] == "failed" for r in rows) else
+              "unknown" if any(r["status"] == "unknown" for r in rows) else "ok")
+    summary = {"status": status, "ok": status == "ok", "runs": rows, "kinds": kinds,
                "wall_s": wall, "runs_per_minute": 60.0 * len(rows) / wall if wall else None}
     from swarm.kernel.files import write_atomic
 
     write_atomic(out / "summary.json", json.dumps(summary, indent=1))
     print_chaos_table(rows, stream)
     for r in rows:
-        if not r["ok"]:
+        if r["status"] == "failed":
             v = r["violations"][0]
             print(f"seed {r['seed']} FAILED ({v['check']}: {v['text'][:160]}); reproduce with: "
+                  f"{r['reproduce']}", file=stream)
+        elif r["status"] == "unknown":
+            print(f"seed {r['seed']} UNKNOWN ({r['unknown'][0][:160]}); reproduce with: "
                   f"{r['reproduce']}", file=stream)
     print(f"{sum(r['ok'] for r in rows)} of {len(rows)} runs passed in {wall:.0f} s; "
           f"{out / 'summary.json'}", file=stream)
     if args.json:
         print(json.dumps(summary))
-    return 0 if summary["ok"] else 1
+    return verdict_exit(status)
 
 
 def print_chaos_table(rows, stream) -> None:
@@ -214,7 +261,8 @@ def print_chaos_table(rows, stream) -> None:
     for i, r in enumerate(rows):
         rec = r.get("recovery_s") or []
         t.add_row(str(i), str(r["seed"]), str(r["faults"]), ",".join(r["kinds"]),
-                  "ok" if r["ok"] else f"FAILED ({len(r['violations'])})",
+                  {"ok": "ok", "failed": f"FAILED ({len(r['violations'])})",
+                   "unknown": f"UNKNOWN ({len(r['unknown'])})"}[r["status"]],
                   str(r["lost"]), f"{max(rec):.2f}" if rec else "-")
     console(stream, width=130).print(t)
 

@@ -72,7 +72,9 @@ def cmd_record(args) -> int:
     run_id = check_run_id(args.run_id) if args.run_id else None
     out = Path(args.output) if args.output else Path(args.out) / (
         f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-    meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner})
+    # a piece that continues earlier ones says which it is, so a checker knows one is missing
+    meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner,
+                                           "piece": len(args.continues or ()) + 1})
     if args.faults:
         meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
     return main(config_from_args(args), out, run_id, meta, stop,

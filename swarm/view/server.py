@@ -152,7 +152,7 @@ class Viewer:
 
         self.loop = asyncio.get_running_loop()
         async with serve(self._serve_page, host, port, process_request=self._http,
-                         max_queue=4, write_limit=1 << 20):
+                         max_queue=4, write_limit=1 << 20, compression=None):
             if ready:
                 ready()
             while not stop:

@@ -38,7 +38,7 @@ def faulted(tmp_path_factory):
 
 def verdict(path) -> tuple[int, dict]:
     p = cli("check", str(path), "--json")
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     assert "Traceback" not in p.stderr
     return p.returncode, json.loads(p.stdout)
 
@@ -136,6 +136,44 @@ def test_a_missing_heal_is_named(faulted, tmp_path):
     assert code == 1
     heal = [x for x in v["violations"] if x["check"] == "schedule"]
     assert heal and "never healed" in heal[0]["text"] and heal[0]["step"] == 8
+
+
+def test_a_recording_cut_at_half_is_not_ok(faulted, tmp_path):
+    data = open(faulted["mcap"], "rb").read()
+    half = tmp_path / "half.mcap"
+    half.write_bytes(data[:len(data) // 2])
+    code, v = verdict(half)
+    assert code == 1 and v["status"] == "failed"
+    assert {x["check"] for x in v["violations"]} >= {"complete"}
+    assert any(u.startswith("recording:") for u in v["unknown"])
+
+
+def test_a_recording_without_its_last_three_estimates_fails(faulted, tmp_path):
+    f = rewrite(read_recording(faulted["mcap"]), tmp_path / "short.mcap", edit=lambda m: None
+                if m.topic.endswith("/fusion/estimate") and payload(m)["step"] > STEPS - 3
+                else m.data)
+    code, v = verdict(f)
+    assert code == 1
+    assert [x for x in v["violations"] if x["check"] == "complete"]
+
+
+def test_every_waypoint_removed_fails(faulted, tmp_path):
+    f = rewrite(read_recording(faulted["mcap"]), tmp_path / "nowp.mcap",
+                edit=lambda m: None if m.topic.endswith("/waypoint") else m.data)
+    code, v = verdict(f)
+    assert code == 1
+    assert [x for x in v["violations"] if x["check"] == "waypoints_recorded"]
+    assert [c for c in v["checks"] if c["name"] == "refusion"][0]["status"] == "unknown"
+
+
+def test_two_different_runs_given_together_exit_2(faulted, tmp_path):
+    other = swarm_json("run", "--steps", "3", "--out", str(tmp_path), "--run-id",
+                       f"t-chk2-{uuid.uuid4().hex[:8]}", "--quiet", "--no-report")
+    for cmd in ("check", "export"):
+        extra = ["--out", str(tmp_path / "tables")] if cmd == "export" else []
+        p = cli(cmd, faulted["mcap"], other["mcap"], *extra)
+        assert p.returncode == 2 and "different runs" in p.stderr, (cmd, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
 
 
 def test_check_on_a_file_that_is_not_a_swarm_recording_exits_2(tmp_path):

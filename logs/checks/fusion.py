@@ -1,0 +1,97 @@
+"""Invariants of what the fusion fused: recorded, once, from members, step after step."""
+
+from __future__ import annotations
+
+from logs.checks.base import invariant
+from logs.checks.view import SLACK_S, step_ranges
+
+
+@invariant("acknowledged_recorded")
+def acknowledged_recorded(view, res) -> None:
+    """Every sample an estimate lists as fused is in the recording (the set checker's
+    lost = {}). In a file that is not whole, a missing one may be in the part not read."""
+    acked = 0
+    for k, e in view.ests.items():
+        for ref in e.fused:
+            acked += 1
+            if (ref.uav_id, ref.seq) in view.samples:
+                continue
+            text = (f"step {k} fused uav {ref.uav_id}'s sample {ref.seq}, which is not in the "
+                    "recording")
+            if view.whole:
+                res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq, text)
+            else:
+                res.cannot_see(f"{text} (the file is not whole: lost or unread)")
+    res.detail = f"{acked} acknowledged samples, all recorded"
+
+
+@invariant("fused_once")
+def fused_once(view, res) -> None:
+    """No sample fused at two steps, no UAV fused twice in one step."""
+    first_step = {}
+    for k, e in view.ests.items():
+        seen = set()
+        for ref in e.fused:
+            key = view.key(f"uav/{ref.uav_id}/rss")
+            if ref.uav_id in seen:
+                res.fail(k, key, ref.seq, f"step {k} fused two samples of uav {ref.uav_id}")
+            seen.add(ref.uav_id)
+            where = first_step.setdefault((ref.uav_id, ref.seq), k)
+            if where != k:
+                res.fail(k, key, ref.seq, f"uav {ref.uav_id}'s sample {ref.seq} fused at step "
+                                          f"{where} and again at step {k}")
+    res.detail = f"{len(first_step)} samples, each fused once"
+
+
+@invariant("members_only")
+def members_only(view, res) -> None:
+    """A fused UAV held its liveliness token while its step was gathered (the recorded tokens
+    say so, not the estimate's own member list). Steps the recording was blind for are
+    unknown."""
+    slack = SLACK_S * 1e9
+    prev, checked, blind = None, 0, []
+    for k, t in sorted(view.first_estimate_time.items()):
+        start = (prev if prev is not None else t) - slack
+        prev = t
+        if k not in view.ests:
+            continue
+        if view.blind_at(t):
+            blind.append(k)
+            continue
+        for ref in view.ests[k].fused:
+            checked += 1
+            spans = view.token_spans.get(ref.uav_id, [])
+            if not any(up <= t + slack and down >= start for up, down in spans):
+                res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq,
+                         f"step {k} fused uav {ref.uav_id}, which held no liveliness token "
+                         "while the step was gathered")
+    if blind:
+        res.cannot_see(f"steps {step_ranges(blind)}: the recorder or the router was under a "
+                       "fault, so the recording did not see the tokens then")
+    res.detail = f"{checked} fused samples, each from a UAV holding its token"
+
+
+@invariant("steps")
+def steps(view, res) -> None:
+    """The fusion's steps advance by one, without gaps; a step published again (for a joiner,
+    or by a resumed fusion) is the same estimate."""
+    latest, top = {}, 0
+    for e in view.history.estimates():
+        est = e.msg
+        if est.step > top + 1:
+            for missing in range(top + 1, est.step):
+                res.fail(missing, e.topic, est.seq,
+                         f"no estimate of step {missing} (from step {top} to {est.step})")
+        if est.step in latest:
+            a = latest[est.step]
+            if (a.estimate, a.P, [(f.uav_id, f.seq) for f in a.fused]) != \
+                    (est.estimate, est.P, [(f.uav_id, f.seq) for f in est.fused]):
+                res.fail(est.step, e.topic, est.seq,
+                         f"step {est.step} published again with a different estimate "
+                         f"(seq {a.seq} then {est.seq})")
+        elif est.step < top:
+            res.fail(est.step, e.topic, est.seq, f"step {est.step} published after step {top}")
+        latest.setdefault(est.step, est)
+        top = max(top, est.step)
+    res.detail = f"steps 0..{top}, each once"
+

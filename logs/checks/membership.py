@@ -1,0 +1,35 @@
+"""Members follow the recorded liveliness."""
+
+from __future__ import annotations
+
+from logs.checks.base import invariant
+from logs.checks.view import SLACK_S, step_ranges
+
+
+@invariant("membership")
+def membership(view, res) -> None:
+    """A member holds a token; a UAV that held one for ``SLACK_S`` before an estimate is a
+    member. While the recorder or the router was under a fault the recording cannot say:
+    those estimates are unknown."""
+    slack = SLACK_S * 1e9
+    checked, blind = 0, []
+    for e in view.history.estimates():
+        t, est = e.log_time, e.msg
+        if view.blind_at(t):
+            blind.append(est.step)
+            continue
+        checked += 1
+        for j in est.members:
+            spans = view.token_spans.get(j, [])
+            if not any(up - slack <= t and down >= t - slack for up, down in spans):
+                res.fail(est.step, e.topic, est.seq, f"uav {j} is a member of step "
+                         f"{est.step}'s estimate without a liveliness token")
+        for j, spans in view.token_spans.items():
+            held = any(up <= t - slack and down >= t for up, down in spans)
+            if held and j not in est.members:
+                res.fail(est.step, e.topic, est.seq, f"uav {j} held its token for "
+                         f"{SLACK_S:g} s before step {est.step}'s estimate but is not a member")
+    if blind:
+        res.cannot_see(f"estimates of steps {step_ranges(set(blind))}: the recorder or the "
+                       "router was under a fault, so the recording did not see the tokens")
+    res.detail = f"{checked} estimates against the recorded tokens"

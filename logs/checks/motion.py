@@ -1,0 +1,173 @@
+"""Invariants of the flown paths: speed and turn limits, and the distance between UAVs.
+
+The distance check exempts a UAV that was not flying a plan (it loitered, its command was
+clipped, or it just (re)joined) and a step the fusion called infeasible; each such claim is
+checked against the recording first, so a false one is a violation, not an exemption.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+from logs.checks.base import invariant
+
+SPEED_TOLERANCE = 1.01  # as the fusion's gate: a UAV may not move faster than v T (+1 %)
+POSITION_TOL_M = 1e-3  # as the UAV's kinematics: a feasible waypoint is on its heading's step
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@invariant("speed_turn")
+def speed_turn(view, res) -> None:
+    """Between consecutive samples of each UAV, distance and turn within the limits. On a
+    key that the schedule forged samples on, a sample no estimate fused is taken for a
+    forgery (by content it cannot be told apart: that is what --secure is for) and left out."""
+    u = view.scenario.uavs
+    step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
+    fused = {(r.uav_id, r.seq) for e in view.ests.values() for r in e.fused}
+    by_uav: dict[int, dict[int, object]] = defaultdict(dict)
+    left_out = pairs = 0
+    for s in view.samples.values():
+        if s.uav_id in view.injected_uavs and (s.uav_id, s.seq) not in fused:
+            left_out += 1
+            continue
+        by_uav[s.uav_id].setdefault(s.step, s)
+    for j, per_step in by_uav.items():
+        steps = sorted(per_step)
+        for a, b in zip(steps, steps[1:]):
+            s0, s1, n = per_step[a], per_step[b], b - a
+            pairs += 1
+            key = view.key(f"uav/{j}/rss")
+            d = math.dist(s0.position, s1.position)
+            if d > SPEED_TOLERANCE * step_m * n + 1.0:
+                res.fail(b, key, s1.seq, f"uav {j} moved {d:.1f} m from step {a} to {b}, more "
+                                         f"than {step_m * n:.1f} m")
+            turn = abs(_wrap(s1.heading - s0.heading))
+            if turn > min(max_turn * n, math.pi) + 1e-6:
+                res.fail(b, key, s1.seq, f"uav {j} turned {math.degrees(turn):.2f} deg from "
+                         f"step {a} to {b}, more than {math.degrees(max_turn) * n:.1f}")
+    res.detail = f"{pairs} consecutive sample pairs" + (
+        f" ({left_out} unfused samples on forged keys left out)" if left_out else "")
+
+
+def _sample_of_step(view) -> dict[tuple[int, int], object]:
+    out = {}
+    for s in view.samples.values():
+        out.setdefault((s.uav_id, s.step), s)
+    return out
+
+
+def _feasible(prev, wp, step_m: float, max_turn: float) -> bool:
+    """Whether a UAV at ``prev`` can fly to waypoint ``wp`` in one step (agents.kinematics)."""
+    reach = (prev.position[0] + step_m * math.cos(wp.heading),
+             prev.position[1] + step_m * math.sin(wp.heading))
+    off = math.hypot(reach[0] - wp.waypoint[0], reach[1] - wp.waypoint[1])
+    return abs(_wrap(wp.heading - prev.heading)) <= max_turn * (1 + 1e-9) and \
+        off <= POSITION_TOL_M
+
+
+def _loitered(prev, mine, step_m: float, max_turn: float) -> bool:
+    """Whether ``mine`` is where loitering from ``prev`` lands (agents.kinematics.loiter)."""
+    heading = prev.heading + max_turn
+    reach = (prev.position[0] + step_m * math.cos(heading),
+             prev.position[1] + step_m * math.sin(heading))
+    return math.dist(reach, mine.position) <= POSITION_TOL_M and \
+        abs(_wrap(mine.heading - heading)) <= 1e-9
+
+
+def _claims(view, res) -> set[tuple[int, int]]:
+    """(uav, step) of every loiter and clip claim the recording bears out: a loiterer is
+    where loitering puts it, a clipped command is one the UAV could not fly. A claim the
+    recording contradicts is a violation, not an exemption."""
+    u = view.scenario.uavs
+    step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
+    at, wps = _sample_of_step(view), view.history.waypoints()
+    out = set()
+    for e in view.history.of_kind("event"):
+        ev = e.msg
+        k = ev.detail.get("for_step")
+        if ev.kind not in ("loiter", "clip") or not ev.sender.startswith("uav/") or \
+                not isinstance(k, int) or not ev.sender[4:].isdigit():
+            continue
+        j = int(ev.sender[4:])
+        prev, mine, wp = at.get((j, k - 1)), at.get((j, k)), wps.get((k, j))
+        if prev is None or mine is None:
+            true = True  # a (re)join, or a sample never sent: nothing to hold it against
+        elif ev.kind == "loiter":
+            true = _loitered(prev, mine, step_m, max_turn)
+        elif wp is None:
+            true = not view.whole
+        else:
+            true = not _feasible(prev, wp, step_m, max_turn)
+        if true:
+            out.add((j, k))
+        else:
+            said = "loitered" if ev.kind == "loiter" else "had its command clipped"
+            res.fail(k, e.topic, ev.seq, f"uav {j} says it {said} at step {k}, but the "
+                     "recording shows otherwise (its path, or a feasible command)")
+    return out
+
+
+def _unplanned(view, res) -> set[tuple[int, int]]:
+    """(uav, step) where a UAV was not where a plan put it: a claim the recording bears out,
+    or its first sample (a start, a restart, a rejoin after a gap)."""
+    out = _claims(view, res)
+    steps_of = defaultdict(set)
+    for s in view.samples.values():
+        steps_of[s.uav_id].add(s.step)
+    for j, steps in steps_of.items():
+        out |= {(j, k) for k in steps if k - 1 not in steps}
+    return out
+
+
+def _infeasible_steps(view, res) -> set[int]:
+    """Steps the fusion said no heading set could keep in limits, where the recorded
+    waypoints show exactly the pairs it named outside them."""
+    u = view.scenario.uavs
+    wps = view.history.waypoints()
+    out = set()
+    for e in view.history.of_kind("event"):
+        ev = e.msg
+        k = ev.detail.get("for_step")
+        if ev.kind != "infeasible" or ev.sender != "fusion" or not isinstance(k, int):
+            continue
+        named = {(a, b) for a, b, *_ in ev.detail.get("pairs", []) if isinstance(a, int)}
+        mine = {j: w for (s, j), w in wps.items() if s == k}
+        ids = sorted(mine)
+        outside = {(a, b) for x, a in enumerate(ids) for b in ids[x + 1:]
+                   if not u.r_min_m - 1e-6 <= math.dist(mine[a].waypoint, mine[b].waypoint)
+                   <= u.r_max_m + 1e-6}
+        if named and named <= outside:
+            out.add(k)
+        else:
+            res.fail(k, e.topic, ev.seq, f"the fusion says step {k}'s waypoints break a "
+                     "distance limit, but the recorded waypoints do not show the pairs it names")
+    return out
+
+
+@invariant("distance")
+def distance(view, res) -> None:
+    """Every pair of UAVs keeps r_min and r_max at every step (exemptions checked first)."""
+    u = view.scenario.uavs
+    infeasible, unplanned = _infeasible_steps(view, res), _unplanned(view, res)
+    checked = 0
+    for k, e in view.ests.items():
+        if k in infeasible:
+            continue
+        pos = {r.uav_id: view.samples[(r.uav_id, r.seq)] for r in e.fused
+               if (r.uav_id, r.seq) in view.samples}
+        ids = sorted(pos)
+        for x, i in enumerate(ids):
+            for j in ids[x + 1:]:
+                if (i, k) in unplanned or (j, k) in unplanned:
+                    continue
+                checked += 1
+                d = math.dist(pos[i].position, pos[j].position)
+                if d < u.r_min_m - 1e-6 or d > u.r_max_m + 1e-6:
+                    res.fail(k, view.key(f"uav/{j}/rss"), pos[j].seq,
+                             f"uavs {i} and {j} are {d:.1f} m apart at step {k}, outside "
+                             f"[{u.r_min_m:g}, {u.r_max_m:g}] m")
+    res.detail = f"{checked} pairs of planned positions"

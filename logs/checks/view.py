@@ -1,0 +1,177 @@
+"""What the checks read: one run's history and what is known about the file it came from.
+
+A ``RunView`` is built from a recording (``RunView.of(rec)``) or in memory (tests build
+histories message by message), so every invariant can be shown to fail without a run. The
+derived views that several checks share (fault windows, liveliness spans, the last estimate
+of each step) are computed once here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from functools import cached_property
+
+from logs.history import History
+
+SLACK_S = 2.0  # how long a token change may take to reach the fusion's member list
+BLIND_TARGETS = ("recorder", "router")  # faults that leave the recording blind for a while
+
+
+@dataclass
+class FaultSlot:
+    """The launcher's events about one schedule entry."""
+
+    fault: object = None  # the first ``fault`` event (an Entry), or None
+    heal: object = None
+    failed: list = field(default_factory=list)
+
+
+@dataclass
+class RunView:
+    history: History
+    scenario: object  # swarm.kernel.scenario.Scenario, or None when none was recorded
+    schedule: list[dict] | None = None  # the recorded schedule's entries (None: no schedule)
+    schedule_error: str | None = None  # why the recorded schedule could not be read
+    footer_seen: bool = True  # the file (every piece) was finished by its writer
+    cut: str | None = None  # why reading stopped before a footer
+    damaged: list[str] = field(default_factory=list)  # damaged parts, one sentence each
+    path: str = "recording"
+    missing_pieces: list[int] = field(default_factory=list)  # piece numbers not given
+    earlier_cuts: list[str] = field(default_factory=list)  # cut pieces a later one continues
+
+    @classmethod
+    def of(cls, rec) -> "RunView":
+        from logs.analysis import history_of
+        from swarm.kernel import toml_files
+
+        h = history_of(rec)
+        entries, error = None, None
+        text = rec.metadata.get("swarm.faults", {}).get("toml")
+        if text:
+            try:
+                entries = list(toml_files.parse(text, "metadata", ValueError).get("fault", []))
+            except (ValueError, AttributeError) as exc:
+                error = f"the recorded schedule is not valid: {exc}"
+        pieces = rec.pieces or [rec]
+        numbers = sorted(_piece_number(r) for r in pieces)
+        last = pieces[-1]  # a cut before a later piece is that piece's to continue
+        return cls(history=h, scenario=h.scenario(rec), schedule=entries, schedule_error=error,
+                   footer_seen=last.footer_seen, cut=last.cut,
+                   damaged=[str(d) for d in rec.damaged], path=str(rec.path),
+                   missing_pieces=[n for n in range(1, numbers[-1]) if n not in numbers],
+                   earlier_cuts=[f"{r.path.name}: {r.cut or 'no footer'}" for r in pieces[:-1]
+                                 if not r.footer_seen])
+
+    @property
+    def run(self) -> str | None:
+        return self.history.run_id
+
+    def key(self, tail: str) -> str:
+        return f"swarm/{self.run}/{tail}"
+
+    @property
+    def whole(self) -> bool:
+        """Every byte of the recording was read: nothing is missing for want of the file."""
+        return self.footer_seen and not self.damaged
+
+    @cached_property
+    def ests(self) -> dict:
+        return self.history.last_estimate_per_step()
+
+    @cached_property
+    def samples(self) -> dict:
+        return self.history.samples()
+
+    @cached_property
+    def first_estimate_time(self) -> dict[int, int]:
+        out: dict[int, int] = {}
+        for e in self.history.estimates():
+            out.setdefault(e.msg.step, e.log_time)
+        return out
+
+    @cached_property
+    def fault_events(self) -> dict[int, FaultSlot]:
+        out: dict[int, FaultSlot] = defaultdict(FaultSlot)
+        for e in self.history.of_kind("event"):
+            ev = e.msg
+            if ev.sender != "launcher" or not isinstance(ev.detail.get("index"), int):
+                continue
+            slot = out[ev.detail["index"]]
+            if ev.kind in ("fault", "heal") and getattr(slot, ev.kind) is None:
+                setattr(slot, ev.kind, e)
+            elif ev.kind == "fault-failed":
+                slot.failed.append(e)
+        return dict(out)
+
+    @cached_property
+    def blind_windows(self) -> list[tuple[float, float]]:
+        """Log-time windows in which a fault on the recorder or the router kept the recording
+        from seeing liveliness changes as they happened."""
+        out = []
+        for slot in self.fault_events.values():
+            f = slot.fault
+            if f is None or not set(f.msg.detail.get("targets", [])) & set(BLIND_TARGETS):
+                continue
+            end = slot.heal.log_time if slot.heal is not None else math.inf
+            out.append((f.log_time, end + 3 * SLACK_S * 1e9))
+        for e in self.history.of_kind("event"):  # a recorder that died: the gap to its piece
+            if e.msg.sender == "launcher" and e.msg.kind == "fault" and \
+                    e.msg.detail.get("child") == "recorder":
+                seen = e.msg.detail.get("seen_at")
+                start = seen * 1e9 if isinstance(seen, (int, float)) else e.log_time
+                out.append((start - 2 * SLACK_S * 1e9, e.log_time + 3 * SLACK_S * 1e9))
+        return out
+
+    def blind_at(self, t: float) -> bool:
+        return any(a <= t <= b for a, b in self.blind_windows)
+
+    @cached_property
+    def token_spans(self) -> dict[int, list[list[float]]]:
+        """uav id -> [[up, down], ...] in log time (down = inf while it holds the token)."""
+        out: dict[int, list[list[float]]] = defaultdict(list)
+        for e in self.history.of_kind("alive"):
+            role = e.topic.split("/alive/", 1)[1]
+            if not role.startswith("uav/") or not role[4:].split("/")[0].isdigit():
+                continue
+            spans = out[int(role[4:].split("/")[0])]
+            if e.msg.alive:
+                if not spans or spans[-1][1] != math.inf:
+                    spans.append([e.log_time, math.inf])
+            elif spans and spans[-1][1] == math.inf:
+                spans[-1][1] = e.log_time
+        return dict(out)
+
+    @cached_property
+    def injected_uavs(self) -> set[int]:
+        """UAVs whose keys an ``inject`` fault forged samples on."""
+        out = set()
+        for entry in self.schedule or []:
+            if entry.get("kind") != "inject":
+                continue
+            targets = entry.get("target")
+            for t in targets if isinstance(targets, list) else [targets]:
+                if t == "uav/*":
+                    out |= {s.uav_id for s in self.samples.values()}
+                elif isinstance(t, str) and t.startswith("uav/") and t[4:].isdigit():
+                    out.add(int(t[4:]))
+        return out
+
+
+def _piece_number(rec) -> int:
+    """Which piece of its run a file is (1 for a first piece, or one from before pieces
+    were numbered)."""
+    n = rec.metadata.get("swarm.run", {}).get("piece", "1")
+    return int(n) if n.isdigit() and int(n) >= 1 else 1
+
+
+def step_ranges(steps) -> str:
+    """[3, 4, 5, 9] -> '3-5, 9'."""
+    groups: list[list[int]] = []
+    for k in sorted(steps):
+        if groups and k == groups[-1][1] + 1:
+            groups[-1][1] = k
+        else:
+            groups.append([k, k])
+    return ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in groups)

@@ -1,0 +1,201 @@
+"""Every invariant of ``swarm check`` shown to pass and to fail on histories built in memory
+(no run needed), and the verdict's composition: failed > unknown > ok, a check that raises
+is unknown with its error named, and what the recording cannot see is never ok."""
+
+import math
+
+import msgspec
+import pytest
+
+import histories as H
+from logs.checks import FAILED, OK, UNKNOWN, run_checks
+from logs.checks import base as checks_base
+from swarm.kernel.messages import FusedRef
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return H.mission()
+
+
+def fresh():
+    b = H.mission()
+    return b
+
+
+def result(b, name, **facts):
+    return run_checks(b.view(**facts)).result(name)
+
+
+def test_the_clean_history_passes_every_invariant(clean):
+    v = run_checks(clean.view())
+    assert v.status == OK, [(r.name, r.violations, r.unseen) for r in v.results]
+    assert {r.name for r in v.results} >= {
+        "recording", "complete", "waypoints_recorded", "schedule", "acknowledged_recorded",
+        "fused_once", "members_only", "steps", "membership", "speed_turn", "distance",
+        "refusion", "nees"}
+
+
+def test_recording_damaged_or_missing_a_piece_fails_and_cut_is_unknown(clean):
+    assert result(clean, "recording", damaged=["chunk at byte 9: CRC mismatch"]).status == FAILED
+    assert result(clean, "recording", missing_pieces=[2]).status == FAILED
+    cut = run_checks(clean.view(footer_seen=False, cut="cut inside a record"))
+    assert cut.result("recording").status == UNKNOWN and cut.status == UNKNOWN
+
+
+def test_a_mission_without_its_last_steps_is_not_complete():
+    b = fresh()
+    for k in (4, 5, 6):
+        b.drop(H.is_estimate(k))
+    res = result(b, "complete")
+    assert res.status == FAILED and "ends at step 3 of 6" in res.violations[0].text
+
+
+def test_every_waypoint_removed_fails_and_refusion_cannot_compare_them():
+    b = fresh()
+    assert b.drop(lambda topic, msg, t: topic.endswith("/waypoint")) == 15
+    v = run_checks(b.view())
+    assert v.result("waypoints_recorded").status == FAILED
+    assert v.result("refusion").status == UNKNOWN  # nothing compared is never "bit for bit"
+    assert v.status == FAILED
+
+
+def test_schedule_never_injected_and_never_healed():
+    b = fresh()
+    entry = {"step": 2, "kind": "pause", "target": "uav/1", "until_step": 4}
+    b.schedule = [entry]
+    assert "never injected" in result(b, "schedule").violations[0].text
+    H.event(b, "launcher", "fault", H.step_time(2) - 10, index=1, entry=entry,
+            targets=["uav/1"], action="pause")
+    assert "never healed" in result(b, "schedule").violations[0].text
+    H.event(b, "launcher", "heal", H.step_time(4) - 10, index=1, entry=entry,
+            targets=["uav/1"], action="pause")
+    assert result(b, "schedule").status == OK
+
+
+def test_an_acknowledged_sample_missing_fails_or_is_unknown_in_a_cut_file():
+    b = fresh()
+    assert b.drop(lambda topic, msg, t: topic.endswith("uav/2/rss") and msg.step == 3) == 1
+    assert result(b, "acknowledged_recorded").status == FAILED
+    assert result(b, "acknowledged_recorded", footer_seen=False).status == UNKNOWN
+
+
+def test_a_sample_fused_twice_fails():
+    b = fresh()
+    est3 = b.find(H.is_estimate(3))[0][1]
+    est2 = b.find(H.is_estimate(2))[0][1]
+    old = [r for r in est2.fused if r.uav_id == 1][0]
+    est3.fused = [FusedRef(1, old.seq) if r.uav_id == 1 else r for r in est3.fused]
+    res = result(b, "fused_once")
+    assert res.status == FAILED and "fused at step 2 and again at step 3" in \
+        res.violations[0].text
+
+
+def test_a_fused_uav_without_a_token_fails_members_only_and_membership():
+    b = fresh()
+    b.drop(lambda topic, msg, t: topic.endswith("alive/uav/2"))
+    v = run_checks(b.view())
+    assert v.result("members_only").status == FAILED
+    assert v.result("membership").status == FAILED
+
+
+def test_a_uav_holding_its_token_but_left_out_of_members_fails_membership():
+    b = fresh()
+    b.find(H.is_estimate(5))[0][1].members = [1, 2]
+    res = result(b, "membership")
+    assert res.status == FAILED and "uav 3 held its token" in res.violations[0].text
+
+
+def test_a_gap_in_the_steps_fails():
+    b = fresh()
+    b.drop(H.is_estimate(3))
+    res = result(b, "steps")
+    assert res.status == FAILED and "no estimate of step 3" in res.violations[0].text
+
+
+def test_a_jump_fails_speed_turn():
+    b = fresh()
+    s = b.find(lambda topic, msg, t: topic.endswith("uav/1/rss") and msg.step == 4)[0][1]
+    s.position = (s.position[0] + 1000.0, s.position[1])
+    assert result(b, "speed_turn").status == FAILED
+
+
+def test_pairs_closer_than_r_min_fail_distance():
+    b = fresh()
+    tight = msgspec.structs.replace(b.scenario.uavs, r_min_m=50_000.0, r_max_m=60_000.0)
+    b.scenario = msgspec.structs.replace(b.scenario, uavs=tight)
+    res = result(b, "distance")
+    assert res.status == FAILED and "apart at step" in res.violations[0].text
+
+
+def test_a_false_loiter_claim_is_a_violation_not_an_exemption():
+    b = fresh()
+    H.event(b, "uav/2", "loiter", H.step_time(4) - 5, step=4, for_step=4)
+    res = result(b, "distance")
+    assert res.status == FAILED and "says it loitered at step 4" in res.violations[0].text
+
+
+def test_a_false_infeasible_claim_is_a_violation():
+    b = fresh()
+    H.event(b, "fusion", "infeasible", H.step_time(3) + 10, step=3, for_step=4,
+            pairs=[[1, 2, 5.0]])
+    res = result(b, "distance")
+    assert res.status == FAILED and "do not show the pairs" in res.violations[0].text
+
+
+def test_a_loiter_claim_the_path_bears_out_exempts_the_uav():
+    b = fresh()
+    lim = b.scenario.uavs
+    prev = b.find(lambda topic, msg, t: topic.endswith("uav/1/rss") and msg.step == 3)[0][1]
+    mine = b.find(lambda topic, msg, t: topic.endswith("uav/1/rss") and msg.step == 4)[0][1]
+    heading = prev.heading + math.radians(lim.max_turn_deg)
+    mine.position = (prev.position[0] + lim.step_m * math.cos(heading),
+                     prev.position[1] + lim.step_m * math.sin(heading))
+    mine.heading = heading
+    H.event(b, "uav/1", "loiter", H.step_time(4) - 5, step=4, for_step=4)
+    tight = msgspec.structs.replace(b.scenario.uavs, r_min_m=0.5, r_max_m=1.0)  # all fail
+    b.scenario = msgspec.structs.replace(b.scenario, uavs=tight)
+    texts = [v.text for v in result(b, "distance").violations]
+    assert texts and not any("uav 1 says" in t for t in texts)
+    assert not any(t.startswith("uavs 1 and") and "step 4" in t for t in texts)
+
+
+def test_an_estimate_off_by_1e_9_fails_refusion():
+    b = fresh()
+    e = b.find(H.is_estimate(4))[0][1]
+    e.estimate = (e.estimate[0] + 1e-9, e.estimate[1])
+    res = result(b, "refusion")
+    assert res.status == FAILED and "step 4" in res.violations[0].text
+
+
+def test_a_recorder_fault_makes_token_checks_unknown_not_ok():
+    b = fresh()
+    entry = {"step": 2, "kind": "pause", "target": "recorder", "for_s": 1.0}
+    b.schedule = [entry]
+    for kind, t in (("fault", H.step_time(2) - 10), ("heal", H.step_time(3))):
+        H.event(b, "launcher", kind, t, index=1, entry=entry, targets=["recorder"],
+                action="pause")
+    v = run_checks(b.view())
+    assert v.result("membership").status == UNKNOWN
+    assert v.status == UNKNOWN and v.as_dict()["unknown"]
+
+
+def test_a_check_that_raises_is_unknown_and_the_others_still_run(clean, monkeypatch):
+    def broken(view, res):
+        res.detail = "never seen"
+        raise ZeroDivisionError("boom")
+
+    monkeypatch.setitem(checks_base.INVARIANTS, "broken", (broken, False))
+    v = run_checks(clean.view())
+    r = v.result("broken")
+    assert r.status == UNKNOWN and "ZeroDivisionError: boom" in r.unseen[0]
+    assert v.status == UNKNOWN
+    assert all(x.status == OK for x in v.results if x.name != "broken")
+
+
+def test_the_nees_warning_never_fails_a_run(clean):
+    b = fresh()
+    for it in b.find(H.is_estimate()):
+        it[1].P = ((1e-6, 0.0), (0.0, 1e-6))  # absurdly confident: NEES far out of band
+    v = run_checks(b.view(), names={"nees", "complete"})
+    assert v.result("nees").status == FAILED and v.status == OK and v.warnings
