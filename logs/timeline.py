@@ -6,6 +6,7 @@ rejections as marks. Everything comes from the recording (``History``)."""
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +16,12 @@ from logs.plots import pyplot, save_figure
 
 STATE_COLORS = {"alive": "#4caf50", "paused": "#ffb300", "cut": "#e53935", "dead": "#424242",
                 "degraded": "#fb8c00"}
-KIND_STATE = {"kill": "dead", "stop": "dead", "pause": "paused", "partition": "cut",
-              "loss": "degraded", "bandwidth": "degraded", "delay": "degraded",
-              "clock": "degraded"}
+# A fault's event says how to draw it (its kind's lane and colour); recordings made before
+# events carried them are drawn from this table of the kinds of that time.
+LEGACY_LANES = {"kill": "dead", "stop": "dead", "pause": "paused", "partition": "cut",
+                "loss": "degraded", "bandwidth": "degraded", "delay": "degraded",
+                "clock": "degraded"}
+MARK_COLOR = "tab:purple"  # a fault without a window (an injection): a line, not a band
 MARKS = {"join": ("^", "tab:green"), "leave": ("v", "tab:red"), "reject": ("x", "tab:purple"),
          "late": (".", "tab:orange"), "infeasible": ("d", "tab:brown")}
 
@@ -35,8 +39,22 @@ def step_axis(h: History):
     return lambda t: np.interp(np.asarray(t, float), times, ks)
 
 
-def fault_windows(h: History):
-    """[(index, kind, targets, t_fault, t_heal or None, label)] from the recorded events."""
+@dataclass(frozen=True)
+class Window:
+    """One fault as the recording has it: from its ``fault`` event to its ``heal``."""
+
+    index: int
+    kind: str
+    targets: list
+    t_fault: int
+    t_heal: int | None  # None: still open at the end of the recording
+    text: str
+    lane: str | None  # dead, paused, cut, degraded; None: a mark, not a state
+    color: str
+
+
+def fault_windows(h: History) -> list[Window]:
+    """The faults done to a run, from its recorded ``fault`` and ``heal`` events."""
     opened, out = {}, []
     for e in h.of_kind("event"):
         ev = e.msg
@@ -44,15 +62,16 @@ def fault_windows(h: History):
             continue
         i = ev.detail["index"]
         if ev.kind == "fault" and i not in opened:
-            opened[i] = (ev.detail.get("action", "?"), ev.detail.get("targets", []), e.log_time,
-                         ev.text)
+            kind = ev.detail.get("action", "?")
+            lane = ev.detail.get("lane", LEGACY_LANES.get(kind))
+            opened[i] = Window(i, kind, ev.detail.get("targets", []), e.log_time, None,
+                               ev.text, lane if lane in STATE_COLORS else None,
+                               ev.detail.get("color") or MARK_COLOR)
         elif ev.kind == "heal" and i in opened:
-            kind, targets, t0, text = opened.pop(i)
-            out.append((i, kind, targets, t0, e.log_time, text))
-    for i, (kind, targets, t0, text) in opened.items():
-        # an injection is a moment, not a window; anything else still open ran to the end
-        out.append((i, kind, targets, t0, t0 if kind == "inject" else None, text))
-    return sorted(out)
+            out.append(replace(opened.pop(i), t_heal=e.log_time))
+    for w in opened.values():  # a mark is a moment; anything else still open ran to the end
+        out.append(replace(w, t_heal=w.t_fault) if w.lane is None else w)
+    return sorted(out, key=lambda w: w.index)
 
 
 def lanes(h: History, windows, end_time: int):
@@ -71,11 +90,12 @@ def lanes(h: History, windows, end_time: int):
             spans[name].append((up.pop(name), e.log_time, "alive"))
     for name, t in up.items():
         spans[name].append((t, end_time, "alive"))
-    for i, kind, targets, t0, t1, _ in windows:
-        if kind not in KIND_STATE:  # injections are marks, not states
+    for w in windows:
+        if w.lane is None:  # injections are marks, not states
             continue
-        for t in targets:
-            spans[t].append((t0, t1 if t1 is not None else end_time, KIND_STATE[kind]))
+        for t in w.targets:
+            spans[t].append((w.t_fault, w.t_heal if w.t_heal is not None else end_time,
+                             w.lane))
     return spans
 
 
@@ -99,15 +119,15 @@ def draw_timeline(rec, path: Path, truth=None) -> Path | None:
             a, b = to_step([t0, t1])
             top.broken_barh([(a, max(b - a, 0.15))], (y - 0.35, 0.7),
                             color=STATE_COLORS[state], alpha=0.9 if state != "alive" else 0.5)
-    for i, kind, targets, t0, t1, text in windows:
-        a = float(to_step(t0))
-        b = float(to_step(t1)) if t1 is not None else float(to_step(end_time))
+    for w in windows:
+        a = float(to_step(w.t_fault))
+        b = float(to_step(w.t_heal if w.t_heal is not None else end_time))
         for ax in (top, bottom):
-            if kind == "inject":
-                ax.axvline(a, color="tab:purple", lw=1.2, alpha=0.7)
+            if w.lane is None:
+                ax.axvline(a, color=w.color, lw=1.2, alpha=0.7)
             else:
-                ax.axvspan(a, max(b, a + 0.15), color="tab:red", alpha=0.08)
-        top.text(a, len(names) - 0.4, f"{i}:{kind}", fontsize=7, va="bottom")
+                ax.axvspan(a, max(b, a + 0.15), color=w.color, alpha=0.12)
+        top.text(a, len(names) - 0.4, f"{w.index}:{w.kind}", fontsize=7, va="bottom")
     top.set_yticks(range(len(names)), names)
     top.set_ylim(-0.7, len(names) + 0.3)
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in STATE_COLORS.values()]

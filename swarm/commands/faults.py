@@ -70,25 +70,28 @@ def cmd_check(args) -> int:
 
 # -- swarm chaos -------------------------------------------------------------------------------
 def chaos_kinds(args) -> list[str]:
+    from swarm.runtime.faults import kinds as registry
     from swarm.runtime.faults.chaos import default_kinds
-    from swarm.runtime.faults.netns import missing_capabilities
-    from swarm.runtime.faults.schedule import KINDS, NETWORK_KINDS
 
-    if args.kinds:
+    known = registry.names()
+    if args.kinds is not None:
         kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
-        bad = [k for k in kinds if k not in KINDS]
+        if not kinds:
+            raise UsageError("--kinds is empty: name the kinds to draw from (or leave it out "
+                             "for every kind this machine can inject)")
+        bad = [k for k in kinds if k not in known]
         if bad:
-            raise UsageError(f"--kinds: {bad[0]!r} is not one of {', '.join(KINDS)}")
-        if "clock" in kinds and not args.realtime:
-            raise UsageError("--kinds clock needs --realtime")
-        missing = missing_capabilities([k for k in kinds if k in NETWORK_KINDS])
-        if missing:
-            kind, why = sorted(missing.items())[0]
-            raise UsageError(f"--kinds {kind}: {why}")
+            raise UsageError(f"--kinds: {bad[0]!r} is not one of {', '.join(known)}")
+        for k in kinds:
+            if registry.get(k).realtime_only and not args.realtime:
+                raise UsageError(f"--kinds {k} needs --realtime")
+            why = registry.get(k).probe()
+            if why is not None:
+                raise UsageError(f"--kinds {k}: {why}")
         return kinds
-    missing = missing_capabilities(NETWORK_KINDS)
-    kinds = default_kinds(args.realtime, network_ok=True)
-    return [k for k in kinds if k not in missing]  # what this machine can do, nothing else
+    # what this machine can do, nothing else
+    return [k for k in default_kinds(args.realtime, network_ok=True)
+            if registry.get(k).probe() is None]
 
 
 def recovery_times(files) -> list[float]:

@@ -181,7 +181,8 @@ class RunJob:
     def prepare_faults(self) -> None:
         """The guardian first (it heals if we die from here on), then the namespaces of the
         network faults, then the nemesis."""
-        from swarm.commands.run_faults import FaultHost, clock_dir
+        from swarm.commands.run_faults import RunFaultHost, clock_dir
+        from swarm.runtime.faults import kinds as registry
         from swarm.runtime.faults import guardian
         from swarm.runtime.faults.nemesis import Nemesis
         from swarm.runtime.faults.netns import Lab
@@ -192,10 +193,12 @@ class RunJob:
         self.guardian = guardian.start(prefix)
         if prefix:
             names = ["recorder", "fusion"] + [f"uav-{j}" for j in range(1, self.sc.uavs.count + 1)]
-            self.lab = Lab(prefix, names, seed=zlib.crc32(self.run_id.encode())).create()
+            relayed = any(registry.get(k).relayed for k in self.schedule.kinds)
+            self.lab = Lab(prefix, names, seed=zlib.crc32(self.run_id.encode()),
+                           relayed=relayed).create()
         if "clock" in self.schedule.kinds:
             clock_dir(self.out, self.run_id).mkdir(exist_ok=True)
-        self.nemesis = Nemesis(self.schedule, FaultHost(self), self.args.realtime)
+        self.nemesis = Nemesis(self.schedule, RunFaultHost(self), self.args.realtime)
 
     def clock_file(self, uav_id: int) -> Path:
         from swarm.commands.run_faults import clock_dir
@@ -211,7 +214,7 @@ class RunJob:
         env = {}
         if self.lab is not None and name in self.lab.links:
             wrap = self.lab.exec_argv(name, [])
-            connect = [f"tcp/{self.lab.router_address(name)}:{self.port}"]
+            connect = [self.lab.endpoint(name, self.port)]
         if self.schedule is not None and "clock" in self.schedule.kinds and \
                 name.startswith("uav-"):
             env[CLOCK_FILE_ENV] = str(self.clock_file(int(name[4:])))
@@ -381,7 +384,7 @@ class RunJob:
         if self.nemesis is not None:
             from swarm.commands.run_faults import check_schedule_done
 
-            self.nemesis.heal_all()  # windows still open at the end (each healed, said)
+            self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
             check_schedule_done(self.nemesis)
         end = time.monotonic() + 15.0
         while time.monotonic() < end and any(c.alive for c in self.launcher.children

@@ -13,13 +13,13 @@ from swarm.kernel.errors import SwarmError, UsageError
 
 def load_schedule(args, scenario):
     """The run's schedule, checked against this machine and this run's options before
-    anything starts (exit 2 with one line naming the entry, or the kinds that cannot be)."""
-    from swarm.runtime.faults.netns import missing_capabilities
-    from swarm.runtime.faults.schedule import NETWORK_KINDS, load
+    anything starts (exit 2 with one line naming the entry, or the kind that cannot be)."""
+    from swarm.runtime.faults import kinds as registry
+    from swarm.runtime.faults.schedule import load
 
     sched = load(args.faults, uavs=scenario.uavs.count, steps=scenario.run.steps,
                  realtime=args.realtime)
-    network = sorted(sched.kinds & set(NETWORK_KINDS))
+    network = sorted(k for k in sched.kinds if registry.get(k).network)
     targets = {t for f in sched.faults for t in f.targets}
     if network:
         if os.geteuid() != 0:
@@ -31,9 +31,9 @@ def load_schedule(args, scenario):
         if args.secure:
             raise UsageError(f"fault kinds {', '.join(network)} do not work with --secure (its "
                              "certificates name 127.0.0.1)")
-        missing = missing_capabilities(network)
-        if missing:
-            kind, why = sorted(missing.items())[0]
+    for kind in sorted(sched.kinds):
+        why = registry.get(kind).probe()
+        if why is not None:
             raise UsageError(f"fault kind {kind} {why}; the run is refused, not run without it")
     if "router" in targets and args.connect:
         raise UsageError("a fault on the router needs the run's own router (without --connect)")
@@ -43,8 +43,9 @@ def load_schedule(args, scenario):
     return sched
 
 
-class FaultHost:
-    """The nemesis's view of a run: its processes, links, supervisor and bus."""
+class RunFaultHost:
+    """The ``FaultHost`` of a local run (``swarm.runtime.faults.host``): its children,
+    links, supervisor and bus."""
 
     def __init__(self, job):
         self.job = job

@@ -126,7 +126,7 @@ def add_parsers(sub) -> None:
                         "scheduler's resume on swarm/<run>/control (swarm run --faults)")
     p.set_defaults(func=cmd_fusion)
 
-    from swarm.runtime.faults.schedule import INJECT_INPUTS
+    from swarm.runtime.faults.kinds.inject import INPUTS as INJECT_INPUTS
 
     p = sub.add_parser("inject", help="forge hostile input on a run's keys (fault injection)")
     p.add_argument("--uav", type=positive_int, required=True, metavar="J",

@@ -212,17 +212,3 @@ def test_bad_schedules_exit_2_naming_entry_and_field(tmp_path, entry, text):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0], p.stderr
     assert not (tmp_path / "o").exists() or not list((tmp_path / "o").glob("*.mcap"))
-
-
-def test_a_kind_this_kernel_cannot_do_is_refused_up_front(tmp_path):
-    from swarm.runtime.faults.netns import missing_capabilities
-
-    f = tmp_path / "delay.toml"
-    f.write_text('[[fault]]\nstep = 2\nkind = "delay"\nms = 50\ntarget = "uav/1"\n'
-                 'until_step = 3\n')
-    p = cli("run", "--steps", "5", "--faults", str(f), "--out", str(tmp_path / "o"))
-    if "delay" in missing_capabilities(["delay"]):
-        assert p.returncode == 2 and "fault kind delay needs" in p.stderr, p.stderr
-        assert not list((tmp_path / "o").glob("*.mcap"))
-    else:  # a kernel with netem: then the delay must really happen and be healed
-        assert p.returncode == 0, p.stderr

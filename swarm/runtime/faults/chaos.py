@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import random
 
-from swarm.runtime.faults.schedule import INJECT_INPUTS, NETWORK_KINDS, PROCESS_KINDS
-
-LOCKSTEP_KINDS = PROCESS_KINDS + ("partition", "loss", "bandwidth", "delay", "inject")
+from swarm.runtime.faults import kinds as registry
 
 
 def default_kinds(realtime: bool, network_ok: bool) -> list[str]:
-    kinds = [k for k in LOCKSTEP_KINDS if network_ok or k not in NETWORK_KINDS]
-    return kinds + (["clock"] if realtime else [])
+    """Every kind a run of this mode can have (those needing namespaces only if
+    ``network_ok``), in the registry's order."""
+    return [k.name for k in registry.load().values()
+            if (network_ok or not k.network) and (realtime or not k.realtime_only)]
 
 
 def _uav_targets(rng: random.Random, uavs: int) -> list[str]:
@@ -41,54 +41,48 @@ def generate(seed: int, *, uavs: int, steps: int, kinds: list[str], realtime: bo
         return []
     for _ in range(rng.randint(1, max_faults)):
         for _attempt in range(20):
-            kind = rng.choice(kinds)
-            if kind in PROCESS_KINDS and rng.random() < 0.3:
-                targets = [rng.choice(["fusion", "recorder"])]
-            else:
-                targets = _uav_targets(rng, uavs)
-            e = {}
-            if realtime:
-                start = round(rng.uniform(first, last - 1) * period_s, 3)
-                length = round(rng.uniform(0.5, 3.0) * period_s, 3)
-                end = start + length
-                e.update(at_s=start)
-            else:
-                start = rng.randint(first, last - 1)
-                end = min(start + rng.randint(1, 6), last)
-                e.update(step=start)
-            e.update(kind=kind, target=targets[0] if len(targets) == 1 else targets)
-            if kind == "inject":
-                e.update(input=rng.choice(INJECT_INPUTS), count=rng.randint(1, 5))
-                end = start
-            elif targets[0] == "fusion" or realtime:
-                if kind == "pause" or rng.random() < 0.5 or realtime:
-                    e["for_s"] = round(rng.uniform(0.3, 2.0), 3)
-                    end = start + (e["for_s"] if realtime else 1)
-            else:
-                if kind in ("pause", "partition", "loss", "bandwidth", "delay") or \
-                        rng.random() < 0.6:
-                    e["until_step"] = end
-                else:
-                    end = steps  # a kill or stop for good: the process stays down
-            if kind == "partition":
-                e["mode"] = rng.choice(["hard", "silent"])
-            elif kind == "loss":
-                e["percent"] = rng.choice([10, 25, 50])
-            elif kind == "bandwidth":
-                e["kbit"] = rng.choice([16, 64, 256])
-            elif kind == "delay":
-                e["ms"] = rng.choice([20, 100, 300])
-            elif kind == "clock":
-                e["offset_s"] = round(rng.choice([-1, 1]) * rng.uniform(0.2, 2.0) * period_s, 3)
-            span = (start, end)
+            e, targets, span = _draw(rng, kinds, uavs, steps, first, last, realtime, period_s)
             if any(s < span[1] and span[0] < t for tg in targets
                    for s, t in busy.get(tg, [])):
                 continue  # that process is already under a fault then: draw again
-            if kind in ("kill", "stop") and targets[0].startswith("uav/") and \
-                    "until_step" not in e and len(targets) == uavs:
+            if registry.get(e["kind"]).window == "optional" and targets[0].startswith("uav/") \
+                    and "until_step" not in e and "for_s" not in e and len(targets) == uavs:
                 continue  # not every UAV down for good: nothing would be left to check
             for tg in targets:
                 busy.setdefault(tg, []).append(span)
             entries.append(e)
             break
     return entries
+
+
+def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s):
+    """One random entry: (entry, its targets, its span in steps or seconds)."""
+    spec = registry.get(rng.choice(kinds))
+    if spec.hits_core and rng.random() < 0.3:
+        targets = [rng.choice(["fusion", "recorder"])]
+    else:
+        targets = _uav_targets(rng, uavs)
+    e = {}
+    if realtime:
+        start = round(rng.uniform(first, last - 1) * period_s, 3)
+        end = start + round(rng.uniform(0.5, 3.0) * period_s, 3)
+        e.update(at_s=start)
+    else:
+        start = rng.randint(first, last - 1)
+        end = min(start + rng.randint(1, 6), last)
+        e.update(step=start)
+    e.update(kind=spec.name, target=targets[0] if len(targets) == 1 else targets)
+    if spec.window == "never":
+        e.update(spec.draw(rng, period_s))
+        return e, targets, (start, start)
+    if targets[0] == "fusion" or realtime:
+        # a core process under a kind that must end always gets a timed window
+        if (spec.hits_core and spec.window == "required") or rng.random() < 0.5 or realtime:
+            e["for_s"] = round(rng.uniform(0.3, 2.0), 3)
+            end = start + (e["for_s"] if realtime else 1)
+    elif spec.window == "required" or rng.random() < 0.6:
+        e["until_step"] = end
+    else:
+        end = steps  # a kill or stop for good: the process stays down
+    e.update(spec.draw(rng, period_s))
+    return e, targets, (start, end)

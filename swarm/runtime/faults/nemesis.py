@@ -12,41 +12,37 @@ Every injection and every heal is an event on the bus (kinds ``fault`` and ``hea
 the schedule entry), so the recording says what was done to it. ``heal_all`` undoes whatever
 is still open; the run calls it on every way out.
 
-The nemesis acts through its host (the run), which knows the processes:
-``child(name)``, ``signal_child(name, sig)``, ``respawn_uav(j)``, ``restart_router()``,
-``spawn_injector(fault, uav_id)``, ``clock_path(uav_id)``, ``wait_token(role_id, present,
-timeout)``, ``resume(step)``, ``backfill()``, ``event(kind, text, **detail)``, plus its
-``supervisor`` and ``lab`` (None without network faults).
+What a fault does is its kind's (``swarm.runtime.faults.kinds``); the nemesis only keeps
+the clock and the books. Kinds act through the run's ``FaultHost``
+(``swarm.runtime.faults.host``), which knows the processes, links and bus.
 """
 
 from __future__ import annotations
 
-import signal
 import time
 from dataclasses import dataclass, field
 
+from swarm.runtime.faults import kinds as registry
 from swarm.runtime.faults.schedule import Fault, Schedule
 
 WAIT_S = 25.0  # how long a barrier waits for a fault's effect (a cut: the 10 s lease, twice)
 
 
-def child_name(target: str) -> str:
-    """Schedule target -> launcher child name (uav/2 -> uav-2)."""
-    return target.replace("/", "-")
-
-
 @dataclass
 class Opened:
+    """A fault in force: since when, until when (a for_s window), the helper processes it
+    started (an injector: the fault is over when they have ended)."""
+
     fault: Fault
     since: float
     heal_at: float | None = None  # wall time of a for_s window's end
-    injectors: list = field(default_factory=list)
+    procs: list = field(default_factory=list)
 
 
 class Nemesis:
     def __init__(self, schedule: Schedule, host, realtime: bool):
         self.schedule = schedule
-        self.host = host
+        self.host = host  # a FaultHost (swarm.runtime.faults.host)
         self.realtime = realtime
         self.open: dict[int, Opened] = {}
         self.applied: set[int] = set()
@@ -54,6 +50,7 @@ class Nemesis:
         self.barriers_done: set[int] = set()
         self.awaiting: dict[int, float] = {}  # barrier step -> when resume was last sent
         self.t0: float | None = None  # real time: the mission's t0 (from the estimates)
+        self.failures: list[str] = []  # heals that did not work, for the run's verdict
 
     # -- the clock of the schedule ----------------------------------------------------------
     def on_barrier(self, step: int) -> None:
@@ -81,8 +78,8 @@ class Nemesis:
         for i, o in list(self.open.items()):
             if o.heal_at is not None and now >= o.heal_at:
                 self.heal(i)
-            for proc in list(o.injectors):
-                self._check_injector(o, proc)
+            for proc in list(o.procs):
+                self._check_proc(o, proc)
         if self.realtime and self.t0 is not None:
             for f in self.schedule.faults:
                 if f.index not in self.applied and now >= self.t0 + f.at_s:
@@ -92,110 +89,58 @@ class Nemesis:
                 self.host.resume(step)
                 self.awaiting[step] = time.monotonic()
 
-    def finished(self) -> bool:
-        return not self.open and len(self.applied) == len(self.schedule.faults)
-
     # -- faults -----------------------------------------------------------------------------
     def apply(self, f: Fault) -> None:
-        h = self.host
+        kind, h = registry.get(f.kind), self.host
         self.applied.add(f.index)
         o = Opened(f, time.time(), heal_at=(time.time() + f.for_s) if f.for_s else None)
-        if f.windowed or f.kind == "inject":
+        if f.windowed or kind.window == "never":
             self.open[f.index] = o
         h.event("fault", f"fault {f.index}: {f.describe()}", index=f.index, entry=f.raw,
-                targets=list(f.targets), action=f.kind)
-        waits = []
-        for t in f.targets:
-            if f.kind in ("kill", "stop"):
-                sig = signal.SIGKILL if f.kind == "kill" else signal.SIGTERM
-                if t.startswith("uav/"):
-                    waits.append((t, False))
-                elif f.windowed:
-                    h.supervisor.hold(t)  # down until the window ends
-                else:
-                    h.supervisor.expect_restart(t)  # the recovery under test
-                # a UAV stays down (or is respawned by the heal); a core process is the
-                # supervisor's to restart, now (inside the barrier) or when its window ends
-                h.signal_child(child_name(t), sig, expected=t.startswith("uav/"))
-                if not t.startswith("uav/") and not f.windowed:
-                    h.supervisor.tend()
-            elif f.kind == "pause":
-                h.signal_child(child_name(t), signal.SIGSTOP)
-            elif f.kind == "partition":
-                for name in self._links(t):
-                    (h.lab.cut if f.params["mode"] == "hard" else h.lab.drop)(name)
-                if t.startswith("uav/"):
-                    waits.append((t, False))
-            elif f.kind == "loss":
-                for name in self._links(t):
-                    h.lab.drop(name, f.params["percent"])
-            elif f.kind == "bandwidth":
-                for name in self._links(t):
-                    h.lab.shape(name, f.params["kbit"])
-            elif f.kind == "clock":
-                h.write_clock(int(t[4:]), f.params["offset_s"])
-            elif f.kind == "inject":
-                o.injectors.append(h.spawn_injector(f, int(t[4:])))
-                waits.append((f"injector/{t[4:]}", True))  # listening before the step goes
-        for t, present in waits:
-            if not self.realtime:
-                h.wait_token(t, present, WAIT_S)
+                targets=list(f.targets), action=f.kind, lane=kind.lane, color=kind.color)
+        waits = [w for t in f.targets for w in kind.apply(h, f, t, o)]
+        self._wait(waits)
 
-    def heal(self, index: int) -> None:
-        """End fault ``index``'s window: undo it, restart what it stopped."""
+    def heal(self, index: int, mission_over: bool = False) -> None:
+        """End fault ``index``'s window: undo it, restart what it stopped. When the mission
+        is over, nothing is restarted (a process back after the last step would publish
+        after the end): the window is closed and said so."""
         o = self.open.pop(index, None)
         if o is None:
             return
-        f, h = o.fault, self.host
-        if f.kind == "inject":  # nothing to undo; its injectors were checked
-            for proc in o.injectors:
-                self._check_injector(o, proc, wait=True)
+        f, h, kind = o.fault, self.host, registry.get(o.fault.kind)
+        if kind.window == "never":  # nothing to undo; its helpers were checked
+            for proc in list(o.procs):
+                self._check_proc(o, proc, wait=True)
             return
-        waits = []
-        for t in f.targets:
-            if f.kind in ("kill", "stop"):
-                if t.startswith("uav/"):
-                    h.respawn_uav(int(t[4:]))
-                    waits.append((t, True))
-                elif t == "router":
-                    h.supervisor.release(t)
-                    h.restart_router()
-                else:
-                    h.supervisor.expect_restart(t)
-                    h.supervisor.release(t)
-                    h.supervisor.tend()  # back before the step goes on
-            elif f.kind == "pause":
-                h.signal_child(child_name(t), signal.SIGCONT)
-            elif f.kind in ("partition", "loss", "bandwidth"):
-                for name in self._links(t):
-                    h.lab.heal(name)
-                if t.startswith("uav/") and f.kind == "partition":
-                    waits.append((t, True))
-            elif f.kind == "clock":
-                h.write_clock(int(t[4:]), 0.0)
+        skip = mission_over and kind.restarts  # no process back after the last step
+        waits = [] if skip else [w for t in f.targets for w in kind.heal(h, f, t)]
         self.healed.add(index)
-        h.event("heal", f"heal {f.index}: {f.describe()}", index=f.index, entry=f.raw,
-                targets=list(f.targets), action=f.kind)
-        if any(t in ("recorder", "router") for t in f.targets) and f.kind != "kill":
+        note = " (the mission ended first: nothing restarted)" if skip else (
+            " (at the mission's end)" if mission_over else "")
+        h.event("heal", f"heal {f.index}: {f.describe()}{note}", index=f.index, entry=f.raw,
+                targets=list(f.targets), action=f.kind, mission_over=mission_over)
+        if kind.backfills and not skip and \
+                any(t in ("recorder", "router") for t in f.targets):
             h.backfill()  # what flew by while the recorder could not hear it
-        for t, present in waits:
-            if not self.realtime:
-                h.wait_token(t, present, WAIT_S)
+        self._wait(waits)
 
-    def heal_all(self) -> None:
-        """Undo every fault still open (the end of the run, Ctrl-C, a failure)."""
+    def heal_all(self, mission_over: bool = False) -> None:
+        """Undo every fault still open (the end of the run, Ctrl-C, a failure). A heal that
+        fails is kept in ``failures`` (the run's verdict names it); the others go on."""
         for index in sorted(self.open):
             try:
-                self.heal(index)
-            except Exception:  # keep healing the others; the run's own error is the report
-                continue
+                self.heal(index, mission_over=mission_over)
+            except Exception as exc:  # keep healing the others; the run names this one
+                self.failures.append(f"fault {index}: its heal failed: "
+                                     f"{type(exc).__name__}: {exc}")
 
-    def _links(self, target: str) -> list[str]:
-        """The namespaces a network fault on ``target`` acts on (the router: all of them)."""
-        lab = self.host.lab
-        return list(lab.links) if target == "router" else [child_name(target)]
+    def _wait(self, waits) -> None:
+        for role, present in waits:
+            if not self.realtime:
+                self.host.wait_token(role, present, WAIT_S)
 
-    def _check_injector(self, o: Opened, proc, wait: bool = False) -> None:
+    def _check_proc(self, o: Opened, proc, wait: bool = False) -> None:
         if wait:
             try:
                 proc.wait(30)
@@ -204,10 +149,10 @@ class Nemesis:
         code = proc.poll()
         if code is None:
             return
-        o.injectors.remove(proc)
+        o.procs.remove(proc)
         if code != 0:
             self.host.event("fault-failed", f"fault {o.fault.index}: the injector exited with "
                                             f"{code}", index=o.fault.index, code=code)
-        if not o.injectors:
+        if not o.procs:
             self.open.pop(o.fault.index, None)
             self.healed.add(o.fault.index)

@@ -9,8 +9,9 @@ resolves ``router`` through /etc/netns/<ns>/hosts (for the docker-compose comman
 
 Faults act on one process's link: a hard cut takes both ends down, a silent one drops every
 packet with iptables (the link stays up, nobody is told), ``loss`` drops a random share with
-iptables' statistic match, ``bandwidth`` shapes both directions with the tbf qdisc. ``delay``
-needs the netem qdisc; ``probe`` says which of these this kernel can do. ``close`` removes
+iptables' statistic match, ``bandwidth`` shapes both directions with the tbf qdisc, ``delay`` holds every chunk in a
+relay on the link (``swarm.runtime.faults.relay``: this kernel has no netem); ``probe`` says
+whether this machine can run a kind's mechanism. ``close`` removes
 every namespace (their links, rules and qdiscs go with them) and hosts file, and is safe to
 call twice or after a failure half-way.
 """
@@ -61,7 +62,7 @@ def free_block(seed: int) -> ipaddress.IPv4Network:
 
 
 class Lab:
-    def __init__(self, prefix: str, names: list[str], seed: int = 0):
+    def __init__(self, prefix: str, names: list[str], seed: int = 0, relayed: bool = False):
         if len(names) > MAX_LINKS:
             raise NetError(f"{len(names)} processes: network faults take at most {MAX_LINKS}")
         self.prefix = prefix
@@ -71,6 +72,12 @@ class Lab:
         self.rules: dict[str, list[list[str]]] = {}  # name -> iptables rule specs in force
         self.shaped: set[str] = set()
         self._made: list[str] = []
+        self.relays = None  # with delay faults: every link through a delaying relay
+        self.relay_ports: dict[str, int] = {}
+        if relayed:
+            from swarm.runtime.faults.relay import Relays
+
+            self.relays = Relays(seed)
 
     def ns(self, name: str) -> str:
         return f"{self.prefix}-{name.replace('/', '')}"
@@ -106,6 +113,16 @@ class Lab:
     def router_address(self, name: str) -> str:
         """Where process ``name`` reaches the router (its link's local end)."""
         return self.links[name][2]
+
+    def endpoint(self, name: str, port: int) -> str:
+        """The Zenoh endpoint process ``name`` connects to: the router at its link's local
+        end, or (with delay faults) the relay of its link in front of it."""
+        here = self.router_address(name)
+        if self.relays is None:
+            return f"tcp/{here}:{port}"
+        if name not in self.relay_ports:
+            self.relay_ports[name] = self.relays.add(name, here, (here, port))
+        return f"tcp/{here}:{self.relay_ports[name]}"
 
     def listen_addresses(self) -> list[str]:
         return [link[2] for link in self.links.values()]
@@ -159,8 +176,16 @@ class Lab:
            check=False)
         self.shaped.discard(name)
 
+    def delay(self, name: str, ms: float, jitter_ms: float = 0.0) -> None:
+        """Every chunk on ``name``'s link held ``ms`` (+- ``jitter_ms``) each way."""
+        if self.relays is None:
+            raise NetError(f"{name}: no relay on this link (the lab was made without delay)")
+        self.relays.set_delay(name, ms, jitter_ms)
+
     def heal(self, name: str) -> None:
         """Everything this lab did to ``name``'s link, undone."""
+        if self.relays is not None:
+            self.relays.clear(name)
         self.undrop(name)
         if name in self.shaped:
             self.unshape(name)
@@ -168,6 +193,9 @@ class Lab:
             self.uncut(name)
 
     def close(self) -> None:
+        if self.relays is not None:
+            self.relays.close()
+            self.relay_ports.clear()
         for here_if, _, _, _ in self.links.values():
             # both ends at once, now (a namespace's deletion frees its links only later)
             sh("ip", "link", "del", here_if, check=False)
@@ -212,41 +240,26 @@ def remove_all(prefix: str) -> None:
                 shutil.rmtree(p, ignore_errors=True)
 
 
-def missing_capabilities(kinds) -> dict[str, str]:
-    """{kind: why this machine cannot do it} for the network kinds asked for, probed in a
-    scratch namespace (nothing outside it is touched)."""
-    kinds = set(kinds)
-    out: dict[str, str] = {}
-    if not kinds:
-        return out
+def probe(tool: str, command: list[str], needs: str) -> str | None:
+    """Why this machine cannot run ``command`` (a fault's mechanism) in a scratch network
+    namespace (None: it can). Nothing outside that namespace is touched."""
     if os.geteuid() != 0:
-        return {k: "needs root (network namespaces)" for k in kinds}
-    for tool in ("ip", "iptables", "tc"):
-        if shutil.which(tool) is None:
-            return {k: f"needs the {tool} command" for k in kinds}
+        return "needs root (network namespaces)"
+    for t in ("ip", tool):
+        if shutil.which(t) is None:
+            return f"needs the {t} command"
     ns = f"swprobe-{os.getpid()}"
     try:
         sh("ip", "netns", "add", ns)
         sh("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")
-        probes = {
-            "loss": ["iptables", "-A", "OUTPUT", "-m", "statistic", "--mode", "random",
-                     "--probability", "0.5", "-j", "DROP"],
-            "partition": ["iptables", "-A", "INPUT", "-s", "127.0.0.2", "-j", "DROP"],
-            "bandwidth": ["tc", "qdisc", "add", "dev", "lo", "root", "tbf", "rate", "1mbit",
-                          "burst", "16kbit", "latency", "400ms"],
-            "delay": ["tc", "qdisc", "add", "dev", "lo", "root", "netem", "delay", "10ms"],
-        }
-        needs = {"loss": "iptables' statistic match", "partition": "iptables",
-                 "bandwidth": "the tbf qdisc", "delay": "the netem qdisc (sch_netem)"}
-        for kind in sorted(kinds):
-            if kind == "bandwidth" or kind == "delay":
-                sh("ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", "lo", "root",
-                   check=False)
-            p = sh("ip", "netns", "exec", ns, *probes[kind], check=False)
-            if p.returncode != 0:
-                out[kind] = f"needs {needs[kind]}, which this kernel does not have"
+        p = sh("ip", "netns", "exec", ns, *command, check=False)
+        return None if p.returncode == 0 else f"needs {needs}, which this kernel does not have"
     except NetError as exc:
-        out = {k: f"cannot make a network namespace ({exc})" for k in kinds}
+        return f"cannot make a network namespace ({exc})"
     finally:
         sh("ip", "netns", "del", ns, check=False)
-    return out
+
+
+def namespaces_probe() -> str | None:
+    """Why this machine cannot give each process a namespace of its own (None: it can)."""
+    return probe("ip", ["ip", "link", "show", "lo"], "network namespaces")

@@ -23,24 +23,10 @@ from dataclasses import dataclass, field
 
 from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
+from swarm.runtime.faults import kinds as registry
+from swarm.runtime.faults.kinds.base import target_class
 
-PROCESS_KINDS = ("kill", "stop", "pause")
-NETWORK_KINDS = ("partition", "loss", "bandwidth", "delay")
-KINDS = PROCESS_KINDS + NETWORK_KINDS + ("clock", "inject")
-WINDOWED = {"pause", "partition", "loss", "bandwidth", "delay", "clock"}  # must end
-RESTARTABLE = {"kill", "stop"}  # a window, when given, ends with a restart
 CORE_TARGETS = ("fusion", "recorder", "router")
-INJECT_INPUTS = ("malformed", "schema", "non_finite", "out_of_range", "jump", "duplicate",
-                 "stale", "future", "spoofed", "unknown_sender", "wrong_run")
-KIND_FIELDS = {  # the parameters each kind takes (and which of them it needs)
-    "kill": {}, "stop": {}, "pause": {},
-    "partition": {"mode": ("hard", "silent")},
-    "loss": {"percent": "required"},
-    "bandwidth": {"kbit": "required"},
-    "delay": {"ms": "required", "jitter_ms": "optional"},
-    "clock": {"offset_s": "required"},
-    "inject": {"input": INJECT_INPUTS, "count": "optional"},
-}
 TIME_FIELDS = ("step", "until_step", "at_s", "for_s")
 
 
@@ -64,7 +50,7 @@ class Fault:
 
     @property
     def network(self) -> bool:
-        return self.kind in NETWORK_KINDS
+        return registry.get(self.kind).network
 
     def describe(self) -> str:
         when = (f"step {self.step}" if self.step is not None else f"{self.at_s:g} s")
@@ -148,9 +134,11 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
         kind = e.get("kind")
         if kind is None:
             _fail(source, i, None, "kind", "is missing")
-        if kind not in KINDS:
-            _fail(source, i, None, "kind", f"{kind!r} is not one of {', '.join(KINDS)}")
-        allowed = {"kind", "target", *TIME_FIELDS, *KIND_FIELDS[kind]}
+        known = registry.names()
+        if kind not in known:
+            _fail(source, i, None, "kind", f"{kind!r} is not one of {', '.join(known)}")
+        spec = registry.get(kind)
+        allowed = {"kind", "target", *TIME_FIELDS, *(q.name for q in spec.params)}
         for k in e:
             if k not in allowed:
                 _fail(source, i, kind, k, f"is not a field of a {kind} fault")
@@ -166,37 +154,17 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
 
 
 def _params(e: dict, kind: str, source: str, i: int) -> dict:
-    out = {}
-    for name, rule in KIND_FIELDS[kind].items():
-        v = e.get(name)
+    out = registry.get(kind).defaults()
+    for q in registry.get(kind).params:
+        v = e.get(q.name)
         if v is None:
-            if rule == "required":
-                _fail(source, i, kind, name, "is missing")
+            if q.required:
+                _fail(source, i, kind, q.name, "is missing")
             continue
-        if isinstance(rule, tuple):
-            if v not in rule:
-                _fail(source, i, kind, name, f"{v!r} is not one of {', '.join(rule)}")
-        elif name == "count":
-            if not _number(v, integer=True) or not 1 <= v <= 100000:
-                _fail(source, i, kind, name, f"must be an integer in [1, 100000], got {v!r}")
-        elif name == "percent":
-            if not _number(v) or not 0 < v <= 100:
-                _fail(source, i, kind, name, f"must be a number in (0, 100], got {v!r}")
-        elif name == "kbit":
-            if not _number(v) or not 1 <= v <= 10_000_000:
-                _fail(source, i, kind, name, f"must be a number in [1, 1e7] kbit/s, got {v!r}")
-        elif name in ("ms", "jitter_ms"):
-            if not _number(v) or not 0 <= v <= 60000:
-                _fail(source, i, kind, name, f"must be a number in [0, 60000] ms, got {v!r}")
-        elif name == "offset_s":
-            if not _number(v) or v == 0 or abs(v) > 3600:
-                _fail(source, i, kind, name, f"must be a non-zero number of seconds in "
-                                             f"[-3600, 3600], got {v!r}")
-        out[name] = v
-    if kind == "partition":
-        out.setdefault("mode", "hard")
-    if kind == "inject":
-        out.setdefault("count", 1)
+        why = q.problem(v)
+        if why is not None:
+            _fail(source, i, kind, q.name, why)
+        out[q.name] = v
     return out
 
 
@@ -229,7 +197,8 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
             if until > steps:
                 _fail(source, i, kind, "until_step", f"{until} is past the mission's last "
                                                      f"step ({steps})")
-            if any(t in ("fusion", "router") for t in targets) and kind != "inject":
+            if any(t in ("fusion", "router") for t in targets) and \
+                    registry.get(kind).window != "never":
                 _fail(source, i, kind, "until_step", "cannot end a window on the "
                       f"{'fusion' if 'fusion' in targets else 'router'}: it drives the "
                       "steps (give for_s, in seconds)")
@@ -243,24 +212,22 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
 
 
 def _kind_rules(kind: str, targets, times: dict, realtime: bool, source: str, i: int) -> None:
+    spec = registry.get(kind)
     windowed = times["until_step"] is not None or times["for_s"] is not None
-    if kind in WINDOWED and not windowed:
+    end_field = "until_step" if times["until_step"] is not None else "for_s"
+    if spec.window == "required" and not windowed:
         _fail(source, i, kind, "until_step" if not realtime else "for_s",
               "is missing: every fault of this kind is healed when its window ends")
-    if kind == "inject" and windowed:
-        _fail(source, i, kind, "until_step" if times["until_step"] is not None else "for_s",
-              "is not for an injection (it happens once; give count)")
-    if kind == "clock":
-        if not realtime:
-            _fail(source, i, kind, "kind", "needs --realtime: in lockstep the fusion is "
-                                           "every UAV's clock")
-        if any(not t.startswith("uav/") for t in targets):
-            _fail(source, i, kind, "target", "a clock fault is for UAVs")
-    if kind == "inject" and any(not t.startswith("uav/") for t in targets):
-        _fail(source, i, kind, "target", "inject forges samples on UAV keys: give uav/J")
-    if kind in ("kill", "stop") and "router" in targets and not windowed:
-        _fail(source, i, kind, "for_s", "is missing: nothing runs without the router (it is "
-                                        "restarted when the window ends)")
+    if spec.window == "never" and windowed:
+        _fail(source, i, kind, end_field, spec.no_window_reason or "is not for this kind")
+    if spec.realtime_only and not realtime:
+        _fail(source, i, kind, "kind", spec.realtime_only)
+    if any(target_class(t) not in spec.targets for t in targets):
+        _fail(source, i, kind, "target", spec.target_rule or
+              f"a {kind} fault is for {', '.join(spec.targets)}")
+    broken = spec.rules(tuple(targets), windowed, realtime)
+    if broken is not None:
+        _fail(source, i, kind, *broken)
 
 
 def load(path, *, uavs: int, steps: int, realtime: bool) -> Schedule:

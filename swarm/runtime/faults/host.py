@@ -1,0 +1,42 @@
+"""The interface a fault kind acts through: what a run offers its nemesis.
+
+A local run implements it over its own children (``swarm.commands.run_faults``); a run over
+several hosts implements it over SSH. Kinds use nothing else of the run.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+
+class FaultHost(Protocol):
+    supervisor: object  # swarm.runtime.supervisor.Supervisor: hold/release/expect_restart/tend
+    lab: object  # swarm.runtime.faults.netns.Lab, or None without link faults
+
+    def event(self, kind: str, text: str, **detail) -> None:
+        """Publish (and journal) a launcher event on the run's event key."""
+
+    def signal_child(self, name: str, sig, expected: bool = False) -> None:
+        """Send ``sig`` to child ``name``'s process group (``expected``: its exit is no
+        failure); SIGKILL and SIGTERM wait for it to end."""
+
+    def respawn_uav(self, j: int) -> None:
+        """Start UAV ``j`` again (it rejoins where the fusion last saw it)."""
+
+    def restart_router(self) -> None:
+        """Start the run's router again on its endpoints."""
+
+    def spawn_injector(self, fault, uav_id: int):
+        """Start ``swarm inject`` for ``fault`` on UAV ``uav_id``'s keys; its Popen."""
+
+    def write_clock(self, uav_id: int, offset_s: float) -> None:
+        """Set UAV ``uav_id``'s clock offset."""
+
+    def wait_token(self, role_id: str, present: bool, timeout: float) -> bool:
+        """Until ``role_id``'s liveliness token is there (or gone); False after ``timeout``."""
+
+    def resume(self, step: int) -> None:
+        """Let the fusion go on past the barrier before ``step``."""
+
+    def backfill(self) -> None:
+        """Ask the recorder to record what it missed from everyone's journals."""

@@ -1,0 +1,131 @@
+"""What a fault kind is: one class per kind, in a module of its own, like a Jepsen nemesis
+package (its parameters, targets, window rule, probe, injection, heal, how chaos draws it
+and how the timeline draws it).
+
+Everything else is derived from the kinds: the schedule's validation
+(``swarm.runtime.faults.schedule``), chaos (``chaos``), the nemesis (``nemesis``), the
+timeline (the lane a kind's fault puts its targets in travels in the fault's event).
+
+To add a kind: a module in this package (or one named in ``$SWARM_FAULT_KINDS``) with a
+``FaultKind`` subclass decorated ``@register``; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+TARGET_CLASSES = ("uav", "fusion", "recorder", "router")
+
+
+def _number(v, integer: bool = False) -> bool:
+    if isinstance(v, bool):
+        return False
+    if integer:
+        return isinstance(v, int)
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A typed parameter of a kind: ``number`` or ``integer`` within [lo, hi] (``lo_open``:
+    lo excluded; ``nonzero``: 0 refused), or one of ``choices``."""
+
+    name: str
+    doc: str
+    type: str = "number"  # number, integer, choice
+    required: bool = False
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    nonzero: bool = False
+    choices: tuple = ()
+    default: object = None
+    unit: str = ""
+
+    def problem(self, v) -> str | None:
+        """Why ``v`` is not a valid value (None: it is), as the schedule's error says it."""
+        if self.type == "choice":
+            return None if v in self.choices else f"{v!r} is not one of {', '.join(self.choices)}"
+        ok = _number(v, integer=self.type == "integer")
+        if ok and self.lo is not None:
+            ok = v > self.lo if self.lo_open else v >= self.lo
+        if ok and self.hi is not None:
+            ok = (abs(v) if self.nonzero else v) <= self.hi
+        if ok and self.nonzero:
+            ok = v != 0
+        return None if ok else f"must be {self.describe()}, got {v!r}"
+
+    def describe(self) -> str:
+        what = "an integer" if self.type == "integer" else "a number"
+        unit = f" {self.unit}" if self.unit else ""
+        if self.nonzero:
+            return f"a non-zero number of{unit or ' seconds'} in [-{self.hi:g}, {self.hi:g}]"
+        left = "(" if self.lo_open else "["
+        return f"{what} in {left}{self.lo:g}, {self.hi:g}]{unit}"
+
+
+class FaultKind:
+    """The base of every kind. A subclass sets the class attributes and overrides the hooks
+    it needs; ``apply``/``heal`` act through the run's ``FaultHost``
+    (``swarm.runtime.faults.host``) and return the liveliness waits (role id, present) that
+    must hold before the step goes on (lockstep)."""
+
+    name: ClassVar[str]
+    doc: ClassVar[str] = ""
+    params: ClassVar[tuple[Param, ...]] = ()
+    window: ClassVar[str] = "optional"  # "required" (healed when it ends), "optional", "never"
+    no_window_reason: ClassVar[str] = ""  # what the schedule says to a window on a "never" kind
+    targets: ClassVar[tuple[str, ...]] = TARGET_CLASSES  # the target classes it accepts
+    target_rule: ClassVar[str] = ""  # the schedule's error for a target it does not accept
+    realtime_only: ClassVar[str] = ""  # non-empty: why lockstep cannot have it
+    network: ClassVar[bool] = False  # acts on links: each process in its own namespace
+    relayed: ClassVar[bool] = False  # needs every link through a relay (delay)
+    hits_core: ClassVar[bool] = False  # chaos may draw the fusion or the recorder as target
+    reproducible: ClassVar[bool] = True  # same seed, same history in lockstep
+    rank: ClassVar[int] = 100  # where chaos's list of kinds has it (then by name)
+    restarts: ClassVar[bool] = False  # its heal starts processes again (never past the end)
+    backfills: ClassVar[bool] = True  # a healed recorder or router fault: ask for a backfill
+    lane: ClassVar[str | None] = "degraded"  # timeline: dead, paused, cut, degraded; None: a mark
+    color: ClassVar[str] = "#fb8c00"  # timeline: the band of its windows
+
+    # -- the schedule ---------------------------------------------------------------------
+    def defaults(self) -> dict:
+        return {p.name: p.default for p in self.params if p.default is not None}
+
+    def rules(self, targets: tuple[str, ...], windowed: bool, realtime: bool):
+        """Extra rules of this kind: (field, what is wrong) or None."""
+        return None
+
+    # -- this machine ---------------------------------------------------------------------
+    def probe(self) -> str | None:
+        """Why this machine cannot inject this kind (None: it can)."""
+        return None
+
+    # -- injection ------------------------------------------------------------------------
+    def apply(self, host, fault, target: str, state) -> list[tuple[str, bool]]:
+        """Inject ``fault`` on ``target``. ``state`` (the nemesis's record of the open
+        fault) takes helper processes in ``state.procs``: the fault is over when they end."""
+        raise NotImplementedError
+
+    def heal(self, host, fault, target: str) -> list[tuple[str, bool]]:
+        return []
+
+    # -- chaos ----------------------------------------------------------------------------
+    def draw(self, rng, period_s: float) -> dict:
+        """The parameters of a random fault of this kind (chaos), from ``rng``."""
+        return {}
+
+
+def target_class(target: str) -> str:
+    return "uav" if target.startswith("uav/") else target
+
+
+def uav_id(target: str) -> int:
+    return int(target[4:])
+
+
+def child_name(target: str) -> str:
+    """Schedule target -> launcher child name (uav/2 -> uav-2)."""
+    return target.replace("/", "-")

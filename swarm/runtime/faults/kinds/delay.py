@@ -1,0 +1,27 @@
+"""``delay``: every packet of a link held ``ms`` (± ``jitter_ms``) both ways.
+
+This kernel has no netem qdisc, so a run with delay faults routes each process's link
+through a relay of its own (``swarm.runtime.faults.relay``) that forwards at once until a
+delay fault holds each chunk for its time, in order."""
+
+from swarm.runtime.faults.kinds import register
+from swarm.runtime.faults.kinds.base import Param
+from swarm.runtime.faults.kinds.network import LinkKind
+
+
+@register
+class Delay(LinkKind):
+    name = "delay"
+    rank = 7
+    doc = "hold every packet of the targets' links ms (+- jitter_ms) both ways for the window"
+    params = (Param("ms", "the delay, each way", required=True, lo=0, hi=60000, unit="ms"),
+              Param("jitter_ms", "uniform jitter around it", lo=0, hi=60000, unit="ms"))
+    relayed = True  # the lab puts a relay on every link
+
+    def apply(self, host, fault, target, state):
+        for name in self.links(host, target):
+            host.lab.delay(name, fault.params["ms"], fault.params.get("jitter_ms", 0.0))
+        return []
+
+    def draw(self, rng, period_s):
+        return {"ms": rng.choice([20, 100, 300])}

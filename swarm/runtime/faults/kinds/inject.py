@@ -1,0 +1,30 @@
+"""``inject``: hostile input forged on a UAV's keys (``swarm inject``), once."""
+
+from swarm.runtime.faults.kinds import register
+from swarm.runtime.faults.kinds.base import FaultKind, Param, uav_id
+
+INPUTS = ("malformed", "schema", "non_finite", "out_of_range", "jump", "duplicate", "stale",
+          "future", "spoofed", "unknown_sender", "wrong_run")
+
+
+@register
+class Inject(FaultKind):
+    name = "inject"
+    rank = 8
+    doc = "forge count hostile messages of one input kind on the target UAVs' keys"
+    params = (Param("input", "what to forge", type="choice", choices=INPUTS, required=True),
+              Param("count", "how many", type="integer", lo=1, hi=100000, default=1))
+    window = "never"
+    no_window_reason = "is not for an injection (it happens once; give count)"
+    targets = ("uav",)
+    target_rule = "inject forges samples on UAV keys: give uav/J"
+    backfills = False
+    lane = None  # a moment: a mark on the timeline, not a state
+    color = "#8e24aa"
+
+    def apply(self, host, fault, target, state):
+        state.procs.append(host.spawn_injector(fault, uav_id(target)))
+        return [(f"injector/{target[4:]}", True)]  # listening before the step goes
+
+    def draw(self, rng, period_s):
+        return {"input": rng.choice(INPUTS), "count": rng.randint(1, 5)}

@@ -1,0 +1,15 @@
+"""``kill``: SIGKILL, no goodbye; with a window, the process is back when it ends."""
+
+import signal
+
+from swarm.runtime.faults.kinds import register
+from swarm.runtime.faults.kinds.process import SignalKind
+
+
+@register
+class Kill(SignalKind):
+    name = "kill"
+    rank = 1
+    doc = "SIGKILL the targets; a window restarts them when it ends"
+    sig = signal.SIGKILL
+    backfills = False  # a killed recorder's successor backfills by itself

@@ -1,0 +1,35 @@
+"""``partition``: a process's link cut, hard (both ends down: the peer knows at once) or
+silent (every packet dropped with iptables: nobody is told until a lease runs out)."""
+
+from swarm.runtime.faults import netns
+from swarm.runtime.faults.kinds import register
+from swarm.runtime.faults.kinds.base import Param
+from swarm.runtime.faults.kinds.network import LinkKind
+
+
+@register
+class Partition(LinkKind):
+    name = "partition"
+    rank = 4
+    doc = "cut the targets' links for the window (hard: link down; silent: packets dropped)"
+    params = (Param("mode", "hard: both ends of the link down; silent: every packet dropped",
+                    type="choice", choices=("hard", "silent"), default="hard"),)
+    lane = "cut"
+    color = "#e53935"
+    reproducible = True  # nothing gets through: no packet timing decides anything
+
+    def probe(self):
+        return netns.probe("iptables", ["iptables", "-A", "INPUT", "-s", "127.0.0.2", "-j",
+                                        "DROP"], "iptables")
+
+    def apply(self, host, fault, target, state):
+        for name in self.links(host, target):
+            (host.lab.cut if fault.params["mode"] == "hard" else host.lab.drop)(name)
+        return [(target, False)] if target.startswith("uav/") else []
+
+    def heal(self, host, fault, target):
+        super().heal(host, fault, target)
+        return [(target, True)] if target.startswith("uav/") else []
+
+    def draw(self, rng, period_s):
+        return {"mode": rng.choice(["hard", "silent"])}

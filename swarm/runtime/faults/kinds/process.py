@@ -1,0 +1,50 @@
+"""What kill and stop share: a process taken down by a signal, and brought back."""
+
+from __future__ import annotations
+
+import signal
+
+from swarm.runtime.faults.kinds.base import FaultKind, child_name, uav_id
+
+
+class SignalKind(FaultKind):
+    """A process ended by ``sig``. A UAV stays down until its window ends (then it is
+    respawned and rejoins where the fusion last saw it); a core process is the supervisor's
+    to restart: now (inside the barrier), or when its window ends."""
+
+    sig: signal.Signals
+    window = "optional"
+    restarts = True
+    hits_core = True
+    lane = "dead"
+    color = "#424242"
+
+    def rules(self, targets, windowed, realtime):
+        if "router" in targets and not windowed:
+            return ("for_s", "is missing: nothing runs without the router (it is restarted "
+                             "when the window ends)")
+        return None
+
+    def apply(self, host, fault, target, state):
+        uav = target.startswith("uav/")
+        if not uav:
+            if fault.windowed:
+                host.supervisor.hold(target)  # down until the window ends
+            else:
+                host.supervisor.expect_restart(target)  # the recovery under test
+        host.signal_child(child_name(target), self.sig, expected=uav)
+        if not uav and not fault.windowed:
+            host.supervisor.tend()
+        return [(target, False)] if uav else []
+
+    def heal(self, host, fault, target):
+        if target.startswith("uav/"):
+            host.respawn_uav(uav_id(target))
+            return [(target, True)]
+        host.supervisor.release(target)
+        if target == "router":
+            host.restart_router()
+        else:
+            host.supervisor.expect_restart(target)
+            host.supervisor.tend()  # back before the step goes on
+        return []
