@@ -196,28 +196,21 @@ class FusionService:
         become this step's pending ones. Returns False when nobody has anything (nothing was
         fused yet: start afresh).
         """
-        import json
-
         histories = self._ask(f"{self.keys.prefix}/uav/*/history", timeout)
         kept = self._ask(f"{self.keys.prefix}/recorder/history", timeout)
         samples: dict[tuple[int, int], dict] = {}
         fused: dict[int, set] = {}
-        last_seq = 0
-        try:
-            for h in histories:
-                for s in h.get("samples", []):
-                    samples[(s["uav_id"], s["seq"])] = s
-                for step, seq in h.get("fused", {}).items():
-                    fused.setdefault(int(step), set()).add((int(h["uav_id"]), int(seq)))
-                last_seq = max(last_seq, int(h.get("last_fusion_seq", 0)))
-            for r in kept:
-                for text in r.get("samples", []):
-                    s = json.loads(text)
-                    samples.setdefault((s["uav_id"], s["seq"]), s)
-                for step, refs in r.get("fused", {}).items():
-                    fused.setdefault(int(step), set()).update((int(a), int(b)) for a, b in refs)
-        except (KeyError, TypeError, ValueError):
-            pass  # a garbled answer: resume from what was read
+        last_seq, garbled = 0, 0
+        for h in histories:  # each answer on its own: a garbled one is counted, not half-read
+            try:
+                last_seq = max(last_seq, _take_uav_history(h, samples, fused))
+            except (KeyError, TypeError, ValueError, AttributeError):
+                garbled += 1
+        for r in kept:
+            try:
+                _take_recorder_history(r, samples, fused)
+            except (KeyError, TypeError, ValueError, AttributeError):
+                garbled += 1
         if not samples and not fused:
             return False
         k_last = max(fused, default=0)
@@ -245,8 +238,10 @@ class FusionService:
                              None), pending)
         self.event("resume", f"fusion resumed at step {k_last} from {len(histories)} UAV "
                              f"histories{' and the recorder' if kept else ''}"
-                             + (f"; {gaps} fused samples nowhere to be found" if gaps else ""),
-                   step=k_last, uavs=len(histories), recorder=bool(kept), missing=gaps)
+                             + (f"; {gaps} fused samples nowhere to be found" if gaps else "")
+                             + (f"; {garbled} garbled answers left out" if garbled else ""),
+                   step=k_last, uavs=len(histories), recorder=bool(kept), missing=gaps,
+                   garbled=garbled)
         return True
 
     def _recorded_seq(self) -> int:
@@ -297,8 +292,8 @@ class FusionService:
                 end = max(end, next_ok + self.deadline_s)
         self._step_started = time.time()
         while not stop and time.time() < end:
-            if not self.realtime and self.members and self.members <= set(pending):
-                break
+            if not self.realtime and self.members <= set(pending):
+                break  # every member's sample is in (none alive: nothing to wait for)
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
                 self.handle(item, pending)
@@ -445,3 +440,31 @@ def _wait_token(session, key: str, timeout: float, stop) -> bool:
                 return True
         time.sleep(0.2)
     return False
+
+
+def _take_uav_history(h: dict, samples: dict, fused: dict) -> int:
+    """One UAV's history answer into ``samples`` and ``fused``, all or nothing; the last
+    fusion sequence number it saw."""
+    mine = {(s["uav_id"], s["seq"]): s for s in h.get("samples", [])}
+    steps = {int(step): (int(h["uav_id"]), int(seq)) for step, seq in h.get("fused", {}).items()}
+    last = int(h.get("last_fusion_seq", 0))
+    samples.update(mine)
+    for step, ref in steps.items():
+        fused.setdefault(step, set()).add(ref)
+    return last
+
+
+def _take_recorder_history(r: dict, samples: dict, fused: dict) -> None:
+    """The recorder's answer (every sample, every step's fused list), all or nothing."""
+    import json
+
+    mine = {}
+    for text in r.get("samples", []):
+        s = json.loads(text)
+        mine[(s["uav_id"], s["seq"])] = s
+    steps = {int(step): {(int(a), int(b)) for a, b in refs}
+             for step, refs in r.get("fused", {}).items()}
+    for ref, s in mine.items():
+        samples.setdefault(ref, s)
+    for step, refs in steps.items():
+        fused.setdefault(step, set()).update(refs)

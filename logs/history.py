@@ -84,7 +84,8 @@ def _sender_allowed(kind: str, msg, topic: str) -> str | None:
         return None if msg.sender in ("launcher", "recorder") else \
             f"truth from {msg.sender!r}"
     if kind == "control":
-        ok = (msg.action, msg.sender) in (("barrier", "fusion"), ("resume", "launcher"))
+        ok = (msg.action, msg.sender) in (("barrier", "fusion"), ("resume", "launcher"),
+                                          ("backfill", "launcher"))
         return None if ok else f"control {msg.action!r} from {msg.sender!r}"
     return None  # events: any process may report one
 

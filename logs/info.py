@@ -29,7 +29,13 @@ def describe(rec: Recording) -> dict:
         channels.setdefault(c.topic, {"topic": c.topic, "schema": sc.name if sc else "",
                                       "encoding": c.message_encoding, "count": 0,
                                       "metadata": dict(c.metadata)})
-    for topic, n in counts.items():
+    first = {}
+    for m in rec.messages:
+        first.setdefault(m.topic, m)
+    for topic, n in counts.items():  # a merged recording may know a topic by its messages only
+        m = first[topic]
+        channels.setdefault(topic, {"topic": topic, "schema": m.schema,
+                                    "encoding": m.encoding, "count": 0, "metadata": {}})
         channels[topic]["count"] = n
     return {
         "path": str(rec.path),

@@ -331,10 +331,31 @@ def read_pieces(paths) -> Recording:
         if not r.footer_seen:
             merged.cut = f"{r.path.name}: {r.cut}"
         merged.attachments += [a for a in r.attachments if a not in merged.attachments]
+    _merge_channels(merged, recs)
     merged.messages = merge_messages(recs)
     merged.size = sum(r.size for r in recs)
     merged.bytes_read = sum(r.bytes_read for r in recs)
     return merged
+
+
+def _merge_channels(merged: Recording, recs: list[Recording]) -> None:
+    """Schemas by name and channels by topic, renumbered (each piece numbers its own)."""
+    from dataclasses import replace
+
+    schema_ids: dict[str, int] = {}
+    topics: set[str] = set()
+    for r in recs:
+        for sc in r.schemas.values():
+            if sc.name not in schema_ids:
+                schema_ids[sc.name] = len(schema_ids) + 1
+                merged.schemas[schema_ids[sc.name]] = replace(sc, id=schema_ids[sc.name])
+        for c in r.channels.values():
+            if c.topic not in topics:
+                topics.add(c.topic)
+                sc = r.schemas.get(c.schema_id)
+                cid = len(merged.channels) + 1
+                merged.channels[cid] = replace(c, id=cid, schema_id=schema_ids.get(
+                    sc.name, 0) if sc is not None else 0)
 
 
 def merge_messages(recordings: list[Recording]) -> list[RecordedMessage]:

@@ -13,6 +13,7 @@ with what it has so far, which ``swarm run`` uses to know that nothing is still 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import queue
@@ -216,9 +217,12 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         kept = RunMemory()  # what a resuming fusion may ask us for
         recorded: set[int] = set()  # bus messages recorded: a backfill skips these
 
+        backfills = [0]  # backfills done: the launcher waits for its last one
+
         def fill_gaps():
+            backfills[0] += 1
             for key, payload, t_ns, ts in backfill_messages(session, prefix):
-                if hash((key, payload)) not in recorded:
+                if identity(key, payload) not in recorded:
                     q.put((key, payload, t_ns, ts, BACKFILL))
 
         for earlier in continues:  # the pieces of this run before us: what we need not
@@ -226,7 +230,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 
             for m in read_recording(earlier).messages:
                 if kind_of_key(m.topic) in BACKFILLED:
-                    recorded.add(hash((m.topic, m.data)))
+                    recorded.add(identity(m.topic, m.data))
                     kept.take(kind_of_key(m.topic), m.data)
         if backfill and run_id:
             fill_gaps()  # before the token: "up" means "has what the others kept"
@@ -239,7 +243,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
             key, payload, t_ns, ts = item[:4]
             if "/recorder/" in key:
                 return
-            if len(item) > 4 and hash((key, payload)) in recorded:
+            if len(item) > 4 and identity(key, payload) in recorded:
                 return  # a backfilled copy of what arrived live meanwhile
             secs = timestamp_seconds(ts)
             rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
@@ -248,10 +252,10 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                     max_seq.get(stamp.sender, 0) + PLAUSIBLE_SEQ_JUMP:
                 max_seq[stamp.sender] = stamp.seq
             if kind_of_key(key) in BACKFILLED:
-                recorded.add(hash((key, payload)))
+                recorded.add(identity(key, payload))
                 kept.take(kind_of_key(key), payload)
-            elif key.endswith("/control") and b'"backfill"' in payload:
-                wanted.append(True)
+            if key.endswith("/control") and b'"backfill"' in payload and len(item) == 4:
+                wanted.append(True)  # asked live (a backfilled request is history)
             if key.endswith("/event") and b'"bye"' in payload:
                 try:
                     ev = json.loads(payload)
@@ -279,7 +283,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
             query = queryable.try_recv()
             if query is not None:
                 status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
-                          "counts": dict(rec.counts), "max_seq": max_seq}
+                          "counts": dict(rec.counts), "max_seq": max_seq,
+                          "backfills": backfills[0], "queued": q.qsize()}
                 query.reply(status_key, json.dumps(status).encode(), encoding=JSON)
                 del query
             query = history_q.try_recv()
@@ -309,11 +314,20 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     return stop.exit_code
 
 
-BACKFILLED = ("rss", "estimate", "waypoint", "event", "control")  # kept by their senders
+BACKFILLED = ("rss", "estimate", "waypoint", "event", "control", "truth")  # kept by senders
 # A sender's sequence grows by one per message; the recorder may miss some (a cut), never
 # millions: a forgery with a huge sequence number (it cannot be told apart by content
 # without --secure) must not move the number a restarted process continues from.
 PLAUSIBLE_SEQ_JUMP = 10000
+
+
+def identity(key: str, payload: bytes) -> bytes:
+    """What tells a recorded bus message from another: a 128-bit digest of key and bytes
+    (Python's hash() collides, and a collision would drop a message as a copy)."""
+    h = hashlib.blake2b(key.encode(), digest_size=16)
+    h.update(b"\0")
+    h.update(payload)
+    return h.digest()
 
 
 class RunMemory:
@@ -373,7 +387,8 @@ def publish_truth(session, scenario, run_id: str, sender: str) -> None:
 
 def backfill_messages(session, prefix: str, timeout: float = 3.0):
     """What the processes keep of what they published, as (key, bytes, log ns, None): every
-    UAV's samples (its history queryable) and the fusion's estimates and waypoints (its).
+    UAV's samples (its history queryable), the fusion's estimates and waypoints, and the
+    launcher's events and controls (theirs).
 
     A sample's bytes are re-encoded by the same encoder the UAV used, so they equal what it
     published (msgspec writes fields in order and floats as shortest round-trip); the
@@ -397,7 +412,8 @@ def backfill_messages(session, prefix: str, timeout: float = 3.0):
                             None))
         except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
             continue
-    for reply in session.get(f"{prefix}/fusion/history", timeout=timeout):
+    for reply in (r for who in ("fusion", "launcher")
+                  for r in session.get(f"{prefix}/{who}/history", timeout=timeout)):
         if reply.ok is None:
             continue
         try:

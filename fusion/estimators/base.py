@@ -21,6 +21,9 @@ class Estimator:
     """
 
     name = "estimator"
+    # the channel parameters it can estimate when the scenario's [estimator] calls them
+    # unknown (pt_dbm, path_loss_exponent); a scenario asking for others is refused up front
+    estimates: frozenset[str] = frozenset()
 
     @classmethod
     def from_scenario(cls, scenario, seed: int) -> "Estimator":
@@ -41,6 +44,17 @@ class Estimator:
         """{parameter: (posterior mean, posterior sd)} of what it estimates besides the
         position (nothing by default)."""
         return {}
+
+    def joint(self):
+        """(names, mean, covariance) over (x, y, *names): the joint posterior, for an
+        estimator that also estimates channel parameters (see ``estimates``)."""
+        raise NotImplementedError(f"{self.name} estimates no channel parameter")
+
+
+def unsupported(cls, scenario) -> list[str]:
+    """The channel parameters ``scenario`` says are unknown that estimator class ``cls``
+    cannot estimate."""
+    return [n for n in scenario.estimator.nuisance if n not in cls.estimates]
 
 
 def initial_covariance(area) -> np.ndarray:

@@ -14,6 +14,7 @@ class GridFilter(Estimator):
     """``grid``: the point-mass Bayes filter (Pt and lambda marginalised when unknown)."""
 
     name = "grid"
+    estimates = frozenset({"pt_dbm", "path_loss_exponent"})
 
     @classmethod
     def from_scenario(cls, scenario, seed: int):
@@ -26,6 +27,7 @@ class EkfFilter(Estimator):
     """``ekf``: the paper's EKF ([x, y], or [x, y, Pt] and [x, y, Pt, lambda])."""
 
     name = "ekf"
+    estimates = frozenset({"pt_dbm", "path_loss_exponent"})
 
     @classmethod
     def from_scenario(cls, scenario, seed: int):

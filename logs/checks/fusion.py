@@ -66,8 +66,8 @@ def members_only(view, res) -> None:
                          f"step {k} fused uav {ref.uav_id}, which held no liveliness token "
                          "while the step was gathered")
     if blind:
-        res.cannot_see(f"steps {step_ranges(blind)}: the recorder or the router was under a "
-                       "fault, so the recording did not see the tokens then")
+        res.cannot_see(f"steps {step_ranges(blind)}: the recording did not see the tokens "
+                       "then (a fault on the recorder or the router, or a cut piece)")
     res.detail = f"{checked} fused samples, each from a UAV holding its token"
 
 

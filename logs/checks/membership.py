@@ -30,6 +30,7 @@ def membership(view, res) -> None:
                 res.fail(est.step, e.topic, est.seq, f"uav {j} held its token for "
                          f"{SLACK_S:g} s before step {est.step}'s estimate but is not a member")
     if blind:
-        res.cannot_see(f"estimates of steps {step_ranges(set(blind))}: the recorder or the "
-                       "router was under a fault, so the recording did not see the tokens")
+        res.cannot_see(f"estimates of steps {step_ranges(set(blind))}: the recording did not "
+                       "see the tokens then (a fault on the recorder or the router, or a cut "
+                       "piece)")
     res.detail = f"{checked} estimates against the recorded tokens"

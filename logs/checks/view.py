@@ -40,6 +40,8 @@ class RunView:
     path: str = "recording"
     missing_pieces: list[int] = field(default_factory=list)  # piece numbers not given
     earlier_cuts: list[str] = field(default_factory=list)  # cut pieces a later one continues
+    gaps: list[tuple[float, float]] = field(default_factory=list)  # between a cut piece's
+    # last record and the next piece's first live token: liveliness unseen (log time, ns)
 
     @classmethod
     def of(cls, rec) -> "RunView":
@@ -62,7 +64,8 @@ class RunView:
                    damaged=[str(d) for d in rec.damaged], path=str(rec.path),
                    missing_pieces=[n for n in range(1, numbers[-1]) if n not in numbers],
                    earlier_cuts=[f"{r.path.name}: {r.cut or 'no footer'}" for r in pieces[:-1]
-                                 if not r.footer_seen])
+                                 if not r.footer_seen],
+                   gaps=_piece_gaps(pieces))
 
     @property
     def run(self) -> str | None:
@@ -124,8 +127,13 @@ class RunView:
                 out.append((start - 2 * SLACK_S * 1e9, e.log_time + 3 * SLACK_S * 1e9))
         return out
 
+    @property
+    def unseen_windows(self) -> list[tuple[float, float]]:
+        """Every log-time window whose liveliness changes the recording cannot show."""
+        return self.blind_windows + self.gaps
+
     def blind_at(self, t: float) -> bool:
-        return any(a <= t <= b for a, b in self.blind_windows)
+        return any(a <= t <= b for a, b in self.unseen_windows)
 
     @cached_property
     def token_spans(self) -> dict[int, list[list[float]]]:
@@ -157,6 +165,21 @@ class RunView:
                 elif isinstance(t, str) and t.startswith("uav/") and t[4:].isdigit():
                     out.add(int(t[4:]))
         return out
+
+
+def _piece_gaps(pieces) -> list[tuple[float, float]]:
+    """For each piece cut before its footer and continued by a next one: from the last
+    record it kept to the next piece's first live liveliness record (what flew by then was
+    backfilled from journals, tokens are not)."""
+    out = []
+    for r, nxt in zip(pieces, pieces[1:]):
+        if r.footer_seen:
+            continue
+        last = max((m.log_time for m in r.messages), default=-math.inf)
+        back = min((m.log_time for m in nxt.messages if "/alive/" in m.topic),
+                   default=math.inf)
+        out.append((last - SLACK_S * 1e9, back + 3 * SLACK_S * 1e9))
+    return out
 
 
 def _piece_number(rec) -> int:

@@ -50,7 +50,7 @@ class Cluster:
         if scheduler:
             try:
                 self.client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:  # ValueError: not an address
                 raise UsageError(f"--scheduler {scheduler}: cannot reach it ({exc})") from None
         else:
             n = workers or os.cpu_count() or 1

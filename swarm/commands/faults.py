@@ -4,6 +4,7 @@ random fault schedules, each run checked)."""
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
                                     nonneg_int, positive_int)
-from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.errors import Interrupted, SwarmError, UsageError
 
 
 # -- swarm check -------------------------------------------------------------------------------
@@ -136,7 +137,7 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
            "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
     t = time.perf_counter()
-    p, timed_out = run_bounded(cmd, args.run_timeout)
+    p, stopped = run_bounded(cmd, args.run_timeout)
     wall = time.perf_counter() - t
     row = {"seed": seed, "schedule": str(sched), "faults": len(entries),
            "kinds": sorted({e["kind"] for e in entries}), "wall_s": wall,
@@ -154,10 +155,15 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     pieces = [x for x in pieces if Path(x).exists()]
     row["mcap"] = pieces[0] if pieces else None
     row["violations"] = []
-    if timed_out:
+    row["interrupted"] = stopped == "interrupted"
+    if stopped == "timeout":
         row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
                                   "text": f"swarm run took longer than --run-timeout "
                                           f"{args.run_timeout:g} s and was stopped"})
+    elif stopped == "interrupted":
+        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
+                                  "text": "interrupted (Ctrl-C): the run was stopped before "
+                                          "its mission ended"})
     elif p.returncode != 0:
         last = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
         row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
@@ -186,18 +192,24 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
 
 
 def run_bounded(cmd: list[str], timeout: float):
-    """Run ``cmd`` in its own process group; past ``timeout`` it is stopped as Ctrl-C stops a
-    run (SIGTERM: it heals and finishes its recording), then killed. (result, timed out)"""
+    """Run ``cmd`` in its own process group. Past ``timeout``, or when we are interrupted,
+    it is stopped as Ctrl-C stops a run (SIGINT: it heals, finishes its recording and says
+    its verdict), then killed. Returns (result, "timeout" | "interrupted" | None)."""
     import os
     import signal
 
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+    why = None
     try:
         out, err = proc.communicate(timeout=timeout)
-        return subprocess.CompletedProcess(cmd, proc.returncode, out, err), False
     except subprocess.TimeoutExpired:
-        for sig, wait in ((signal.SIGTERM, 60), (signal.SIGKILL, 10)):
+        why = "timeout"
+    except KeyboardInterrupt:
+        why = "interrupted"
+    if why is not None:
+        out, err = "", ""
+        for sig, wait in ((signal.SIGINT, 60), (signal.SIGKILL, 10)):
             try:
                 os.killpg(proc.pid, sig)
             except ProcessLookupError:
@@ -205,9 +217,9 @@ def run_bounded(cmd: list[str], timeout: float):
             try:
                 out, err = proc.communicate(timeout=wait)
                 break
-            except subprocess.TimeoutExpired:
-                out, err = "", ""
-        return subprocess.CompletedProcess(cmd, proc.returncode, out, err), True
+            except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                continue  # a second Ctrl-C, or deaf: the next signal
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err), why
 
 
 def cmd_chaos(args) -> int:
@@ -217,6 +229,12 @@ def cmd_chaos(args) -> int:
     if not kinds:
         raise UsageError("no fault kind this machine can inject was asked for")
     out = Path(args.out)
+    earlier = sorted(out.glob("run-*")) + [p for p in [out / "summary.json"] if p.exists()]
+    if earlier and not args.overwrite:
+        raise UsageError(f"{out} holds an earlier chaos session ({earlier[0].name}, ...): "
+                         "another --out, or --overwrite to replace it")
+    for p in earlier:  # replaced whole: no stale run beside a summary that omits it
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     stream = human(args)
     print(f"swarm chaos: {args.runs} runs from seed {args.seed}, N={args.uavs}, "
@@ -229,10 +247,13 @@ def cmd_chaos(args) -> int:
             row = run_one(args, kinds, seed, out / f"run-{seed}")
             rows.append(row)
             advance(r + 1, info=f"seed {seed}: {row['status']}")
+            if row["interrupted"]:
+                break  # the interrupted run was stopped cleanly and checked: the summary
     wall = time.perf_counter() - t0
     status = ("failed" if any(r["status"] == "failed" for r in rows) else
               "unknown" if any(r["status"] == "unknown" for r in rows) else "ok")
     summary = {"status": status, "ok": status == "ok", "runs": rows, "kinds": kinds,
+               "interrupted": bool(rows and rows[-1]["interrupted"]),
                "wall_s": wall, "runs_per_minute": 60.0 * len(rows) / wall if wall else None}
     from swarm.kernel.files import write_atomic
 
@@ -250,6 +271,8 @@ def cmd_chaos(args) -> int:
           f"{out / 'summary.json'}", file=stream)
     if args.json:
         print(json.dumps(summary))
+    if rows and rows[-1]["interrupted"]:
+        raise Interrupted()
     return verdict_exit(status)
 
 
@@ -290,6 +313,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", default="logs/chaos", metavar="DIR")
     p.add_argument("--json", action="store_true", help="summary.json on stdout too")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier chaos session's results in --out")
     p.add_argument("--realtime", action="store_true", help="real-time runs (at_s/for_s)")
     p.add_argument("--speed", type=float_in(1.0, 1000.0), default=20.0, metavar="X")
     p.add_argument("--run-timeout", type=float_in(10.0, 86400.0), default=900.0, metavar="S",

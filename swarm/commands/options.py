@@ -115,7 +115,13 @@ def check_plugins(args, scenario) -> None:
     from swarm.kernel.errors import UsageError
 
     if getattr(args, "estimator", None):
-        load_estimator(args.estimator)
+        from fusion.estimators.base import unsupported
+
+        missing = unsupported(load_estimator(args.estimator), scenario)
+        if missing:
+            raise UsageError(f"--estimator {args.estimator} cannot estimate an unknown "
+                             f"{', '.join(missing)} (the scenario's [estimator] says unknown): "
+                             "give it known, or use grid or ekf")
     if getattr(args, "planner", None):
         planner = load_planner(args.planner)
         if planner.max_uavs is not None and scenario.uavs.count > planner.max_uavs:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -116,7 +117,22 @@ class RunJob:
         self.print_summary(summary)
         if summary.get("report_error"):
             raise SwarmError(f"report not written: {summary['report_error']}")
+        if not self.interrupted:
+            self.check_promises(summary)
         return self.exit_code
+
+    def check_promises(self, summary: dict) -> None:
+        """Exit 0 promises "complete" and "lost 0": a run that cannot keep them fails, with
+        one line that says what was lost."""
+        if summary["lost"]:
+            who = ", ".join(f"{k} {v['lost']}" for k, v in sorted(summary["loss"].items())
+                            if v.get("lost"))
+            raise SwarmError(f"data lost: {summary['lost']} message(s) sent are not in the "
+                             f"recording ({who}); see {summary['mcap']}")
+        if not summary["complete"]:
+            raise SwarmError(f"recording not complete: {summary['recording_problem']}")
+        if self.nemesis is not None and self.nemesis.failures:
+            raise SwarmError(f"a fault was not healed: {self.nemesis.failures[0]}")
 
     # -- the steps ------------------------------------------------------------------------------
     def outputs(self) -> list[Path]:
@@ -132,7 +148,6 @@ class RunJob:
         two runs at once cannot interleave one file) and refuse to overwrite an earlier run's
         files unless --overwrite. Writes nothing but the lock."""
         import fcntl
-        import os
 
         args = self.args
         if args.secure and args.connect:
@@ -144,13 +159,17 @@ class RunJob:
         try:
             fcntl.flock(self.lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            self.lock.close()  # another run's lock: not ours to remove
+            self.lock = None
             raise UsageError(f"run id {self.run_id!r} is in use by another swarm run writing "
                              f"to {self.out}") from None
         existing = self.outputs()
-        if existing and not args.overwrite:
-            raise UsageError(f"{existing[0]} exists: run {self.run_id!r} was already recorded "
+        recorded = [p for p in existing if p.suffix == ".mcap"]
+        if recorded and not args.overwrite:
+            self.release_outputs()
+            raise UsageError(f"{recorded[0]} exists: run {self.run_id!r} was already recorded "
                              f"in {self.out} (another --run-id, or --overwrite to replace it)")
-        for p in existing:
+        for p in existing:  # without a recording: what a run that failed to start left
             p.unlink()
 
     def write_run_files(self) -> None:
@@ -189,7 +208,7 @@ class RunJob:
 
         prefix = ""
         if any(f.network for f in self.schedule.faults):
-            prefix = f"sw{zlib.crc32(self.run_id.encode()) % 16**6:06x}"
+            prefix = namespace_prefix(self.run_id)
         self.guardian = guardian.start(prefix)
         if prefix:
             names = ["recorder", "fusion"] + [f"uav-{j}" for j in range(1, self.sc.uavs.count + 1)]
@@ -272,7 +291,8 @@ class RunJob:
         self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
                                      restart_recorder=self.restart_recorder, event=self.event,
                                      restarts=args.restarts, log_path=self.log_path)
-        self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal)
+        self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal,
+                              journal=self.journal)
         self.pub_truth = reliable_publisher(self.session, self.keys.truth)
         self.pub_event = reliable_publisher(self.session, self.keys.event)
         self.pub_control = reliable_publisher(self.session, self.keys.control)
@@ -308,20 +328,21 @@ class RunJob:
         self.event("fault", f"recorder died (exit code {dead.proc.returncode}); recording "
                             f"goes on in piece {len(self.pieces)}",
                    child="recorder", code=dead.proc.returncode, seen_at=t_dead)
-        self.publish_truth()
 
     def publish_truth(self) -> None:
-        """Every piece of a recording carries the truth (the fusion never reads it)."""
+        """The ground truth, once, kept in the journal: every new recorder piece gets the
+        same message again from it (the fusion never reads it)."""
         from swarm.kernel.channel import draw_source
         from swarm.kernel.messages import Truth, encode
 
         sc = self.sc
-        if self.truth is None:
-            self.truth = draw_source(sc.run.seed, sc.area)
-        self.pub_truth.put(encode(Truth(run=self.run_id, sender="launcher", step=0,
-                                        seq=self.me.next(), t_wall=time.time(),
-                                        source=(float(self.truth[0]), float(self.truth[1])),
-                                        seed=sc.run.seed, scenario=sc.to_dict())))
+        self.truth = draw_source(sc.run.seed, sc.area)
+        data = encode(Truth(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                            t_wall=time.time(),
+                            source=(float(self.truth[0]), float(self.truth[1])),
+                            seed=sc.run.seed, scenario=sc.to_dict()))
+        self.journal.append((self.pub_truth, data))
+        self.pub_truth.put(data)
 
     def start_uavs(self) -> None:
         n = self.sc.uavs.count
@@ -388,8 +409,9 @@ class RunJob:
             check_schedule_done(self.nemesis)
         end = time.monotonic() + 15.0
         while time.monotonic() < end and any(c.alive for c in self.launcher.children
-                                             if c.name not in ("router", "recorder")):
+                                             if c.name not in ("router", "recorder", "viewer")):
             time.sleep(0.05)
+        self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
         expected = {"launcher", "fusion"} | {
             f"uav/{c.name[4:]}" for c in self.launcher.children
@@ -400,6 +422,26 @@ class RunJob:
             st = recorder_status(self.session, status_key)
             if st is not None and expected <= set(st.get("byes", [])):
                 break
+            time.sleep(0.1)
+
+    def final_backfill(self, timeout: float = 15.0) -> None:
+        """After a run with faults: the recorder records what anyone kept and it missed (a
+        message lost live while it was cut off), and we wait until it has."""
+        from swarm.runtime.watch import recorder_status
+
+        if self.nemesis is None:
+            return
+        key = f"{self.keys.prefix}/recorder/status"
+        st = recorder_status(self.session, key)
+        if st is None:
+            return  # no recorder answers: the loss count will say what is missing
+        done = st.get("backfills", 0)
+        self.control("backfill", 0)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            st = recorder_status(self.session, key)
+            if st is not None and st.get("backfills", 0) > done and not st.get("queued"):
+                return
             time.sleep(0.1)
 
     def shutdown(self) -> None:
@@ -426,6 +468,16 @@ class RunJob:
         if self.guardian is not None:
             self.guardian.write("done\n")
             self.guardian.close()
+        self.release_outputs()
+
+    def release_outputs(self) -> None:
+        """The run id's lock file goes (unlinked while still held, so no other run of this
+        id can have taken it meanwhile)."""
+        lock = getattr(self, "lock", None)
+        if lock is not None:
+            Path(lock.name).unlink(missing_ok=True)
+            lock.close()
+            self.lock = None
 
     def summarize(self) -> dict:
         wall = time.perf_counter() - self.t_start
@@ -436,8 +488,12 @@ class RunJob:
             from logs.run_report import report_recording
 
             try:
-                summary["report"] = [str(p) for p in report_recording(self.mcap_path,
-                                                                       self.out,
+                from logs.reader import read_pieces
+
+                # every piece: a recorder killed early leaves most of the run in later ones
+                rec = read_pieces(pieces)
+                rec.path = self.mcap_path
+                summary["report"] = [str(p) for p in report_recording(rec, self.out,
                                                                        json_mode=True)]
             except (OSError, SwarmError) as exc:  # said, and the exit code is not 0
                 summary["report_error"] = str(exc)
@@ -467,7 +523,8 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
                           steps_to_converge(res.errors))} if per else {}),
            "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
            "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
-           "members": members_of(rec), "events": events_of(rec), "complete": rec.complete,
+           "members": members_of(rec), "events": events_of(rec),
+           "complete": whole(rec), "recording_problem": rec.problem,
            "pieces": [str(p) for p in pieces],
            "interrupted": interrupted, "mode": "realtime" if args.realtime else "lockstep"}
     if res is not None:
@@ -475,6 +532,24 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
     if getattr(args, "trace", False):
         out["trace"] = trace_of(rec)
     return out
+
+
+def namespace_prefix(run_id: str) -> str:
+    """The names of a run's namespaces: from its run id, unless another run of the same id
+    (a second chaos session) holds them now; then salted with this process's id."""
+    from swarm.runtime.faults.netns import leftovers
+
+    prefix = f"sw{zlib.crc32(run_id.encode()) % 16**6:06x}"
+    if leftovers(prefix):
+        prefix = f"sw{zlib.crc32(f'{run_id}:{os.getpid()}'.encode()) % 16**6:06x}"
+    return prefix
+
+
+def whole(rec) -> bool:
+    """Nothing of the recording is unreadable and its last piece was finished (a piece cut
+    by its recorder's death is continued by the next one; what it lost shows as lost)."""
+    last = rec.pieces[-1] if rec.pieces else rec
+    return not rec.damaged and last.footer_seen
 
 
 def print_run_summary(s: dict, stream) -> None:

@@ -82,10 +82,14 @@ class RunFaultHost:
         self.job.spawn(f"uav-{j}", "uav", "--id", str(j), *self.job.common, *self.job.mode)
 
     def restart_router(self) -> None:
+        """The router again, and back only when we and the recorder are reconnected (what we
+        say next, the heal and the backfill request, must reach the recorder)."""
         old = self.job.launcher.find_last("router")
         if old is not None:
             old.expected_exit = True
         self.job.start_router()
+        self.job.watch.forget("recorder/")
+        self.job.watch.wait_prefix("recorder/", 30.0, self.job.log_path)
 
     def spawn_injector(self, fault, uav_id: int):
         child = self.job.launcher.spawn(
@@ -104,7 +108,13 @@ class RunFaultHost:
         """Until ``role_id``'s token is there (or gone), supervising meanwhile."""
         watch = self.job.watch
         end = time.monotonic() + timeout
-        while (role_id in watch.alive) != present:
+
+        def there() -> bool:  # "recorder/": any recorder's token
+            if role_id.endswith("/"):
+                return any(a.startswith(role_id) for a in watch.alive)
+            return role_id in watch.alive
+
+        while there() != present:
             if time.monotonic() > end:
                 self.event("fault-wait", f"{role_id} still {'down' if present else 'up'} after "
                                          f"{timeout:g} s; going on", target=role_id)

@@ -48,12 +48,9 @@ def add_view_options(p) -> None:
 
 def check_view_ports(args) -> None:
     """A port in use is an error now, before anything starts (exit 2, one line)."""
-    from swarm.view.server import port_free, split_address
+    from swarm.view.server import check_addresses
 
-    for flag, text in (("--view-http", args.view_http), ("--view-foxglove", args.view_foxglove)):
-        host, port = split_address(text, flag)
-        if not port_free(host, port):
-            raise UsageError(f"{flag} {text}: the port is in use")
+    check_addresses([("--view-http", args.view_http), ("--view-foxglove", args.view_foxglove)])
 
 
 def start_viewer(launcher, run_id: str, args, say) -> None:

@@ -199,6 +199,10 @@ class Keys:
         return f"{self.prefix}/fusion/history"
 
     @property
+    def launcher_history(self) -> str:
+        return f"{self.prefix}/launcher/history"
+
+    @property
     def truth(self) -> str:
         return f"{self.prefix}/truth"
 

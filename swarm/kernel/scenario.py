@@ -181,9 +181,20 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     def __post_init__(self) -> None:
         try:
-            self.sensor_channel
+            truth = self.sensor_channel
         except ValueError as exc:
             raise ValueError(f"truth: {exc}") from None
+        m = self.estimator
+        for unknown, name, field, (lo, hi), unit in (
+                (m.pt_unknown, "pt_dbm", "pt_range_dbm", m.pt_range_dbm, " dBm"),
+                (m.exponent_unknown, "path_loss_exponent", "exponent_range", m.exponent_range,
+                 "")):
+            value = getattr(truth, name)
+            # a flat prior that excludes the truth cannot contain it after any data: the
+            # estimate ends far off while claiming metres
+            _require(not unknown or lo <= value <= hi, f"estimator.{field}",
+                     f"[{lo:g}, {hi:g}]{unit} excludes the true {name} {value:g}{unit} "
+                     "([truth] or [channel]): the prior must contain it")
 
     @property
     def sensor_channel(self) -> Channel:

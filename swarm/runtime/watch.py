@@ -16,7 +16,7 @@ class BusWatch:
     after its timeout (the supervisor's ``check_fatal``).
     """
 
-    def __init__(self, session, keys, check=None):
+    def __init__(self, session, keys, check=None, journal=None):
         self.inbox = Inbox()
         self.session = session
         self.keys = keys
@@ -31,6 +31,13 @@ class BusWatch:
             session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**",
                                                     self.inbox.callback("alive"), history=True),
         ]
+        if journal is not None:  # what we said, for a recorder that missed it (a backfill)
+            from swarm.kernel.bus import JSON
+
+            self._subs.append(session.declare_queryable(
+                keys.launcher_history, lambda q: self.inbox.put(("query", "", q, False, None))))
+            self.inbox.on_query = lambda q: q.reply(keys.launcher_history,
+                                                    journal_answer(journal), encoding=JSON)
 
     def pump(self, timeout: float) -> None:
         item = self.inbox.get(timeout)
@@ -96,3 +103,10 @@ def recorder_status(session, key: str) -> dict | None:
     except Exception:  # no recorder, or a garbled answer: the caller waits or gives up
         return None
     return None
+
+
+def journal_answer(journal) -> bytes:
+    """The launcher's journal ((publisher, bytes) of every event and control it sent) as a
+    history reply: {"messages": [[key, text], ...]}, as the fusion answers."""
+    return json.dumps({"messages": [[str(pub.key_expr), data.decode()]
+                                    for pub, data in list(journal)]}).encode()

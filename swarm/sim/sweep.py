@@ -95,6 +95,9 @@ def scenario_fields() -> dict[str, type]:
     return out
 
 
+MAX_CELLS = 10_000  # a bigger grid is a mistake more often than a plan: refused, counted
+
+
 def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sweep:
     """A validated sweep (every error one line naming the key, exit 2)."""
     from swarm.kernel.scenario import ScenarioError, from_dict, load, with_overrides
@@ -137,6 +140,11 @@ def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sw
                 _fail(source, f"grid.{key}", f"values must be {check.__name__}, got {v!r}")
         if len(set(map(json.dumps, values))) != len(values):
             _fail(source, f"grid.{key}", "has a value twice")
+    cells = math.prod(len(v) for v in grid.values())
+    if cells > MAX_CELLS:
+        _fail(source, "grid", f"has {cells} cells ({cells * runs} runs): more than "
+                              f"{MAX_CELLS}; split the sweep")
+    from fusion.estimators.base import unsupported
     from fusion.registry import load_estimator, load_planner
 
     sweep = Sweep(runs, steps, seed, grid, source=source)
@@ -155,7 +163,10 @@ def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sw
             raise UsageError(f"{source}: grid cell {settings}: {exc}") from None
         estimator = settings.get("estimator", "grid")
         planner = settings.get("planner", "fim")
-        load_estimator(estimator)
+        missing = unsupported(load_estimator(estimator), sc)
+        if missing:
+            _fail(source, "grid.estimator", f"{estimator} cannot estimate an unknown "
+                                            f"{', '.join(missing)} (a cell's [estimator])")
         p = load_planner(planner)
         if p.max_uavs is not None and sc.uavs.count > p.max_uavs:
             _fail(source, "grid.planner", f"{planner} plans for at most {p.max_uavs} UAVs, "

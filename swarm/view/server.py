@@ -165,16 +165,41 @@ class Viewer:
                 await page.ws.close()
 
 
-def port_free(host: str, port: int) -> bool:
+def bind_problem(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be listened on here (None: it can), in words: the port in
+    use, or an address that is not this machine's."""
+    import errno
     import socket
 
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
-        except OSError:
-            return False
-    return True
+        except socket.gaierror:
+            return f"{host!r} is not a host name or address this machine knows"
+        except OSError as exc:
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return f"{host} is not an address of this machine"
+            if exc.errno == errno.EADDRINUSE:
+                return "the port is in use"
+            return exc.strerror or str(exc)
+    return None
+
+
+def check_addresses(pairs) -> None:
+    """Every (flag, HOST:PORT) can be listened on, and no two are the same (exit 2, one line
+    naming the flag and why)."""
+    from swarm.kernel.errors import UsageError
+
+    seen = {}
+    for flag, text in pairs:
+        host, port = split_address(text, flag)
+        if port in seen:
+            raise UsageError(f"{flag} {text}: the same port as {seen[port]}; give each its own")
+        seen[port] = flag
+        why = bind_problem(host, port)
+        if why is not None:
+            raise UsageError(f"{flag} {text}: {why}")
 
 
 def split_address(text: str, flag: str) -> tuple[str, int]:
@@ -191,19 +216,14 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
     """Serve the page (and Foxglove) for ``run_id`` on the bus, or for a recording."""
     import os
 
-    from swarm.kernel.errors import UsageError
-
     os.nice(10)  # best effort: on a busy machine the run's own processes come first
+    check_addresses([("--http", http)] + ([("--foxglove", fox)] if fox else []))
     host, port = split_address(http, "--http")
-    if not port_free(host, port):
-        raise UsageError(f"--http {http}: the port is in use")
-    bridge = None
+    bridge = fhost = fport = None
     if fox:
         from swarm.view.foxglove_bridge import FoxgloveBridge
 
         fhost, fport = split_address(fox, "--foxglove")
-        if not port_free(fhost, fport):
-            raise UsageError(f"--foxglove {fox}: the port is in use")
         bridge = FoxgloveBridge(fhost, fport)
     viewer = Viewer(run_id, mode="recording" if recording is not None else "live",
                     foxglove=bridge)

@@ -139,7 +139,8 @@ def test_a_missing_heal_is_named(faulted, tmp_path):
 
 
 def test_a_recording_cut_at_half_is_not_ok(faulted, tmp_path):
-    data = open(faulted["mcap"], "rb").read()
+    small = rewrite(read_recording(faulted["mcap"]), tmp_path / "small.mcap", chunk_size=4096)
+    data = small.read_bytes()  # many chunks: the cut keeps whole ones before it
     half = tmp_path / "half.mcap"
     half.write_bytes(data[:len(data) // 2])
     code, v = verdict(half)

@@ -132,14 +132,20 @@ def run_with(tmp_path, schedule: str, steps: int, *extra, tag="sched"):
                        capture_output=True, text=True, timeout=600)
     assert wait_gone(run_id) == []
     assert p.returncode == 0, p.stderr[-3000:]
-    return json.loads(p.stdout)
+    return {**json.loads(p.stdout), "schedule": str(sched)}
 
 
 def checked(s, fault_report, label, entries):
     p = subprocess.run([*SWARM, "check", *s["pieces"], "--json"], capture_output=True,
                        text=True, timeout=300)
     v = json.loads(p.stdout)
-    assert p.returncode == 0 and v["ok"], v["violations"][:5]
+    assert not v["violations"], v["violations"][:5]
+    blind = {"recorder", "router"} & {t for e in entries_of(s) for t in targets_of(e)}
+    if blind:  # what the recorder could not see is unknown, and only that: exit 3
+        assert p.returncode == 3 and v["status"] == "unknown", v
+        assert {u.split(":")[0] for u in v["unknown"]} <= {"members_only", "membership"}, v
+    else:
+        assert p.returncode == 0 and v["ok"], v
     rec = read_pieces(s["pieces"])
     d = delivery(rec)
     assert d["lost"] == 0
@@ -149,6 +155,17 @@ def checked(s, fault_report, label, entries):
     assert len({f["detail"]["index"] for f in faults if "index" in f["detail"]}) == entries
     fault_report(fault=label, injected=entries, survived=True, **d)
     return v, rec
+
+
+def entries_of(s) -> list[dict]:
+    import tomllib
+
+    return tomllib.loads(Path(s["schedule"]).read_text()).get("fault", [])
+
+
+def targets_of(entry) -> list[str]:
+    t = entry["target"]
+    return t if isinstance(t, list) else [t]
 
 
 def test_process_faults_from_a_schedule(tmp_path, fault_report):

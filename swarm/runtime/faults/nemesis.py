@@ -56,9 +56,15 @@ class Nemesis:
     def on_barrier(self, step: int) -> None:
         """The fusion waits before ``step``: do what the schedule says there, then resume."""
         if step not in self.barriers_done:
-            for f in self.schedule.faults:
-                if f.until_step == step and f.index in self.open:
-                    self.heal(f.index)
+            ending = [f for f in self.schedule.faults
+                      if f.until_step == step and f.index in self.open]
+            for f in ending:
+                self.heal(f.index, backfill=False)
+            if any(registry.get(f.kind).needs_backfill(f) or "recorder" in f.targets
+                   for f in ending):
+                # once every window of this step is healed: a paused UAV is running again
+                # and answers for what it kept (a backfill before would miss it)
+                self.host.backfill()
             for f in self.schedule.faults:
                 if f.step == step and f.index not in self.applied:
                     self.apply(f)
@@ -101,7 +107,7 @@ class Nemesis:
         waits = [w for t in f.targets for w in kind.apply(h, f, t, o)]
         self._wait(waits)
 
-    def heal(self, index: int, mission_over: bool = False) -> None:
+    def heal(self, index: int, mission_over: bool = False, backfill: bool = True) -> None:
         """End fault ``index``'s window: undo it, restart what it stopped. When the mission
         is over, nothing is restarted (a process back after the last step would publish
         after the end): the window is closed and said so."""
@@ -115,15 +121,14 @@ class Nemesis:
             return
         skip = mission_over and kind.restarts  # no process back after the last step
         waits = [] if skip else [w for t in f.targets for w in kind.heal(h, f, t)]
+        self._wait(waits)  # back first: the heal event must reach the recorder
         self.healed.add(index)
         note = " (the mission ended first: nothing restarted)" if skip else (
             " (at the mission's end)" if mission_over else "")
         h.event("heal", f"heal {f.index}: {f.describe()}{note}", index=f.index, entry=f.raw,
                 targets=list(f.targets), action=f.kind, mission_over=mission_over)
-        if kind.backfills and not skip and \
-                any(t in ("recorder", "router") for t in f.targets):
+        if backfill and not skip and kind.needs_backfill(f):
             h.backfill()  # what flew by while the recorder could not hear it
-        self._wait(waits)
 
     def heal_all(self, mission_over: bool = False) -> None:
         """Undo every fault still open (the end of the run, Ctrl-C, a failure). A heal that

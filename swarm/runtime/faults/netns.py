@@ -24,11 +24,13 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from swarm.kernel.errors import SwarmError
+
 NET = ipaddress.ip_network("198.18.0.0/15")
 MAX_LINKS = 63  # /30s in one /24
 
 
-class NetError(RuntimeError):
+class NetError(SwarmError):
     """An ip/iptables/tc command failed (the message is the command and its stderr)."""
 
 

@@ -127,6 +127,9 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
     entries = data.get("fault", [])
     if not isinstance(entries, list):
         raise UsageError(f"{source}: 'fault' must be an array of tables ([[fault]])")
+    if not entries:  # a run "with faults" that has none would pass for a tested one
+        raise UsageError(f"{source}: no [[fault]] entry: an empty schedule tests nothing "
+                         "(leave --faults out for a run without faults)")
     faults = []
     for i, e in enumerate(entries, 1):
         if not isinstance(e, dict):
@@ -150,7 +153,54 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
         _kind_rules(kind, targets, times, realtime, source, i)
         faults.append(Fault(index=i, kind=kind, targets=targets, params=params, raw=dict(e),
                             **times))
+    _refuse_overlaps(faults, source, realtime)
     return Schedule(tuple(faults), source, text)
+
+
+def _span(f: Fault, target: str, realtime: bool) -> tuple[float, float]:
+    """When ``f`` holds ``target``: [start, end) in steps (lockstep) or seconds (real
+    time). A for_s window in lockstep holds at least the step it starts at; a kill or stop
+    without a window holds a UAV to the end, a core process not at all (the supervisor
+    restarts it at once)."""
+    start = f.at_s if realtime else f.step
+    if f.until_step is not None:
+        return start, f.until_step
+    if f.for_s is not None:
+        return start, start + (f.for_s if realtime else 1)
+    return start, (math.inf if target.startswith("uav/") else start)
+
+
+def _footprint(f: Fault, target: str) -> set[str]:
+    """What ``f`` acts on through ``target``: the process, its link for a link fault, and
+    every link for a link fault on the router."""
+    if not registry.get(f.kind).network:
+        return {target}
+    return {target, "link:*" if target == "router" else f"link:{target}"}
+
+
+def _shared(fa: set[str], fb: set[str]) -> set[str]:
+    """What two footprints have in common ("link:*" shares every link)."""
+    links_a = {x for x in fa if x.startswith("link:")}
+    links_b = {x for x in fb if x.startswith("link:")}
+    every = "link:*" in links_a | links_b and links_a and links_b
+    return (fa & fb) | ({"link:*"} if every else set())
+
+
+def _refuse_overlaps(faults: list[Fault], source: str, realtime: bool) -> None:
+    """Two windows on one process (or link) at once would end each other early (the first
+    heal undoes both): refused, naming both entries."""
+    held = [(f, _span(f, t, realtime), _footprint(f, t)) for f in faults for t in f.targets
+            if registry.get(f.kind).window != "never"]
+    for n, (a, (a0, a1), fa) in enumerate(held):
+        for b, (b0, b1), fb in held[n + 1:]:
+            common = _shared(fa, fb)
+            if common and a is not b and a0 < b1 and b0 < a1:
+                what = sorted(x for x in common if not x.startswith("link:")) or ["a link"]
+                unit = "s" if realtime else "step"
+                raise UsageError(f"{source}: faults {a.index} ({a.kind}) and {b.index} "
+                                 f"({b.kind}) both hold {what[0]} at {unit} {max(a0, b0):g}: "
+                                 "one fault per process at a time (end one window before "
+                                 "the next starts)")
 
 
 def _params(e: dict, kind: str, source: str, i: int) -> dict:

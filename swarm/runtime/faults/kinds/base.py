@@ -86,7 +86,6 @@ class FaultKind:
     reproducible: ClassVar[bool] = True  # same seed, same history in lockstep
     rank: ClassVar[int] = 100  # where chaos's list of kinds has it (then by name)
     restarts: ClassVar[bool] = False  # its heal starts processes again (never past the end)
-    backfills: ClassVar[bool] = True  # a healed recorder or router fault: ask for a backfill
     lane: ClassVar[str | None] = "degraded"  # timeline: dead, paused, cut, degraded; None: a mark
     color: ClassVar[str] = "#fb8c00"  # timeline: the band of its windows
 
@@ -111,6 +110,10 @@ class FaultKind:
 
     def heal(self, host, fault, target: str) -> list[tuple[str, bool]]:
         return []
+
+    def needs_backfill(self, fault) -> bool:
+        """Whether, once healed, the recorder must be asked for what it missed meanwhile."""
+        return any(t in ("recorder", "router") for t in fault.targets)
 
     # -- chaos ----------------------------------------------------------------------------
     def draw(self, rng, period_s: float) -> dict:

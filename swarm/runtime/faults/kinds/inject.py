@@ -18,13 +18,15 @@ class Inject(FaultKind):
     no_window_reason = "is not for an injection (it happens once; give count)"
     targets = ("uav",)
     target_rule = "inject forges samples on UAV keys: give uav/J"
-    backfills = False
     lane = None  # a moment: a mark on the timeline, not a state
     color = "#8e24aa"
 
     def apply(self, host, fault, target, state):
         state.procs.append(host.spawn_injector(fault, uav_id(target)))
         return [(f"injector/{target[4:]}", True)]  # listening before the step goes
+
+    def needs_backfill(self, fault) -> bool:
+        return False
 
     def draw(self, rng, period_s):
         return {"input": rng.choice(INPUTS), "count": rng.randint(1, 5)}

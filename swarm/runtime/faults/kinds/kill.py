@@ -12,4 +12,6 @@ class Kill(SignalKind):
     rank = 1
     doc = "SIGKILL the targets; a window restarts them when it ends"
     sig = signal.SIGKILL
-    backfills = False  # a killed recorder's successor backfills by itself
+
+    def needs_backfill(self, fault) -> bool:
+        return "router" in fault.targets  # a killed recorder's successor backfills by itself

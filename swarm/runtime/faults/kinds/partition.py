@@ -25,11 +25,19 @@ class Partition(LinkKind):
     def apply(self, host, fault, target, state):
         for name in self.links(host, target):
             (host.lab.cut if fault.params["mode"] == "hard" else host.lab.drop)(name)
-        return [(target, False)] if target.startswith("uav/") else []
+        return [(w, False) for w in self.watched(target)]
 
     def heal(self, host, fault, target):
         super().heal(host, fault, target)
-        return [(target, True)] if target.startswith("uav/") else []
+        return [(w, True) for w in self.watched(target)]
+
+    @staticmethod
+    def watched(target: str) -> list[str]:
+        """Whose token shows the cut took (and the heal): a UAV's, or the recorder's (back
+        means reconnected: what is said next reaches the recording)."""
+        if target.startswith("uav/"):
+            return [target]
+        return ["recorder/"] if target == "recorder" else []
 
     def draw(self, rng, period_s):
         return {"mode": rng.choice(["hard", "silent"])}

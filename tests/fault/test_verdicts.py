@@ -1,0 +1,128 @@
+"""Verdicts that do not lie: what ``swarm run`` and ``swarm chaos`` promise by exiting 0,
+and the schedules they refuse, with real processes and real faults."""
+
+import json
+import subprocess
+import uuid
+from pathlib import Path
+
+from helpers import SWARM, wait_gone
+from logs.reader import read_pieces
+
+
+def cli(*args, timeout=300, **kw):
+    return subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=timeout,
+                          **kw)
+
+
+def schedule(tmp_path, text: str) -> Path:
+    f = tmp_path / f"faults-{uuid.uuid4().hex[:6]}.toml"
+    f.write_text(text)
+    return f
+
+
+def run(tmp_path, sched, steps, *extra, tag="v"):
+    run_id = f"t-{tag}-{uuid.uuid4().hex[:8]}"
+    p = cli("run", "--steps", str(steps), "--out", str(tmp_path), "--run-id", run_id,
+            "--faults", str(sched), "--quiet", "--json", *extra)
+    assert wait_gone(run_id) == []
+    return p, (json.loads(p.stdout) if p.stdout.strip() else None)
+
+
+def test_a_run_that_lost_data_exits_1_naming_the_loss(tmp_path):
+    """The recorder down over steps 5-8 while UAV 2 is killed over 6-8: UAV 2's step-5 sample
+    went nowhere (no recorder, and its keeper died with it). Exit 1, one line."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "recorder"\n'
+                               'until_step = 8\n\n[[fault]]\nstep = 6\nkind = "kill"\n'
+                               'target = "uav/2"\nuntil_step = 8\n')
+    p, s = run(tmp_path, sched, 10, "--no-report", tag="lost")
+    assert s is not None and s["lost"] > 0, p.stderr[-1500:]
+    assert p.returncode == 1, p.stderr[-1500:]
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("swarm run: error: data lost:") and "uav/2" in last, last
+
+
+def test_paused_uavs_and_a_recorder_down_lose_nothing_and_the_report_reads_every_piece(
+        tmp_path):
+    """Recorder killed over 3-8 while every UAV is paused over 4-8: the backfill waits until
+    the UAVs run again, so nothing is lost; the report covers the whole mission."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "kill"\ntarget = "recorder"\n'
+                               'until_step = 8\n\n[[fault]]\nstep = 4\nkind = "pause"\n'
+                               'target = "uav/*"\nuntil_step = 8\n')
+    p, s = run(tmp_path, sched, 12, tag="pieces")
+    assert p.returncode == 0 and s["lost"] == 0 and s["complete"], p.stderr[-1500:]
+    assert len(s["pieces"]) == 2
+    text = Path(s["mcap"]).with_name(Path(s["mcap"]).stem + "_summary.txt").read_text()
+    assert "steps 12;" in text, text
+    v = cli("check", *s["pieces"], "--json")
+    verdict = json.loads(v.stdout)
+    assert verdict["status"] in ("ok", "unknown") and not verdict["violations"], verdict
+    # the recorder was down: what it could not see is said, never called ok
+    assert v.returncode == (0 if verdict["status"] == "ok" else 3)
+    first = cli("check", s["pieces"][0], "--json")  # a piece alone is not the run
+    assert first.returncode in (1, 3) and json.loads(first.stdout)["status"] != "ok"
+
+
+def test_a_window_that_would_heal_after_the_end_restarts_nothing(tmp_path):
+    sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "uav/2"\n'
+                               'for_s = 600\n')
+    p, s = run(tmp_path, sched, 6, "--no-report", tag="late")
+    assert p.returncode == 0, p.stderr[-1500:]
+    rec = read_pieces(s["pieces"])
+    steps = [json.loads(m.data)["step"] for m in rec.by_topic("/fusion/estimate")]
+    assert steps.count(6) == 1 and max(steps) == 6
+    events = [json.loads(m.data) for m in rec.by_topic("/event")]
+    heal = [e for e in events if e["kind"] == "heal"]
+    assert heal and "nothing restarted" in heal[0]["text"]
+    joins = [e for e in events if e["kind"] == "join" and e["sender"] == "uav/2"]
+    assert len(joins) == 1  # never back after the last step
+    assert cli("check", *s["pieces"]).returncode == 0
+
+
+def test_overlapping_windows_on_one_process_are_refused_naming_both(tmp_path):
+    cases = [
+        ('[[fault]]\nstep = 3\nkind = "pause"\ntarget = "uav/1"\nuntil_step = 10\n\n'
+         '[[fault]]\nstep = 5\nkind = "pause"\ntarget = "uav/1"\nuntil_step = 7\n',
+         "faults 1 (pause) and 2 (pause) both hold uav/1 at step 5"),
+        ('[[fault]]\nstep = 3\nkind = "partition"\ntarget = "uav/1"\nuntil_step = 12\n\n'
+         '[[fault]]\nstep = 5\nkind = "loss"\npercent = 10\ntarget = "uav/1"\n'
+         'until_step = 7\n', "faults 1 (partition) and 2 (loss) both hold uav/1"),
+        ('[[fault]]\nstep = 3\nkind = "kill"\ntarget = "uav/2"\nuntil_step = 6\n\n'
+         '[[fault]]\nstep = 4\nkind = "kill"\ntarget = "uav/2"\nuntil_step = 8\n',
+         "faults 1 (kill) and 2 (kill) both hold uav/2 at step 4"),
+    ]
+    for text, expect in cases:
+        p = cli("run", "--steps", "14", "--faults", str(schedule(tmp_path, text)), "--out",
+                str(tmp_path / "o"))
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and expect in lines[0], p.stderr
+    assert not list((tmp_path / "o").glob("*.mcap"))
+
+
+def test_a_run_that_failed_to_start_does_not_block_its_id_and_no_lock_is_left(tmp_path):
+    run_id = f"t-start-{uuid.uuid4().hex[:8]}"
+    bad = cli("run", "--steps", "3", "--out", str(tmp_path), "--run-id", run_id,
+              "--connect", "tcp/127.0.0.1:9")  # nothing listens there: refused at start
+    assert bad.returncode == 2
+    ok = cli("run", "--steps", "3", "--out", str(tmp_path), "--run-id", run_id, "--quiet",
+             "--no-report")
+    assert ok.returncode == 0, ok.stderr[-1500:]
+    assert not list(tmp_path.glob(".*.lock"))
+    again = cli("run", "--steps", "3", "--out", str(tmp_path), "--run-id", run_id)
+    assert again.returncode == 2 and "already recorded" in again.stderr
+
+
+def test_chaos_refuses_empty_kinds_and_an_earlier_session_and_fails_a_timed_out_run(tmp_path):
+    empty = cli("chaos", "--kinds", "", "--out", str(tmp_path / "c"))
+    assert empty.returncode == 2 and "--kinds is empty" in empty.stderr
+    out = tmp_path / "chaos"
+    p = cli("chaos", "--seed", "3", "--runs", "1", "--steps", "12", "--kinds", "pause",
+            "--run-timeout", "10", "--pace", "2", "--out", str(out), "--quiet", "--json",
+            timeout=240)
+    summary = json.loads((out / "summary.json").read_text())
+    (row,) = summary["runs"]
+    assert p.returncode == 1 and row["status"] == "failed", p.stderr[-1500:]
+    assert "--run-timeout" in row["violations"][0]["text"]
+    again = cli("chaos", "--seed", "3", "--runs", "1", "--kinds", "pause", "--out", str(out))
+    assert again.returncode == 2 and "earlier chaos session" in again.stderr
+    assert wait_gone("chaos-3") == []
