@@ -60,7 +60,8 @@ def test_paused_uavs_and_a_recorder_down_lose_nothing_and_the_report_reads_every
     # the recorder was down: what it could not see is said, never called ok
     assert v.returncode == (0 if verdict["status"] == "ok" else 3)
     first = cli("check", s["pieces"][0], "--json")  # a piece alone is not the run
-    assert first.returncode in (1, 3) and json.loads(first.stdout)["status"] != "ok"
+    assert first.returncode in (1, 3), first.stderr  # (cut before any estimate: one line)
+    assert not first.stdout.strip() or json.loads(first.stdout)["status"] != "ok"
 
 
 def test_a_window_that_would_heal_after_the_end_restarts_nothing(tmp_path):
