@@ -201,27 +201,6 @@ def _previous_life(session, keys: Keys, uav_id: int):
     return pose, seq
 
 
-def _newest_estimate(agent: UavAgent, inbox: Inbox, est):
-    """Back from a pause, a UAV finds a backlog of ticks: act on the newest estimate only
-    (the older ones are steps already fused without it), taking every waypoint on the way."""
-    later = []
-    while True:
-        item = inbox.get(0)
-        if item is None:
-            break
-        if item[0] == "wp":
-            agent.on_waypoint(item[2])
-        elif item[0] == "est":
-            newer = agent.on_estimate(item[2])
-            if newer is not None and newer.step > est.step:
-                est = newer
-        else:
-            later.append(item)
-    for item in later:
-        inbox.put(item)
-    return est
-
-
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
     steps = agent.sc.run.steps
     while not stop:
@@ -232,10 +211,12 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
         if tag == "wp":
             agent.on_waypoint(payload)
             continue
+        # every estimate, in order, even a backlog after a pause: what a UAV does is then a
+        # function of the ticks it got, not of how many had arrived when it looked (the
+        # samples of steps already closed are refused as stale, deterministically)
         est = agent.on_estimate(payload)
         if est is None:
             continue
-        est = _newest_estimate(agent, inbox, est)
         steps = est.mission_steps or steps
         if est.step < agent.step:
             continue  # an old estimate (e.g. a replay): not our clock

@@ -19,6 +19,7 @@ from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
+from swarm.kernel.message_faults import Filter, from_entries
 from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, RssSample, Sender,
                                    Waypoint, decode, encode)
 
@@ -35,7 +36,8 @@ class FusionService:
 
     def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
                  deadline_s: float, realtime: bool, speed: float, converge_m: float | None,
-                 pace_s: float = 0.0, barrier_steps=(), barrier_timeout_s: float = 120.0):
+                 pace_s: float = 0.0, barrier_steps=(), barrier_timeout_s: float = 120.0,
+                 message_faults=()):
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
@@ -66,6 +68,12 @@ class FusionService:
         self.barriers = set(barrier_steps)
         self.barrier_timeout_s = barrier_timeout_s
         self.resumed_steps: set[int] = set()
+        self.expected: dict[int, set[int]] = {}  # barrier step -> members the scheduler saw
+        self.excused: set[int] = set()  # members (paused) whose samples are not waited for
+        # drop / duplicate / reorder / late: applied here, to samples as they come in
+        self.message_faults = Filter(from_entries(list(message_faults), scenario.uavs.count,
+                                                  scenario.run.steps), scenario.run.seed)
+        self.withheld: dict[int, set[int]] = {}  # step -> UAVs whose sample we held back
         self._holding = False  # at a barrier the next estimate is the joiner's tick
         self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
             else None
@@ -139,7 +147,15 @@ class FusionService:
                 return
             if c.action == "resume" and c.sender == "launcher" and c.run == self.run:
                 self.resumed_steps.add(c.at_step)
+                self.expected[c.at_step] = set(c.members)
+                self.excused = set(c.excused)
             return
+        copies = self._message_fault(item) if self.message_faults else 1
+        for _ in range(copies):  # 0: dropped or held back; 2: a duplicate
+            self._take(key, payload, pending)
+
+    def _take(self, key: str, payload: bytes, pending: dict) -> None:
+        """A sample through the gate into this step's pending ones (or a later step's)."""
         try:
             s = self.gate.check(key, payload, self.step + 1, self.members)
         except Rejected as exc:
@@ -152,6 +168,29 @@ class FusionService:
                                 "step": s.step}
         target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
         target[s.uav_id] = s
+
+    def _message_fault(self, item) -> int:
+        """How many copies of this sample to hand over now, after the message faults
+        (1: none holds it). A fault's doing is an event; what is held back is kept until
+        its step and not waited for meanwhile."""
+        try:
+            hdr = decode(item[2], RssSample)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return 1  # the gate refuses it, as any other
+        copies, what, due = self.message_faults.deliveries(hdr.uav_id, hdr.seq, hdr.step)
+        if what is None:
+            return 1
+        action, index = what.split(":")
+        self.event("message-fault", f"fault {index}: {action} uav {hdr.uav_id}'s sample "
+                                    f"{hdr.seq} (step {hdr.step})" +
+                   (f", delivered at step {due}" if due is not None else ""),
+                   index=int(index), action=action, uav=hdr.uav_id, seq=hdr.seq,
+                   for_step=hdr.step, due_step=due)
+        if copies == 0:
+            self.withheld.setdefault(hdr.step, set()).add(hdr.uav_id)
+        if due is not None:
+            self.message_faults.hold(due, hdr.seq, item)
+        return copies
 
     def _answer(self, query) -> None:
         """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
@@ -291,9 +330,12 @@ class FusionService:
                         self.handle(item, pending)
                 end = max(end, next_ok + self.deadline_s)
         self._step_started = time.time()
+        for item in self.message_faults.due(k):  # what a message fault held until now
+            self._take(item[1], item[2], pending)
         while not stop and time.time() < end:
-            if not self.realtime and self.members <= set(pending):
-                break  # every member's sample is in (none alive: nothing to wait for)
+            waited = self.members - self.excused - self.withheld.get(k, set())
+            if not self.realtime and waited <= set(pending):
+                break  # every member's sample is in (paused or held back: not waited for)
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
                 self.handle(item, pending)
@@ -317,11 +359,28 @@ class FusionService:
                 item = self.inbox.get(0.1)
                 if item is not None:
                     self.handle(item, later)
+            self._see_members(self.expected.get(step), later, stop)
         finally:
             self._holding = False
         if step not in self.resumed_steps and not stop:
             self.event("barrier", f"no resume for step {step} after "
                                   f"{self.barrier_timeout_s:g} s: going on", at_step=step)
+
+    def _see_members(self, expected, later: dict, stop, timeout: float = 15.0) -> None:
+        """Resumed at a barrier: first see the same members the scheduler saw once its faults
+        took effect (tokens reach the two of us at different moments), so that the estimate
+        that follows lists the same members on every run of the schedule."""
+        if expected is None:
+            return
+        end = time.monotonic() + timeout
+        while self.members != expected and not stop and time.monotonic() < end:
+            item = self.inbox.get(0.05)
+            if item is not None:
+                self.handle(item, later)
+        if self.members != expected:
+            self.event("barrier", f"members {sorted(self.members)} after {timeout:g} s, the "
+                                  f"scheduler saw {sorted(expected)}: going on",
+                       members=sorted(self.members), expected=sorted(expected))
 
     def run_step(self, pending: dict, stop=None) -> bool:
         """Fuse, plan, publish. Returns True when the mission is over."""
@@ -383,12 +442,14 @@ class FusionService:
 def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
          expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
          converge_m: float | None = None, pace_s: float = 0.0,
-         wait_recorder: float = 0.0, resume: bool = False, barrier_steps=()) -> int:
+         wait_recorder: float = 0.0, resume: bool = False, barrier_steps=(),
+         message_faults=()) -> int:
     session = open_session(config)
     try:
         refuse_if_live(session, Keys(run_id).alive("fusion", "*"), f"a fusion of run {run_id}")
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
-                            speed, converge_m, pace_s, barrier_steps=barrier_steps)
+                            speed, converge_m, pace_s, barrier_steps=barrier_steps,
+                            message_faults=message_faults)
         keys = svc.keys
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",

@@ -61,7 +61,27 @@ def print_verdict(v: dict, stream, title: str) -> None:
             (f"; {len(v['warnings'])} warning(s)" if v["warnings"] else ""))
 
 
+def same_history(files_a, files_b) -> dict | None:
+    """None when two recordings (each its pieces) decided the same at every step; else the
+    first difference (``logs.compare``)."""
+    from logs.analysis import history_of
+    from logs.compare import first_difference
+    from logs.reader import read_pieces
+
+    return first_difference(history_of(read_pieces(list(files_a))),
+                            history_of(read_pieces(list(files_b))))
+
+
 def cmd_check(args) -> int:
+    if args.same_as:
+        from logs.compare import describe
+
+        d = same_history(args.files, args.same_as)
+        if args.json:
+            print(json.dumps({"same": d is None, "first_difference": d}, default=list))
+        print("same history: every step's estimate, members, fused samples and waypoints "
+              "are equal" if d is None else f"DIFFERENT: {describe(d)}", file=human(args))
+        return 0 if d is None else 1
     v = check_files(args.files)
     if args.json:
         print(json.dumps(v))
@@ -154,6 +174,7 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     pieces = summary.get("pieces", []) if summary else [str(out / f"{run_id}.mcap")]
     pieces = [x for x in pieces if Path(x).exists()]
     row["mcap"] = pieces[0] if pieces else None
+    row["pieces"] = pieces
     row["violations"] = []
     row["interrupted"] = stopped == "interrupted"
     if stopped == "timeout":
@@ -186,9 +207,46 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
         row["violations"].append({"check": "recording", "step": None, "key": "", "seq": None,
                                   "text": "no recording was written"})
     row["lost"] = summary.get("lost") if summary else None
+    if args.replay_check and not row["interrupted"]:
+        replay_check(args, cmd, row, entries, out)
     row["status"] = "failed" if row["violations"] else "unknown" if row.get("unknown") else "ok"
     row["ok"] = row["status"] == "ok"
     return row
+
+
+def replay_check(args, cmd: list[str], row: dict, entries: list[dict], out: Path) -> None:
+    """The same seed and schedule once more, into ``out/again``: its history must be the
+    first run's, step by step (a difference is a violation naming the first step and key).
+    A schedule with a packet-level kind (its effect depends on packet timing) is run, but
+    not held to it."""
+    from logs.compare import describe
+    from swarm.runtime.faults import kinds as registry
+
+    timing = sorted({e["kind"] for e in entries if not registry.get(e["kind"]).reproducible})
+    again = out / "again"
+    i = cmd.index("--out")
+    p, stopped = run_bounded(cmd[:i + 1] + [str(again)] + cmd[i + 2:], args.run_timeout)
+    row["interrupted"] = stopped == "interrupted"
+    first, second = row.get("pieces") or [], []
+    if p.stdout.strip():
+        try:
+            second = [x for x in json.loads(p.stdout).get("pieces", []) if Path(x).exists()]
+        except ValueError:
+            second = []
+    if timing:
+        row["replay"] = f"not compared: {', '.join(timing)} depend on packet timing"
+        return
+    if not first or not second:
+        row["replay"] = "FAILED"
+        row["violations"].append({"check": "replay", "step": None, "key": "", "seq": None,
+                                  "text": "the second run left no recording to compare"})
+        return
+    d = same_history(first, second)
+    row["replay"] = "identical" if d is None else "DIFFERENT"
+    if d is not None:
+        row["violations"].append({"check": "replay", "step": d["step"], "key": d["key"],
+                                  "seq": None, "text": f"run again, the history differs: "
+                                                       f"{describe(d)}"[:400]})
 
 
 def run_bounded(cmd: list[str], timeout: float):
@@ -225,6 +283,9 @@ def run_bounded(cmd: list[str], timeout: float):
 def cmd_chaos(args) -> int:
     from swarm.commands.progress import progress_bar
 
+    if args.replay_check and args.realtime:
+        raise UsageError("--replay-check needs lockstep: a real-time run's history depends on "
+                         "its clocks")
     kinds = chaos_kinds(args)
     if not kinds:
         raise UsageError("no fault kind this machine can inject was asked for")
@@ -279,18 +340,28 @@ def cmd_chaos(args) -> int:
 def print_chaos_table(rows, stream) -> None:
     from rich.table import Table
 
+    from swarm.runtime.faults import kinds as registry
     from swarm.kernel.terminal import console
 
     t = Table(title="swarm chaos")
-    for col in ("run", "seed", "faults", "kinds", "verdict", "lost", "recovery s (max)"):
+    replay = any("replay" in r for r in rows)
+    for col in ("run", "seed", "faults", "kinds", "verdict", "lost", "recovery s (max)") + (
+            ("run again",) if replay else ()):
         t.add_column(col)
     for i, r in enumerate(rows):
         rec = r.get("recovery_s") or []
-        t.add_row(str(i), str(r["seed"]), str(r["faults"]), ",".join(r["kinds"]),
+        t.add_row(str(i), str(r["seed"]), str(r["faults"]), ",".join(
+                      k + ("*" if not registry.get(k).reproducible else "") for k in r["kinds"]),
                   {"ok": "ok", "failed": f"FAILED ({len(r['violations'])})",
-                   "unknown": f"UNKNOWN ({len(r['unknown'])})"}[r["status"]],
-                  str(r["lost"]), f"{max(rec):.2f}" if rec else "-")
-    console(stream, width=130).print(t)
+                   "unknown": f"UNKNOWN ({len(r.get('unknown', []))})"}[r["status"]],
+                  str(r["lost"]), f"{max(rec):.2f}" if rec else "-",
+                  *((r.get("replay", "-"),) if replay else ()))
+    c = console(stream, width=130)
+    c.print(t)
+    if any(not registry.get(k).reproducible for r in rows for k in r["kinds"]):
+        c.print("* a packet-level kind: which packets it hits depends on packet timing, so "
+                "a run again of that seed may differ (drop, duplicate, reorder and late are "
+                "their reproducible counterparts)")
 
 
 def add_parsers(sub) -> None:
@@ -298,6 +369,10 @@ def add_parsers(sub) -> None:
                                      "violation)")
     p.add_argument("files", nargs="+", metavar="FILE.mcap",
                    help="a recording, or the pieces of one run")
+    p.add_argument("--same-as", action="append", metavar="OTHER.mcap",
+                   help="compare with another recording of the same seed and schedule "
+                        "instead (repeat for its pieces): exit 0 when every step decided the "
+                        "same, 1 naming the first step and key that differ")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=cmd_check)
 
@@ -315,6 +390,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an earlier chaos session's results in --out")
+    p.add_argument("--replay-check", action="store_true",
+                   help="run every seed twice and require the same history, step by step "
+                        "(lockstep; kinds that depend on packet timing are not compared)")
     p.add_argument("--realtime", action="store_true", help="real-time runs (at_s/for_s)")
     p.add_argument("--speed", type=float_in(1.0, 1000.0), default=20.0, metavar="X")
     p.add_argument("--run-timeout", type=float_in(10.0, 86400.0), default=900.0, metavar="S",

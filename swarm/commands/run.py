@@ -72,6 +72,8 @@ class RunJob:
         if self.schedule is not None and self.schedule.barrier_steps and not args.realtime:
             self.fusion_args += ["--barrier-steps",
                                  ",".join(map(str, self.schedule.barrier_steps))]
+        if self.schedule is not None and self.schedule.in_fusion:
+            self.fusion_args += ["--message-faults", str(args.faults)]
 
     # -- the sequence ---------------------------------------------------------------------------
     def run(self) -> int:
@@ -239,11 +241,11 @@ class RunJob:
             env[CLOCK_FILE_ENV] = str(self.clock_file(int(name[4:])))
         return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env)
 
-    def control(self, action: str, at_step: int) -> None:
+    def control(self, action: str, at_step: int, **fields) -> None:
         from swarm.kernel.messages import Control, encode
 
         data = encode(Control(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
-                              t_wall=time.time(), action=action, at_step=at_step))
+                              t_wall=time.time(), action=action, at_step=at_step, **fields))
         self.journal.append((self.pub_control, data))
         self.pub_control.put(data)
 

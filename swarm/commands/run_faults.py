@@ -123,8 +123,10 @@ class RunFaultHost:
             watch.pump(0.05)
         return True
 
-    def resume(self, step: int) -> None:
-        self.job.control("resume", step)
+    def resume(self, step: int, excused=()) -> None:
+        alive = sorted(int(a[4:]) for a in self.job.watch.alive
+                       if a.startswith("uav/") and a[4:].isdigit())
+        self.job.control("resume", step, members=alive, excused=list(excused))
 
     def backfill(self) -> None:
         self.job.control("backfill", 0)

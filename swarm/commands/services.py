@@ -10,6 +10,7 @@ from pathlib import Path
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, load_scenario,
                                     nonneg_float, nonneg_int, positive_float, positive_int)
+from swarm.kernel.errors import UsageError
 from swarm.kernel.messages import check_run_id
 
 
@@ -58,7 +59,20 @@ def cmd_fusion(args) -> int:
                 args.planner, StopFlag(), expect=args.expect, deadline_s=args.deadline,
                 realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
                 pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume,
-                barrier_steps=args.barrier_steps)
+                barrier_steps=args.barrier_steps,
+                message_faults=message_fault_entries(args.message_faults))
+
+
+def message_fault_entries(path) -> list[dict]:
+    """The [[fault]] entries of a schedule file (the fusion applies its message kinds)."""
+    if not path:
+        return []
+    from swarm.kernel import toml_files
+
+    p = Path(path)
+    data = toml_files.parse(toml_files.read_text(p, "fault schedule", UsageError), str(p),
+                            UsageError)
+    return list(data.get("fault", []))
 
 
 def cmd_record(args) -> int:
@@ -124,6 +138,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--barrier-steps", type=step_list, default=(), metavar="K,K,...",
                    help="lockstep: before the tick of these steps, wait for the fault "
                         "scheduler's resume on swarm/<run>/control (swarm run --faults)")
+    p.add_argument("--message-faults", metavar="FILE.toml",
+                   help="a fault schedule whose message kinds (drop, duplicate, reorder, "
+                        "late) this fusion applies to incoming samples")
     p.set_defaults(func=cmd_fusion)
 
     from swarm.runtime.faults.kinds.inject import INPUTS as INJECT_INPUTS

@@ -88,6 +88,11 @@ class Control(Header, kw_only=True):
 
     action: str
     at_step: int
+    # "resume" in lockstep: the UAVs whose tokens the scheduler sees once the barrier's faults
+    # took effect (the fusion waits until it sees the same before it goes on), and those it
+    # must not wait for (paused: members that send nothing until healed)
+    members: list[int] = []
+    excused: list[int] = []
 
 
 KINDS = {"rss": RssSample, "waypoint": Waypoint, "estimate": Estimate, "truth": Truth,

@@ -19,7 +19,8 @@ def default_kinds(realtime: bool, network_ok: bool) -> list[str]:
     """Every kind a run of this mode can have (those needing namespaces only if
     ``network_ok``), in the registry's order."""
     return [k.name for k in registry.load().values()
-            if (network_ok or not k.network) and (realtime or not k.realtime_only)]
+            if (network_ok or not k.network) and (realtime or not k.realtime_only)
+            and not (realtime and k.lockstep_only)]
 
 
 def _uav_targets(rng: random.Random, uavs: int) -> list[str]:

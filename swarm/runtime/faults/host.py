@@ -35,8 +35,9 @@ class FaultHost(Protocol):
     def wait_token(self, role_id: str, present: bool, timeout: float) -> bool:
         """Until ``role_id``'s liveliness token is there (or gone); False after ``timeout``."""
 
-    def resume(self, step: int) -> None:
-        """Let the fusion go on past the barrier before ``step``."""
+    def resume(self, step: int, excused=()) -> None:
+        """Let the fusion go on past the barrier before ``step``, telling it the members it
+        must see first and those (``excused``) whose samples it must not wait for."""
 
     def backfill(self) -> None:
         """Ask the recorder to record what it missed from everyone's journals."""

@@ -69,7 +69,7 @@ class Nemesis:
                 if f.step == step and f.index not in self.applied:
                     self.apply(f)
             self.barriers_done.add(step)
-        self.host.resume(step)
+        self.host.resume(step, excused=self.silenced())
         self.awaiting[step] = time.monotonic()
 
     def on_estimate(self, step: int) -> None:
@@ -92,8 +92,15 @@ class Nemesis:
                     self.apply(f)
         for step, sent in list(self.awaiting.items()):
             if time.monotonic() - sent > 1.0:  # the fusion may have been cut off or paused
-                self.host.resume(step)
+                self.host.resume(step, excused=self.silenced())
                 self.awaiting[step] = time.monotonic()
+
+    def silenced(self) -> list[int]:
+        """UAVs under an open fault that keeps them members but silent (the fusion must not
+        wait for them: a step's length would then depend on the deadline and the lease)."""
+        return sorted({int(t[4:]) for o in self.open.values()
+                       if registry.get(o.fault.kind).silences
+                       for t in o.fault.targets if t.startswith("uav/")})
 
     # -- faults -----------------------------------------------------------------------------
     def apply(self, f: Fault) -> None:

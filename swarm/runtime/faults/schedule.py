@@ -71,6 +71,11 @@ class Schedule:
         return {f.kind for f in self.faults}
 
     @property
+    def in_fusion(self) -> bool:
+        """Some of its kinds are applied by the fusion (it gets the schedule)."""
+        return any(registry.get(k).in_fusion for k in self.kinds)
+
+    @property
     def barrier_steps(self) -> list[int]:
         """Lockstep steps before which the fusion waits for the scheduler."""
         steps = set()
@@ -272,6 +277,8 @@ def _kind_rules(kind: str, targets, times: dict, realtime: bool, source: str, i:
         _fail(source, i, kind, end_field, spec.no_window_reason or "is not for this kind")
     if spec.realtime_only and not realtime:
         _fail(source, i, kind, "kind", spec.realtime_only)
+    if spec.lockstep_only and realtime:
+        _fail(source, i, kind, "kind", spec.lockstep_only)
     if any(target_class(t) not in spec.targets for t in targets):
         _fail(source, i, kind, "target", spec.target_rule or
               f"a {kind} fault is for {', '.join(spec.targets)}")

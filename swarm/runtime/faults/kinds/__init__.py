@@ -46,7 +46,7 @@ def load() -> dict[str, FaultKind]:
     global _loaded
     if not _loaded:
         _loaded = True
-        skip = {"base", "process", "network"}  # what kinds share, not kinds
+        skip = {"base", "process", "network", "message"}  # what kinds share, not kinds
         for m in pkgutil.iter_modules(__path__):
             if m.name not in skip:
                 importlib.import_module(f"{__name__}.{m.name}")

@@ -80,12 +80,15 @@ class FaultKind:
     targets: ClassVar[tuple[str, ...]] = TARGET_CLASSES  # the target classes it accepts
     target_rule: ClassVar[str] = ""  # the schedule's error for a target it does not accept
     realtime_only: ClassVar[str] = ""  # non-empty: why lockstep cannot have it
+    lockstep_only: ClassVar[str] = ""  # non-empty: why real time cannot have it
+    in_fusion: ClassVar[bool] = False  # applied by the fusion, which reads the schedule
     network: ClassVar[bool] = False  # acts on links: each process in its own namespace
     relayed: ClassVar[bool] = False  # needs every link through a relay (delay)
     hits_core: ClassVar[bool] = False  # chaos may draw the fusion or the recorder as target
     reproducible: ClassVar[bool] = True  # same seed, same history in lockstep
     rank: ClassVar[int] = 100  # where chaos's list of kinds has it (then by name)
     restarts: ClassVar[bool] = False  # its heal starts processes again (never past the end)
+    silences: ClassVar[bool] = False  # a UAV target stays a member but sends nothing (pause)
     lane: ClassVar[str | None] = "degraded"  # timeline: dead, paused, cut, degraded; None: a mark
     color: ClassVar[str] = "#fb8c00"  # timeline: the band of its windows
 

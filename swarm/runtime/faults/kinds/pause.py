@@ -12,6 +12,7 @@ class Pause(FaultKind):
     rank = 3
     doc = "SIGSTOP the targets for the window, SIGCONT when it ends"
     window = "required"
+    silences = True  # the lockstep fusion does not wait for a paused UAV's samples
     hits_core = True
     lane = "paused"
     color = "#ffb300"
