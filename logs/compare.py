@@ -41,15 +41,17 @@ def first_difference(a: History, b: History) -> dict | None:
                     "what": "step missing in " + ("the first" if k not in ha else "the second"),
                     "a": None, "b": None}
         da, db = ha[k], hb[k]
-        for what in ("estimate", "members"):
-            if da[what] != db[what]:
-                return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": what,
-                        "a": da[what], "b": db[what]}
+        if da["members"] != db["members"]:  # the causes first: who, and what was fused
+            return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": "members",
+                    "a": da["members"], "b": db["members"]}
         for j in sorted(set(da["fused"]) | set(db["fused"])):
             if da["fused"].get(j) != db["fused"].get(j):
                 return {"step": k, "key": f"swarm/{a.run_id}/uav/{j}/rss",
                         "what": f"fused sample of uav {j}", "a": da["fused"].get(j),
                         "b": db["fused"].get(j)}
+        if da["estimate"] != db["estimate"]:
+            return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": "estimate",
+                    "a": da["estimate"], "b": db["estimate"]}
         for j in sorted(set(da["waypoints"]) | set(db["waypoints"])):
             if da["waypoints"].get(j) != db["waypoints"].get(j):
                 return {"step": k, "key": f"swarm/{a.run_id}/uav/{j}/waypoint",

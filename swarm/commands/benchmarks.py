@@ -633,20 +633,31 @@ def bench_sweep(quick: bool):
 
 @benchmark("chaos")
 def bench_chaos(quick: bool):
-    """Chaos runs per minute: `swarm chaos` (N = 3, 40 steps), each run real and checked."""
+    """Chaos runs per minute: `swarm chaos` (N = 3, 40 steps), each run real and checked;
+    and with ``--replay-check`` over the reproducible kinds (every seed run twice and the
+    two histories compared step by step), in the same bench run."""
     import tempfile
 
     runs, steps = (1, 20) if quick else (3, 40)
-    with tempfile.TemporaryDirectory() as out:
-        t = time.perf_counter()
-        p = _swarm("chaos", "--seed", "0", "--runs", str(runs), "--steps", str(steps),
-                   "--out", out, "--json", "--quiet", timeout=3600)
-        wall = time.perf_counter() - t
-        summary = json.loads(p.stdout) if p.stdout.strip() else {"ok": False, "runs": []}
-    per_min = 60.0 * runs / wall
-    return [result("chaos_runs_per_minute", per_min, "runs/min", target="(N=3, 40 steps)",
-                   met=None, passed=sum(r["ok"] for r in summary["runs"]), runs=runs,
-                   steps=steps, kinds=summary.get("kinds"), all_passed=bool(summary["ok"]))]
+    reproducible = "kill,stop,pause,partition,inject,drop,duplicate,reorder,late"
+    rows = []
+    for label, extra in (("chaos_runs_per_minute", []),
+                         ("chaos_replay_check_runs_per_minute",
+                          ["--replay-check", "--kinds", reproducible])):
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            p = _swarm("chaos", "--seed", "0", "--runs", str(runs), "--steps", str(steps),
+                       "--out", out, "--json", "--quiet", *extra, timeout=3600)
+            wall = time.perf_counter() - t
+            summary = json.loads(p.stdout) if p.stdout.strip() else {"ok": False, "runs": []}
+        identical = sum(r.get("replay") == "identical" for r in summary["runs"])
+        rows.append(result(label, 60.0 * runs / wall, "runs/min", target="(N=3, 40 steps)",
+                           met=None if not extra else identical == runs,
+                           passed=sum(r["ok"] for r in summary["runs"]), runs=runs,
+                           steps=steps, kinds=summary.get("kinds"),
+                           all_passed=bool(summary["ok"]),
+                           **({"identical_pairs": identical} if extra else {})))
+    return rows
 
 
 if __name__ == "__main__":
