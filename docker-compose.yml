@@ -21,9 +21,9 @@ services:
   recorder:
     <<: *swarm
     command: ["record", "--run-id", "${RUN_ID:-demo}", "--connect", "tcp/router:7447",
-              "--publish-truth", "--output", "/logs/${RUN_ID:-demo}.mcap"]
+              "--publish-truth", "--output", "/runs/${RUN_ID:-demo}.mcap"]
     volumes:
-      - ./logs:/logs
+      - ./runs:/runs
     stop_signal: SIGINT
 
   fusion:

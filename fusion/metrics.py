@@ -1,5 +1,5 @@
 """How good a mission was: true error, the filter's claim, NEES and the PCRLB, per step and
-over a set of runs (the statistics of the sim JSON of DESIGN.md). Pure numpy."""
+over a set of runs (the statistics of ``swarm sim --json``). Pure numpy."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ class MissionResult:
     nuisance: list[dict] = field(default_factory=list)
 
     def trace(self) -> list[dict]:
-        """The ``--trace`` records of DESIGN.md: floats exactly as computed (and, when the
+        """The ``--trace`` records: floats exactly as computed (and, when the
         estimator estimated channel parameters, their posterior mean and sd)."""
         out = [{"step": i + 1,
                 "estimate": [float(v) for v in self.estimates[i]],
@@ -78,7 +78,7 @@ def mission_result(seed, truth, estimates, covariances, pcrlb_trace, uav_positio
 
 
 def per_step_stats(results: list[MissionResult]) -> list[dict]:
-    """The per-step statistics of DESIGN.md's JSON summary over a set of runs."""
+    """The per-step statistics of the JSON summary over a set of runs."""
     err = np.stack([r.errors for r in results])
     stp = np.stack([r.sqrt_trace_p for r in results])
     ne = np.stack([r.nees for r in results])

@@ -27,8 +27,6 @@ from swarm.kernel.errors import UsageError
 
 PLANNER_GROUP = "uav_swarm_rss.planners"
 ESTIMATOR_GROUP = "uav_swarm_rss.estimators"
-DEFAULT_PLANNER = "fim"
-DEFAULT_ESTIMATOR = "grid"
 
 # Only when the distribution's metadata is missing (a source tree that was never installed):
 # the same table pyproject.toml registers.

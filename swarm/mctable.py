@@ -81,12 +81,14 @@ def main(argv=None) -> int:
     header = ("| N | estimator | planner | within 100 m @20 | @40 | @60 | median err @60 m | "
               "p95 err @60 m | mean sqrt(tr P) @60 m | NEES @60 | median steps to 100 m |")
     if a.suite == "emitters":
+        from fusion.registry import load_planner
+
         print("| case | " + header[2:] + " channel parameters @60 (median error, mean sd) |")
         print("|---" * 13 + "|")
         for label, scenario, n, est, planner in EMITTER_ROWS:
             out = sim(a.runs, n, planner, est, scenario)
             keep(out, label)
-            tag = " (uses the truth)" if planner == "clairvoyant" else ""
+            tag = " (uses the truth)" if load_planner(planner).uses_truth else ""
             print(f"| {label} " + row(out).replace(f"| {planner} |", f"| {planner}{tag} |")
                   + f" {nuisance_cell(out)} |", flush=True)
         return 0

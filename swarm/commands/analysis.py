@@ -253,7 +253,7 @@ def add_parsers(sub) -> None:
                    help="an existing Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int_at_least(1, 256), metavar="W",
                    help="local cluster workers (default: one per core)")
-    p.add_argument("--out", default="logs/sweep", metavar="DIR")
+    p.add_argument("--out", default="runs/sweep", metavar="DIR")
     p.add_argument("--json", action="store_true", help="summary on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)

@@ -15,6 +15,6 @@ def add_parsers(sub) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
     p.add_argument("--only", action="append", default=[], metavar="NAME",
                    help="run only the benchmarks whose name starts with NAME")
-    p.add_argument("--png", default="logs/bench.png", metavar="FILE",
-                   help="the comparisons as a figure (default logs/bench.png; '' for none)")
+    p.add_argument("--png", default="runs/bench.png", metavar="FILE",
+                   help="the comparisons as a figure (default runs/bench.png; '' for none)")
     p.set_defaults(func=cmd_bench)

@@ -385,7 +385,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--uavs", type=int_at_least(1, 60), default=3, metavar="N")
     p.add_argument("--kinds", metavar="K1,K2", help="fault kinds to draw from (default: every "
                                                     "kind this machine can inject)")
-    p.add_argument("--out", default="logs/chaos", metavar="DIR")
+    p.add_argument("--out", default="runs/chaos", metavar="DIR")
     p.add_argument("--json", action="store_true", help="summary.json on stdout too")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--overwrite", action="store_true",

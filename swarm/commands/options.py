@@ -64,8 +64,8 @@ def add_mission(p: argparse.ArgumentParser) -> None:
 
 
 def add_output(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="logs", metavar="DIR",
-                   help="where recordings and reports go (default: logs/)")
+    p.add_argument("--out", default="runs", metavar="DIR",
+                   help="where recordings and reports go (default: runs/, not a source package)")
     p.add_argument("--json", action="store_true",
                    help="one JSON object on stdout, human output on stderr")
 

@@ -255,6 +255,16 @@ class RunJob:
         print(f"swarm run {self.run_id}: {sc.uavs.count} UAVs, {sc.run.steps} steps, "
               f"{a.estimator}/{a.planner}, {mode}; recording to {self.mcap_path}",
               file=self.human, flush=True)
+        if self.schedule is not None:
+            from swarm.runtime.faults import kinds as registry
+
+            timing = sorted(k for k in self.schedule.kinds if not registry.get(k).reproducible)
+            if timing or a.realtime:
+                why = ("a real-time run's history depends on its clocks" if a.realtime else
+                       f"{', '.join(timing)} depend{'s' if len(timing) == 1 else ''} on packet "
+                       "timing (drop, duplicate, reorder, late: the reproducible kinds)")
+                print(f"note: this schedule is not reproducible step for step: {why}",
+                      file=self.human, flush=True)
 
     def start_router(self) -> None:
         from swarm.runtime.launcher import wait_port

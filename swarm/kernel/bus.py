@@ -1,6 +1,6 @@
 """Zenoh session helpers shared by every service: config from common flags, publishers, inbox.
 
-Rules learnt on this stack (see DESIGN.md): multicast scouting off, explicit endpoints;
+Rules learnt on this stack: multicast scouting off, explicit endpoints;
 reliable + BLOCK congestion control where loss matters; never call Zenoh or block inside a
 callback (callbacks only put into a queue); close the session explicitly on exit (an open
 session keeps the interpreter alive).

@@ -176,7 +176,7 @@ def all_finite(*values: float) -> bool:
 
 
 class Keys:
-    """The bus contract of DESIGN.md for one run."""
+    """The bus contract for one run: every key of ``swarm/<run>/...`` (README, "Bus keys")."""
 
     def __init__(self, run: str):
         self.run = run

@@ -114,7 +114,7 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
 
 def summary(scenario, estimator: str, planner: str, results: list[MissionResult],
             wall_s: float) -> dict:
-    """The JSON summary of DESIGN.md for a set of runs."""
+    """The JSON summary (``swarm sim --json``) of a set of runs."""
     per_step = per_step_stats(results)
     final_err = np.array([r.errors[-1] for r in results])
     conv = np.array([steps_to_converge(r.errors) for r in results])

@@ -62,7 +62,7 @@ def pytest_terminal_summary(terminalreporter):
             else:
                 cells.append(f"{v:>12.2f}" if isinstance(v, float) else f"{str(v):>12}")
         tr.write_line(" | ".join(cells))
-    out = ROOT / "logs" / "fault-report.json"
+    out = ROOT / "runs" / "fault-report.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps({"time": time.strftime("%Y-%m-%d %H:%M:%S"), "rows": REPORT},
                               indent=1))

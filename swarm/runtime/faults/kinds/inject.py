@@ -1,10 +1,10 @@
 """``inject``: hostile input forged on a UAV's keys (``swarm inject``), once."""
 
+from fusion.gate import REJECT_KINDS
 from swarm.runtime.faults.kinds import register
 from swarm.runtime.faults.kinds.base import FaultKind, Param, uav_id
 
-INPUTS = ("malformed", "schema", "non_finite", "out_of_range", "jump", "duplicate", "stale",
-          "future", "spoofed", "unknown_sender", "wrong_run")
+INPUTS = REJECT_KINDS  # one forgery per kind of input the fusion's gate refuses
 
 
 @register
