@@ -21,6 +21,7 @@ import time
 import msgspec
 
 from agents.clock import Clock
+from agents.journal import Journal
 from agents.kinematics import follow, loiter
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
@@ -143,19 +144,24 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     keys = Keys(run_id)
     inbox = Inbox()
     pubs = {}
+    journal = Journal()
     try:
         refuse_if_live(session, keys.alive("uav", uav_id), f"uav {uav_id} of run {run_id}")
         pubs["rss"] = reliable_publisher(session, keys.rss(uav_id))
         pubs["event"] = reliable_publisher(session, keys.event)
 
         def publish(kind, msg):
-            pubs[kind].put(encode(msg))
+            data = encode(msg)
+            journal.append(kind, data)  # first: what is on the bus is on file
+            pubs[kind].put(data)
 
         pose, last_seq = _previous_life(session, keys, uav_id)
         if start is None and pose is not None:  # a restarted UAV rejoins where it was
             start, heading = pose
         agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
-        agent.me.seq = last_seq  # (uav, seq) stays unique across restarts
+        agent.samples, agent.events = journal.earlier()  # what our earlier lives published
+        mine = [m.seq for m in (*agent.samples, *agent.events)]
+        agent.me.seq = max([last_seq, *mine])  # (uav, seq) stays unique across restarts
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
         queryable = session.declare_queryable(keys.history(uav_id),
@@ -172,6 +178,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
                     sent=agent.me.seq + 1, rejected=agent.rejected)
         leave(token, queryable, *subs)
     finally:
+        journal.close()
         session.close()
     return stop.exit_code
 

@@ -186,6 +186,8 @@ class FusionService:
                    (f", delivered at step {due}" if due is not None else ""),
                    index=int(index), action=action, uav=hdr.uav_id, seq=hdr.seq,
                    for_step=hdr.step, due_step=due)
+        if due is not None and due <= self.step + 1:
+            return 1  # held to the step being gathered now: it is due already
         if copies == 0:
             self.withheld.setdefault(hdr.step, set()).add(hdr.uav_id)
         if due is not None:

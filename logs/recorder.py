@@ -217,7 +217,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         kept = RunMemory()  # what a resuming fusion may ask us for
         recorded: set[int] = set()  # bus messages recorded: a backfill skips these
 
-        backfills = [0]  # backfills done: the launcher waits for its last one
+        backfills = [0]  # backfills done
+        answered = [0]  # the number of the last backfill request done (the launcher waits)
 
         def fill_gaps():
             backfills[0] += 1
@@ -255,7 +256,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 recorded.add(identity(key, payload))
                 kept.take(kind_of_key(key), payload)
             if key.endswith("/control") and b'"backfill"' in payload and len(item) == 4:
-                wanted.append(True)  # asked live (a backfilled request is history)
+                wanted.append(read_request(payload))  # asked live (a backfilled one: history)
             if key.endswith("/event") and b'"bye"' in payload:
                 try:
                     ev = json.loads(payload)
@@ -278,13 +279,16 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
             except OSError as exc:
                 raise WriteFailed(path, exc) from None
             if wanted and run_id:
+                asked = max(wanted)
                 wanted.clear()
                 fill_gaps()
+                answered[0] = asked
             query = queryable.try_recv()
             if query is not None:
                 status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
                           "counts": dict(rec.counts), "max_seq": max_seq,
-                          "backfills": backfills[0], "queued": q.qsize()}
+                          "backfills": backfills[0], "answered": answered[0],
+                          "queued": q.qsize()}
                 query.reply(status_key, json.dumps(status).encode(), encoding=JSON)
                 del query
             query = history_q.try_recv()
@@ -360,6 +364,18 @@ class _Stamp(msgspec.Struct):
 
 
 _stamp = msgspec.json.Decoder(_Stamp)
+
+
+class _Request(msgspec.Struct):
+    at_step: int = 0
+
+
+def read_request(payload: bytes) -> int:
+    """The number a backfill request carries (its ``at_step``; 0 when it has none)."""
+    try:
+        return msgspec.json.decode(payload, type=_Request).at_step
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return 0
 
 
 def read_stamp(payload: bytes):

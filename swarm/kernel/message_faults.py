@@ -8,8 +8,8 @@ lockstep run with them gives the same history every time. Pure: no I/O, no Zenoh
 
 - ``drop``: ``percent`` of the target's samples never reach the gate;
 - ``duplicate``: ``percent`` of them reach it twice (the second is refused as a duplicate);
-- ``reorder``: the samples of each ``window`` steps are held and delivered at the window's
-  last step, newest first;
+- ``reorder``: the samples of each ``window`` steps are held until the window's last step
+  (so all but its last arrive after the steps they were for);
 - ``late``: each is delivered ``steps`` steps after its own.
 """
 

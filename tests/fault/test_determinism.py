@@ -119,7 +119,7 @@ def test_the_same_seed_and_schedule_give_the_same_history(tmp_path, schedule, st
 
 
 def test_one_fused_sample_different_is_named(tmp_path):
-    s = run(tmp_path, MESSAGE, 10, "base")
+    s = run(tmp_path, MESSAGE, 18, "base")
     rec = read_recording(s["mcap"])
     est = [json.loads(m.data) for m in rec.by_topic("/fusion/estimate")
            if json.loads(m.data)["step"] == 9][-1]
@@ -147,6 +147,8 @@ def test_chaos_replay_check_runs_every_seed_twice_and_finds_them_identical(tmp_p
                         "--replay-check", "--out", str(out), "--quiet", "--json"],
                        capture_output=True, text=True, timeout=900)
     summary = json.loads(p.stdout)
-    assert p.returncode == 0 and summary["ok"], [r["violations"] for r in summary["runs"]]
+    # a fault on the recorder leaves some token checks unknown (exit 3), never a violation
+    assert p.returncode in (0, 3), [r["violations"] for r in summary["runs"]]
+    assert not [v for r in summary["runs"] for v in r["violations"]]
     assert [r["replay"] for r in summary["runs"]] == ["identical", "identical"]
     assert all((out / f"run-{r['seed']}" / "again").is_dir() for r in summary["runs"])

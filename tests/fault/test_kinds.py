@@ -30,10 +30,12 @@ HERE = Path(__file__).resolve().parent
 PROCESS_EFFECTS = {"kill", "stop", "pause", "partition", "inject"}  # seen in one run
 LINK_EFFECTS = {"partition", "loss", "bandwidth", "delay"}  # seen on a real link
 REALTIME_EFFECTS = {"clock"}  # tests/fault/test_schedules.py::test_clock_skew_* (real time)
+MESSAGE_EFFECTS = {"drop", "duplicate", "reorder", "late"}  # seen in one run, below
 
 
 def test_every_registered_kind_has_an_effect_test():
-    assert set(registry.names()) == PROCESS_EFFECTS | LINK_EFFECTS | REALTIME_EFFECTS
+    assert set(registry.names()) == (PROCESS_EFFECTS | LINK_EFFECTS | REALTIME_EFFECTS |
+                                     MESSAGE_EFFECTS)
 
 
 # -- link kinds on a real link ------------------------------------------------------------
@@ -385,3 +387,58 @@ def test_a_kind_this_machine_cannot_inject_is_refused_up_front(tmp_path):
         assert p.returncode == 2 and "needs a flux capacitor" in p.stderr, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1
     assert not list((tmp_path / "o").glob("*.mcap"))
+
+
+# -- message kinds in one real run --------------------------------------------------------
+MESSAGE_SCHEDULE = """
+[[fault]]
+step = 2
+kind = "drop"
+percent = 100
+target = "uav/1"
+until_step = 4
+
+[[fault]]
+step = 2
+kind = "duplicate"
+target = "uav/2"
+until_step = 4
+
+[[fault]]
+step = 5
+kind = "late"
+steps = 1
+target = "uav/3"
+until_step = 7
+
+[[fault]]
+step = 5
+kind = "reorder"
+window = 2
+target = "uav/1"
+until_step = 7
+"""
+
+
+def test_message_kinds_act_on_samples_as_they_enter_the_fusion(tmp_path):
+    sched = tmp_path / "messages.toml"
+    sched.write_text(MESSAGE_SCHEDULE)
+    run_id = f"t-msg-{uuid.uuid4().hex[:8]}"
+    s = swarm_json("run", "--steps", "8", "--out", str(tmp_path), "--run-id", run_id,
+                   "--faults", str(sched), "--quiet", "--no-report")
+    rec = read_recording(s["mcap"])
+    events = [json.loads(m.data) for m in rec.by_topic("/event")]
+    done = {(e["detail"]["action"], e["detail"]["uav"]) for e in events
+            if e["kind"] == "message-fault"}
+    assert done == {("drop", 1), ("duplicate", 2), ("late", 3), ("reorder", 1)}
+    # dropped: uav 1 not fused at 2-3; late: uav 3 not at 5-6 (its samples came a step late
+    # and were refused as stale); reordered (window 2): uav 1's step-6 sample on time, its
+    # step-5 one after it, stale; duplicated: fused once, the copy refused
+    assert not {2, 3} & fused_steps(rec, 1) and {1, 4, 6} <= fused_steps(rec, 1)
+    assert not {5, 6} & fused_steps(rec, 3) and {4, 7} <= fused_steps(rec, 3)
+    assert {2, 3} <= fused_steps(rec, 2)
+    reasons = {e["detail"]["reason"] for e in events if e["kind"] == "reject"}
+    assert {"duplicate", "stale"} <= reasons
+    p = subprocess.run([*SWARM, "check", s["mcap"]], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stdout[-2000:]

@@ -96,7 +96,7 @@ def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path, fault
         launch("router", ["router", "--listen", "tcp/0.0.0.0:7447"])
         time.sleep(1.0)
         for name in names:
-            cmd = [c.replace("/logs/", f"{tmp_path}/") for c in services[name]["command"]]
+            cmd = [c.replace("/runs/", f"{tmp_path}/") for c in services[name]["command"]]
             launch(name, cmd)
         tl = Timeline(mcap)
         tl.wait(lambda e, s: _step((e, s)) >= 8, 90, "step 8")

@@ -30,16 +30,28 @@ def run(tmp_path, sched, steps, *extra, tag="v"):
 
 
 def test_a_run_that_lost_data_exits_1_naming_the_loss(tmp_path):
-    """The recorder down over steps 5-8 while UAV 2 is killed over 6-8: UAV 2's step-5 sample
-    went nowhere (no recorder, and its keeper died with it). Exit 1, one line."""
+    """The recorder down over steps 5-8 while the fusion is killed at 6 (and resumes): what
+    the fusion published at step 5 went nowhere (no recorder, and its keeper's memory died
+    with it). Exit 1, one line naming who lost what."""
     sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "recorder"\n'
                                'until_step = 8\n\n[[fault]]\nstep = 6\nkind = "kill"\n'
-                               'target = "uav/2"\nuntil_step = 8\n')
+                               'target = "fusion"\n')
     p, s = run(tmp_path, sched, 10, "--no-report", tag="lost")
     assert s is not None and s["lost"] > 0, p.stderr[-1500:]
     assert p.returncode == 1, p.stderr[-1500:]
     last = p.stderr.strip().splitlines()[-1]
-    assert last.startswith("swarm run: error: data lost:") and "uav/2" in last, last
+    assert last.startswith("swarm run: error: data lost:") and "fusion" in last, last
+
+
+def test_a_killed_uav_keeps_its_journal_so_a_recorder_down_meanwhile_loses_nothing(tmp_path):
+    """The recorder down over 5-8 while UAV 2 is killed over 6-8: UAV 2's step-5 sample is in
+    its journal on disk, which its next life answers for: lost 0, exit 0."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "recorder"\n'
+                               'until_step = 8\n\n[[fault]]\nstep = 6\nkind = "kill"\n'
+                               'target = "uav/2"\nuntil_step = 8\n')
+    p, s = run(tmp_path, sched, 10, "--no-report", tag="journal")
+    assert p.returncode == 0 and s["lost"] == 0, p.stderr[-1500:]
+    assert not list(tmp_path.glob(".*.journals"))  # removed with the run
 
 
 def test_paused_uavs_and_a_recorder_down_lose_nothing_and_the_report_reads_every_piece(
@@ -127,3 +139,50 @@ def test_chaos_refuses_empty_kinds_and_an_earlier_session_and_fails_a_timed_out_
     again = cli("chaos", "--seed", "3", "--runs", "1", "--kinds", "pause", "--out", str(out))
     assert again.returncode == 2 and "earlier chaos session" in again.stderr
     assert wait_gone("chaos-3") == []
+
+
+def test_a_step_with_no_member_alive_closes_at_once(tmp_path):
+    """Every UAV killed over steps 3-7 with a 30 s deadline: each of those steps closes as
+    soon as it starts (nobody to wait for), not after 30 s (4 steps: 2 minutes before)."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "kill"\ntarget = "uav/*"\n'
+                               'until_step = 7\n')
+    p, s = run(tmp_path, sched, 8, "--no-report", "--deadline", "30", tag="empty")
+    assert p.returncode == 0, p.stderr[-1500:]
+    assert s["wall_s"] < 60, s["wall_s"]
+    rec = read_pieces(s["pieces"])
+    fused = {json.loads(m.data)["step"]: json.loads(m.data)["fused"]
+             for m in rec.by_topic("/fusion/estimate")}
+    assert all(not fused[k] for k in (3, 4, 5, 6)) and all(fused[k] for k in (7, 8))
+
+
+def test_ctrl_c_of_chaos_stops_the_run_cleanly_and_writes_the_summary(tmp_path):
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "chaos"
+    proc = subprocess.Popen([*SWARM, "chaos", "--seed", "5", "--runs", "3", "--steps", "30",
+                             "--kinds", "pause", "--pace", "0.5", "--out", str(out),
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        mcap = out / "run-5" / "chaos-5.mcap"
+        end = time.monotonic() + 120
+        while not mcap.exists() and time.monotonic() < end:
+            time.sleep(0.2)
+        assert mcap.exists(), "the first run never started recording"
+        time.sleep(2.0)  # a few paced steps in (not a wait for correctness: any point works)
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-1500:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and len(summary["runs"]) == 1
+    assert summary["runs"][0]["status"] == "failed"
+    assert "interrupted" in summary["runs"][0]["violations"][0]["text"]
+    assert wait_gone("chaos-5") == []
+    from logs.reader import read_recording
+
+    assert read_recording(mcap).footer_seen  # the run finished its recording

@@ -1,6 +1,6 @@
 """The interface a fault kind acts through: what a run offers its nemesis.
 
-A local run implements it over its own children (``swarm.commands.run_faults``); a run over
+A local run implements it over its own children (``swarm.runtime.fault_setup``); a run over
 several hosts implements it over SSH. Kinds use nothing else of the run.
 """
 

@@ -1,11 +1,13 @@
-"""``swarm run --faults``: what the nemesis needs from a run (the host of
-``swarm.runtime.faults.nemesis``), kept apart so that ``RunJob`` stays a sequence of steps."""
+"""A run's faults: the schedule checked against this machine, what they need set up (the
+guardian, the namespaces and relays, the nemesis), and the ``FaultHost`` the kinds act
+through (``swarm.runtime.faults.host``), over the run's own children."""
 
 from __future__ import annotations
 
 import os
 import signal
 import time
+import zlib
 from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
@@ -47,22 +49,22 @@ class RunFaultHost:
     """The ``FaultHost`` of a local run (``swarm.runtime.faults.host``): its children,
     links, supervisor and bus."""
 
-    def __init__(self, job):
-        self.job = job
+    def __init__(self, mission):
+        self.mission = mission
 
     @property
     def supervisor(self):
-        return self.job.supervisor
+        return self.mission.supervisor
 
     @property
     def lab(self):
-        return self.job.lab
+        return self.mission.lab
 
     def event(self, kind: str, text: str, **detail) -> None:
-        self.job.event(kind, text, **detail)
+        self.mission.event(kind, text, **detail)
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
-        child = self.job.launcher.find_last(name)
+        child = self.mission.launcher.find_last(name)
         if child is None or not child.alive:
             return
         if expected:
@@ -79,21 +81,21 @@ class RunFaultHost:
 
     def respawn_uav(self, j: int) -> None:
         """The same UAV again (it rejoins where the fusion last saw it)."""
-        self.job.spawn(f"uav-{j}", "uav", "--id", str(j), *self.job.common, *self.job.mode)
+        self.mission.spawn(f"uav-{j}", "uav", "--id", str(j), *self.mission.common, *self.mission.mode)
 
     def restart_router(self) -> None:
         """The router again, and back only when we and the recorder are reconnected (what we
         say next, the heal and the backfill request, must reach the recorder)."""
-        old = self.job.launcher.find_last("router")
+        old = self.mission.launcher.find_last("router")
         if old is not None:
             old.expected_exit = True
-        self.job.start_router()
-        self.job.watch.forget("recorder/")
-        self.job.watch.wait_prefix("recorder/", 30.0, self.job.log_path)
+        self.mission.start_router()
+        self.mission.watch.forget("recorder/")
+        self.mission.watch.wait_prefix("recorder/", 30.0, self.mission.files.log_path)
 
     def spawn_injector(self, fault, uav_id: int):
-        child = self.job.launcher.spawn(
-            f"injector-{fault.index}-{uav_id}", "inject", "--run-id", self.job.run_id,
+        child = self.mission.launcher.spawn(
+            f"injector-{fault.index}-{uav_id}", "inject", "--run-id", self.mission.run_id,
             "--uav", str(uav_id), "--input", fault.params["input"], "--count",
             str(fault.params["count"]))
         child.expected_exit = True  # it ends by itself; the nemesis checks how
@@ -102,11 +104,12 @@ class RunFaultHost:
     def write_clock(self, uav_id: int, offset_s: float) -> None:
         from swarm.kernel.files import write_atomic
 
-        write_atomic(self.job.clock_file(uav_id), f"{offset_s!r}\n")
+        write_atomic(clock_file(self.mission.files.out, self.mission.run_id, uav_id),
+                     f"{offset_s!r}\n")
 
     def wait_token(self, role_id: str, present: bool, timeout: float) -> bool:
         """Until ``role_id``'s token is there (or gone), supervising meanwhile."""
-        watch = self.job.watch
+        watch = self.mission.watch
         end = time.monotonic() + timeout
 
         def there() -> bool:  # "recorder/": any recorder's token
@@ -124,12 +127,51 @@ class RunFaultHost:
         return True
 
     def resume(self, step: int, excused=()) -> None:
-        alive = sorted(int(a[4:]) for a in self.job.watch.alive
+        alive = sorted(int(a[4:]) for a in self.mission.watch.alive
                        if a.startswith("uav/") and a[4:].isdigit())
-        self.job.control("resume", step, members=alive, excused=list(excused))
+        self.mission.control("resume", step, members=alive, excused=list(excused))
 
     def backfill(self) -> None:
-        self.job.control("backfill", 0)
+        self.mission.control("backfill", 0)
+
+
+def prepare(mission) -> None:
+    """The guardian first (it heals if we die from here on), then the namespaces (and relays)
+    of the link faults, then the nemesis: set on ``mission`` as each exists, so that its
+    shutdown undoes what was made even when a later one fails."""
+    from swarm.runtime.faults import guardian
+    from swarm.runtime.faults import kinds as registry
+    from swarm.runtime.faults.nemesis import Nemesis
+    from swarm.runtime.faults.netns import Lab
+
+    schedule = mission.schedule
+    prefix = namespace_prefix(mission.run_id) if any(f.network for f in schedule.faults) else ""
+    mission.guardian = guardian.start(prefix)
+    if prefix:
+        names = ["recorder", "fusion"] + [f"uav-{j}" for j in range(1, mission.sc.uavs.count + 1)]
+        relayed = any(registry.get(k).relayed for k in schedule.kinds)
+        mission.lab = Lab(prefix, names, seed=zlib.crc32(mission.run_id.encode()),
+                          relayed=relayed).create()
+    if "clock" in schedule.kinds:
+        clock_dir(mission.files.out, mission.run_id).mkdir(exist_ok=True)
+    mission.nemesis = Nemesis(schedule, RunFaultHost(mission), mission.args.realtime)
+
+
+def reproducibility_note(schedule, realtime: bool) -> str | None:
+    """What a run of ``schedule`` says when the same seed may give another history."""
+    from swarm.runtime.faults import kinds as registry
+
+    timing = sorted(k for k in schedule.kinds if not registry.get(k).reproducible)
+    if not (timing or realtime):
+        return None
+    why = ("a real-time run's history depends on its clocks" if realtime else
+           f"{', '.join(timing)} depend{'s' if len(timing) == 1 else ''} on packet timing "
+           "(drop, duplicate, reorder, late: the reproducible kinds)")
+    return f"note: this schedule is not reproducible step for step: {why}"
+
+
+def clock_file(out: Path, run_id: str, uav_id: int) -> Path:
+    return clock_dir(out, run_id) / f"uav-{uav_id}.offset"
 
 
 def clock_dir(out: Path, run_id: str) -> Path:
@@ -143,3 +185,14 @@ def check_schedule_done(nemesis) -> None:
         f = missing[0]
         raise SwarmError(f"fault {f.index} ({f.describe()}) was never applied: the mission "
                          "ended first")
+
+
+def namespace_prefix(run_id: str) -> str:
+    """The names of a run's namespaces: from its run id, unless another run of the same id
+    (a second chaos session) holds them now; then salted with this process's id."""
+    from swarm.runtime.faults.netns import leftovers
+
+    prefix = f"sw{zlib.crc32(run_id.encode()) % 16**6:06x}"
+    if leftovers(prefix):
+        prefix = f"sw{zlib.crc32(f'{run_id}:{os.getpid()}'.encode()) % 16**6:06x}"
+    return prefix

@@ -1,0 +1,404 @@
+"""A mission's life cycle on this machine: its files and lock, its bus link, its processes
+and their supervisor, its faults; then its summary.
+
+``Mission.run`` is the sequence of named steps below (the command ``swarm run`` parses the
+arguments, builds one, runs it and prints its summary); the supervision of children (restarts
+of a dead fusion or recorder) is ``swarm.runtime.supervisor.Supervisor``, the faults
+``swarm.runtime.fault_setup``.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.messages import check_run_id
+from swarm.runtime.run_files import RunFiles
+from swarm.runtime.run_summary import summarize
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Mission:
+    """One mission's processes on this machine (or against --connect), from claiming its
+    files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
+    ``advance(step, info=)`` (the command layer's progress bar); ``viewer(launcher, run_id,
+    say)`` starts a viewer beside the run (``--view``)."""
+
+    def __init__(self, args, scenario, progress, viewer=None):
+        from swarm.kernel.messages import Keys, Sender
+        from swarm.runtime.launcher import new_run_id
+
+        self.args = args
+        self.sc = scenario
+        self.progress = progress
+        self.viewer = viewer
+        self.summary = None  # after run(): the summary, when a recording was made
+        if args.secure and args.connect:
+            raise UsageError("--secure makes its own router and certificates; it cannot "
+                             "--connect (give each process a --zenoh-config instead)")
+        self.run_id = check_run_id(args.run_id or new_run_id())
+        self.files = RunFiles(Path(args.out), self.run_id)
+        self.out = self.files.out
+        self.mcap_path = self.files.mcap_path
+        self.scen_path = self.files.scen_path
+        self.log_path = self.files.log_path
+        self.journal_dir = self.out / f".{self.run_id}.journals"
+        self.keys = Keys(self.run_id)
+        self.me = Sender(self.run_id, "launcher")
+        self.human = sys.stderr if args.json else sys.stdout
+        self.pieces: list[Path] = []
+        self.session = self.watch = self.launcher = self.supervisor = None
+        self.endpoints: list[str] = []
+        self.journal: list = []  # (publisher, bytes) of every event and control we sent
+        self.own_config = args.zenoh_config
+        # --faults: the schedule (checked now, before anything starts), its nemesis, the
+        # network namespaces of its network kinds, and the guardian that heals if we die
+        self.schedule = self.nemesis = self.lab = self.guardian = None
+        self.port = None
+        if args.faults:
+            from swarm.runtime.fault_setup import load_schedule
+
+            self.schedule = load_schedule(args, self.sc)
+        self.truth = None
+        self.first_step_s = None
+        self.interrupted = False
+        self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]
+        self.mode = ["--realtime", "--speed", str(args.speed)] if args.realtime else []
+        self.fusion_args = [*self.common, "--estimator", args.estimator, "--planner",
+                            args.planner, "--deadline", str(args.deadline), "--pace",
+                            str(args.pace), *self.mode,
+                            *(["--converge-m", str(args.converge_m)] if args.converge_m else [])]
+        if self.schedule is not None and self.schedule.barrier_steps and not args.realtime:
+            self.fusion_args += ["--barrier-steps",
+                                 ",".join(map(str, self.schedule.barrier_steps))]
+        if self.schedule is not None and self.schedule.in_fusion:
+            self.fusion_args += ["--message-faults", str(args.faults)]
+
+    # -- the sequence ---------------------------------------------------------------------------
+    def run(self) -> int:
+        """Every step in order. Nothing is written before the outputs are claimed (and, with
+        --connect, the router reached); Ctrl-C or SIGTERM at any point stops the children and
+        finishes the recording; the exit code says what happened (0 only when the mission
+        completed and its report was written)."""
+        self.t_start = time.perf_counter()
+        self.files.claim(self.args.overwrite)
+        self.exit_code = 0
+        try:
+            if self.args.connect:
+                self.connect()  # an unreachable router: exit 2, nothing written
+            self.write_run_files()
+            self.announce()
+            if self.schedule is not None:
+                from swarm.runtime.fault_setup import prepare
+
+                prepare(self)
+            if not self.args.connect:
+                self.start_router()
+                self.connect()
+            self.start_recorder(self.mcap_path)
+            self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+            if self.viewer is not None:
+                self.viewer(self.launcher, self.run_id,
+                            lambda text: print(text, file=self.human, flush=True))
+            self.publish_truth()
+            self.start_uavs()
+            self.start_fusion()
+            self.follow_mission()
+            self.wind_down()
+        except KeyboardInterrupt as exc:
+            self.interrupted = True
+            self.exit_code = getattr(exc, "exit_code", 130)
+        finally:
+            self.shutdown()
+        if self.mcap_path.exists():  # (stopped before the recorder made its file: none)
+            self.summary = summarize(self)
+        return self.exit_code
+
+    # -- the steps ------------------------------------------------------------------------------
+    def write_run_files(self) -> None:
+        """The scenario every child reads, the log they write, and --secure's certificates."""
+        from swarm.kernel.bus import free_port
+        from swarm.kernel.scenario import to_toml
+        from swarm.runtime.launcher import Launcher
+
+        args = self.args
+        self.scen_path.write_text(to_toml(self.sc))
+        self.log_path.write_text("")
+        self.journal_dir.mkdir(exist_ok=True)
+        if not args.connect:
+            scheme = "tls" if args.secure else "tcp"
+            self.endpoints = [f"{scheme}/127.0.0.1:{free_port()}"]
+        self.launcher = Launcher(self.run_id, self.scen_path, self.log_path, self.endpoints,
+                                 args.zenoh_config)
+        if args.secure:
+            from swarm.runtime.security import write_configs
+
+            configs = write_configs(self.out / "certs" / self.run_id, self.run_id,
+                                    list(range(1, self.sc.uavs.count + 1)), self.endpoints[0])
+            configs.pop("_pki")
+            self.launcher.configs = configs
+            self.own_config = configs["launcher"]
+        if self.supervisor is not None:  # connected first (--connect): it supervises these
+            self.supervisor.launcher = self.launcher
+
+    def spawn(self, name: str, *args: str):
+        """A child of the run: in its own network namespace when the schedule has network
+        faults, with its clock file when it has clock faults."""
+        from agents.clock import CLOCK_FILE_ENV
+
+        wrap = connect = None
+        env = {}
+        if self.lab is not None and name in self.lab.links:
+            wrap = self.lab.exec_argv(name, [])
+            connect = [self.lab.endpoint(name, self.port)]
+        if name.startswith("uav-"):  # its journal: what it published, kept when it dies
+            from agents.journal import JOURNAL_ENV
+
+            env[JOURNAL_ENV] = str(self.journal_dir / f"{name}.jsonl")
+        if self.schedule is not None and "clock" in self.schedule.kinds and \
+                name.startswith("uav-"):
+            from swarm.runtime.fault_setup import clock_file
+
+            env[CLOCK_FILE_ENV] = str(clock_file(self.out, self.run_id, int(name[4:])))
+        return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env)
+
+    def control(self, action: str, at_step: int, **fields) -> None:
+        from swarm.kernel.messages import Control, encode
+
+        data = encode(Control(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                              t_wall=time.time(), action=action, at_step=at_step, **fields))
+        self.journal.append((self.pub_control, data))
+        self.pub_control.put(data)
+
+    def announce(self) -> None:
+        a, sc = self.args, self.sc
+        mode = f"real time x{a.speed}" if a.realtime else "lockstep"
+        print(f"swarm run {self.run_id}: {sc.uavs.count} UAVs, {sc.run.steps} steps, "
+              f"{a.estimator}/{a.planner}, {mode}; recording to {self.mcap_path}",
+              file=self.human, flush=True)
+        if self.schedule is not None:
+            from swarm.runtime.fault_setup import reproducibility_note
+
+            note = reproducibility_note(self.schedule, a.realtime)
+            if note:
+                print(note, file=self.human, flush=True)
+
+    def start_router(self) -> None:
+        from swarm.runtime.launcher import wait_port
+
+        if self.args.connect:
+            return
+        ep = self.endpoints[0]
+        host, port = ep.split("/", 1)[1].rsplit(":", 1)
+        self.port = int(port)
+        listen = [ep] + [f"tcp/{a}:{port}" for a in (self.lab.listen_addresses()
+                                                     if self.lab is not None else [])]
+        router = (self.launcher.spawn("router", "router") if self.args.secure else
+                  self.launcher.spawn("router", "router",
+                                      *[a for e in listen for a in ("--listen", e)],
+                                      zenoh_args=False))
+        wait_port(host, int(port), 15.0, router)
+
+    def connect(self) -> None:
+        """Our own session, the supervisor and the bus watch. On someone else's router, a run
+        id that is already live there is refused (its tokens, estimates and recorder would be
+        taken for ours)."""
+        from swarm.kernel.bus import make_config, open_session, refuse_if_live, reliable_publisher
+        from swarm.runtime.supervisor import Supervisor
+        from swarm.runtime.watch import BusWatch
+
+        args = self.args
+        if args.connect:
+            self.endpoints = list(args.connect)
+        connect = [] if args.secure else self.endpoints
+        self.session = open_session(make_config("client", connect=connect,
+                                                config_file=self.own_config),
+                                    retries=3.0 if args.connect else 10.0)
+        if args.connect:
+            refuse_if_live(self.session, f"{self.keys.prefix}/alive/**",
+                           f"run id {self.run_id!r}")
+        self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
+                                     restart_recorder=self.restart_recorder, event=self.event,
+                                     restarts=args.restarts, log_path=self.log_path)
+        self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal,
+                              journal=self.journal)
+        self.pub_truth = reliable_publisher(self.session, self.keys.truth)
+        self.pub_event = reliable_publisher(self.session, self.keys.event)
+        self.pub_control = reliable_publisher(self.session, self.keys.control)
+
+    def event(self, kind: str, text: str, **detail) -> None:
+        from swarm.kernel.messages import Event, encode
+
+        data = encode(Event(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                            t_wall=time.time(), kind=kind, text=text, detail=detail))
+        self.journal.append((self.pub_event, data))  # republished into a new recorder piece
+        self.pub_event.put(data)
+
+    def start_recorder(self, path: Path, backfill: bool = False) -> None:
+        a = self.args
+        earlier = [x for p in self.pieces for x in ("--continues", str(p))]
+        self.spawn("recorder", "record", *self.common, "--output", str(path),
+                   "--estimator", a.estimator, "--planner", a.planner,
+                   *(["--backfill", *earlier] if backfill else []),
+                   *(["--faults", str(a.faults)] if a.faults else []))
+        self.pieces.append(path)
+
+    def restart_recorder(self, dead) -> None:
+        """A new piece: the dead recorder's file is salvageable up to its last flush."""
+        t_dead = time.time()
+        self.start_recorder(self.out / f"{self.run_id}.{len(self.pieces) + 1}.mcap",
+                            backfill=True)
+        self.watch.forget("recorder/")
+        self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+        # what we said before goes into the new piece too (the old one lost its last second)
+        for pub, data in list(self.journal):
+            pub.put(data)
+        # said once the new recorder listens, so that the recording has it
+        self.event("fault", f"recorder died (exit code {dead.proc.returncode}); recording "
+                            f"goes on in piece {len(self.pieces)}",
+                   child="recorder", code=dead.proc.returncode, seen_at=t_dead)
+
+    def publish_truth(self) -> None:
+        """The ground truth, once, kept in the journal: every new recorder piece gets the
+        same message again from it (the fusion never reads it)."""
+        from swarm.kernel.channel import draw_source
+        from swarm.kernel.messages import Truth, encode
+
+        sc = self.sc
+        self.truth = draw_source(sc.run.seed, sc.area)
+        data = encode(Truth(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+                            t_wall=time.time(),
+                            source=(float(self.truth[0]), float(self.truth[1])),
+                            seed=sc.run.seed, scenario=sc.to_dict()))
+        self.journal.append((self.pub_truth, data))
+        self.pub_truth.put(data)
+
+    def start_uavs(self) -> None:
+        n = self.sc.uavs.count
+        for j in range(1, n + 1):
+            self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
+        self.watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n,
+                              self.log_path)
+
+    def start_fusion(self) -> None:
+        self.spawn("fusion", "fusion", *self.fusion_args, "--expect", str(self.sc.uavs.count))
+
+    def restart_fusion(self) -> None:
+        self.spawn("fusion", "fusion", *self.fusion_args, "--resume")
+
+    def follow_mission(self) -> None:
+        """Until the final estimate: supervise, show progress, fail on a stalled mission."""
+        a = self.args
+        with self.progress(f"run {self.run_id}", total=self.sc.run.steps,
+                           enabled=not a.quiet) as advance:
+            last_progress = time.monotonic()
+            last_step = -1
+            while not self.watch.final:
+                self.watch.pump(0.1)
+                if self.supervisor.tend():
+                    last_progress = time.monotonic()
+                if self.nemesis is not None:
+                    self.drive_nemesis()
+                est = self.watch.last_estimate
+                if est and est.get("step", 0) != last_step:
+                    last_step = est["step"]
+                    last_progress = time.monotonic()
+                    if self.nemesis is not None:
+                        self.nemesis.on_estimate(last_step)
+                    if last_step >= 1 and self.first_step_s is None:
+                        self.first_step_s = time.perf_counter() - self.t_start
+                    err = math.dist(est["estimate"], self.truth)
+                    advance(last_step, info=f"members {len(est.get('members', []))}  "
+                                            f"error {err:8.1f} m")
+                if time.monotonic() - last_progress > max(60.0, 3 * a.deadline):
+                    raise SwarmError(f"no progress for {time.monotonic() - last_progress:.0f} s "
+                                     f"at step {last_step}; see {self.log_path}")
+
+    def drive_nemesis(self) -> None:
+        """Barriers the fusion waits at, the schedule's clock, real time's t0."""
+        n = self.nemesis
+        while self.watch.barriers:
+            n.on_barrier(self.watch.barriers.pop(0))
+        est = self.watch.last_estimate
+        if n.t0 is None and est and self.args.realtime and est.get("t0_wall"):
+            n.t0 = float(est["t0_wall"])
+        n.tick()
+
+    def wind_down(self) -> None:
+        """Mission over: the UAVs and the fusion finish by themselves; then wait until the
+        recorder has every sender's goodbye (nothing still in flight)."""
+        from swarm.runtime.watch import recorder_status
+
+        if self.nemesis is not None:
+            from swarm.runtime.fault_setup import check_schedule_done
+
+            self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
+            check_schedule_done(self.nemesis)
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and any(c.alive for c in self.launcher.children
+                                             if c.name not in ("router", "recorder", "viewer")):
+            time.sleep(0.05)
+        self.final_backfill()
+        self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
+        expected = {"launcher", "fusion"} | {
+            f"uav/{c.name[4:]}" for c in self.launcher.children
+            if c.name.startswith("uav-") and c.proc.poll() == 0}
+        status_key = f"{self.keys.prefix}/recorder/status"
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            st = recorder_status(self.session, status_key)
+            if st is not None and expected <= set(st.get("byes", [])):
+                break
+            time.sleep(0.1)
+
+    def final_backfill(self, timeout: float = 15.0) -> None:
+        """After a run with faults: the recorder records what anyone kept and it missed (a
+        message lost live while it was cut off), and we wait until it has done this very
+        request (its number is the request's sequence number)."""
+        from swarm.runtime.watch import recorder_status
+
+        if self.nemesis is None:
+            return
+        key = f"{self.keys.prefix}/recorder/status"
+        if recorder_status(self.session, key) is None:
+            return  # no recorder answers: the loss count will say what is missing
+        ticket = self.me.seq + 1
+        self.control("backfill", ticket)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            st = recorder_status(self.session, key)
+            if st is not None and st.get("answered", 0) >= ticket and not st.get("queued"):
+                return
+            time.sleep(0.1)
+
+    def shutdown(self) -> None:
+        """Heal what is still open, stop every child, remove the namespaces; the guardian is
+        told all is done only then."""
+        import shutil
+
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
+        if self.nemesis is not None:
+            self.nemesis.heal_all()
+        if self.watch is not None:
+            self.watch.close()
+        if self.session is not None:
+            self.session.close()
+        if self.launcher is not None:
+            self.launcher.shutdown()
+        if self.lab is not None:
+            self.lab.close()
+        shutil.rmtree(self.journal_dir, ignore_errors=True)
+        if self.schedule is not None:
+            from swarm.runtime.fault_setup import clock_dir
+
+            shutil.rmtree(clock_dir(self.out, self.run_id), ignore_errors=True)
+        if self.guardian is not None:
+            self.guardian.write("done\n")
+            self.guardian.close()
+        self.files.release()

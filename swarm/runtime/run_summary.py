@@ -1,0 +1,83 @@
+"""What a run leaves: its summary (from the recording, as any reader would compute it) and
+the promises an exit 0 makes ("complete", "lost 0"), checked."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from swarm.kernel.errors import SwarmError
+
+
+def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool) -> dict:
+    from fusion.metrics import per_step_stats, steps_to_converge
+    from logs.analysis import events_of, loss_report, members_of, result_of, trace_of
+    from logs.reader import read_pieces
+
+    mcap_path = pieces[0]
+    rec = read_pieces(pieces)
+    res = result_of(rec)
+    loss = loss_report(rec)
+    per = per_step_stats([res]) if res is not None else []
+    out = {"uavs": sc.uavs.count, "runs": 1, "steps": sc.run.steps, "seed": sc.run.seed,
+           "estimator": args.estimator, "planner": args.planner, "per_step": per,
+           "final": ({"median_error_m": per[-1]["median_error_m"],
+                      "frac_within_100m": per[-1]["frac_within_100m"],
+                      "median_steps_to_100m": (lambda s: s if math.isfinite(s) else None)(
+                          steps_to_converge(res.errors))} if per else {}),
+           "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
+           "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
+           "members": members_of(rec), "events": events_of(rec),
+           "complete": whole(rec), "recording_problem": rec.problem,
+           "pieces": [str(p) for p in pieces],
+           "interrupted": interrupted, "mode": "realtime" if args.realtime else "lockstep"}
+    if res is not None:
+        out["truth"] = [float(v) for v in res.truth]
+    if getattr(args, "trace", False):
+        out["trace"] = trace_of(rec)
+    return out
+
+
+def whole(rec) -> bool:
+    """Nothing of the recording is unreadable and its last piece was finished (a piece cut
+    by its recorder's death is continued by the next one; what it lost shows as lost)."""
+    last = rec.pieces[-1] if rec.pieces else rec
+    return not rec.damaged and last.footer_seen
+
+
+def check_promises(summary: dict, failures=()) -> None:
+    """Exit 0 promises "complete" and "lost 0": a run that cannot keep them fails, with
+    one line that says what was lost."""
+    if summary["lost"]:
+        who = ", ".join(f"{k} {v['lost']}" for k, v in sorted(summary["loss"].items())
+                        if v.get("lost"))
+        raise SwarmError(f"data lost: {summary['lost']} message(s) sent are not in the "
+                         f"recording ({who}); see {summary['mcap']}")
+    if not summary["complete"]:
+        raise SwarmError(f"recording not complete: {summary['recording_problem']}")
+    if failures:
+        raise SwarmError(f"a fault was not healed: {failures[0]}")
+
+
+def summarize(mission) -> dict:
+    """The summary of a finished ``Mission`` from its recording (every piece), and its report
+    (a report that could not be written is ``report_error``: the run does not exit 0)."""
+    wall = time.perf_counter() - mission.t_start
+    pieces = [p for p in mission.pieces or [mission.mcap_path] if p.exists()]
+    summary = run_summary(pieces, mission.sc, mission.args, wall, mission.first_step_s,
+                          mission.interrupted)
+    if not mission.args.no_report:
+        from logs.run_report import report_recording
+
+        try:
+            from logs.reader import read_pieces
+
+            # every piece: a recorder killed early leaves most of the run in later ones
+            rec = read_pieces(pieces)
+            rec.path = mission.mcap_path
+            summary["report"] = [str(p) for p in report_recording(rec, mission.out,
+                                                                   json_mode=True)]
+        except (OSError, SwarmError) as exc:  # said, and the exit code is not 0
+            summary["report_error"] = str(exc)
+    return summary
