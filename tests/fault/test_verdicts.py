@@ -186,3 +186,57 @@ def test_ctrl_c_of_chaos_stops_the_run_cleanly_and_writes_the_summary(tmp_path):
     from logs.reader import read_recording
 
     assert read_recording(mcap).footer_seen  # the run finished its recording
+
+
+def test_a_heal_that_cannot_be_done_fails_the_run_naming_it(tmp_path):
+    """UAV 1's link is cut over steps 3-6; meanwhile its link disappears from under the
+    nemesis (someone deleted it): the heal cannot bring it back, and the run says so."""
+    import time
+    import zlib
+
+    from swarm.runtime.faults.netns import leftovers, sh
+
+    sched = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "partition"\ntarget = "uav/1"\n'
+                               'until_step = 6\n')
+    run_id = f"t-heal-{uuid.uuid4().hex[:8]}"
+    prefix = f"sw{zlib.crc32(run_id.encode()) % 16**6:06x}"
+    proc = subprocess.Popen([*SWARM, "run", "--steps", "10", "--out", str(tmp_path),
+                             "--run-id", run_id, "--faults", str(sched), "--quiet",
+                             "--no-report", "--pace", "0.3"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        link, was_up = None, False
+        end = time.monotonic() + 60
+        while link is None and time.monotonic() < end:  # the cut: uav-1's link, up, goes down
+            for line in sh("ip", "-o", "link", "show", check=False).stdout.splitlines():
+                name = line.split(":")[1].strip().split("@")[0]
+                if name == f"{prefix[-6:]}h2":
+                    up = "UP" in line.split("<", 1)[1].split(">", 1)[0].split(",")
+                    if was_up and not up:
+                        link = name
+                    was_up = was_up or up
+            time.sleep(0.05)
+        assert link is not None, "the partition never took"
+        sh("ip", "link", "del", link)
+        _, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err[-1500:]
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("swarm run: error:") and link in last, last
+    assert wait_gone(run_id) == [] and leftovers(prefix) == []
+
+
+def test_a_viewer_beside_the_run_does_not_hold_its_end(tmp_path):
+    """The viewer never exits by itself: the run's wind-down must not wait for it (it added
+    15 s to every run)."""
+    from swarm.kernel.bus import free_port
+
+    run_id = f"t-vend-{uuid.uuid4().hex[:8]}"
+    p = cli("run", "--steps", "3", "--out", str(tmp_path), "--run-id", run_id, "--quiet",
+            "--no-report", "--json", "--view", "--view-http", f"127.0.0.1:{free_port()}",
+            "--view-foxglove", f"127.0.0.1:{free_port()}")
+    assert p.returncode == 0, p.stderr[-1500:]
+    assert json.loads(p.stdout)["wall_s"] < 12  # the old wind-down alone waited 15 s
+    assert wait_gone(run_id) == []

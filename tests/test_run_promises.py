@@ -1,0 +1,50 @@
+"""What an exit 0 of ``swarm run`` promises, row by row of README's table: each way of not
+keeping a promise is one line naming it (the live runs that produce them are in
+tests/fault/test_verdicts.py; a recording whose last piece is cut is made here by hand)."""
+
+import pytest
+
+from crafted import rewrite
+from logs.reader import read_pieces, read_recording
+from swarm.kernel.errors import SwarmError
+from swarm.runtime.run_summary import check_promises, whole
+
+
+def summary(**kw):
+    base = {"lost": 0, "loss": {}, "complete": True, "recording_problem": None,
+            "mcap": "runs/r.mcap"}
+    return {**base, **kw}
+
+
+def test_kept_promises_pass():
+    check_promises(summary())
+
+
+@pytest.mark.parametrize("kw,failures,text", [
+    ({"lost": 2, "loss": {"fusion": {"lost": 2}}}, (), "data lost: 2 message(s) sent are not "
+                                                        "in the recording (fusion 2)"),
+    ({"complete": False, "recording_problem": "no footer (file cut off)"}, (),
+     "recording not complete: no footer (file cut off)"),
+    ({}, ("fault 1: its heal failed: NetError: x",), "a fault was not healed: fault 1"),
+])
+def test_each_broken_promise_is_one_line(kw, failures, text):
+    with pytest.raises(SwarmError) as exc:
+        check_promises(summary(**kw), failures)
+    assert text in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_cut_last_piece_is_not_whole_but_a_cut_first_one_continued_is(tmp_path):
+    from helpers import swarm_json
+
+    s = swarm_json("run", "--steps", "4", "--out", str(tmp_path), "--run-id", "t-whole",
+                   "--quiet", "--no-report")
+    rec = read_recording(s["mcap"])
+    first = rewrite(rec, tmp_path / "t-whole.1.mcap", chunk_size=1024)
+    data = first.read_bytes()
+    cut = tmp_path / "t-whole.2.mcap"
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    assert whole(read_pieces([first]))
+    assert not whole(read_recording(cut))  # a single piece, cut: not whole
+    late = tmp_path / "t-whole.3.mcap"
+    late.write_bytes(data)  # a finished piece beside the cut one: the run is whole
+    assert whole(read_pieces([cut, late]))
