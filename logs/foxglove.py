@@ -16,6 +16,7 @@ import json
 import math
 
 import numpy as np
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 
 SCENE_TOPIC = "/viz/scene"
@@ -129,7 +130,7 @@ class SceneDeriver:
             s.size.x = s.size.y = s.size.z = marker_size(P, 150.0)
             s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, 1.0
             ln = e.lines.add()
-            ln.type = 0  # LINE_STRIP
+            ln.type = LinePrimitive.LINE_STRIP
             ln.thickness = 2.0  # pixels
             ln.scale_invariant = True
             ln.pose.orientation.w = 1.0
@@ -157,7 +158,7 @@ class SceneDeriver:
         s.size.x = s.size.y = s.size.z = marker_size(P, 120.0)
         s.color.r, s.color.g, s.color.b, s.color.a = 0.1, 0.1, 0.1, 1.0
         ln = e.lines.add()
-        ln.type = 1  # LINE_LOOP
+        ln.type = LinePrimitive.LINE_LOOP
         ln.thickness = 3.0  # pixels
         ln.scale_invariant = True
         ln.pose.orientation.w = 1.0

@@ -60,8 +60,8 @@ class RunFaultHost:
     def lab(self):
         return self.mission.lab
 
-    def event(self, kind: str, text: str, **detail) -> None:
-        self.mission.event(kind, text, **detail)
+    def event(self, kind: str, text: str, step: int | None = None, **detail) -> None:
+        self.mission.event(kind, text, step=step, **detail)
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
         child = self.mission.launcher.find_last(name)

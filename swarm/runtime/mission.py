@@ -231,10 +231,14 @@ class Mission:
         self.pub_event = reliable_publisher(self.session, self.keys.event)
         self.pub_control = reliable_publisher(self.session, self.keys.control)
 
-    def event(self, kind: str, text: str, **detail) -> None:
+    def event(self, kind: str, text: str, step: int | None = None, **detail) -> None:
+        """A launcher event, at ``step`` (default: the last step the fusion published)."""
         from swarm.kernel.messages import Event, encode
 
-        data = encode(Event(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
+        if step is None:
+            est = self.watch.last_estimate if self.watch is not None else None
+            step = int(est.get("step", 0)) if est else 0
+        data = encode(Event(run=self.run_id, sender="launcher", step=step, seq=self.me.next(),
                             t_wall=time.time(), kind=kind, text=text, detail=detail))
         self.journal.append((self.pub_event, data))  # republished into a new recorder piece
         self.pub_event.put(data)

@@ -13,8 +13,9 @@ class FaultHost(Protocol):
     supervisor: object  # swarm.runtime.supervisor.Supervisor: hold/release/expect_restart/tend
     lab: object  # swarm.runtime.faults.netns.Lab, or None without link faults
 
-    def event(self, kind: str, text: str, **detail) -> None:
-        """Publish (and journal) a launcher event on the run's event key."""
+    def event(self, kind: str, text: str, step: int | None = None, **detail) -> None:
+        """Publish (and journal) a launcher event on the run's event key, at ``step``
+        (default: the last step the fusion published)."""
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
         """Send ``sig`` to child ``name``'s process group (``expected``: its exit is no

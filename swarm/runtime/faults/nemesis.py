@@ -109,8 +109,9 @@ class Nemesis:
         o = Opened(f, time.time(), heal_at=(time.time() + f.for_s) if f.for_s else None)
         if f.windowed or kind.window == "never":
             self.open[f.index] = o
-        h.event("fault", f"fault {f.index}: {f.describe()}", index=f.index, entry=f.raw,
-                targets=list(f.targets), action=f.kind, lane=kind.lane, color=kind.color)
+        h.event("fault", f"fault {f.index}: {f.describe()}", step=f.step, index=f.index,
+                entry=f.raw, targets=list(f.targets), action=f.kind, lane=kind.lane,
+                color=kind.color)
         waits = [w for t in f.targets for w in kind.apply(h, f, t, o)]
         self._wait(waits)
 
@@ -132,7 +133,8 @@ class Nemesis:
         self.healed.add(index)
         note = " (the mission ended first: nothing restarted)" if skip else (
             " (at the mission's end)" if mission_over else "")
-        h.event("heal", f"heal {f.index}: {f.describe()}{note}", index=f.index, entry=f.raw,
+        h.event("heal", f"heal {f.index}: {f.describe()}{note}",
+                step=None if mission_over else f.until_step, index=f.index, entry=f.raw,
                 targets=list(f.targets), action=f.kind, mission_over=mission_over)
         if backfill and not skip and kind.needs_backfill(f):
             h.backfill()  # what flew by while the recorder could not hear it
