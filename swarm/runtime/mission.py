@@ -369,8 +369,12 @@ class Mission:
         if self.nemesis is None:
             return
         key = f"{self.keys.prefix}/recorder/status"
-        if recorder_status(self.session, key) is None:
-            return  # no recorder answers: the loss count will say what is missing
+        end = time.monotonic() + timeout
+        # a recorder busy with an earlier backfill answers late: ask until it does
+        while recorder_status(self.session, key) is None:
+            if time.monotonic() > end:
+                return  # no recorder answers: the loss count will say what is missing
+            self.watch.pump(0.05)
         ticket = self.me.seq + 1
         self.control("backfill", ticket)
         end = time.monotonic() + timeout
@@ -378,7 +382,7 @@ class Mission:
             st = recorder_status(self.session, key)
             if st is not None and st.get("answered", 0) >= ticket and not st.get("queued"):
                 return
-            time.sleep(0.1)
+            self.watch.pump(0.1)  # answers the recorder's query for our own journal
 
     def shutdown(self) -> None:
         """Heal what is still open, stop every child, remove the namespaces; the guardian is
