@@ -72,3 +72,14 @@ def flip_byte(path, offset: int, dst: Path) -> Path:
     data[offset] ^= 0x5A
     dst.write_bytes(bytes(data))
     return dst
+
+
+def foreign_mcap(path: Path) -> Path:
+    """A valid MCAP file of somebody else's: one raw camera message, no swarm key."""
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        cid = w.register_channel(topic="/camera", message_encoding="raw", schema_id=0)
+        w.add_message(channel_id=cid, log_time=1, publish_time=1, data=b"\x00")
+        w.finish()
+    return path

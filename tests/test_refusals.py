@@ -69,14 +69,8 @@ def test_a_nonsense_scheduler_is_bad_input(tmp_path):
 
 
 def test_export_of_a_foreign_mcap_is_refused(tmp_path):
-    from mcap.writer import Writer
+    from crafted import foreign_mcap
 
-    f = tmp_path / "foreign.mcap"
-    with open(f, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        cid = w.register_channel(topic="/camera", message_encoding="raw", schema_id=0)
-        w.add_message(channel_id=cid, log_time=1, publish_time=1, data=b"\x00")
-        w.finish()
+    f = foreign_mcap(tmp_path / "foreign.mcap")
     one_line(cli("export", str(f), "--out", str(tmp_path / "t")), "not a swarm recording")
     assert not (tmp_path / "t").exists() or not list((tmp_path / "t").iterdir())

@@ -178,15 +178,9 @@ def test_two_different_runs_given_together_exit_2(faulted, tmp_path):
 
 
 def test_check_on_a_file_that_is_not_a_swarm_recording_exits_2(tmp_path):
-    from mcap.writer import Writer
+    from crafted import foreign_mcap
 
-    f = tmp_path / "foreign.mcap"
-    with open(f, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        cid = w.register_channel(topic="/camera", message_encoding="raw", schema_id=0)
-        w.add_message(channel_id=cid, log_time=1, publish_time=1, data=b"\x00")
-        w.finish()
+    f = foreign_mcap(tmp_path / "foreign.mcap")
     for path in (f, tmp_path / "nope.mcap"):
         p = cli("check", str(path))
         assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr

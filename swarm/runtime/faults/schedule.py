@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
 from swarm.runtime.faults import kinds as registry
-from swarm.runtime.faults.kinds.base import target_class
+from swarm.runtime.faults.kinds.base import is_number, target_class
 
 CORE_TARGETS = ("fusion", "recorder", "router")
 TIME_FIELDS = ("step", "until_step", "at_s", "for_s")
@@ -89,14 +89,6 @@ class Schedule:
 def _fail(source: str, i: int, kind, field_name: str, what: str):
     label = f"fault {i}" + (f" ({kind})" if isinstance(kind, str) else "")
     raise UsageError(f"{source}: {label}: {field_name} {what}")
-
-
-def _number(v, integer: bool = False) -> bool:
-    if isinstance(v, bool):
-        return False
-    if integer:
-        return isinstance(v, int)
-    return isinstance(v, (int, float)) and math.isfinite(v)
 
 
 def expand_targets(target, uavs: int, source: str, i: int, kind) -> tuple[str, ...]:
@@ -232,7 +224,7 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
                   "is a lockstep time; a real-time run takes at_s and for_s")
         if at_s is None:
             _fail(source, i, kind, "at_s", "is missing (seconds after the mission starts)")
-        if not _number(at_s) or at_s < 0:
+        if not is_number(at_s) or at_s < 0:
             _fail(source, i, kind, "at_s", f"must be a number of seconds >= 0, got {at_s!r}")
     else:
         if at_s is not None:
@@ -240,11 +232,11 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
                                            "(and until_step or for_s)")
         if step is None:
             _fail(source, i, kind, "step", "is missing")
-        if not _number(step, integer=True) or not 1 <= step <= steps:
+        if not is_number(step, integer=True) or not 1 <= step <= steps:
             _fail(source, i, kind, "step", f"must be a step of the mission (1..{steps}), "
                                            f"got {step!r}")
         if until is not None:
-            if not _number(until, integer=True):
+            if not is_number(until, integer=True):
                 _fail(source, i, kind, "until_step", f"must be an integer, got {until!r}")
             if until <= step:
                 _fail(source, i, kind, "until_step", f"{until} ends the window before it "
@@ -260,7 +252,7 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
     if for_s is not None:
         if until is not None:
             _fail(source, i, kind, "for_s", "and until_step both end the window: give one")
-        if not _number(for_s) or not 0 < for_s <= 3600:
+        if not is_number(for_s) or not 0 < for_s <= 3600:
             _fail(source, i, kind, "for_s", f"must be a number of seconds in (0, 3600], "
                                             f"got {for_s!r}")
     return {"step": step, "until_step": until, "at_s": at_s, "for_s": for_s}

@@ -19,7 +19,8 @@ from typing import ClassVar
 TARGET_CLASSES = ("uav", "fusion", "recorder", "router")
 
 
-def _number(v, integer: bool = False) -> bool:
+def is_number(v, integer: bool = False) -> bool:
+    """A finite number (an int when ``integer``), never a bool."""
     if isinstance(v, bool):
         return False
     if integer:
@@ -48,7 +49,7 @@ class Param:
         """Why ``v`` is not a valid value (None: it is), as the schedule's error says it."""
         if self.type == "choice":
             return None if v in self.choices else f"{v!r} is not one of {', '.join(self.choices)}"
-        ok = _number(v, integer=self.type == "integer")
+        ok = is_number(v, integer=self.type == "integer")
         if ok and self.lo is not None:
             ok = v > self.lo if self.lo_open else v >= self.lo
         if ok and self.hi is not None:
