@@ -14,10 +14,10 @@ import os
 import signal
 import sys
 
-from swarm.commands import (analysis, bench, faults, recordings, report, run, services, sim,
-                            view)
+from swarm.commands import (analysis, bench, faults, plugins, recordings, report, run, services,
+                            sim, view)
 
-COMMAND_MODULES = (run, sim, services, recordings, report, faults, view, analysis, bench)
+COMMAND_MODULES = (run, sim, services, recordings, report, faults, view, analysis, plugins, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -78,3 +78,28 @@ def test_bad_plugin_names_exit_2_with_one_line(name, text):
     p = cli("sim", "--steps", "2", "--quiet", "--planner", name, env=env_with(PLUGINS))
     assert p.returncode == 2
     assert text in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_swarm_plugins_lists_what_can_be_named_with_what_each_declares():
+    import json
+    import os
+    import subprocess
+    from pathlib import Path
+
+    from helpers import SWARM
+
+    here = Path(__file__).resolve().parent / "fault"
+    env = {**os.environ, "SWARM_FAULT_KINDS": "toy_kinds",
+           "PYTHONPATH": os.pathsep.join([str(here), os.environ.get("PYTHONPATH", "")])}
+    p = subprocess.run([*SWARM, "plugins", "--json"], capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert p.returncode == 0, p.stderr
+    c = json.loads(p.stdout)
+    est = {e["name"]: e for e in c["estimators"]}
+    plan = {e["name"]: e for e in c["planners"]}
+    kinds = {k["name"]: k for k in c["fault_kinds"]}
+    assert {"grid", "ekf"} <= set(est) and "pt_dbm" in est["grid"]["estimates"]
+    assert plan["exhaustive"]["max_uavs"] == 3 and plan["clairvoyant"]["uses_truth"]
+    assert {"kill", "delay", "drop", "tag"} <= set(kinds)  # tag: the toy kind, from the env
+    assert not kinds["loss"]["reproducible"] and kinds["drop"]["needs"] == "lockstep"
+    assert [q["name"] for q in kinds["delay"]["params"]] == ["ms", "jitter_ms"]
