@@ -172,6 +172,11 @@ def test_a_recording_played_back_on_the_same_page(tmp_path):
         assert page_step(html) == 12 and 'id="play"' in html and 'id="speed"' in html
         assert re.search(r'id="slider"[^>]*max="13"', html)  # the prior and 12 steps
         assert ">recording<" in html
+        with urllib.request.urlopen(f"http://127.0.0.1:{http}/foxglove-layout.json",
+                                    timeout=10) as r:
+            layout = json.loads(r.read())
+        raw = [c for k, c in layout["configById"].items() if k.startswith("RawMessages!")]
+        assert raw and all(c["topicPath"] == f"swarm/{run_id}/fusion/estimate" for c in raw)
     finally:
         viewer.terminate()
         viewer.wait(10)

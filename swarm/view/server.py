@@ -128,6 +128,18 @@ class Viewer:
         finally:
             self.pages.discard(page)
 
+    def layout(self) -> str:
+        """The Foxglove layout (swarm/view/foxglove_layout.json) with its raw-message panel
+        on this run's estimate topic (the file itself names /viz/log, which every recording
+        and server has: a layout cannot name a topic whose run it does not know)."""
+        layout = json.loads((Path(__file__).with_name("foxglove_layout.json")).read_text())
+        run = self.view.run_id
+        if run is not None:
+            for panel, cfg in layout.get("configById", {}).items():
+                if panel.startswith("RawMessages!"):
+                    cfg["topicPath"] = f"swarm/{run}/fusion/estimate"
+        return json.dumps(layout, indent=1)
+
     async def _http(self, connection, request):
         from websockets.datastructures import Headers
         from websockets.http11 import Response
@@ -140,6 +152,10 @@ class Viewer:
                                    mode=self.mode)).encode()
             return Response(200, "OK", Headers({"Content-Type": "application/json",
                                                 "Cache-Control": "no-store"}), body)
+        if path == "/foxglove-layout.json":
+            return Response(200, "OK", Headers({"Content-Type": "application/json",
+                                                "Cache-Control": "no-store"}),
+                            self.layout().encode())
         name = "index.html" if path in ("/", "/index.html") else path.lstrip("/")
         f = (STATIC / name).resolve()
         if not str(f).startswith(str(STATIC)) or not f.is_file():
