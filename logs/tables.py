@@ -24,8 +24,8 @@ import json
 from functools import cached_property
 from pathlib import Path
 
-TABLES = ("rss", "estimates", "waypoints", "events", "membership", "truth", "metadata",
-          "problems")
+TABLES = ("rss", "estimates", "waypoints", "events", "controls", "membership", "truth",
+          "metadata", "problems")
 
 
 def _times(pd, ns):
@@ -124,6 +124,18 @@ class RunTables:
         return self._frame(rows, {"step": "int32", "seq": "int64", "sender": "string",
                                   "kind": "string", "text": "string", "detail": "string",
                                   "t_wall": "time", "log_time": "time"})
+
+    @cached_property
+    def controls(self):
+        """The fault scheduler's handshake with the fusion (barrier, resume, backfill)."""
+        rows = [{"step": e.msg.step, "seq": e.msg.seq, "sender": e.msg.sender,
+                 "action": e.msg.action, "at_step": e.msg.at_step,
+                 "members": json.dumps(e.msg.members), "excused": json.dumps(e.msg.excused),
+                 "t_wall": int(e.msg.t_wall * 1e9), "log_time": e.log_time}
+                for e in self.history.of_kind("control")]
+        return self._frame(rows, {"step": "int32", "seq": "int64", "sender": "string",
+                                  "action": "string", "at_step": "int32", "members": "string",
+                                  "excused": "string", "t_wall": "time", "log_time": "time"})
 
     @cached_property
     def membership(self):

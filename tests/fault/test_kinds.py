@@ -328,6 +328,21 @@ def test_the_process_run_checks_ok(process_run):
     assert p.returncode == 0 and v["status"] == "ok", v["violations"] + v["unknown"]
 
 
+def test_the_tables_of_a_faulted_run_add_up_to_its_bus_messages(process_run):
+    """Every message on a run's bus keys is a row of exactly one table (the controls of the
+    barriers included), or of ``problems``."""
+    from logs import load
+    from swarm.kernel.messages import kind_of_key
+
+    s, rec = process_run
+    t = load(s["mcap"])
+    assert {"barrier", "resume"} <= set(t.controls["action"])
+    bus = sum(1 for m in rec.messages if kind_of_key(m.topic) is not None)
+    rows = sum(len(getattr(t, name)) for name in ("rss", "estimates", "waypoints", "events",
+                                                  "controls", "truth"))
+    assert rows + len(t.problems) == bus
+
+
 # -- a kind of one's own ------------------------------------------------------------------
 def toy_env() -> dict:
     return {**os.environ, "SWARM_FAULT_KINDS": "toy_kinds",
