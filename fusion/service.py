@@ -194,16 +194,19 @@ class FusionService:
             self.message_faults.hold(due, hdr.seq, item)
         return copies
 
-    def _answer(self, query) -> None:
+    def _answer(self, asked) -> None:
         """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
-        there; ``fusion/estimate``: the latest estimate, for any Zenoh tool's ``get``."""
+        there; ``fusion/estimate``: the latest estimate, for any Zenoh tool's ``get``.
+        ``asked`` is (the key of the queryable that got it, the query): a wildcard get
+        reaches each of them with the same key expression."""
         import json
 
-        if str(query.key_expr) == self.keys.estimate:
+        key, query = asked
+        if key == self.keys.estimate:
             if self._last_estimate is not None and not self._holding:
                 query.reply(self.keys.estimate, encode(self._last_estimate), encoding=JSON)
             return
-        if str(query.key_expr) == self.keys.fusion_history:
+        if key == self.keys.fusion_history:
             query.reply(self.keys.fusion_history, msgspec.json.encode(
                 {"messages": self.published}), encoding=JSON)
             return
@@ -467,7 +470,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
             svc.wait_for_members(expect, timeout=60.0)
         resumed = svc.resume() if resume else None
         queryables = [session.declare_queryable(
-            key, lambda q: svc.inbox.put(("query", "", q, False, None)))
+            key, lambda q, key=key: svc.inbox.put(("query", "", (key, q), False, None)))
             for key in (keys.poses, keys.estimate, keys.fusion_history)]
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)

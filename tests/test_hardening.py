@@ -481,6 +481,12 @@ def test_payloads_carry_their_encoding_and_the_latest_estimate_answers_a_get(tmp
             time.sleep(0.2)
         assert got is not None, "no estimate answered the get"
         assert got.encoding == zenoh.Encoding.APPLICATION_JSON
+        keys = set()
+        end = time.monotonic() + 30  # a wildcard get reaches every queryable: each answers
+        while not {"fusion/estimate", "fusion/poses"} <= keys and time.monotonic() < end:
+            keys |= {str(r.ok.key_expr).split("/", 2)[2] for r in
+                     bus.session.get(f"swarm/{run_id}/**", timeout=1.0) if r.ok is not None}
+        assert {"fusion/estimate", "fusion/poses"} <= keys, keys
         run.wait(120)
     finally:
         if bus:
