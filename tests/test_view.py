@@ -37,9 +37,17 @@ def wait_state(port: int, predicate, timeout: float = 90.0) -> dict:
     raise TimeoutError(f"viewer state never matched: {last}")
 
 
-def dom(url: str, **kw) -> str:
-    p = chromium(url, "--dump-dom", **kw)
-    assert p.returncode == 0, p.stderr[-2000:]
+def dom(url: str, until: str = r'id="step">\d+<', tries: int = 5, **kw) -> str:
+    """The page's DOM once it shows ``until``: the page fills itself from a WebSocket, whose
+    first message can come after Chromium's virtual-time budget on a loaded machine, so a
+    dump without it is taken again (with a longer budget) rather than judged."""
+    budget = kw.pop("budget_ms", 3000)
+    for _ in range(tries):
+        p = chromium(url, "--dump-dom", budget_ms=budget, **kw)
+        assert p.returncode == 0, p.stderr[-2000:]
+        if re.search(until, p.stdout):
+            break
+        budget *= 2
     return p.stdout
 
 
@@ -76,7 +84,7 @@ def live_run(tmp_path):
 def test_the_page_in_a_real_browser_during_a_real_run(live_run, tmp_path):
     http = live_run["http"]
     wait_state(http, lambda s: (s["step"] or 0) >= 6)
-    first = dom(f"http://127.0.0.1:{http}/")
+    first = dom(f"http://127.0.0.1:{http}/", until=r'id="uav-count">3<')
     assert re.search(r'id="uav-count">3<', first)
     k1 = page_step(first)
     assert k1 >= 6
@@ -208,7 +216,7 @@ def test_bad_input_a_busy_port_and_a_run_that_does_not_exist(tmp_path):
     try:
         st = wait_state(http, lambda st: "no run" in st["status"], timeout=30)
         assert st["step"] is None
-        html = dom(f"http://127.0.0.1:{http}/")
+        html = dom(f"http://127.0.0.1:{http}/", until="no run 'no-such-run'")
         assert "no run 'no-such-run' on this router" in html
     finally:
         for p in (viewer, router):
@@ -264,7 +272,7 @@ def test_a_viewer_on_another_machine(tmp_path):
         html = ""
         end = time.monotonic() + 90
         while time.monotonic() < end:
-            html = dom("http://127.0.0.1:8080/", wrap=hosts.exec_argv("viewer", []))
+            html = dom("http://127.0.0.1:8080/", tries=1, wrap=hosts.exec_argv("viewer", []))
             if re.search(r'id="step">([5-9]|\d\d+)<', html):
                 break
             time.sleep(1.0)
