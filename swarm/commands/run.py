@@ -18,10 +18,17 @@ def cmd_run(args) -> int:
     from swarm.runtime.mission import Mission
     from swarm.runtime.run_summary import check_promises
 
+    mission_type = Mission
+    if args.hosts:
+        from swarm.runtime.hosts_mission import HostsMission
+
+        mission_type = HostsMission
+        args.cluster = cluster_of(args)
     sc = load_scenario(args)
     check_plugins(args, sc)
-    check_resources(sc, uav_processes=True)
-    mission = Mission(args, sc, progress=progress_bar, viewer=viewer_for(args))
+    if not args.hosts:  # (over a cluster the UAV processes run on its hosts)
+        check_resources(sc, uav_processes=True)
+    mission = mission_type(args, sc, progress=progress_bar, viewer=viewer_for(args))
     code = mission.run()
     summary = mission.summary
     if summary is None:  # stopped before the recorder made its file
@@ -36,6 +43,19 @@ def cmd_run(args) -> int:
     if not mission.interrupted:
         check_promises(summary, mission.nemesis.failures if mission.nemesis else ())
     return code
+
+
+def cluster_of(args):
+    """--hosts: the cluster file, checked; its UAVs are the mission's (--uavs must agree)."""
+    from swarm.kernel.errors import UsageError
+    from swarm.runtime.cluster import load
+
+    cluster = load(args.hosts)
+    n = len(cluster.uav_ids)
+    if args.uavs is not None and args.uavs != n:
+        raise UsageError(f"--uavs {args.uavs}: the cluster file {args.hosts} places {n} UAVs")
+    args.uavs = n
+    return cluster
 
 
 def viewer_for(args):
@@ -92,5 +112,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--faults", metavar="FILE.toml",
                    help="a fault schedule: kill, stop, pause, partition, loss, bandwidth, "
                         "delay, clock, inject (see README); every fault healed by the end")
+    p.add_argument("--hosts", metavar="CLUSTER.toml",
+                   help="run over several machines: each service on the host the cluster file "
+                        "gives it, started over ssh (see README, \"Across machines\")")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)

@@ -108,7 +108,24 @@ def cmd_inject(args) -> int:
     return code or stop.exit_code
 
 
+def cmd_keep(args) -> int:
+    from swarm.runtime.keeper import keep
+
+    service = args.service[1:] if args.service[:1] == ["--"] else args.service
+    if not service:
+        raise UsageError("keep: give the service to run after --, e.g. swarm keep -- router")
+    return keep(service, args.pidfile)
+
+
 def add_parsers(sub) -> None:
+    import argparse
+
+    p = sub.add_parser("keep", help="run one service of a multi-host run under the "
+                                    "controller's ssh session (swarm run --hosts starts it)")
+    p.add_argument("--pidfile", metavar="FILE", help="write '<keeper pid> <service group>'")
+    p.add_argument("service", nargs=argparse.REMAINDER, help="-- then the service's arguments")
+    p.set_defaults(func=cmd_keep)
+
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     add_zenoh(p)
     p.set_defaults(func=cmd_router)

@@ -19,8 +19,12 @@ def load_schedule(args, scenario):
     from swarm.runtime.faults import kinds as registry
     from swarm.runtime.faults.schedule import load
 
+    cluster = getattr(args, "cluster", None)
     sched = load(args.faults, uavs=scenario.uavs.count, steps=scenario.run.steps,
-                 realtime=args.realtime)
+                 realtime=args.realtime,
+                 hosts=tuple(h.name for h in cluster.hosts) if cluster else ())
+    if cluster is not None:  # acts on the hosts: checked by swarm.runtime.hosts_mission
+        return sched
     network = sorted(k for k in sched.kinds if registry.get(k).network)
     targets = {t for f in sched.faults for t in f.targets}
     if network:
@@ -69,10 +73,7 @@ class RunFaultHost:
             return
         if expected:
             child.expected_exit = True
-        try:
-            os.killpg(child.proc.pid, sig)
-        except ProcessLookupError:
-            pass
+        child.signal(sig)
         if sig in (signal.SIGKILL, signal.SIGTERM):
             try:
                 child.proc.wait(10)
@@ -133,6 +134,9 @@ class RunFaultHost:
 
     def backfill(self) -> None:
         self.mission.control("backfill", 0)
+
+    def uav_ids(self, target: str) -> list[int]:
+        return [int(target[4:])] if target.startswith("uav/") else []
 
 
 def prepare(mission) -> None:

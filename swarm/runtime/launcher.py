@@ -31,10 +31,35 @@ class Child:
     argv: list[str]
     proc: subprocess.Popen | None = None
     expected_exit: bool = False
+    host: str | None = None  # a remote child: the host it runs on (its proc is the ssh)
 
     @property
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig) -> None:
+        """``sig`` to the child's process group: here with killpg; on a host, as a line to
+        its keeper over the ssh session (``swarm.runtime.keeper``)."""
+        if self.host is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+            return
+        try:
+            self.proc.stdin.write(f"{signal.Signals(sig).name[3:]}\n".encode())
+            self.proc.stdin.flush()
+        except (OSError, ValueError):  # the session is gone: so is the service
+            pass
+
+    def hang_up(self) -> None:
+        """A remote child: close its session's input (its keeper stops the service); then
+        the ssh ends by itself once the service has."""
+        if self.host is not None and self.proc.stdin is not None:
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                pass
 
 
 @dataclass
@@ -57,25 +82,52 @@ class Launcher:
     configs: dict[str, str] | None = None  # --secure: one Zenoh config file per process
 
     def spawn(self, name: str, *args: str, zenoh_args: bool = True, wrap=None, connect=None,
-              env=None) -> Child:
+              env=None, remote=None, pidfile: str | None = None) -> Child:
         """Start ``swarm <args>`` as child ``name``: in its own process group, dying with us.
 
         ``wrap``: an argv prefix (``ip netns exec NS``: the child in a network namespace,
         where ``connect`` gives the endpoints it reaches the router at); ``env``: extra
-        environment variables."""
-        argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *args]
+        environment variables. ``remote`` (a ``swarm.runtime.remote.Remote``): the child runs
+        on that host under ``swarm keep`` (``pidfile`` there), over one ssh session that it
+        dies with; its output comes back into the run's log, each line prefixed with the
+        host's name."""
+        tail = list(args)
         if self.configs is not None:
-            argv += ["--zenoh-config", self.configs[name]]
+            tail += ["--zenoh-config", self.configs[name]]
         elif connect is not None:
-            argv += [a for ep in connect for a in ("--connect", ep)]
+            tail += [a for ep in connect for a in ("--connect", ep)]
         elif zenoh_args:
-            argv += self._zenoh_args()
+            tail += self._zenoh_args()
+        if remote is not None:
+            return self._spawn_remote(name, tail, remote, pidfile, env or {})
+        argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *tail]
         child = Child(name, argv)
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())}, **(env or {}))
         log = open(self.log_path, "ab")
         child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                                       env=env, start_new_session=True)
         log.close()
+        self.children.append(child)
+        return child
+
+    def _spawn_remote(self, name, tail, remote, pidfile, env) -> Child:
+        import threading
+
+        command = [*(["env", *[f"{k}={v}" for k, v in env.items()]] if env else []),
+                   *remote.swarm_argv("keep", *(["--pidfile", pidfile] if pidfile else []),
+                                      "--", *tail)]
+        argv = remote.argv(command)
+        child = Child(name, argv, host=remote.name)
+        child.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, start_new_session=True)
+        prefix = f"[{remote.name}] ".encode()
+
+        def relay(stream=child.proc.stdout) -> None:
+            with open(self.log_path, "ab", buffering=0) as log:
+                for line in stream:
+                    log.write(prefix + line)
+
+        threading.Thread(target=relay, daemon=True, name=f"log {name}").start()
         self.children.append(child)
         return child
 
@@ -90,10 +142,7 @@ class Launcher:
     def stop(self, child: Child, sig=signal.SIGTERM, timeout: float = 5.0) -> None:
         child.expected_exit = True
         if child.alive:
-            try:
-                os.killpg(child.proc.pid, sig)
-            except ProcessLookupError:
-                pass
+            child.signal(sig)
             try:
                 child.proc.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -101,41 +150,44 @@ class Launcher:
 
     @staticmethod
     def kill(child: Child) -> None:
-        try:
-            os.killpg(child.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        child.signal(signal.SIGKILL)
+        child.hang_up()
         try:
             child.proc.wait(5)
         except subprocess.TimeoutExpired:
             pass
+        if child.host is not None and child.proc.poll() is None:
+            try:  # the ssh session itself (its keeper stops the service when it ends)
+                os.killpg(child.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            child.proc.wait(5)
 
     def shutdown(self) -> None:
         """Stop everyone; recorder and router last. Leaves no process behind (a paused child
         is continued first: a stopped process never acts on SIGTERM)."""
         for c in self.children:
             if c.alive:
-                try:
-                    os.killpg(c.proc.pid, signal.SIGCONT)
-                except ProcessLookupError:
-                    pass
-        order = [c for c in self.children if c.name not in ("recorder", "router")]
+                c.signal(signal.SIGCONT)
+        recorders = [c for c in self.children if c.name == "recorder"]
+        routers = [c for c in self.children if is_router(c.name)]
+        order = [c for c in self.children if c not in recorders and c not in routers]
         for c in order:
             c.expected_exit = True
             if c.alive:
-                try:
-                    os.killpg(c.proc.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
+                c.signal(signal.SIGTERM)
         for c in order:
             self.stop(c)
-        for name in ("recorder", "router"):
-            for c in self.children:
-                if c.name == name:
-                    self.stop(c, signal.SIGINT, timeout=10.0)
+        for c in recorders + routers:
+            self.stop(c, signal.SIGINT, timeout=10.0)
         for c in self.children:
             if c.proc.poll() is None:
                 self.kill(c)
+
+
+def is_router(name: str) -> bool:
+    """``router``, or a cluster's ``router@HOST``."""
+    return name == "router" or name.startswith("router@")
 
 
 def wait_port(host: str, port: int, timeout: float, child: Child | None = None) -> None:

@@ -94,9 +94,7 @@ class Mission:
             self.write_run_files()
             self.announce()
             if self.schedule is not None:
-                from swarm.runtime.fault_setup import prepare
-
-                prepare(self)
+                self.prepare_faults()
             if not self.args.connect:
                 self.start_router()
                 self.connect()
@@ -120,6 +118,11 @@ class Mission:
         return self.exit_code
 
     # -- the steps ------------------------------------------------------------------------------
+    def prepare_faults(self) -> None:
+        from swarm.runtime.fault_setup import prepare
+
+        prepare(self)
+
     def write_run_files(self) -> None:
         """The scenario every child reads, the log they write, and --secure's certificates."""
         from swarm.kernel.bus import free_port
@@ -343,9 +346,12 @@ class Mission:
 
             self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
             check_schedule_done(self.nemesis)
+        from swarm.runtime.launcher import is_router
+
         end = time.monotonic() + 15.0
         while time.monotonic() < end and any(c.alive for c in self.launcher.children
-                                             if c.name not in ("router", "recorder", "viewer")):
+                                             if c.name not in ("recorder", "viewer")
+                                             and not is_router(c.name)):
             time.sleep(0.05)
         self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
@@ -406,7 +412,13 @@ class Mission:
             from swarm.runtime.fault_setup import clock_dir
 
             shutil.rmtree(clock_dir(self.out, self.run_id), ignore_errors=True)
-        if self.guardian is not None:
-            self.guardian.write("done\n")
-            self.guardian.close()
-        self.files.release()
+        try:
+            self.collect()
+        finally:
+            if self.guardian is not None:
+                self.guardian.write("done\n")
+                self.guardian.close()
+            self.files.release()
+
+    def collect(self) -> None:
+        """What the run left elsewhere, brought here (a cluster run: its recording)."""

@@ -8,7 +8,9 @@ first; when the pipe closes without it, the guardian sends SIGCONT to every chil
 launcher (they then take their pending SIGTERM and finish their files) and removes the run's
 namespaces.
 
-    python -m swarm.runtime.faults.guardian LAUNCHER_PID NETNS_PREFIX
+    python -m swarm.runtime.faults.guardian LAUNCHER_PID NETNS_PREFIX [COMMANDS_JSON]
+
+A run over a cluster also gives it each host's cleanup command (over ssh), run last.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def children_of(launcher_pid: int) -> list[int]:
     return out
 
 
-def heal(launcher_pid: int, prefix: str) -> None:
+def heal(launcher_pid: int, prefix: str, commands=()) -> None:
     for pid in children_of(launcher_pid):
         for sig in (signal.SIGCONT, signal.SIGTERM):
             try:
@@ -57,25 +59,36 @@ def heal(launcher_pid: int, prefix: str) -> None:
         from swarm.runtime.faults.netns import remove_all
 
         remove_all(prefix)
+    for argv in commands:  # a cluster run: each host's cleanup, over ssh
+        try:
+            subprocess.run(argv, stdin=subprocess.DEVNULL, capture_output=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
 
 
-def start(prefix: str):
-    """Start the guardian of this process; returns the pipe to write ``done`` to."""
+def start(prefix: str, commands=()):
+    """Start the guardian of this process; returns the pipe to write ``done`` to.
+    ``commands``: argvs to run too if this process dies first (a cluster's host cleanups)."""
+    import json
+
     r, w = os.pipe()
     subprocess.Popen([sys.executable, "-m", "swarm.runtime.faults.guardian", str(os.getpid()),
-                      prefix], stdin=r, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                      prefix, json.dumps([list(a) for a in commands])], stdin=r, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                      start_new_session=True, close_fds=True)
     os.close(r)
     return os.fdopen(w, "w")
 
 
 def main(argv: list[str]) -> int:
+    import json
+
     launcher_pid, prefix = int(argv[0]), argv[1] if len(argv) > 1 else ""
+    commands = json.loads(argv[2]) if len(argv) > 2 else []
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # a Ctrl-C to the group is the launcher's to handle
     said = sys.stdin.read()  # returns when the launcher closes the pipe, or dies
     if said.strip() != "done":
-        heal(launcher_pid, prefix)
+        heal(launcher_pid, prefix, commands)
     return 0
 
 

@@ -42,3 +42,24 @@ class FaultHost(Protocol):
 
     def backfill(self) -> None:
         """Ask the recorder to record what it missed from everyone's journals."""
+
+    def uav_ids(self, target: str) -> list[int]:
+        """The UAVs a target holds (``uav/J``: J; ``host/NAME``: those on the host)."""
+
+    # -- a run over a cluster (``swarm run --hosts``); a local run has no host targets ------
+    def children_on(self, host: str) -> list[str]:
+        """The run's child names on ``host`` (its router included)."""
+
+    def crash_host(self, host: str, rebooted: bool) -> list[tuple[str, bool]]:
+        """SIGKILL every swarm process on ``host`` with one command run there; ``rebooted``:
+        it comes back when the window ends (its core services are held down until then)."""
+
+    def reboot_host(self, host: str) -> list[tuple[str, bool]]:
+        """Start ``host``'s router and services again."""
+
+    def cut_host(self, host: str, peers: list[str], mode: str) -> list[tuple[str, bool]]:
+        """Cut ``host`` from ``peers`` (default: every other host), both ways, with iptables
+        on the hosts involved (``mode`` hard: refused, silent: dropped)."""
+
+    def heal_host(self, host: str) -> list[tuple[str, bool]]:
+        """Undo every cut involving ``host``, verified on each host."""

@@ -98,9 +98,9 @@ class Nemesis:
     def silenced(self) -> list[int]:
         """UAVs under an open fault that keeps them members but silent (the fusion must not
         wait for them: a step's length would then depend on the deadline and the lease)."""
-        return sorted({int(t[4:]) for o in self.open.values()
+        return sorted({j for o in self.open.values()
                        if registry.get(o.fault.kind).silences
-                       for t in o.fault.targets if t.startswith("uav/")})
+                       for t in o.fault.targets for j in self.host.uav_ids(t)})
 
     # -- faults -----------------------------------------------------------------------------
     def apply(self, f: Fault) -> None:

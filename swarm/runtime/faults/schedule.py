@@ -91,31 +91,46 @@ def _fail(source: str, i: int, kind, field_name: str, what: str):
     raise UsageError(f"{source}: {label}: {field_name} {what}")
 
 
-def expand_targets(target, uavs: int, source: str, i: int, kind) -> tuple[str, ...]:
-    """``uav/J``, a list of them, ``uav/*`` (every UAV of the mission), or a core process."""
+def expand_targets(target, uavs: int, source: str, i: int, kind, hosts=(),
+                   field_name: str = "target") -> tuple[str, ...]:
+    """``uav/J``, a list of them, ``uav/*`` (every UAV of the mission), a core process, or
+    (a run over a cluster) ``host/NAME`` and ``host/*``."""
     items = target if isinstance(target, list) else [target]
     if not items:
-        _fail(source, i, kind, "target", "is an empty list")
+        _fail(source, i, kind, field_name, "is an empty list")
     out: list[str] = []
     for t in items:
         if not isinstance(t, str):
-            _fail(source, i, kind, "target", f"must be a string or a list of strings, not {t!r}")
-        if t == "uav/*":
+            _fail(source, i, kind, field_name, f"must be a string or a list of strings, not "
+                                               f"{t!r}")
+        if t.startswith("host/"):
+            if not hosts:
+                _fail(source, i, kind, field_name, f"{t!r}: host targets need a cluster "
+                                                   "(swarm run --hosts FILE)")
+            if t == "host/*":
+                out += [f"host/{h}" for h in hosts]
+            elif t[5:] in hosts:
+                out.append(t)
+            else:
+                _fail(source, i, kind, field_name, f"{t!r} is not a host of the cluster "
+                                                   f"({', '.join(hosts)})")
+        elif t == "uav/*":
             out += [f"uav/{j}" for j in range(1, uavs + 1)]
         elif t in CORE_TARGETS:
             out.append(t)
         elif t.startswith("uav/") and t[4:].isdigit() and 1 <= int(t[4:]) <= uavs:
             out.append(f"uav/{int(t[4:])}")
         else:
-            _fail(source, i, kind, "target", f"{t!r} is not uav/1..uav/{uavs}, uav/*, fusion, "
-                                             "recorder or router")
+            tail = "recorder, router or host/NAME" if hosts else "recorder or router"
+            _fail(source, i, kind, field_name, f"{t!r} is not uav/1..uav/{uavs}, uav/*, "
+                                               f"fusion, {tail}")
     if len(set(out)) != len(out):
-        _fail(source, i, kind, "target", "names a process twice")
+        _fail(source, i, kind, field_name, "names a process twice")
     return tuple(out)
 
 
 def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "faults",
-          text: str = "") -> Schedule:
+          text: str = "", hosts: tuple[str, ...] = ()) -> Schedule:
     """A validated schedule from the TOML's data (``[[fault]]`` tables)."""
     if not isinstance(data, dict) or set(data) - {"fault"}:
         extra = sorted(set(data) - {"fault"}) if isinstance(data, dict) else []
@@ -144,8 +159,8 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
                 _fail(source, i, kind, k, f"is not a field of a {kind} fault")
         if "target" not in e:
             _fail(source, i, kind, "target", "is missing")
-        targets = expand_targets(e["target"], uavs, source, i, kind)
-        params = _params(e, kind, source, i)
+        targets = expand_targets(e["target"], uavs, source, i, kind, hosts)
+        params = _params(e, kind, source, i, uavs, hosts)
         times = _times(e, kind, targets, source, i, steps=steps, realtime=realtime)
         _kind_rules(kind, targets, times, realtime, source, i)
         faults.append(Fault(index=i, kind=kind, targets=targets, params=params, raw=dict(e),
@@ -200,13 +215,16 @@ def _refuse_overlaps(faults: list[Fault], source: str, realtime: bool) -> None:
                                  "the next starts)")
 
 
-def _params(e: dict, kind: str, source: str, i: int) -> dict:
+def _params(e: dict, kind: str, source: str, i: int, uavs: int, hosts=()) -> dict:
     out = registry.get(kind).defaults()
     for q in registry.get(kind).params:
         v = e.get(q.name)
         if v is None:
             if q.required:
                 _fail(source, i, kind, q.name, "is missing")
+            continue
+        if q.type == "targets":  # a list of the run's targets, checked as targets are
+            out[q.name] = list(expand_targets(v, uavs, source, i, kind, hosts, q.name))
             continue
         why = q.problem(v)
         if why is not None:
@@ -279,14 +297,16 @@ def _kind_rules(kind: str, targets, times: dict, realtime: bool, source: str, i:
         _fail(source, i, kind, *broken)
 
 
-def load(path, *, uavs: int, steps: int, realtime: bool) -> Schedule:
-    """Read and validate a schedule file (every error one line, exit 2)."""
+def load(path, *, uavs: int, steps: int, realtime: bool, hosts: tuple[str, ...] = ()) -> Schedule:
+    """Read and validate a schedule file (every error one line, exit 2); ``hosts``: the
+    cluster's host names (a run over several machines)."""
     from pathlib import Path
 
     p = Path(path)
     text = toml_files.read_text(p, "fault schedule", UsageError)
     data = toml_files.parse(text, str(p), UsageError)
-    return parse(data, uavs=uavs, steps=steps, realtime=realtime, source=str(p), text=text)
+    return parse(data, uavs=uavs, steps=steps, realtime=realtime, source=str(p), text=text,
+                 hosts=hosts)
 
 
 def to_toml(faults: list[dict]) -> str:

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-TARGET_CLASSES = ("uav", "fusion", "recorder", "router")
+TARGET_CLASSES = ("uav", "fusion", "recorder", "router")  # and "host" (a cluster run)
 
 
 def is_number(v, integer: bool = False) -> bool:
@@ -35,7 +35,7 @@ class Param:
 
     name: str
     doc: str
-    type: str = "number"  # number, integer, choice
+    type: str = "number"  # number, integer, choice, targets (a list of the run's targets)
     required: bool = False
     lo: float | None = None
     hi: float | None = None
@@ -59,6 +59,10 @@ class Param:
         return None if ok else f"must be {self.describe()}, got {v!r}"
 
     def describe(self) -> str:
+        if self.type == "targets":
+            return "a list of targets (host/NAME, uav/J)"
+        if self.type == "choice":
+            return f"one of {', '.join(self.choices)}"
         what = "an integer" if self.type == "integer" else "a number"
         unit = f" {self.unit}" if self.unit else ""
         if self.nonzero:
@@ -126,7 +130,14 @@ class FaultKind:
 
 
 def target_class(target: str) -> str:
-    return "uav" if target.startswith("uav/") else target
+    if target.startswith(("uav/", "host/")):
+        return target.split("/", 1)[0]
+    return target
+
+
+def host_name(target: str) -> str:
+    """``host/NAME`` -> NAME."""
+    return target[5:]
 
 
 def uav_id(target: str) -> int:

@@ -3,7 +3,7 @@ silent (every packet dropped with iptables: nobody is told until a lease runs ou
 
 from swarm.runtime.faults import netns
 from swarm.runtime.faults.kinds import register
-from swarm.runtime.faults.kinds.base import Param
+from swarm.runtime.faults.kinds.base import Param, host_name
 from swarm.runtime.faults.kinds.network import LinkKind
 
 
@@ -12,8 +12,12 @@ class Partition(LinkKind):
     name = "partition"
     rank = 4
     doc = "cut the targets' links for the window (hard: link down; silent: packets dropped)"
-    params = (Param("mode", "hard: both ends of the link down; silent: every packet dropped",
-                    type="choice", choices=("hard", "silent"), default="hard"),)
+    params = (Param("mode", "hard: both ends of the link down (a host: packets refused); "
+                            "silent: every packet dropped",
+                    type="choice", choices=("hard", "silent"), default="hard"),
+              Param("peers", "a host target: cut only from these hosts (default: from every "
+                             "other host)", type="targets"))
+    targets = ("uav", "fusion", "recorder", "router", "host")
     lane = "cut"
     color = "#e53935"
     reproducible = True  # nothing gets through: no packet timing decides anything
@@ -22,12 +26,24 @@ class Partition(LinkKind):
         return netns.probe("iptables", ["iptables", "-A", "INPUT", "-s", "127.0.0.2", "-j",
                                         "DROP"], "iptables")
 
+    def rules(self, targets, windowed, realtime):
+        hosts = [t for t in targets if t.startswith("host/")]
+        if hosts and len(hosts) != len(targets):
+            return ("target", "mixes hosts and processes: a partition cuts hosts or "
+                              "processes' links, not both")
+        return None
+
     def apply(self, host, fault, target, state):
+        if target.startswith("host/"):
+            peers = [host_name(p) for p in fault.params.get("peers") or []]
+            return host.cut_host(host_name(target), peers, fault.params["mode"])
         for name in self.links(host, target):
             (host.lab.cut if fault.params["mode"] == "hard" else host.lab.drop)(name)
         return [(w, False) for w in self.watched(target)]
 
     def heal(self, host, fault, target):
+        if target.startswith("host/"):
+            return host.heal_host(host_name(target))
         super().heal(host, fault, target)
         return [(w, True) for w in self.watched(target)]
 

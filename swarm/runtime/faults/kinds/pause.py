@@ -3,7 +3,7 @@
 import signal
 
 from swarm.runtime.faults.kinds import register
-from swarm.runtime.faults.kinds.base import FaultKind, child_name
+from swarm.runtime.faults.kinds.base import TARGET_CLASSES, FaultKind, child_name, host_name
 
 
 @register
@@ -16,11 +16,20 @@ class Pause(FaultKind):
     hits_core = True
     lane = "paused"
     color = "#ffb300"
+    targets = (*TARGET_CLASSES, "host")  # a host: every swarm process on it
 
     def apply(self, host, fault, target, state):
-        host.signal_child(child_name(target), signal.SIGSTOP)
+        for name in self.children(host, target):
+            host.signal_child(name, signal.SIGSTOP)
         return []
 
     def heal(self, host, fault, target):
-        host.signal_child(child_name(target), signal.SIGCONT)
+        for name in self.children(host, target):
+            host.signal_child(name, signal.SIGCONT)
         return []
+
+    @staticmethod
+    def children(host, target: str) -> list[str]:
+        if target.startswith("host/"):
+            return host.children_on(host_name(target))
+        return [child_name(target)]

@@ -1,0 +1,81 @@
+"""The shell commands a cluster run sends to its hosts, in one place: what a crash kills,
+what a partition adds to iptables, what the cleanup removes. Each is an ordinary POSIX shell
+script run on the host itself (``swarm.runtime.remote``), as Jepsen's nemeses do.
+
+A run's iptables rules live in a chain of its own (``chain``), jumped to from INPUT and
+OUTPUT, so that a heal or a cleanup removes exactly what the run added and nothing else.
+"""
+
+from __future__ import annotations
+
+import shlex
+import zlib
+
+
+def chain(run_id: str) -> str:
+    """The run's iptables chain (at most 28 characters)."""
+    return f"SWARM-{zlib.crc32(run_id.encode()) % 16**8:08x}"
+
+
+def kill_all(run_dir: str) -> str:
+    """SIGKILL every process of the run on the host (each keeper and its service's group,
+    from the pidfiles), at once, as a crashing machine would. Files stay."""
+    pids = shlex.quote(f"{run_dir}/pids")
+    return (f"cd {pids} 2>/dev/null || exit 0; for f in *.pid; do [ -f \"$f\" ] || continue; "
+            "read k c < \"$f\"; kill -KILL -- \"-$c\" \"$k\" 2>/dev/null; rm -f \"$f\"; done; "
+            "exit 0")
+
+
+def rule_specs(peer: str, mode: str) -> list[list[str]]:
+    """The rules that cut this host from ``peer`` both ways: hard refuses (a TCP reset: the
+    peer knows at once), silent drops (nobody is told until a lease runs out)."""
+    specs = []
+    for direction in ("-s", "-d"):
+        if mode == "hard":
+            specs.append([direction, peer, "-p", "tcp", "-j", "REJECT", "--reject-with",
+                          "tcp-reset"])
+            specs.append([direction, peer, "-j", "REJECT"])
+        else:
+            specs.append([direction, peer, "-j", "DROP"])
+    return specs
+
+
+def add_rules(run_id: str, specs: list[list[str]]) -> str:
+    c = chain(run_id)
+    lines = [f"iptables -N {c} 2>/dev/null || true"]
+    for base in ("INPUT", "OUTPUT"):
+        lines.append(f"iptables -C {base} -j {c} 2>/dev/null || iptables -I {base} 1 -j {c}")
+    lines += [f"iptables -A {c} {shlex.join(s)}" for s in specs]
+    return " && ".join(lines)
+
+
+def delete_rules(run_id: str, specs: list[list[str]]) -> str:
+    """Delete each rule (once per time it was added), then print what is left in the chain
+    (the heal's verification reads it)."""
+    c = chain(run_id)
+    lines = [f"iptables -D {c} {shlex.join(s)} 2>/dev/null || true" for s in specs]
+    lines.append(f"iptables -S {c} 2>/dev/null || true")
+    return "; ".join(lines)
+
+
+def remove_chain(run_id: str) -> str:
+    c = chain(run_id)
+    return ("command -v iptables >/dev/null 2>&1 || exit 0; "
+            f"iptables -S {c} >/dev/null 2>&1 || exit 0; "
+            f"for b in INPUT OUTPUT; do while iptables -D $b -j {c} 2>/dev/null; do :; done; "
+            f"done; iptables -F {c}; iptables -X {c}")
+
+
+def cleanup(run_id: str, run_dir: str, remove_files: bool) -> str:
+    """What is left of the run on the host: its processes, its rules, and (``remove_files``:
+    once the recording was copied back) its directory."""
+    rm = f"; rm -rf {shlex.quote(run_dir)}" if remove_files else ""
+    return f"({kill_all(run_dir)}); ({remove_chain(run_id)}){rm}"
+
+
+def leftovers(run_id: str, run_dir: str) -> str:
+    """Prints what of the run is still on the host (nothing: all is gone)."""
+    c = chain(run_id)
+    pids = shlex.quote(f"{run_dir}/pids")
+    return (f"ls {pids} 2>/dev/null | sed 's/^/pidfile /'; "
+            f"iptables -S {c} 2>/dev/null | sed 's/^/rule /'; exit 0")

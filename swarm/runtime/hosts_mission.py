@@ -1,0 +1,222 @@
+"""A mission over a cluster (``swarm run --hosts cluster.toml``): the same steps as a local
+``Mission``, with every service started on its host over SSH.
+
+This machine is the controller, as in Jepsen: it checks every host first (reachable, the
+``swarm`` command there, the same version), ships the scenario (and schedule) to each host's
+run directory, starts a router on every ``router`` host (a mesh: each connects to all the
+others), then the recorder, the UAVs and the fusion on their hosts, each under ``swarm keep``
+over one ssh session, connected to its own host's router first and to the others after it.
+Its own session joins the fusion's host router first. At the end the recording's pieces are
+copied back to ``--out`` and every host is cleaned (processes, iptables rules, the run
+directory); if the controller dies, the keepers stop their services when their sessions
+close and the guardian cleans the hosts.
+"""
+
+from __future__ import annotations
+
+import shlex
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from swarm.kernel.errors import SwarmError, UsageError
+from swarm.runtime import host_commands
+from swarm.runtime.mission import Mission
+from swarm.runtime.remote import UNREACHABLE, HostError, Remote
+
+HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "inject", "drop", "duplicate",
+              "reorder", "late")  # what a cluster run can inject today
+
+
+class HostsMission(Mission):
+    def __init__(self, args, scenario, progress, viewer=None):
+        self.cluster = args.cluster
+        if args.connect or args.secure:
+            raise UsageError("--hosts starts its own routers: it takes neither --connect nor "
+                             "--secure")
+        super().__init__(args, scenario, progress, viewer)
+        c = self.cluster
+        self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
+        self.run_dir = c.run_dir(self.run_id)
+        self.recorder_host = c.host_of("recorder")
+        self.remote_paths = {str(self.scen_path): f"{self.run_dir}/scenario.toml"}
+        if args.faults:
+            self.remote_paths[str(args.faults)] = f"{self.run_dir}/faults.toml"
+            self.check_schedule()
+        self.common = self.remote_args(self.common)
+        self.fusion_args = self.remote_args(self.fusion_args)
+        self.claimed: set[str] = set()  # hosts whose run directory is ours to clean
+
+    def check_schedule(self) -> None:
+        for f in self.schedule.faults:
+            if f.kind not in HOST_KINDS:
+                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): not over "
+                                 f"--hosts yet (a cluster run takes {', '.join(HOST_KINDS)})")
+            if "router" in f.targets:
+                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): target "
+                                 "'router': a cluster has a router per host (crash or "
+                                 "partition host/NAME)")
+            if f.kind == "partition" and not all(t.startswith("host/") for t in f.targets):
+                raise UsageError(f"{self.args.faults}: fault {f.index} (partition): over "
+                                 "--hosts a partition cuts hosts (target host/NAME)")
+            for t in f.targets:
+                h = self.cluster.host(t[5:]) if t.startswith("host/") else None
+                if f.kind == "crash" and h is not None and "fusion" in h.roles and \
+                        f.for_s is None:
+                    raise UsageError(f"{self.args.faults}: fault {f.index} (crash): host "
+                                     f"{h.name} runs the fusion, which drives the steps: "
+                                     "give the window in seconds (for_s)")
+                if f.kind == "crash" and h is not None and not f.windowed and \
+                        "recorder" in h.roles:
+                    raise UsageError(f"{self.args.faults}: fault {f.index} (crash): host "
+                                     f"{h.name} runs the recorder: a crash without a window "
+                                     "would record nothing after it")
+
+    def remote_args(self, args: list[str]) -> list[str]:
+        return [self.remote_paths.get(a, a) for a in args]
+
+    def placement(self, name: str):
+        if name.startswith("router@"):
+            return self.cluster.host(name[7:])
+        if name.startswith("uav-"):
+            return self.cluster.host_of(f"uav/{name[4:]}")
+        return self.cluster.host_of(name)
+
+    # -- before anything starts -------------------------------------------------------------
+    def write_run_files(self) -> None:
+        from swarm.kernel.scenario import to_toml
+        from swarm.runtime.launcher import Launcher
+
+        self.check_hosts()
+        self.scen_path.write_text(to_toml(self.sc))
+        self.log_path.write_text("")
+        self.endpoints = self.cluster.connect_for(self.cluster.host_of("fusion"))
+        self.launcher = Launcher(self.run_id, self.scen_path, self.log_path, self.endpoints,
+                                 None)
+        files = {self.remote_paths[str(self.scen_path)]: self.scen_path.read_bytes()}
+        if self.args.faults:
+            files[self.remote_paths[str(self.args.faults)]] = Path(self.args.faults).read_bytes()
+        self.on_hosts(lambda r: [r.put(data, path) for path, data in files.items()])
+        self.start_guardian()
+
+    def check_hosts(self) -> None:
+        """Every host reachable, with the swarm command, at this version, and without a run
+        of this id: refused (exit 2) naming the host and the cause, nothing started."""
+        from swarm import __version__
+
+        want = f"swarm {__version__}"
+        d = shlex.quote(self.run_dir)
+        overwrite = self.args.overwrite
+
+        def check(r: Remote) -> None:
+            p = r.run(r.swarm_argv("--version"), check=False, timeout=30)
+            if p.returncode == UNREACHABLE and not r.local:
+                raise UsageError(f"host {r.name}: {r.why(p)}")
+            if p.returncode == 127:
+                raise UsageError(f"host {r.name}: has no {shlex.join(r.swarm)} command (install "
+                                 "the project there, or set [ssh] swarm in the cluster file)")
+            got = p.stdout.decode(errors="replace").strip()
+            if p.returncode != 0:
+                raise UsageError(f"host {r.name}: {shlex.join(r.swarm_argv('--version'))} "
+                                 f"failed: {r.why(p)}")
+            if got != want:
+                raise UsageError(f"host {r.name}: runs {got!r}, this is {want}: install the "
+                                 "same version on every host")
+            q = r.shell(f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo in-use; else "
+                        f"rm -rf {d} && mkdir -p {d}/pids {d}/journals && echo ok; fi",
+                        check=False)
+            if q.stdout.decode().strip() == "in-use":
+                raise UsageError(f"host {r.name}: run id {self.run_id!r} is in use there "
+                                 f"({self.run_dir} exists; another --run-id, or --overwrite)")
+            if q.returncode != 0:
+                raise UsageError(f"host {r.name}: cannot make {self.run_dir}: {r.why(q)}")
+            self.claimed.add(r.name)
+
+        self.on_hosts(check)
+
+    def on_hosts(self, action) -> list:
+        """``action(remote)`` on every host at once; the first failure is raised."""
+        with ThreadPoolExecutor(max_workers=max(1, len(self.remotes))) as pool:
+            return list(pool.map(action, self.remotes.values()))
+
+    def start_guardian(self) -> None:
+        """Cleans every host if this controller dies without doing it (processes and
+        rules; the files stay: the recording may be all that is left of the run)."""
+        from swarm.runtime.faults import guardian
+
+        script = host_commands.cleanup(self.run_id, self.run_dir, remove_files=False)
+        self.guardian = guardian.start("", [r.shell_argv(script)
+                                            for r in self.remotes.values()])
+
+    # -- processes --------------------------------------------------------------------------
+    def spawn(self, name: str, *args: str):
+        from agents.journal import JOURNAL_ENV
+
+        h = self.placement(name)
+        env = {JOURNAL_ENV: f"{self.run_dir}/journals/{name}.jsonl"} \
+            if name.startswith("uav-") else {}
+        connect = None if name.startswith("router@") else self.cluster.connect_for(h)
+        return self.launcher.spawn(name, *self.remote_args(list(args)), remote=self.remotes[h.name],
+                                   connect=connect, env=env, zenoh_args=False,
+                                   pidfile=f"{self.run_dir}/pids/{name}.pid")
+
+    def start_router(self) -> None:
+        for h in self.cluster.routers:
+            self.spawn_router(h)
+        for h in self.cluster.routers:
+            self.wait_router(h)
+
+    def start_router_on(self, h) -> None:
+        self.spawn_router(h)
+        self.wait_router(h)
+
+    def spawn_router(self, h) -> None:
+        c = self.cluster
+        others = [c.endpoint(r) for r in c.routers if r is not h]
+        self.spawn(f"router@{h.name}", "router", "--listen", c.endpoint(h),
+                   *[a for ep in others for a in ("--connect", ep)])
+
+    def wait_router(self, h) -> None:
+        from swarm.runtime.launcher import wait_port
+
+        wait_port(h.address, self.cluster.port, 30.0, self.launcher.find_last(f"router@{h.name}"))
+
+    def start_recorder(self, path: Path, backfill: bool = False) -> None:
+        self.remote_paths[str(path)] = f"{self.run_dir}/{path.name}"
+        super().start_recorder(path, backfill)
+
+    # -- the end ----------------------------------------------------------------------------
+    def collect(self) -> None:
+        """Every piece back from the recorder's host, then every host cleaned. A piece that
+        cannot be copied fails the run naming it (the host keeps it)."""
+        failed = []
+        remote = self.remotes[self.recorder_host.name]
+        for piece in self.pieces:
+            try:
+                remote.get(self.remote_paths[str(piece)], piece)
+            except (HostError, UsageError) as exc:
+                failed.append(str(exc))
+        self.clean_hosts(remove_files=not failed)
+        if failed:
+            raise SwarmError(f"recording not copied back: {failed[0]} (it stays on host "
+                             f"{self.recorder_host.name} in {self.run_dir})")
+
+    def clean_hosts(self, remove_files: bool) -> None:
+        """Every host this run claimed: its processes, rules and (``remove_files``) files."""
+        script = host_commands.cleanup(self.run_id, self.run_dir, remove_files)
+
+        def clean(r: Remote) -> None:
+            if r.name not in self.claimed:
+                return  # never ours (a refused run must not touch another run's files)
+            try:
+                r.shell(script, timeout=30)
+                self.claimed.discard(r.name)
+            except (HostError, UsageError):
+                pass  # an unreachable host: the guardian tries too
+
+        self.on_hosts(clean)
+
+    def prepare_faults(self) -> None:
+        from swarm.runtime.cluster_faults import ClusterFaultHost
+        from swarm.runtime.faults.nemesis import Nemesis
+
+        self.nemesis = Nemesis(self.schedule, ClusterFaultHost(self), self.args.realtime)

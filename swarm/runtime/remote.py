@@ -1,0 +1,102 @@
+"""Commands on a cluster's hosts, over OpenSSH's own client, as Jepsen's control layer does:
+no agent, ordinary commands (``kill``, ``iptables``, ``cat``) run on the host itself.
+
+A host whose destination is ``local`` runs the same commands here without ssh, so one code
+path serves both. Every ssh call is non-interactive (``BatchMode``): a host that would ask for
+a password is a host that cannot be reached.
+"""
+
+from __future__ import annotations
+
+import shlex
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarm.kernel.errors import SwarmError, UsageError
+
+SSH_BASE = ("-o", "BatchMode=yes", "-o", "ConnectTimeout=5", "-o", "ServerAliveInterval=2",
+            "-o", "ServerAliveCountMax=3", "-o", "LogLevel=ERROR")
+UNREACHABLE = 255  # ssh's own failure (the remote command's status otherwise)
+
+
+class HostError(SwarmError):
+    """A command on a host failed: the message names the host and the cause."""
+
+
+@dataclass(frozen=True)
+class Remote:
+    name: str
+    destination: str  # user@host, or "local"
+    options: tuple[str, ...] = ()
+    swarm: tuple[str, ...] = ("swarm",)
+
+    @property
+    def local(self) -> bool:
+        return self.destination == "local"
+
+    def argv(self, command: list[str], tty: bool = False) -> list[str]:
+        """The local argv that runs ``command`` (a list, quoted for the remote shell) on the
+        host."""
+        if self.local:
+            return ["sh", "-c", shlex.join(command)]
+        return ["ssh", *SSH_BASE, *self.options, *(["-T"] if not tty else []),
+                self.destination, "--", shlex.join(command)]
+
+    def shell_argv(self, script: str) -> list[str]:
+        """The argv that runs a POSIX shell ``script`` on the host."""
+        return self.argv(["sh", "-c", script])
+
+    def run(self, command: list[str], *, input: bytes | None = None, timeout: float = 30.0,
+            check: bool = True) -> subprocess.CompletedProcess:
+        return self._run(self.argv(command), input, timeout, check, shlex.join(command))
+
+    def shell(self, script: str, *, timeout: float = 30.0, check: bool = True,
+              input: bytes | None = None) -> subprocess.CompletedProcess:
+        return self._run(self.shell_argv(script), input, timeout, check, script)
+
+    def _run(self, argv, input, timeout, check, what) -> subprocess.CompletedProcess:
+        try:
+            p = subprocess.run(argv, input=input, capture_output=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise HostError(f"host {self.name}: {what.splitlines()[0][:80]}: no answer after "
+                            f"{timeout:g} s") from None
+        except FileNotFoundError as exc:
+            raise UsageError(f"host {self.name}: {exc.filename} is missing (Debian package "
+                             "openssh-client)") from None
+        if check and p.returncode != 0:
+            raise HostError(f"host {self.name}: {self.why(p)}")
+        return p
+
+    def why(self, p: subprocess.CompletedProcess) -> str:
+        err = p.stderr.decode(errors="replace").strip().splitlines()
+        last = err[-1] if err else f"exit status {p.returncode}"
+        if p.returncode == UNREACHABLE and not self.local:
+            return f"cannot be reached over ssh ({self.destination}): {last}"
+        return last
+
+    def put(self, text: bytes, path: str) -> None:
+        """Write ``text`` to ``path`` on the host (atomically: a reader never sees half)."""
+        tmp = f"{path}.part"
+        self.shell(f"cat > {shlex.quote(tmp)} && mv {shlex.quote(tmp)} {shlex.quote(path)}",
+                   input=text)
+
+    def get(self, path: str, local: Path, timeout: float = 120.0) -> None:
+        """Copy ``path`` on the host to ``local`` (through a temporary name, so that a
+        failed copy leaves no half file behind)."""
+        tmp = local.with_name(local.name + ".part")
+        with open(tmp, "wb") as out:
+            try:
+                p = subprocess.run(self.argv(["cat", path]), stdout=out,
+                                   stderr=subprocess.PIPE, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                tmp.unlink(missing_ok=True)
+                raise HostError(f"host {self.name}: copying {path} took over {timeout:g} s") \
+                    from None
+        if p.returncode != 0:
+            tmp.unlink(missing_ok=True)
+            raise HostError(f"host {self.name}: cannot copy {path}: {self.why(p)}")
+        tmp.replace(local)
+
+    def swarm_argv(self, *args: str) -> list[str]:
+        return [*self.swarm, *args]
