@@ -29,6 +29,7 @@ def decode_sample(d: dict) -> RssSample:
 
 
 EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
+REPEAT_TICK_S = 2.0  # lockstep: a step still missing samples after this publishes its tick again
 
 
 class FusionService:
@@ -129,11 +130,15 @@ class FusionService:
                 # A joiner ticks on estimates: repeat the last one so it sends its sample for
                 # the step being gathered now instead of waiting out the deadline. The others
                 # have already sent theirs and ignore an estimate they have seen.
-                data = encode(msgspec.structs.replace(
-                    self._last_estimate, seq=self.me.next(), t_wall=time.time(),
-                    members=sorted(self.members)))
-                self.pub_estimate.put(data)
-                self.published.append((self.keys.estimate, data.decode()))
+                self.repeat_tick()
+
+    def repeat_tick(self) -> None:
+        """The last estimate again (same content, new seq and members)."""
+        data = encode(msgspec.structs.replace(
+            self._last_estimate, seq=self.me.next(), t_wall=time.time(),
+            members=sorted(self.members)))
+        self.pub_estimate.put(data)
+        self.published.append((self.keys.estimate, data.decode()))
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
@@ -337,10 +342,17 @@ class FusionService:
         self._step_started = time.time()
         for item in self.message_faults.due(k):  # what a message fault held until now
             self._take(item[1], item[2], pending)
+        repeat_at = time.time() + REPEAT_TICK_S
         while not stop and time.time() < end:
             waited = self.members - self.excused - self.withheld.get(k, set())
             if not self.realtime and waited <= set(pending):
                 break  # every member's sample is in (paused or held back: not waited for)
+            if not self.realtime and time.time() >= repeat_at and \
+                    self._last_estimate is not None:
+                # a member whose tick went astray (a router's subscriptions arrive after its
+                # token, over a mesh that just healed) gets it again; the others ignore it
+                self.repeat_tick()
+                repeat_at = time.time() + REPEAT_TICK_S
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
                 self.handle(item, pending)

@@ -114,7 +114,7 @@ def cmd_keep(args) -> int:
     service = args.service[1:] if args.service[:1] == ["--"] else args.service
     if not service:
         raise UsageError("keep: give the service to run after --, e.g. swarm keep -- router")
-    return keep(service, args.pidfile)
+    return keep(service, args.pidfile, args.cwd)
 
 
 def add_parsers(sub) -> None:
@@ -123,11 +123,15 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("keep", help="run one service of a multi-host run under the "
                                     "controller's ssh session (swarm run --hosts starts it)")
     p.add_argument("--pidfile", metavar="FILE", help="write '<keeper pid> <service group>'")
+    p.add_argument("--cwd", metavar="DIR", help="run the service in this directory")
     p.add_argument("service", nargs=argparse.REMAINDER, help="-- then the service's arguments")
     p.set_defaults(func=cmd_keep)
 
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     add_zenoh(p)
+    p.add_argument("--lease-s", type=positive_float, metavar="S",
+                   help="a link silent for S s is closed (Zenoh's default: 10; a cluster's "
+                        "routers use 3, so that a partition shows within seconds)")
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("uav", help="one UAV agent process")

@@ -98,8 +98,10 @@ class Cluster:
         own = [self.endpoint(h)] if h.router else []
         return own + [self.endpoint(r) for r in self.routers if r is not h]
 
-    def run_dir(self, run_id: str) -> str:
-        return f"{self.workdir.rstrip('/')}/{run_id}"
+    def run_dir(self, run_id: str, host: str) -> str:
+        """Where ``host`` keeps the run's files (one directory per host, also when hosts
+        share a file system, as a lab's namespaces do)."""
+        return f"{self.workdir.rstrip('/')}/{run_id}/{host}"
 
 
 def _fail(source: str, where: str, what: str):

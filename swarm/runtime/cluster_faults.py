@@ -43,12 +43,15 @@ class ClusterFaultHost(RunFaultHost):
         for role in CORE:
             if role in h.roles:
                 self.supervisor.hold(role)
-        self.mission.remotes[host].shell(host_commands.kill_all(self.mission.run_dir))
+        self.mission.remotes[host].shell(host_commands.kill_all(self.mission.dirs[host]))
         end = time.monotonic() + 15.0
-        for c in self.mission.launcher.children:  # every session on it ends with its keeper
-            if c.host == host:
-                while c.alive and time.monotonic() < end:
-                    time.sleep(0.02)
+        on_host = [c for c in self.mission.launcher.children if c.host == host]
+        while any(c.alive for c in on_host) and time.monotonic() < end:
+            time.sleep(0.02)  # every session on it ends with its keeper
+        alive = [c.name for c in on_host if c.alive]
+        if alive:
+            raise HostError(f"host {host}: {', '.join(alive)} still running 15 s after the "
+                            "crash")
         self.crashed.add(host)
         return [(f"uav/{j}", False) for j in h.uavs]
 

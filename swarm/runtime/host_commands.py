@@ -22,22 +22,19 @@ def kill_all(run_dir: str) -> str:
     from the pidfiles), at once, as a crashing machine would. Files stay."""
     pids = shlex.quote(f"{run_dir}/pids")
     return (f"cd {pids} 2>/dev/null || exit 0; for f in *.pid; do [ -f \"$f\" ] || continue; "
-            "read k c < \"$f\"; kill -KILL -- \"-$c\" \"$k\" 2>/dev/null; rm -f \"$f\"; done; "
-            "exit 0")
+            "read k c < \"$f\"; kill -KILL \"-$c\" 2>/dev/null; kill -KILL \"$k\" 2>/dev/null; "
+            "rm -f \"$f\"; done; exit 0")
 
 
 def rule_specs(peer: str, mode: str) -> list[list[str]]:
-    """The rules that cut this host from ``peer`` both ways: hard refuses (a TCP reset: the
-    peer knows at once), silent drops (nobody is told until a lease runs out)."""
-    specs = []
-    for direction in ("-s", "-d"):
-        if mode == "hard":
-            specs.append([direction, peer, "-p", "tcp", "-j", "REJECT", "--reject-with",
-                          "tcp-reset"])
-            specs.append([direction, peer, "-j", "REJECT"])
-        else:
-            specs.append([direction, peer, "-j", "DROP"])
-    return specs
+    """The rules that cut this host from ``peer`` (the peer gets the mirror image): hard
+    answers the peer's TCP segments with a reset (its link closes at once, as when a cable is
+    pulled on a switch that says so), silent drops everything both ways (nobody is told until
+    a lease runs out). Hard leaves this host's own sends alone: they meet the peer's rule."""
+    if mode == "hard":
+        return [["-s", peer, "-p", "tcp", "-j", "REJECT", "--reject-with", "tcp-reset"],
+                ["-s", peer, "-j", "DROP"]]
+    return [["-s", peer, "-j", "DROP"], ["-d", peer, "-j", "DROP"]]
 
 
 def add_rules(run_id: str, specs: list[list[str]]) -> str:
@@ -69,7 +66,9 @@ def remove_chain(run_id: str) -> str:
 def cleanup(run_id: str, run_dir: str, remove_files: bool) -> str:
     """What is left of the run on the host: its processes, its rules, and (``remove_files``:
     once the recording was copied back) its directory."""
-    rm = f"; rm -rf {shlex.quote(run_dir)}" if remove_files else ""
+    parent = shlex.quote(run_dir.rsplit("/", 1)[0])
+    rm = (f"; rm -rf {shlex.quote(run_dir)}; rmdir {parent} 2>/dev/null; true"
+          if remove_files else "")
     return f"({kill_all(run_dir)}); ({remove_chain(run_id)}){rm}"
 
 

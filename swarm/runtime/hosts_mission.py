@@ -27,6 +27,9 @@ HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "inject", "drop", "
               "reorder", "late")  # what a cluster run can inject today
 
 
+ROUTER_LEASE_S = 3.0  # a silent link between hosts is closed after this (Zenoh's default: 10)
+
+
 class HostsMission(Mission):
     def __init__(self, args, scenario, progress, viewer=None):
         self.cluster = args.cluster
@@ -36,11 +39,12 @@ class HostsMission(Mission):
         super().__init__(args, scenario, progress, viewer)
         c = self.cluster
         self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
-        self.run_dir = c.run_dir(self.run_id)
+        self.dirs = {h.name: c.run_dir(self.run_id, h.name) for h in c.hosts}
         self.recorder_host = c.host_of("recorder")
-        self.remote_paths = {str(self.scen_path): f"{self.run_dir}/scenario.toml"}
+        # a service runs in its host's run directory: the paths it is given are relative
+        self.remote_paths = {str(self.scen_path): "scenario.toml"}
         if args.faults:
-            self.remote_paths[str(args.faults)] = f"{self.run_dir}/faults.toml"
+            self.remote_paths[str(args.faults)] = "faults.toml"
             self.check_schedule()
         self.common = self.remote_args(self.common)
         self.fusion_args = self.remote_args(self.fusion_args)
@@ -95,7 +99,8 @@ class HostsMission(Mission):
         files = {self.remote_paths[str(self.scen_path)]: self.scen_path.read_bytes()}
         if self.args.faults:
             files[self.remote_paths[str(self.args.faults)]] = Path(self.args.faults).read_bytes()
-        self.on_hosts(lambda r: [r.put(data, path) for path, data in files.items()])
+        self.on_hosts(lambda r: [r.put(data, f"{self.dirs[r.name]}/{name}")
+                                 for name, data in files.items()])
         self.start_guardian()
 
     def check_hosts(self) -> None:
@@ -104,10 +109,11 @@ class HostsMission(Mission):
         from swarm import __version__
 
         want = f"swarm {__version__}"
-        d = shlex.quote(self.run_dir)
         overwrite = self.args.overwrite
 
         def check(r: Remote) -> None:
+            run_dir = self.dirs[r.name]
+            d = shlex.quote(run_dir)
             p = r.run(r.swarm_argv("--version"), check=False, timeout=30)
             if p.returncode == UNREACHABLE and not r.local:
                 raise UsageError(f"host {r.name}: {r.why(p)}")
@@ -126,9 +132,9 @@ class HostsMission(Mission):
                         check=False)
             if q.stdout.decode().strip() == "in-use":
                 raise UsageError(f"host {r.name}: run id {self.run_id!r} is in use there "
-                                 f"({self.run_dir} exists; another --run-id, or --overwrite)")
+                                 f"({run_dir} exists; another --run-id, or --overwrite)")
             if q.returncode != 0:
-                raise UsageError(f"host {r.name}: cannot make {self.run_dir}: {r.why(q)}")
+                raise UsageError(f"host {r.name}: cannot make {run_dir}: {r.why(q)}")
             self.claimed.add(r.name)
 
         self.on_hosts(check)
@@ -143,21 +149,21 @@ class HostsMission(Mission):
         rules; the files stay: the recording may be all that is left of the run)."""
         from swarm.runtime.faults import guardian
 
-        script = host_commands.cleanup(self.run_id, self.run_dir, remove_files=False)
-        self.guardian = guardian.start("", [r.shell_argv(script)
-                                            for r in self.remotes.values()])
+        self.guardian = guardian.start("", [
+            r.shell_argv(host_commands.cleanup(self.run_id, self.dirs[r.name], False))
+            for r in self.remotes.values()])
 
     # -- processes --------------------------------------------------------------------------
     def spawn(self, name: str, *args: str):
         from agents.journal import JOURNAL_ENV
 
         h = self.placement(name)
-        env = {JOURNAL_ENV: f"{self.run_dir}/journals/{name}.jsonl"} \
-            if name.startswith("uav-") else {}
+        env = {JOURNAL_ENV: f"journals/{name}.jsonl"} if name.startswith("uav-") else {}
         connect = None if name.startswith("router@") else self.cluster.connect_for(h)
-        return self.launcher.spawn(name, *self.remote_args(list(args)), remote=self.remotes[h.name],
-                                   connect=connect, env=env, zenoh_args=False,
-                                   pidfile=f"{self.run_dir}/pids/{name}.pid")
+        return self.launcher.spawn(name, *self.remote_args(list(args)),
+                                   remote=self.remotes[h.name], connect=connect, env=env,
+                                   zenoh_args=False, cwd=self.dirs[h.name],
+                                   pidfile=f"{self.dirs[h.name]}/pids/{name}.pid")
 
     def start_router(self) -> None:
         for h in self.cluster.routers:
@@ -172,7 +178,8 @@ class HostsMission(Mission):
     def spawn_router(self, h) -> None:
         c = self.cluster
         others = [c.endpoint(r) for r in c.routers if r is not h]
-        self.spawn(f"router@{h.name}", "router", "--listen", c.endpoint(h),
+        self.spawn(f"router@{h.name}", "router", "--listen", c.endpoint(h), "--lease-s",
+                   str(ROUTER_LEASE_S),
                    *[a for ep in others for a in ("--connect", ep)])
 
     def wait_router(self, h) -> None:
@@ -181,7 +188,7 @@ class HostsMission(Mission):
         wait_port(h.address, self.cluster.port, 30.0, self.launcher.find_last(f"router@{h.name}"))
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
-        self.remote_paths[str(path)] = f"{self.run_dir}/{path.name}"
+        self.remote_paths[str(path)] = path.name
         super().start_recorder(path, backfill)
 
     # -- the end ----------------------------------------------------------------------------
@@ -192,23 +199,22 @@ class HostsMission(Mission):
         remote = self.remotes[self.recorder_host.name]
         for piece in self.pieces:
             try:
-                remote.get(self.remote_paths[str(piece)], piece)
+                remote.get(f"{self.dirs[remote.name]}/{self.remote_paths[str(piece)]}", piece)
             except (HostError, UsageError) as exc:
                 failed.append(str(exc))
         self.clean_hosts(remove_files=not failed)
         if failed:
             raise SwarmError(f"recording not copied back: {failed[0]} (it stays on host "
-                             f"{self.recorder_host.name} in {self.run_dir})")
+                             f"{self.recorder_host.name} in {self.dirs[remote.name]})")
 
     def clean_hosts(self, remove_files: bool) -> None:
         """Every host this run claimed: its processes, rules and (``remove_files``) files."""
-        script = host_commands.cleanup(self.run_id, self.run_dir, remove_files)
-
         def clean(r: Remote) -> None:
             if r.name not in self.claimed:
                 return  # never ours (a refused run must not touch another run's files)
             try:
-                r.shell(script, timeout=30)
+                r.shell(host_commands.cleanup(self.run_id, self.dirs[r.name], remove_files),
+                        timeout=30)
                 self.claimed.discard(r.name)
             except (HostError, UsageError):
                 pass  # an unreachable host: the guardian tries too

@@ -26,9 +26,11 @@ GRACE_S = 10.0
 SIGNALS = {"KILL", "STOP", "CONT", "INT", "TERM", "HUP"}
 
 
-def keep(args: list[str], pidfile: str | None) -> int:
+def keep(args: list[str], pidfile: str | None, cwd: str | None = None) -> int:
     from swarm.runtime.launcher import PARENT_ENV
 
+    if cwd:
+        os.chdir(cwd)  # the run's directory on this host: the service's paths are relative
     env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
     child = subprocess.Popen([sys.executable, "-m", "swarm.cli", *args],
                              stdin=subprocess.DEVNULL, env=env, start_new_session=True)

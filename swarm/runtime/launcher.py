@@ -82,7 +82,8 @@ class Launcher:
     configs: dict[str, str] | None = None  # --secure: one Zenoh config file per process
 
     def spawn(self, name: str, *args: str, zenoh_args: bool = True, wrap=None, connect=None,
-              env=None, remote=None, pidfile: str | None = None) -> Child:
+              env=None, remote=None, pidfile: str | None = None,
+              cwd: str | None = None) -> Child:
         """Start ``swarm <args>`` as child ``name``: in its own process group, dying with us.
 
         ``wrap``: an argv prefix (``ip netns exec NS``: the child in a network namespace,
@@ -90,7 +91,7 @@ class Launcher:
         environment variables. ``remote`` (a ``swarm.runtime.remote.Remote``): the child runs
         on that host under ``swarm keep`` (``pidfile`` there), over one ssh session that it
         dies with; its output comes back into the run's log, each line prefixed with the
-        host's name."""
+        host's name; ``cwd``: the directory it runs in there."""
         tail = list(args)
         if self.configs is not None:
             tail += ["--zenoh-config", self.configs[name]]
@@ -99,7 +100,9 @@ class Launcher:
         elif zenoh_args:
             tail += self._zenoh_args()
         if remote is not None:
-            return self._spawn_remote(name, tail, remote, pidfile, env or {})
+            return self._spawn_remote(name, tail, remote, env or {},
+                                      [*(["--pidfile", pidfile] if pidfile else []),
+                                       *(["--cwd", cwd] if cwd else [])])
         argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *tail]
         child = Child(name, argv)
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())}, **(env or {}))
@@ -110,12 +113,11 @@ class Launcher:
         self.children.append(child)
         return child
 
-    def _spawn_remote(self, name, tail, remote, pidfile, env) -> Child:
+    def _spawn_remote(self, name, tail, remote, env, keep_args) -> Child:
         import threading
 
         command = [*(["env", *[f"{k}={v}" for k, v in env.items()]] if env else []),
-                   *remote.swarm_argv("keep", *(["--pidfile", pidfile] if pidfile else []),
-                                      "--", *tail)]
+                   *remote.swarm_argv("keep", *keep_args, "--", *tail)]
         argv = remote.argv(command)
         child = Child(name, argv, host=remote.name)
         child.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,

@@ -29,10 +29,18 @@ def router_config(listen=(), config_file=None):
 def run_from_args(args) -> int:
     stop = StopFlag()
     conf = router_config(args.listen, args.zenoh_config)
-    if args.connect:
-        import json
+    import json
 
+    if args.connect:  # a mesh of routers: a lost peer is retried within a second
         conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+        conf.insert_json5("connect/retry", json.dumps(
+            {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
+    if getattr(args, "lease_s", None):
+        conf.insert_json5("transport/link/tx/lease", json.dumps(int(args.lease_s * 1000)))
+        # a link that cannot take what is sent (a peer cut off silently) is closed within
+        # the lease too, rather than blocking what this router forwards to everyone else
+        conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                          json.dumps(int(args.lease_s * 1e6)))
 
     def ready(session):
         where = ', '.join(args.listen) or (args.zenoh_config and f"the endpoints of "

@@ -47,6 +47,9 @@ class Partition(LinkKind):
         super().heal(host, fault, target)
         return [(w, True) for w in self.watched(target)]
 
+    def needs_backfill(self, fault) -> bool:
+        return any(t.startswith("host/") for t in fault.targets) or super().needs_backfill(fault)
+
     @staticmethod
     def watched(target: str) -> list[str]:
         """Whose token shows the cut took (and the heal): a UAV's, or the recorder's (back
