@@ -198,8 +198,11 @@ class HostsMission(Mission):
         failed = []
         remote = self.remotes[self.recorder_host.name]
         for piece in self.pieces:
+            path = f"{self.dirs[remote.name]}/{self.remote_paths[str(piece)]}"
             try:
-                remote.get(f"{self.dirs[remote.name]}/{self.remote_paths[str(piece)]}", piece)
+                if remote.shell(f"test -e {shlex.quote(path)}", check=False).returncode != 0:
+                    continue  # never made (stopped first): the verdict counts missing pieces
+                remote.get(path, piece)
             except (HostError, UsageError) as exc:
                 failed.append(str(exc))
         self.clean_hosts(remove_files=not failed)

@@ -1,0 +1,162 @@
+"""A swarm over three hosts (network namespaces, each with its own sshd), reached only over
+ssh: the controller here, every service on its host under ``swarm keep``, a router per host.
+"""
+
+import json
+import signal
+import subprocess
+import time
+import uuid
+
+import pytest
+
+from helpers import SWARM, swarm_json
+from hosts.leftover import leftovers
+from logs.reader import read_recording
+
+pytestmark = pytest.mark.root
+
+
+def rid(tag: str) -> str:
+    return f"t-{tag}-{uuid.uuid4().hex[:6]}"
+
+
+def run(lab, tmp_path, run_id, *args, check_exit=0, timeout=300):
+    p = subprocess.run([*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out",
+                        str(tmp_path), "--run-id", run_id, "--quiet", "--no-report", "--json",
+                        *args], capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == check_exit, p.stderr[-3000:]
+    return json.loads(p.stdout) if p.stdout.strip() else None
+
+
+def check(path) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWARM, "check", str(path)], capture_output=True, text=True,
+                          timeout=120)
+
+
+def events(path) -> list[dict]:
+    rec = read_recording(path)
+    return [json.loads(m.data) for m in rec.messages if m.topic.endswith("/event")]
+
+
+def schedule(tmp_path, text: str):
+    p = tmp_path / "faults.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_lockstep_over_three_hosts_equals_sim_bit_for_bit(lab, tmp_path):
+    run_id = rid("h3")
+    try:
+        s = run(lab, tmp_path, run_id, "--steps", "10", "--seed", "7", "--trace")
+    finally:
+        assert leftovers(lab, run_id) == []
+    sim = swarm_json("sim", "--uavs", "3", "--steps", "10", "--seed", "7", "--trace", "--quiet")
+    assert s["trace"] == sim["trace"]
+    assert s["lost"] == 0 and s["complete"] and s["members"] == [1, 2, 3]
+    assert check(s["mcap"]).returncode == 0
+    log = (tmp_path / f"{run_id}.log").read_text()
+    for host in ("lab-1", "lab-2", "lab-3"):  # every host's output, prefixed with its name
+        assert f"[{host}] swarm router" in log
+
+
+def test_a_host_crash_its_uavs_rejoin_and_nothing_fused_is_lost(lab, tmp_path):
+    run_id = rid("hcrash")
+    faults = schedule(tmp_path, '[[fault]]\nstep = 4\nkind = "crash"\ntarget = "host/lab-2"\n'
+                                'until_step = 7\n')
+    try:
+        s = run(lab, tmp_path, run_id, "--steps", "10", "--faults", faults)
+    finally:
+        assert leftovers(lab, run_id) == []
+    assert s["lost"] == 0 and s["complete"]
+    assert check(s["mcap"]).returncode == 0
+    ev = events(s["mcap"])
+    crash = next(e for e in ev if e["kind"] == "fault")
+    heal = next(e for e in ev if e["kind"] == "heal")
+    assert crash["detail"]["targets"] == ["host/lab-2"] and heal["step"] == 7
+    left = [e for e in ev if e["kind"] == "leave" and e["detail"].get("uav") == 2]
+    back = [e for e in ev if e["kind"] == "join" and e["sender"] == "fusion"
+            and e["detail"].get("uav") == 2 and e["t_wall"] > crash["t_wall"]]
+    assert left and back  # gone with its host, back when the host came back
+    assert not [e for e in ev if e["kind"] == "leave" and e["detail"].get("uav") != 2]
+
+
+def test_a_host_partitioned_then_a_bridge_partition_each_healed(lab, tmp_path):
+    run_id = rid("hpart")
+    faults = schedule(tmp_path, '''
+[[fault]]
+step = 3
+kind = "partition"
+target = "host/lab-2"
+until_step = 5
+
+[[fault]]
+step = 6
+kind = "partition"
+target = "host/lab-3"
+peers = ["host/lab-2"]
+until_step = 8
+''')
+    try:
+        s = run(lab, tmp_path, run_id, "--steps", "10", "--faults", faults)
+    finally:
+        assert leftovers(lab, run_id) == []
+    assert s["lost"] == 0 and s["complete"]
+    assert check(s["mcap"]).returncode == 0
+    ev = events(s["mcap"])
+    assert [e["detail"]["index"] for e in ev if e["kind"] == "heal"] == [1, 2]
+    t_bridge = next(e["t_wall"] for e in ev if e["kind"] == "fault" and e["detail"]["index"] == 2)
+    # the bridge (lab-2 and lab-3 apart, lab-1 joined to both) separates no UAV from the
+    # fusion: the routers relay through lab-1
+    assert not [e for e in ev if e["kind"] == "leave" and e["t_wall"] > t_bridge]
+
+
+def test_ctrl_c_and_a_killed_controller_leave_nothing_on_any_host(lab, tmp_path):
+    run_id = rid("hint")
+    cmd = [*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out", str(tmp_path),
+           "--run-id", run_id, "--quiet", "--no-report", "--steps", "400", "--pace", "0.2"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_step(lab, run_id)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, err[-2000:]
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert leftovers(lab, run_id) == []
+    rec = read_recording(tmp_path / f"{run_id}.mcap")  # copied back, finished cleanly
+    assert rec.footer_seen and rec.cut is None
+    assert len(rec.by_topic("/fusion/estimate")) >= 4
+    # the controller SIGKILLed: the keepers stop their services, the guardian cleans up
+    run_id = rid("hkill")
+    p = subprocess.Popen([*cmd[:9], run_id, *cmd[10:]], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    _wait_for_step(lab, run_id)
+    p.kill()
+    p.wait(30)
+    end = time.monotonic() + 60
+    while time.monotonic() < end and [x for x in leftovers(lab, run_id) if "exists" not in x]:
+        time.sleep(0.5)
+    assert [x for x in leftovers(lab, run_id) if "exists" not in x] == []
+    subprocess.run(["rm", "-rf", f"/tmp/swarm-{lab.name}/{run_id}"], check=True)
+
+
+def _wait_for_step(lab, run_id: str, step: int = 3) -> None:
+    """Until the run's fusion has published ``step``: its estimate key read through lab-1's
+    router by ``swarm`` itself (a client of its own, in a process of its own)."""
+    end = time.monotonic() + 120
+    key = f"swarm/{run_id}/fusion/estimate"
+    ep = f"tcp/{lab.state['hosts'][0]['address']}:7447"
+    probe = ("import json, sys, zenoh\n"
+             "from swarm.kernel.bus import make_config, open_session\n"
+             f"s = open_session(make_config('client', connect=[{ep!r}]), retries=5.0)\n"
+             f"r = [x.ok for x in s.get({key!r}, timeout=2.0) if x.ok is not None]\n"
+             "print(max([json.loads(x.payload.to_bytes()).get('step', 0) for x in r] or [-1]))\n"
+             "s.close()\n")
+    while time.monotonic() < end:
+        p = subprocess.run([SWARM[0], "-c", probe], capture_output=True, text=True, timeout=60)
+        if p.returncode == 0 and int(p.stdout.strip() or -1) >= step:
+            return
+        time.sleep(0.5)
+    raise TimeoutError(f"run {run_id} never reached step {step}: {p.stderr[-500:]}")
