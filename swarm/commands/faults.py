@@ -95,6 +95,16 @@ def chaos_kinds(args) -> list[str]:
     from swarm.runtime.faults.chaos import default_kinds
 
     known = registry.names()
+    if args.hosts:
+        from swarm.runtime.faults.chaos import HOST_KINDS
+
+        kinds = [k.strip() for k in (args.kinds or ",".join(HOST_KINDS)).split(",")
+                 if k.strip()]
+        bad = [k for k in kinds if k not in HOST_KINDS]
+        if bad or not kinds:
+            raise UsageError(f"--kinds: over --hosts chaos draws {', '.join(HOST_KINDS)}"
+                             + (f", not {bad[0]!r}" if bad else ""))
+        return kinds
     if args.kinds is not None:
         kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
         if not kinds:
@@ -145,8 +155,16 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     from swarm.runtime.faults.schedule import to_toml
 
     out.mkdir(parents=True, exist_ok=True)
-    entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
-                       realtime=args.realtime)
+    if args.hosts:
+        from swarm.runtime.faults.chaos import generate_hosts
+
+        c = args.cluster
+        entries = generate_hosts(seed, hosts=[h.name for h in c.hosts],
+                                 fusion_host=c.host_of("fusion").name, uavs=args.uavs,
+                                 steps=args.steps, kinds=kinds)
+    else:
+        entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
+                           realtime=args.realtime)
     sched = out / "faults.toml"
     sched.write_text(to_toml(entries))
     run_id = f"chaos-{seed}"
@@ -154,6 +172,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
                 "--deadline", str(args.deadline), "--pace", str(args.pace)]
     if args.realtime:
         run_args += ["--realtime", "--speed", str(args.speed)]
+    if args.hosts:
+        run_args += ["--hosts", str(args.hosts)]
     cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
            "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
     t = time.perf_counter()
@@ -164,7 +184,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
            "reproduce": f"swarm chaos --seed {seed} --runs 1 " + " ".join(
                [f"--uavs {args.uavs}", f"--steps {args.steps}", f"--kinds {','.join(kinds)}",
                 f"--deadline {args.deadline}"] + (["--realtime", f"--speed {args.speed}"]
-                                                  if args.realtime else []))}
+                                                  if args.realtime else [])
+               + ([f"--hosts {args.hosts}"] if args.hosts else []))}
     summary = None
     if p.stdout.strip():
         try:
@@ -286,6 +307,13 @@ def cmd_chaos(args) -> int:
     if args.replay_check and args.realtime:
         raise UsageError("--replay-check needs lockstep: a real-time run's history depends on "
                          "its clocks")
+    if args.hosts:
+        from swarm.runtime.cluster import load
+
+        if args.realtime:
+            raise UsageError("--hosts chaos runs in lockstep (leave out --realtime)")
+        args.cluster = load(args.hosts)
+        args.uavs = len(args.cluster.uav_ids)  # the cluster's UAVs
     kinds = chaos_kinds(args)
     if not kinds:
         raise UsageError("no fault kind this machine can inject was asked for")
@@ -394,6 +422,9 @@ def add_parsers(sub) -> None:
                    help="run every seed twice and require the same history, step by step "
                         "(lockstep; kinds that depend on packet timing are not compared)")
     p.add_argument("--realtime", action="store_true", help="real-time runs (at_s/for_s)")
+    p.add_argument("--hosts", metavar="CLUSTER.toml",
+                   help="runs over a cluster (swarm run --hosts): host crashes, partition "
+                        "shapes (isolated, halves, bridge), host pauses, UAV kills")
     p.add_argument("--speed", type=float_in(1.0, 1000.0), default=20.0, metavar="X")
     p.add_argument("--run-timeout", type=float_in(10.0, 86400.0), default=900.0, metavar="S",
                    help="a run that takes longer fails")

@@ -160,3 +160,28 @@ def _wait_for_step(lab, run_id: str, step: int = 3) -> None:
             return
         time.sleep(0.5)
     raise TimeoutError(f"run {run_id} never reached step {step}: {p.stderr[-500:]}")
+
+
+def test_chaos_over_hosts_is_seeded_and_draws_host_kinds(lab, tmp_path):
+    from swarm.runtime.faults.chaos import generate_hosts
+
+    hosts = ["lab-1", "lab-2", "lab-3"]
+    draws = [generate_hosts(s, hosts=hosts, fusion_host="lab-1", uavs=3, steps=12,
+                            kinds=["crash", "partition", "pause", "kill"]) for s in range(40)]
+    assert draws == [generate_hosts(s, hosts=hosts, fusion_host="lab-1", uavs=3, steps=12,
+                                    kinds=["crash", "partition", "pause", "kill"])
+                     for s in range(40)]  # a pure function of the seed
+    kinds = {e["kind"] for d in draws for e in d}
+    assert kinds == {"crash", "partition", "pause", "kill"}
+    shapes = {("peers" in e, len(e.get("peers", [])) + len(e["target"]) if "peers" in e else 1)
+              for d in draws for e in d if e["kind"] == "partition"}
+    assert (False, 1) in shapes and (True, 3) in shapes and (True, 2) in shapes  # all shapes
+    out = tmp_path / "chaos"
+    p = subprocess.run([*SWARM, "chaos", "--hosts", str(lab.dir / "cluster.toml"), "--seed", "2",
+                        "--runs", "1", "--steps", "10", "--out", str(out), "--quiet", "--json"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    summary = json.loads(p.stdout)
+    assert summary["ok"] and summary["runs"][0]["kinds"] == ["partition"]
+    assert "--hosts " in summary["runs"][0]["reproduce"]
+    assert leftovers(lab, "chaos-2") == []

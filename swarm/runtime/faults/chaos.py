@@ -87,3 +87,50 @@ def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s):
         end = steps  # a kill or stop for good: the process stays down
     e.update(spec.draw(rng, period_s))
     return e, targets, (start, end)
+
+
+HOST_KINDS = ("crash", "partition", "pause", "kill")  # what chaos draws over a cluster
+
+
+def generate_hosts(seed: int, *, hosts: list[str], fusion_host: str, uavs: int, steps: int,
+                   kinds: list[str], max_faults: int = 3) -> list[dict]:
+    """The schedule of ``seed`` over a cluster, one fault at a time: host crashes (a
+    window in seconds on the fusion's host), Jepsen's partition shapes (one host isolated,
+    random halves, a bridge: two halves that one host still joins), pauses of a host, and
+    kills of UAVs."""
+    rng = random.Random(f"swarm-chaos-hosts:{seed}")
+    entries, at = [], 2
+    for _ in range(rng.randint(1, max_faults)):
+        if at >= steps - 3:
+            break
+        kind = rng.choice(kinds)
+        length = rng.randint(1, 3)
+        e = {"step": at, "kind": kind}
+        if kind == "partition":
+            e.update(_partition_shape(rng, hosts))
+            e["mode"] = rng.choice(["hard", "silent"])
+        elif kind == "kill":
+            e["target"] = f"uav/{rng.randint(1, uavs)}"
+        else:
+            e["target"] = f"host/{rng.choice(hosts)}"
+        if kind == "crash" and e["target"] == f"host/{fusion_host}":
+            e["for_s"] = round(rng.uniform(0.5, 2.0), 3)
+            at += 2
+        else:
+            e["until_step"] = at + length
+            at += length + 1
+        entries.append(e)
+    return entries
+
+
+def _partition_shape(rng: random.Random, hosts: list[str]) -> dict:
+    shapes = ["isolated", "halves"] + (["bridge"] if len(hosts) >= 3 else [])
+    shape = rng.choice(shapes)
+    order = rng.sample(hosts, len(hosts))
+    if shape == "isolated":
+        return {"target": f"host/{order[0]}"}
+    if shape == "bridge":
+        order = order[1:]  # order[0] joins both halves
+    cut = rng.randint(1, len(order) - 1)
+    a, b = order[:cut], order[cut:]
+    return {"target": [f"host/{h}" for h in sorted(a)], "peers": [f"host/{h}" for h in sorted(b)]}
