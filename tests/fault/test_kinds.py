@@ -31,11 +31,12 @@ PROCESS_EFFECTS = {"kill", "stop", "pause", "partition", "inject"}  # seen in on
 LINK_EFFECTS = {"partition", "loss", "bandwidth", "delay"}  # seen on a real link
 REALTIME_EFFECTS = {"clock"}  # tests/fault/test_schedules.py::test_clock_skew_* (real time)
 MESSAGE_EFFECTS = {"drop", "duplicate", "reorder", "late"}  # seen in one run, below
+HOST_EFFECTS = {"crash"}  # tests/hosts/test_hosts.py (a lab of hosts over ssh)
 
 
 def test_every_registered_kind_has_an_effect_test():
     assert set(registry.names()) == (PROCESS_EFFECTS | LINK_EFFECTS | REALTIME_EFFECTS |
-                                     MESSAGE_EFFECTS)
+                                     MESSAGE_EFFECTS | HOST_EFFECTS)
 
 
 # -- link kinds on a real link ------------------------------------------------------------
