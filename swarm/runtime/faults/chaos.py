@@ -20,7 +20,8 @@ def default_kinds(realtime: bool, network_ok: bool) -> list[str]:
     ``network_ok``), in the registry's order."""
     return [k.name for k in registry.load().values()
             if (network_ok or not k.network) and (realtime or not k.realtime_only)
-            and not (realtime and k.lockstep_only)]
+            and not (realtime and k.lockstep_only)
+            and set(k.targets) - {"host"}]  # a host-only kind: chaos --hosts draws it
 
 
 def _uav_targets(rng: random.Random, uavs: int) -> list[str]:
