@@ -114,6 +114,8 @@ def chaos_kinds(args) -> list[str]:
         if bad:
             raise UsageError(f"--kinds: {bad[0]!r} is not one of {', '.join(known)}")
         for k in kinds:
+            if not set(registry.get(k).targets) - {"host"}:
+                raise UsageError(f"--kinds {k}: a fault of hosts, for chaos --hosts")
             if registry.get(k).realtime_only and not args.realtime:
                 raise UsageError(f"--kinds {k} needs --realtime")
             why = registry.get(k).probe()
