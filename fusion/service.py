@@ -19,6 +19,7 @@ from fusion.engine import FusionEngine, Sample
 from fusion.gate import Rejected, SampleGate
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
+from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
 from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, RssSample, Sender,
                                    Waypoint, decode, encode)
@@ -79,15 +80,47 @@ class FusionService:
         self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
             else None
         self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
+        self.journal = LineJournal()  # ... and on disk ($SWARM_JOURNAL), for its next life
+        self._journal_fused: dict[int, set] = {}  # step -> (uav, seq) fused, from the journal
         self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self._last_fused: list = []
 
     # -- publishing -------------------------------------------------------------------------
+    def publish(self, publisher, key: str, data: bytes) -> None:
+        """Journaled first (what is on the bus is on file, also when a kill comes between),
+        then put, then kept for the history query."""
+        self.journal.append(key, data)
+        publisher.put(data)
+        self.published.append((key, data.decode()))
+
+    def take_journal(self) -> int:
+        """A resuming fusion: what its earlier lives published (on this host's disk) is
+        answered for as its own, and its sequence goes on after theirs. Returns how many."""
+        import json
+
+        earlier = []
+        for key, data in self.journal.entries():
+            try:
+                msg = json.loads(data)
+                seq = int(msg["seq"])
+            except (ValueError, KeyError, TypeError):
+                continue  # not a message of ours (a torn or foreign line)
+            earlier.append((key, data.decode()))
+            self.me.seq = max(self.me.seq, seq)
+            if key == self.keys.estimate:  # what each step fused ([uav, seq] pairs)
+                try:
+                    est = decode(data, Estimate)
+                except (msgspec.ValidationError, msgspec.DecodeError):
+                    continue
+                if est.step > 0:
+                    self._journal_fused[est.step] = {(f.uav_id, f.seq) for f in est.fused}
+        self.published[:0] = earlier
+        return len(earlier)
+
     def event(self, kind: str, text: str, **detail) -> None:
         data = encode(Event(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
                             t_wall=time.time(), kind=kind, text=text, detail=detail))
-        self.pub_event.put(data)
-        self.published.append((self.keys.event, data.decode()))
+        self.publish(self.pub_event, self.keys.event, data)
 
     def _waypoint_pub(self, uav_id: int):
         pub = self._waypoint_pubs.get(uav_id)
@@ -109,8 +142,7 @@ class FusionService:
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0,
                        nuisance=e.nuisance() if self.step else {})
         data = encode(msg)
-        self.pub_estimate.put(data)
-        self.published.append((self.keys.estimate, data.decode()))
+        self.publish(self.pub_estimate, self.keys.estimate, data)
         self._last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
@@ -137,8 +169,7 @@ class FusionService:
         data = encode(msgspec.structs.replace(
             self._last_estimate, seq=self.me.next(), t_wall=time.time(),
             members=sorted(self.members)))
-        self.pub_estimate.put(data)
-        self.published.append((self.keys.estimate, data.decode()))
+        self.publish(self.pub_estimate, self.keys.estimate, data)
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
@@ -260,6 +291,8 @@ class FusionService:
                 _take_recorder_history(r, samples, fused)
             except (KeyError, TypeError, ValueError, AttributeError):
                 garbled += 1
+        for k, refs in self._journal_fused.items():  # our own word for what each step fused
+            fused[k] = set(refs)
         if not samples and not fused:
             return False
         k_last = max(fused, default=0)
@@ -277,8 +310,9 @@ class FusionService:
             self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
             self.engine.update(k, self._last_batch)
         self.step = k_last
-        # carry on the sequence: past what the UAVs saw and what the recorder has of us
-        self.me.seq = max(last_seq, self._recorded_seq())
+        # carry on the sequence: past what the UAVs saw, what the recorder has of us and what
+        # our earlier lives journaled
+        self.me.seq = max(self.me.seq, last_seq, self._recorded_seq())
         pending = self._early.setdefault(k_last + 1, {})
         done = set().union(*fused.values()) if fused else set()
         for ref, s in sorted(samples.items()):
@@ -366,8 +400,7 @@ class FusionService:
         data = encode(Control(run=self.run, sender="fusion", step=self.step,
                               seq=self.me.next(), t_wall=time.time(), action="barrier",
                               at_step=step))
-        self.pub_control.put(data)
-        self.published.append((self.keys.control, data.decode()))
+        self.publish(self.pub_control, self.keys.control, data)
         end = time.monotonic() + self.barrier_timeout_s
         later = self._early.setdefault(step, {})
         self._holding = True
@@ -432,8 +465,7 @@ class FusionService:
             data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading))
-            self._waypoint_pub(j).put(data)
-            self.published.append((self.keys.waypoint(j), data.decode()))
+            self.publish(self._waypoint_pub(j), self.keys.waypoint(j), data)
         self.publish_estimate(fused, final=final)
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
@@ -468,6 +500,8 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                             speed, converge_m, pace_s, barrier_steps=barrier_steps,
                             message_faults=message_faults)
         keys = svc.keys
+        if resume:
+            svc.take_journal()
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                         svc.inbox.callback("alive"),
@@ -504,6 +538,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
                   rejected=dict(svc.gate.counts))
         leave(token, *queryables, *subs)
+        svc.journal.close()
     finally:
         session.close()
     return stop.exit_code

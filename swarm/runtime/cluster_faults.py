@@ -19,6 +19,8 @@ class ClusterFaultHost(RunFaultHost):
     def __init__(self, mission):
         super().__init__(mission)
         self.cuts: dict[str, list[tuple[str, list[str]]]] = {}  # host -> (on host, rule)
+        self.lossy: dict[str, list[list[str]]] = {}  # host -> its loss rules
+        self.shaped: dict[str, tuple[list[str], str]] = {}  # host -> (devices, qdisc)
         self.crashed: set[str] = set()
 
     @property
@@ -64,12 +66,16 @@ class ClusterFaultHost(RunFaultHost):
         if "recorder" in h.roles:
             self.supervisor.release("recorder")
             m.restart_recorder(m.launcher.find_last("recorder"))
+        waits = [(f"uav/{j}", True) for j in h.uavs]
         if "fusion" in h.roles:
             self.supervisor.release("fusion")
             m.restart_fusion()
+            # up (its queryables with it) before the heal's backfill asks it for what its
+            # earlier life published (its journal on this host's disk)
+            waits.append(("fusion/", True))
         for j in h.uavs:
             self.respawn_uav(j)
-        return [(f"uav/{j}", True) for j in h.uavs]
+        return waits
 
     # -- partitions -------------------------------------------------------------------------
     def cut_host(self, host: str, peers: list[str], mode: str) -> list[tuple[str, bool]]:
@@ -79,7 +85,7 @@ class ClusterFaultHost(RunFaultHost):
         added: list[tuple[str, list[str]]] = []
         self.cuts[host] = added
         for a, b in [(host, p) for p in others] + [(p, host) for p in others]:
-            specs = host_commands.rule_specs(address[b], mode)
+            specs = tagged(host_commands.rule_specs(address[b], mode), f"partition-{host}")
             self.mission.remotes[a].shell(host_commands.add_rules(self.mission.run_id, specs))
             added += [(a, s) for s in specs]
         return [(f"uav/{j}", False) for j in sorted(self.unreachable() - before)]
@@ -91,13 +97,56 @@ class ClusterFaultHost(RunFaultHost):
         for a, spec in added:
             by_host.setdefault(a, []).append(spec)
         for a, specs in by_host.items():
-            left = self.mission.remotes[a].shell(
-                host_commands.delete_rules(self.mission.run_id, specs)).stdout.decode()
-            still = [s for s in specs if " ".join(s[:2]) in left]
-            if still:
-                raise HostError(f"host {a}: the partition's rules are still there after the "
-                                f"heal: {' '.join(still[0])}")
+            self.delete(a, specs, f"partition-{host}")
         return [(f"uav/{j}", True) for j in sorted(before - self.unreachable())]
+
+    def lossy_host(self, host: str, percent: float) -> None:
+        """A random share of ``host``'s packets to and from every other host dropped, by
+        iptables on the host itself."""
+        specs = tagged([s for h in self.cluster.hosts if h.name != host
+                        for s in host_commands.loss_specs(h.address, percent)], f"loss-{host}")
+        self.mission.remotes[host].shell(host_commands.add_rules(self.mission.run_id, specs))
+        self.lossy[host] = specs
+
+    def heal_loss(self, host: str) -> None:
+        self.delete(host, self.lossy.pop(host, []), f"loss-{host}")
+
+    # -- shaping: the host's egress to the other hosts ---------------------------------------
+    def shape_host(self, host: str, qdisc: list[str]) -> None:
+        """``qdisc`` (tbf for bandwidth, netem for delay) on every interface the host
+        reaches the other hosts through."""
+        r = self.mission.remotes[host]
+        peers = [h.address for h in self.cluster.hosts if h.name != host]
+        devices = r.shell(host_commands.egress_devices(peers)).stdout.decode().split()
+        if not devices:
+            raise HostError(f"host {host}: no interface reaches the other hosts")
+        r.shell(host_commands.shape(devices, qdisc))
+        self.shaped[host] = (devices, qdisc[0])
+
+    def unshape_host(self, host: str) -> None:
+        devices, qdisc = self.shaped.pop(host, ([], ""))
+        if not devices:
+            return
+        left = self.mission.remotes[host].shell(host_commands.unshape(devices)).stdout.decode()
+        if f"qdisc {qdisc}" in left:
+            raise HostError(f"host {host}: the {qdisc} qdisc is still there after the heal")
+
+    def write_clock(self, uav_id: int, offset_s: float) -> None:
+        h = self.cluster.host_of(f"uav/{uav_id}")
+        self.mission.remotes[h.name].put(f"{offset_s!r}\n".encode(),
+                                         f"{self.mission.dirs[h.name]}/clock/uav-{uav_id}.offset")
+
+    def delete(self, host: str, specs: list[list[str]], tag: str) -> None:
+        """Remove ``specs`` from ``host``'s chain and verify that none of ``tag``'s is left."""
+        left = self.mission.remotes[host].shell(
+            host_commands.delete_rules(self.mission.run_id, specs)).stdout.decode()
+        if tag in left:
+            raise HostError(f"host {host}: rules of {tag} are still there after the heal")
+
+
+def tagged(specs: list[list[str]], tag: str) -> list[list[str]]:
+    """Each rule marked with the fault it belongs to (what a heal verifies is gone)."""
+    return [[*s[:2], "-m", "comment", "--comment", tag, *s[2:]] for s in specs]
 
     def unreachable(self) -> set[int]:
         """The UAVs no path of uncut links joins to the fusion's host now (the routers

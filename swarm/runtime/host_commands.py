@@ -37,6 +37,36 @@ def rule_specs(peer: str, mode: str) -> list[list[str]]:
     return [["-s", peer, "-j", "DROP"], ["-d", peer, "-j", "DROP"]]
 
 
+def loss_specs(peer: str, percent: float) -> list[list[str]]:
+    """A random ``percent`` of the packets to and from ``peer`` dropped."""
+    match = ["-m", "statistic", "--mode", "random", "--probability", f"{percent / 100:.6f}"]
+    return [["-s", peer, *match, "-j", "DROP"], ["-d", peer, *match, "-j", "DROP"]]
+
+
+def egress_devices(peers: list[str]) -> str:
+    """Prints the interfaces the host reaches ``peers`` through, one per line."""
+    lines = "; ".join(f"ip -o route get {shlex.quote(p)} | sed -n 's/.* dev \\([^ ]*\\).*/\\1/p'"
+                      for p in peers)
+    return f"{{ {lines}; }} | sort -u"
+
+
+def shape(devices: list[str], qdisc: list[str]) -> str:
+    """``qdisc`` (tc arguments after ``root``) on each device's egress."""
+    return " && ".join(f"tc qdisc replace dev {shlex.quote(d)} root {shlex.join(qdisc)}"
+                       for d in devices)
+
+
+def unshape(devices: list[str]) -> str:
+    """The devices' root qdiscs removed, then what is left printed (the heal checks it)."""
+    return "; ".join([f"tc qdisc del dev {shlex.quote(d)} root 2>/dev/null" for d in devices] +
+                     [f"tc qdisc show dev {shlex.quote(d)} root" for d in devices])
+
+
+NETEM_PROBE = ("ip link add swarm-probe type dummy 2>/dev/null || exit 3; "
+               "tc qdisc add dev swarm-probe root netem delay 1ms 2>/dev/null; r=$?; "
+               "ip link del swarm-probe; exit $r")
+
+
 def add_rules(run_id: str, specs: list[list[str]]) -> str:
     c = chain(run_id)
     lines = [f"iptables -N {c} 2>/dev/null || true"]

@@ -23,8 +23,9 @@ from swarm.runtime import host_commands
 from swarm.runtime.mission import Mission
 from swarm.runtime.remote import UNREACHABLE, HostError, Remote
 
-HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "inject", "drop", "duplicate",
-              "reorder", "late")  # what a cluster run can inject today
+HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
+              "clock", "inject", "drop", "duplicate", "reorder", "late")
+BETWEEN_HOSTS = ("partition", "loss", "bandwidth", "delay")  # act on a host's links
 
 
 ROUTER_LEASE_S = 3.0  # a silent link between hosts is closed after this (Zenoh's default: 10)
@@ -59,9 +60,9 @@ class HostsMission(Mission):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): target "
                                  "'router': a cluster has a router per host (crash or "
                                  "partition host/NAME)")
-            if f.kind == "partition" and not all(t.startswith("host/") for t in f.targets):
-                raise UsageError(f"{self.args.faults}: fault {f.index} (partition): over "
-                                 "--hosts a partition cuts hosts (target host/NAME)")
+            if f.kind in BETWEEN_HOSTS and not all(t.startswith("host/") for t in f.targets):
+                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
+                                 f"--hosts a {f.kind} acts between hosts (target host/NAME)")
             for t in f.targets:
                 h = self.cluster.host(t[5:]) if t.startswith("host/") else None
                 if f.kind == "crash" and h is not None and "fusion" in h.roles and \
@@ -110,6 +111,8 @@ class HostsMission(Mission):
 
         want = f"swarm {__version__}"
         overwrite = self.args.overwrite
+        delayed = {t[5:] for f in (self.schedule.faults if self.schedule else ())
+                   if f.kind == "delay" for t in f.targets}
 
         def check(r: Remote) -> None:
             run_dir = self.dirs[r.name]
@@ -128,7 +131,7 @@ class HostsMission(Mission):
                 raise UsageError(f"host {r.name}: runs {got!r}, this is {want}: install the "
                                  "same version on every host")
             q = r.shell(f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo in-use; else "
-                        f"rm -rf {d} && mkdir -p {d}/pids {d}/journals && echo ok; fi",
+                        f"rm -rf {d} && mkdir -p {d}/pids {d}/journals {d}/clock && echo ok; fi",
                         check=False)
             if q.stdout.decode().strip() == "in-use":
                 raise UsageError(f"host {r.name}: run id {self.run_id!r} is in use there "
@@ -136,6 +139,10 @@ class HostsMission(Mission):
             if q.returncode != 0:
                 raise UsageError(f"host {r.name}: cannot make {run_dir}: {r.why(q)}")
             self.claimed.add(r.name)
+            if r.name in delayed and r.shell(host_commands.NETEM_PROBE,
+                                             check=False).returncode != 0:
+                raise UsageError(f"host {r.name}: a delay fault needs the netem qdisc (kernel "
+                                 "module sch_netem, Debian package iproute2), and root there")
 
         self.on_hosts(check)
 
@@ -155,10 +162,16 @@ class HostsMission(Mission):
 
     # -- processes --------------------------------------------------------------------------
     def spawn(self, name: str, *args: str):
-        from agents.journal import JOURNAL_ENV
+        from swarm.kernel.journal import JOURNAL_ENV
 
         h = self.placement(name)
-        env = {JOURNAL_ENV: f"journals/{name}.jsonl"} if name.startswith("uav-") else {}
+        from agents.clock import CLOCK_FILE_ENV
+
+        env = {JOURNAL_ENV: f"journals/{name}.jsonl"} \
+            if name.startswith("uav-") or name == "fusion" else {}
+        if name.startswith("uav-") and self.schedule is not None and \
+                "clock" in self.schedule.kinds:
+            env[CLOCK_FILE_ENV] = f"clock/uav-{name[4:]}.offset"
         connect = None if name.startswith("router@") else self.cluster.connect_for(h)
         return self.launcher.spawn(name, *self.remote_args(list(args)),
                                    remote=self.remotes[h.name], connect=connect, env=env,

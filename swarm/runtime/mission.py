@@ -159,8 +159,8 @@ class Mission:
         if self.lab is not None and name in self.lab.links:
             wrap = self.lab.exec_argv(name, [])
             connect = [self.lab.endpoint(name, self.port)]
-        if name.startswith("uav-"):  # its journal: what it published, kept when it dies
-            from agents.journal import JOURNAL_ENV
+        if name.startswith("uav-") or name == "fusion":  # what it published, kept when it dies
+            from swarm.kernel.journal import JOURNAL_ENV
 
             env[JOURNAL_ENV] = str(self.journal_dir / f"{name}.jsonl")
         if self.schedule is not None and "clock" in self.schedule.kinds and \

@@ -81,7 +81,7 @@ def test_a_host_crash_its_uavs_rejoin_and_nothing_fused_is_lost(lab, tmp_path):
     assert not [e for e in ev if e["kind"] == "leave" and e["detail"].get("uav") != 2]
 
 
-def test_a_host_partitioned_then_a_bridge_partition_each_healed(lab, tmp_path):
+def test_a_host_partitioned_then_a_bridge_partition_then_a_lossy_host_each_healed(lab, tmp_path):
     run_id = rid("hpart")
     faults = schedule(tmp_path, '''
 [[fault]]
@@ -96,6 +96,13 @@ kind = "partition"
 target = "host/lab-3"
 peers = ["host/lab-2"]
 until_step = 8
+
+[[fault]]
+step = 8
+kind = "loss"
+target = "host/lab-3"
+percent = 20
+until_step = 9
 ''')
     try:
         s = run(lab, tmp_path, run_id, "--steps", "10", "--faults", faults)
@@ -104,7 +111,7 @@ until_step = 8
     assert s["lost"] == 0 and s["complete"]
     assert check(s["mcap"]).returncode == 0
     ev = events(s["mcap"])
-    assert [e["detail"]["index"] for e in ev if e["kind"] == "heal"] == [1, 2]
+    assert [e["detail"]["index"] for e in ev if e["kind"] == "heal"] == [1, 2, 3]
     t_bridge = next(e["t_wall"] for e in ev if e["kind"] == "fault" and e["detail"]["index"] == 2)
     # the bridge (lab-2 and lab-3 apart, lab-1 joined to both) separates no UAV from the
     # fusion: the routers relay through lab-1

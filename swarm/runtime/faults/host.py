@@ -63,3 +63,15 @@ class FaultHost(Protocol):
 
     def heal_host(self, host: str) -> list[tuple[str, bool]]:
         """Undo every cut involving ``host``, verified on each host."""
+
+    def lossy_host(self, host: str, percent: float) -> None:
+        """Drop a random ``percent`` of ``host``'s traffic with the other hosts."""
+
+    def heal_loss(self, host: str) -> None:
+        """Undo ``lossy_host``, verified on the host."""
+
+    def shape_host(self, host: str, qdisc: list[str]) -> None:
+        """A qdisc (``tbf ...``, ``netem ...``) on the host's egress to the other hosts."""
+
+    def unshape_host(self, host: str) -> None:
+        """Undo ``shape_host``, verified on the host."""

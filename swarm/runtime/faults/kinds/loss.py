@@ -2,7 +2,7 @@
 
 from swarm.runtime.faults import netns
 from swarm.runtime.faults.kinds import register
-from swarm.runtime.faults.kinds.base import Param
+from swarm.runtime.faults.kinds.base import Param, host_name
 from swarm.runtime.faults.kinds.network import LinkKind
 
 
@@ -13,6 +13,7 @@ class Loss(LinkKind):
     doc = "drop a random percent of the targets' packets for the window"
     params = (Param("percent", "share of packets dropped", required=True, lo=0, hi=100,
                     lo_open=True),)
+    targets = ("uav", "fusion", "recorder", "router", "host")  # a host: its traffic to the others
 
     def probe(self):
         return netns.probe("iptables", ["iptables", "-A", "OUTPUT", "-m", "statistic",
@@ -20,9 +21,18 @@ class Loss(LinkKind):
                                         "DROP"], "iptables' statistic match")
 
     def apply(self, host, fault, target, state):
+        if target.startswith("host/"):
+            host.lossy_host(host_name(target), fault.params["percent"])
+            return []
         for name in self.links(host, target):
             host.lab.drop(name, fault.params["percent"])
         return []
+
+    def heal(self, host, fault, target):
+        if target.startswith("host/"):
+            host.heal_loss(host_name(target))
+            return []
+        return super().heal(host, fault, target)
 
     def draw(self, rng, period_s):
         return {"percent": rng.choice([10, 25, 50])}
