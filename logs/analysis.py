@@ -49,8 +49,10 @@ def loss_report(rec) -> dict:
     """Messages each process says it sent against those recorded (distinct sequence numbers).
 
     Senders are the processes that held a liveliness token or said goodbye; the sent count is
-    what the 'bye' event declares, else the highest sequence seen (a crashed process). Messages
-    from anyone else (spoofed, unknown) are not the recording's to account for.
+    what the 'bye' event declares, else the highest sequence seen (a crashed process), in its
+    own messages or in the fusion's word for it (a sample the fusion fused was sent, also
+    when it is not in the recording). Messages from anyone else (spoofed, unknown) are not
+    the recording's to account for.
     """
     h = history_of(rec)
     known = set()
@@ -68,10 +70,14 @@ def loss_report(rec) -> dict:
         if e.kind == "event" and e.msg.kind == "bye" and isinstance(e.msg.detail.get("sent"),
                                                                       int):
             declared[sender] = e.msg.detail["sent"]
+    acked: dict[str, int] = {}  # uav/J -> the highest seq of its samples fused
+    for e in h.estimates():
+        for f in e.msg.fused:
+            acked[f"uav/{f.uav_id}"] = max(acked.get(f"uav/{f.uav_id}", 0), f.seq)
     per = {}
-    for sender in sorted(known | set(declared)):
+    for sender in sorted(known | set(declared) | set(acked)):
         got = seqs.get(sender, set())
-        sent = declared.get(sender, max(got, default=0))
+        sent = declared.get(sender, max(max(got, default=0), acked.get(sender, 0)))
         recorded = sum(1 for q in got if 1 <= q <= sent)
         per[sender] = {"sent": sent, "recorded": recorded, "lost": sent - recorded,
                        "declared": sender in declared}

@@ -144,10 +144,6 @@ class ClusterFaultHost(RunFaultHost):
             raise HostError(f"host {host}: rules of {tag} are still there after the heal")
 
 
-def tagged(specs: list[list[str]], tag: str) -> list[list[str]]:
-    """Each rule marked with the fault it belongs to (what a heal verifies is gone)."""
-    return [[*s[:2], "-m", "comment", "--comment", tag, *s[2:]] for s in specs]
-
     def unreachable(self) -> set[int]:
         """The UAVs no path of uncut links joins to the fusion's host now (the routers
         relay: a host cut from the fusion's but not from a third host is still reached)."""
@@ -162,3 +158,8 @@ def tagged(specs: list[list[str]], tag: str) -> list[list[str]]:
             seen.add(a)
             todo += [b for b in names if b not in seen and frozenset((a, b)) not in cut]
         return {j for name in names if name not in seen for j in self.cluster.host(name).uavs}
+
+
+def tagged(specs: list[list[str]], tag: str) -> list[list[str]]:
+    """Each rule marked with the fault it belongs to (what a heal verifies is gone)."""
+    return [[*s[:2], "-m", "comment", "--comment", tag, *s[2:]] for s in specs]

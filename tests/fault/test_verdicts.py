@@ -30,17 +30,29 @@ def run(tmp_path, sched, steps, *extra, tag="v"):
 
 
 def test_a_run_that_lost_data_exits_1_naming_the_loss(tmp_path):
-    """The recorder down over steps 5-8 while the fusion is killed at 6 (and resumes): what
-    the fusion published at step 5 went nowhere (no recorder, and its keeper's memory died
-    with it). Exit 1, one line naming who lost what."""
+    """The recorder down over steps 5-8 while UAV 2 is killed for good at 6: what UAV 2
+    published at step 5 went nowhere (no recorder, and no next life reads its journal).
+    Exit 1, one line naming who lost what."""
     sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "recorder"\n'
                                'until_step = 8\n\n[[fault]]\nstep = 6\nkind = "kill"\n'
-                               'target = "fusion"\n')
+                               'target = "uav/2"\n')
     p, s = run(tmp_path, sched, 10, "--no-report", tag="lost")
     assert s is not None and s["lost"] > 0, p.stderr[-1500:]
     assert p.returncode == 1, p.stderr[-1500:]
     last = p.stderr.strip().splitlines()[-1]
-    assert last.startswith("swarm run: error: data lost:") and "fusion" in last, last
+    assert last.startswith("swarm run: error: data lost:") and "uav/2" in last, last
+
+
+def test_a_killed_fusion_keeps_its_journal_so_a_recorder_down_meanwhile_loses_nothing(
+        tmp_path):
+    """The recorder down over 5-8 while the fusion is killed at 6 (and resumes): what the
+    fusion published at step 5 is in its journal on disk, which its next life answers for
+    (this lost data before the fusion journaled): lost 0, exit 0."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\ntarget = "recorder"\n'
+                               'until_step = 8\n\n[[fault]]\nstep = 6\nkind = "kill"\n'
+                               'target = "fusion"\n')
+    p, s = run(tmp_path, sched, 10, "--no-report", tag="fjournal")
+    assert p.returncode == 0 and s["lost"] == 0, p.stderr[-1500:]
 
 
 def test_a_killed_uav_keeps_its_journal_so_a_recorder_down_meanwhile_loses_nothing(tmp_path):

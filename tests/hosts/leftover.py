@@ -16,6 +16,9 @@ def leftovers(lab: HostLab, run_id: str) -> list[str]:
         rules = subprocess.run(["ip", "netns", "exec", ns, "iptables", "-S"],
                                capture_output=True, text=True).stdout
         found += [f"{ns}: {r}" for r in rules.splitlines() if "SWARM-" in r]
+        qdiscs = subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "show"],
+                                capture_output=True, text=True).stdout
+        found += [f"{ns}: {q}" for q in qdiscs.splitlines() if " tbf " in q or " netem " in q]
     workdir = f"/tmp/swarm-{lab.name}/{run_id}"
     if os.path.exists(workdir):
         found.append(f"{workdir} exists")

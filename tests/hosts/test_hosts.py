@@ -118,6 +118,27 @@ until_step = 9
     assert not [e for e in ev if e["kind"] == "leave" and e["t_wall"] > t_bridge]
 
 
+def test_a_host_with_little_bandwidth_and_a_delay_this_kernel_cannot_make(lab, tmp_path):
+    run_id = rid("hbw")
+    faults = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "bandwidth"\n'
+                                'target = "host/lab-3"\nkbit = 64\nuntil_step = 5\n')
+    try:
+        s = run(lab, tmp_path, run_id, "--steps", "8", "--faults", faults)
+    finally:
+        assert leftovers(lab, run_id) == []  # the tbf qdisc gone with the heal
+    assert s["lost"] == 0 and check(s["mcap"]).returncode == 0
+    heal = next(e for e in events(s["mcap"]) if e["kind"] == "heal")
+    assert heal["detail"]["targets"] == ["host/lab-3"]
+    # netem is probed on the host before anything starts (this kernel has none)
+    delay = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "delay"\ntarget = "host/lab-2"\n'
+                               'ms = 50\nuntil_step = 5\n')
+    p = subprocess.run([*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out",
+                        str(tmp_path / "d"), "--run-id", run_id + "d", "--faults", delay,
+                        "--quiet"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "host lab-2: a delay fault needs the netem qdisc" in p.stderr
+    assert leftovers(lab, run_id + "d") == []
+
+
 def test_ctrl_c_and_a_killed_controller_leave_nothing_on_any_host(lab, tmp_path):
     run_id = rid("hint")
     cmd = [*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out", str(tmp_path),
