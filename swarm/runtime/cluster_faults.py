@@ -100,10 +100,11 @@ class ClusterFaultHost(RunFaultHost):
             self.delete(a, specs, f"partition-{host}")
         return [(f"uav/{j}", True) for j in sorted(before - self.unreachable())]
 
-    def lossy_host(self, host: str, percent: float) -> None:
-        """A random share of ``host``'s packets to and from every other host dropped, by
-        iptables on the host itself."""
+    def lossy_host(self, host: str, percent: float, peers=()) -> None:
+        """A random share of ``host``'s packets to and from ``peers`` (default: every other
+        host) dropped, by iptables on the host itself."""
         specs = tagged([s for h in self.cluster.hosts if h.name != host
+                        and (not peers or h.name in peers)
                         for s in host_commands.loss_specs(h.address, percent)], f"loss-{host}")
         self.mission.remotes[host].shell(host_commands.add_rules(self.mission.run_id, specs))
         self.lossy[host] = specs

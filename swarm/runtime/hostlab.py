@@ -58,21 +58,37 @@ class HostLab:
         return lab
 
     # -- up ---------------------------------------------------------------------------------
-    def up(self, roles: list[list[str]] | None = None, swarm: str | None = None) -> Path:
+    def up(self, roles: list[list[str]] | None = None, swarm: str | None = None,
+           uavs: int | None = None) -> Path:
         """Make the hosts and write ``cluster.toml`` (``roles``: each host's roles; default:
-        router everywhere, recorder and fusion on the first, the UAVs one per host)."""
+        router everywhere, recorder and fusion on the first, ``uavs`` UAVs (default: one per
+        host) dealt round the hosts). A failure half-way removes what was made."""
+        self.check_can()
+        try:
+            return self._up(roles, swarm, uavs)
+        except BaseException:
+            self.down()
+            raise
+
+    def check_can(self) -> None:
+        """Root, the tools, a free directory: refused with one line naming what is missing."""
         if os.geteuid() != 0:
-            raise UsageError("a lab needs root (network namespaces, a bridge, sshd)")
+            raise UsageError("a lab needs root (network namespaces, a bridge, sshd): run it "
+                             "with sudo")
         for tool, package in (("ip", "iproute2"), ("ssh-keygen", "openssh-client"),
                               ("ssh", "openssh-client")):
             if shutil.which(tool) is None:
                 raise UsageError(f"{tool} is missing (Debian package {package})")
         if not os.access(SSHD, os.X_OK):
             raise UsageError(f"{SSHD} is missing (Debian package openssh-server)")
-        self.dir.mkdir(parents=True, exist_ok=True)
         if self.state_path.exists():
             raise UsageError(f"{self.dir}: a lab is in use there (swarm lab down {self.dir} "
                              "first)")
+        if not 1 <= self.count <= 200:
+            raise UsageError(f"--hosts {self.count}: a lab has 1 to 200 hosts")
+
+    def _up(self, roles, swarm, uavs) -> Path:
+        self.dir.mkdir(parents=True, exist_ok=True)
         self.save()
         self.keys()
         block = free_block(zlib.crc32(self.name.encode()))
@@ -88,7 +104,7 @@ class HostLab:
             self.host(i, str(addresses[9 + i]), bridge)
         for h in self.state["hosts"]:
             self.wait_ssh(h)
-        return self.write_cluster(roles, swarm)
+        return self.write_cluster(roles, swarm, uavs)
 
     def keys(self) -> None:
         for key in ("id_ed25519", "host_ed25519"):
@@ -137,7 +153,7 @@ class HostLab:
                 f"UserKnownHostsFile={self.dir / 'known_hosts'}", "-o",
                 "StrictHostKeyChecking=yes"]
 
-    def write_cluster(self, roles, swarm) -> Path:
+    def write_cluster(self, roles, swarm, uavs=None) -> Path:
         from swarm.kernel.toml_files import literal
 
         hostkey = (self.dir / "host_ed25519.pub").read_text().split()[:2]
@@ -147,7 +163,7 @@ class HostLab:
         if roles is None:
             roles = [["router"] + (["recorder", "fusion"] if i == 0 else [])
                      for i in range(len(hosts))]
-            for j in range(1, len(hosts) + 1):
+            for j in range(1, (uavs or len(hosts)) + 1):
                 roles[(j - 1) % len(hosts)].append(f"uav/{j}")
         swarm = swarm or f"{sys.executable} -m swarm.cli"
         lines = ["# written by swarm lab: hosts are network namespaces of this machine",
@@ -164,6 +180,18 @@ class HostLab:
     def exec_argv(self, host: str, argv: list[str]) -> list[str]:
         ns = next(h["namespace"] for h in self.state["hosts"] if h["name"] == host)
         return ["ip", "netns", "exec", ns, *argv]
+
+    # -- status -----------------------------------------------------------------------------
+    def status(self) -> list[dict]:
+        """Each host: its name, namespace, address, whether it exists, and what runs on it."""
+        exist = set(namespaces())
+        running = self.processes()
+        out = []
+        for h in self.state.get("hosts", []):
+            ns = h["namespace"]
+            out.append({**h, "exists": ns in exist,
+                        "processes": [describe(p) for p in running.get(ns, [])]})
+        return out
 
     # -- down -------------------------------------------------------------------------------
     def processes(self) -> dict[str, list[int]]:
@@ -199,6 +227,21 @@ class HostLab:
         if not left:
             self.state_path.unlink(missing_ok=True)
         return left
+
+
+def describe(pid: int) -> str:
+    """A process as ``swarm uav --id 2`` or ``sshd``: what a person needs to tell them apart."""
+    try:
+        argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+    except OSError:
+        return f"{pid} (gone)"
+    words = [a.decode(errors="replace") for a in argv if a]
+    if "swarm.cli" in words:
+        rest = words[words.index("swarm.cli") + 1:]
+        if rest[:1] == ["keep"] and "--" in rest:
+            return f"{pid} swarm keep -- " + " ".join(rest[rest.index("--") + 1:][:3])
+        return f"{pid} swarm " + " ".join(rest[:3])
+    return f"{pid} {Path(words[0]).name if words else '?'}"
 
 
 def namespaces() -> list[str]:

@@ -64,8 +64,9 @@ class FaultHost(Protocol):
     def heal_host(self, host: str) -> list[tuple[str, bool]]:
         """Undo every cut involving ``host``, verified on each host."""
 
-    def lossy_host(self, host: str, percent: float) -> None:
-        """Drop a random ``percent`` of ``host``'s traffic with the other hosts."""
+    def lossy_host(self, host: str, percent: float, peers=()) -> None:
+        """Drop a random ``percent`` of ``host``'s traffic with ``peers`` (default: every
+        other host)."""
 
     def heal_loss(self, host: str) -> None:
         """Undo ``lossy_host``, verified on the host."""

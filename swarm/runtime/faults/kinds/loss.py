@@ -12,7 +12,9 @@ class Loss(LinkKind):
     rank = 5
     doc = "drop a random percent of the targets' packets for the window"
     params = (Param("percent", "share of packets dropped", required=True, lo=0, hi=100,
-                    lo_open=True),)
+                    lo_open=True),
+              Param("peers", "a host target: only its traffic with these hosts (default: "
+                             "with every other host)", type="targets"))
     targets = ("uav", "fusion", "recorder", "router", "host")  # a host: its traffic to the others
 
     def probe(self):
@@ -22,7 +24,8 @@ class Loss(LinkKind):
 
     def apply(self, host, fault, target, state):
         if target.startswith("host/"):
-            host.lossy_host(host_name(target), fault.params["percent"])
+            host.lossy_host(host_name(target), fault.params["percent"],
+                            [host_name(p) for p in fault.params.get("peers") or []])
             return []
         for name in self.links(host, target):
             host.lab.drop(name, fault.params["percent"])

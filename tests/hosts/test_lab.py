@@ -1,0 +1,99 @@
+"""``swarm lab``: hosts made and removed for real (namespaces, a bridge, an sshd each),
+reached over ssh with the lab's own keys; a lab in use, a lab whose ``up`` failed half-way and
+a lab whose run crashed are all removed by ``down``, which is safe twice."""
+
+import json
+import subprocess
+import tomllib
+
+import pytest
+
+from helpers import SWARM, wait_gone
+from swarm.runtime.hostlab import HostLab, namespaces
+
+pytestmark = pytest.mark.root
+
+
+def lab_cmd(*args, timeout=120) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWARM, "lab", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_up_status_down_twice(tmp_path):
+    d = tmp_path / "lab"
+    p = lab_cmd("up", "--hosts", "2", "--uavs", "3", "--out", str(d), "--json")
+    try:
+        assert p.returncode == 0, p.stderr
+        made = json.loads(p.stdout)
+        cluster = tomllib.loads((d / "cluster.toml").read_text())
+        assert [h["roles"] for h in cluster["host"]] == [
+            ["router", "recorder", "fusion", "uav/1", "uav/3"], ["router", "uav/2"]]
+        for h in cluster["host"]:  # reached over ssh with the lab's key and known_hosts
+            q = subprocess.run(["ssh", "-o", "BatchMode=yes", *cluster["ssh"]["options"],
+                                h["ssh"], "ip", "-4", "-o", "addr"], capture_output=True,
+                               text=True, timeout=30)
+            assert q.returncode == 0 and h["address"] in q.stdout, q.stderr
+        again = lab_cmd("up", "--hosts", "2", "--out", str(d))
+        assert again.returncode == 2 and "a lab is in use there" in again.stderr
+        st = json.loads(lab_cmd("status", str(d), "--json").stdout)
+        assert [h["exists"] for h in st["hosts"]] == [True, True]
+        assert all(any("sshd" in x for x in h["processes"]) for h in st["hosts"])
+    finally:
+        down = lab_cmd("down", str(d))
+    assert down.returncode == 0 and "removed" in down.stdout
+    assert not {h["namespace"] for h in made["hosts"]} & set(namespaces())
+    assert not (d / "lab.json").exists() and not (d / "id_ed25519").exists()
+    twice = lab_cmd("down", str(d))
+    assert twice.returncode == 0 and "nothing to remove" in twice.stdout
+
+
+def test_an_up_that_fails_half_way_leaves_nothing(tmp_path):
+    d = tmp_path / "half"
+    blocker = f"{HostLab(d).name}br"  # the bridge's name taken: up fails after the keys
+    subprocess.run(["ip", "link", "add", blocker, "type", "dummy"], check=True)
+    try:
+        p = lab_cmd("up", "--hosts", "2", "--out", str(d))
+        assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert not (d / "lab.json").exists() and not (d / "id_ed25519").exists()
+        assert not [n for n in namespaces() if n.startswith(HostLab(d).name)]
+    finally:
+        subprocess.run(["ip", "link", "del", blocker], check=True)
+    assert lab_cmd("down", str(d)).returncode == 0
+
+
+def test_down_after_a_crashed_run_removes_every_process(tmp_path):
+    d = tmp_path / "crashed"
+    assert lab_cmd("up", "--hosts", "2", "--out", str(d)).returncode == 0
+    lab = HostLab.open(d)
+    run = subprocess.Popen([*SWARM, "run", "--hosts", str(d / "cluster.toml"), "--out",
+                            str(tmp_path / "out"), "--steps", "500", "--pace", "0.2",
+                            "--quiet", "--no-report", "--run-id", "t-labcrash"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        import time
+
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not any(
+                "uav" in x for h in lab.status() for x in h["processes"]):
+            time.sleep(0.2)
+        assert any("uav" in x for h in lab.status() for x in h["processes"])
+        run.kill()  # the controller dies: its hosts are left as they are
+        run.wait(10)
+    finally:
+        down = lab_cmd("down", str(d))
+    assert down.returncode == 0, down.stderr
+    assert not [n for n in namespaces() if n.startswith(lab.name)]
+    assert wait_gone("t-labcrash") == []  # the guardian's and down's work, together
+
+
+def test_the_ready_schedules_fit_a_lab_of_three():
+    from pathlib import Path
+
+    from swarm.runtime.faults.schedule import load
+
+    files = sorted((Path(__file__).parents[2] / "docs" / "faults").glob("*.toml"))
+    assert {f.stem for f in files} >= {"host-crash", "leader-isolated", "bridge-partition",
+                                       "lossy-link"}
+    for f in files:
+        s = load(f, uavs=3, steps=20, realtime=False, hosts=("lab-1", "lab-2", "lab-3"))
+        assert s.faults and all(t.startswith("host/") for x in s.faults for t in x.targets)
