@@ -57,6 +57,8 @@ class UavAgent:
         self.events: list[Event] = []
         self.fused: dict[int, int] = {}  # step -> seq of our sample fused at that step
         self.last_fusion_seq = 0
+        self.term = 0  # the highest leader term seen: orders of an older one are fenced off
+        self.flown_term = 0  # the term of the waypoint flown to the pose now
 
     # -- outgoing ---------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
@@ -70,7 +72,7 @@ class UavAgent:
         z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
         sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
                            t_wall=self.clock.now(), uav_id=self.id, position=self.pos,
-                           heading=self.heading, rss_db=z)
+                           heading=self.heading, rss_db=z, term=self.flown_term)
         self.samples.append(sample)
         self.publish("rss", sample)
 
@@ -100,8 +102,16 @@ class UavAgent:
                 math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
             self.reject("invalid", f"waypoint rejected (sender {wp.sender!r}, uav {wp.uav_id})")
             return
+        if wp.term < self.term:
+            self.reject("fenced", f"waypoint of term {wp.term} after term {self.term}: an "
+                                  "old leader's order, not applied")
+            return
+        self.term = wp.term
         if wp.step <= self.step:
             return  # for a step already flown: a resumed fusion's copy of what it sent before
+        if self.command is not None and self.command.step == wp.step and \
+                self.command.term > wp.term:
+            return
         self.command = wp
 
     def on_estimate(self, payload: bytes):
@@ -114,6 +124,10 @@ class UavAgent:
         if est.sender != "fusion" or est.run != self.run:
             self.reject("invalid", f"estimate from {est.sender!r} of run {est.run!r}")
             return None
+        if est.term < self.term:
+            self.reject("fenced", f"estimate of term {est.term} after term {self.term}")
+            return None
+        self.term = est.term
         for ref in est.fused:
             if ref.uav_id == self.id:
                 self.fused[est.step] = ref.seq
@@ -126,6 +140,7 @@ class UavAgent:
         step_m, turn = u.step_m, math.radians(u.max_turn_deg)
         cmd = self.command
         if cmd is not None and cmd.step == step:
+            self.flown_term = cmd.term
             self.pos, self.heading, problem = follow(self.pos, self.heading, cmd.waypoint,
                                                      cmd.heading, step_m, turn)
             if problem:

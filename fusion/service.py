@@ -81,6 +81,11 @@ class FusionService:
             else None
         self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
         self.journal = LineJournal()  # ... and on disk ($SWARM_JOURNAL), for its next life
+        # replicas (fusion.replica): the leader's term on every order, the check that its
+        # lease still holds before each publish, and a standby's silence
+        self.term = 0
+        self.fence = None
+        self.standby = False
         self._journal_fused: dict[int, set] = {}  # step -> (uav, seq) fused, from the journal
         self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self._last_fused: list = []
@@ -88,7 +93,15 @@ class FusionService:
     # -- publishing -------------------------------------------------------------------------
     def publish(self, publisher, key: str, data: bytes) -> None:
         """Journaled first (what is on the bus is on file, also when a kill comes between),
-        then put, then kept for the history query."""
+        then put, then kept for the history query. A standby publishes nothing; a leader
+        whose lease may have run out neither (``Fenced``)."""
+        if self.standby:
+            self.me.seq -= 1  # its number was taken just before (me.next()): give it back
+            return
+        if self.fence is not None and not self.fence():
+            from fusion.replica import Fenced
+
+            raise Fenced(f"term {self.term}: the lease was not renewed in time")
         self.journal.append(key, data)
         publisher.put(data)
         self.published.append((key, data.decode()))
@@ -140,7 +153,7 @@ class FusionService:
                        members=sorted(self.members), fused=fused, estimator=e.estimator_name,
                        planner=e.planner_name, rejected=dict(self.gate.counts),
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0,
-                       nuisance=e.nuisance() if self.step else {})
+                       nuisance=e.nuisance() if self.step else {}, term=self.term)
         data = encode(msg)
         self.publish(self.pub_estimate, self.keys.estimate, data)
         self._last_estimate = msg
@@ -168,11 +181,13 @@ class FusionService:
         """The last estimate again (same content, new seq and members)."""
         data = encode(msgspec.structs.replace(
             self._last_estimate, seq=self.me.next(), t_wall=time.time(),
-            members=sorted(self.members)))
+            members=sorted(self.members), term=self.term))
         self.publish(self.pub_estimate, self.keys.estimate, data)
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
+        if tag in ("est", "evt", "wp"):
+            return  # a replica's view of a leader, queued before it led (fusion.replica)
         if tag == "alive":
             self._liveliness(key, deleted)
             return
@@ -464,7 +479,8 @@ class FusionService:
                              "step": k + 1}
             data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
-                                   waypoint=cmd.waypoint, heading=cmd.heading))
+                                   waypoint=cmd.waypoint, heading=cmd.heading,
+                                   term=self.term))
             self.publish(self._waypoint_pub(j), self.keys.waypoint(j), data)
         self.publish_estimate(fused, final=final)
         if converged and k < self.steps:
@@ -492,13 +508,23 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
          expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
          converge_m: float | None = None, pace_s: float = 0.0,
          wait_recorder: float = 0.0, resume: bool = False, barrier_steps=(),
-         message_faults=()) -> int:
+         message_faults=(), etcd: str | None = None, replica: int = 1,
+         lease_ttl: float = 3.0) -> int:
     session = open_session(config)
     try:
-        refuse_if_live(session, Keys(run_id).alive("fusion", "*"), f"a fusion of run {run_id}")
+        if etcd is None:
+            refuse_if_live(session, Keys(run_id).alive("fusion", "*"),
+                           f"a fusion of run {run_id}")
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
                             speed, converge_m, pace_s, barrier_steps=barrier_steps,
                             message_faults=message_faults)
+        if etcd is not None:  # one replica of several: elected through etcd
+            from fusion.replica import run_replica
+
+            if resume:
+                svc.take_journal()
+            return run_replica(session, svc, stop, etcd=etcd, replica=replica, ttl=lease_ttl,
+                               expect=expect, resume=resume)
         keys = svc.keys
         if resume:
             svc.take_journal()

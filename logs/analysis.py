@@ -85,7 +85,8 @@ def loss_report(rec) -> dict:
 
 
 def _own_event(sender: str) -> bool:
-    return sender in ("fusion", "launcher", "recorder") or sender.startswith("uav/")
+    return sender in ("fusion", "launcher", "recorder") or sender.startswith(("uav/",
+                                                                              "standby/"))
 
 
 def result_of(rec) -> MissionResult | None:

@@ -31,13 +31,15 @@ from logs.checks import fusion
 from logs.checks import membership
 from logs.checks import motion
 from logs.checks import refusion
+from logs.checks import leadership
 from logs.checks.base import FAILED, INVARIANTS, OK, UNKNOWN, Result, Verdict, run_checks
 from logs.checks.view import RunView
 from swarm.kernel.errors import RecordingError, SwarmError
 
 MODULES = (recording, schedule, fusion, membership, motion, refusion)
 __all__ = ["FAILED", "INVARIANTS", "OK", "UNKNOWN", "Result", "RunView", "Verdict", "check",
-           "run_checks"]
+           "run_checks", "fusion", "leadership", "membership", "motion", "recording",
+           "refusion", "schedule"]
 
 
 def check(rec, names=None) -> Verdict:

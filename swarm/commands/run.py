@@ -9,7 +9,7 @@ import json
 
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, check_resources,
-                                    load_scenario, nonneg_int)
+                                    int_at_least, load_scenario, nonneg_int, positive_float)
 from swarm.kernel.errors import SwarmError
 
 
@@ -112,6 +112,11 @@ def add_parsers(sub) -> None:
     p.add_argument("--faults", metavar="FILE.toml",
                    help="a fault schedule: kill, stop, pause, partition, loss, bandwidth, "
                         "delay, clock, inject (see README); every fault healed by the end")
+    p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
+                   help="K fusion replicas: one leads (elected in an etcd the run starts), "
+                        "the others follow in shadow and take over when it is lost")
+    p.add_argument("--lease-ttl", type=positive_float, default=3.0, metavar="S",
+                   help="with replicas: the leader's lease in etcd (a failover takes ~S s)")
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="run over several machines: each service on the host the cluster file "
                         "gives it, started over ssh (see README, \"Across machines\")")

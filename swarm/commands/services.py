@@ -60,7 +60,9 @@ def cmd_fusion(args) -> int:
                 realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
                 pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume,
                 barrier_steps=args.barrier_steps,
-                message_faults=message_fault_entries(args.message_faults))
+                message_faults=message_fault_entries(args.message_faults),
+                etcd=args.etcd if args.standby else None, replica=args.replica,
+                lease_ttl=args.lease_ttl)
 
 
 def message_fault_entries(path) -> list[dict]:
@@ -159,6 +161,14 @@ def add_parsers(sub) -> None:
     p.add_argument("--barrier-steps", type=step_list, default=(), metavar="K,K,...",
                    help="lockstep: before the tick of these steps, wait for the fault "
                         "scheduler's resume on swarm/<run>/control (swarm run --faults)")
+    p.add_argument("--standby", action="store_true",
+                   help="one of several replicas: a hot standby until etcd (--etcd) elects it")
+    p.add_argument("--etcd", default="http://127.0.0.1:2379", metavar="URL",
+                   help="the etcd a --standby replica campaigns in (default %(default)s)")
+    p.add_argument("--replica", type=positive_int, default=1, metavar="R",
+                   help="this replica's number (its name in etcd: fusion-R)")
+    p.add_argument("--lease-ttl", type=positive_float, default=3.0, metavar="S",
+                   help="the leader's lease in etcd: a failover takes about this long")
     p.add_argument("--message-faults", metavar="FILE.toml",
                    help="a fault schedule whose message kinds (drop, duplicate, reorder, "
                         "late) this fusion applies to incoming samples")

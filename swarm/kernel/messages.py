@@ -33,6 +33,7 @@ class RssSample(Header, kw_only=True):
     position: tuple[float, float]
     heading: float
     rss_db: float
+    term: int = 0  # the leader's term whose waypoint it flew (0: a single fusion, no etcd)
 
 
 class Waypoint(Header, kw_only=True):
@@ -41,6 +42,7 @@ class Waypoint(Header, kw_only=True):
     uav_id: int
     waypoint: tuple[float, float]
     heading: float
+    term: int = 0  # the fusion leader's term (etcd's creation revision of its key): a fence
 
 
 class FusedRef(msgspec.Struct, array_like=True):
@@ -63,6 +65,7 @@ class Estimate(Header, kw_only=True):
     t0_wall: float = 0.0  # real-time mode: wall time of step 0
     # posterior (mean, sd) of each channel parameter the estimator does not know
     nuisance: dict[str, tuple[float, float]] = {}
+    term: int = 0  # the leader's term (0: a single fusion, no etcd)
 
 
 class Truth(Header, kw_only=True):

@@ -41,6 +41,13 @@ def load_schedule(args, scenario):
         why = registry.get(kind).probe()
         if why is not None:
             raise UsageError(f"fault kind {kind} {why}; the run is refused, not run without it")
+    replicas = getattr(args, "fusion_replicas", 1) or 1
+    named = sorted(t for t in targets if t.startswith("fusion/"))
+    if named and replicas < 2:
+        raise UsageError(f"target {named[0]} needs --fusion-replicas 2 or more")
+    if replicas > 1 and "fusion" in targets:
+        raise UsageError("with --fusion-replicas, a fault names fusion/leader or "
+                         "fusion/standby (who that is is asked of etcd when it applies)")
     if "router" in targets and args.connect:
         raise UsageError("a fault on the router needs the run's own router (without --connect)")
     if "inject" in sched.kinds and args.secure:
@@ -55,6 +62,7 @@ class RunFaultHost:
 
     def __init__(self, mission):
         self.mission = mission
+        self.paused_replicas: dict[str, str] = {}  # fusion-leader -> fusion-R it paused
 
     @property
     def supervisor(self):
@@ -68,6 +76,15 @@ class RunFaultHost:
         self.mission.event(kind, text, step=step, **detail)
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
+        if name in ("fusion-leader", "fusion-standby"):
+            # which replica: asked of etcd when the fault applies; the heal continues that
+            # same process (by then another one leads)
+            if sig == signal.SIGCONT and name in self.paused_replicas:
+                name = self.paused_replicas.pop(name)
+            else:
+                alias, name = name, self.mission.replica_child(name[7:])
+                if sig == signal.SIGSTOP:
+                    self.paused_replicas[alias] = name
         child = self.mission.launcher.find_last(name)
         if child is None or not child.alive:
             return

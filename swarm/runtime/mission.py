@@ -64,6 +64,8 @@ class Mission:
             from swarm.runtime.fault_setup import load_schedule
 
             self.schedule = load_schedule(args, self.sc)
+        self.replicas = getattr(args, "fusion_replicas", 1) or 1
+        self.etcd = None  # with replicas: the run's etcd member (swarm.runtime.etcd)
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
@@ -159,7 +161,7 @@ class Mission:
         if self.lab is not None and name in self.lab.links:
             wrap = self.lab.exec_argv(name, [])
             connect = [self.lab.endpoint(name, self.port)]
-        if name.startswith("uav-") or name == "fusion":  # what it published, kept when it dies
+        if name.startswith(("uav-", "fusion")):  # what it published, kept when it dies
             from swarm.kernel.journal import JOURNAL_ENV
 
             env[JOURNAL_ENV] = str(self.journal_dir / f"{name}.jsonl")
@@ -293,7 +295,49 @@ class Mission:
                               self.log_path)
 
     def start_fusion(self) -> None:
+        if self.replicas > 1:
+            self.start_replicas()
+            return
         self.spawn("fusion", "fusion", *self.fusion_args, "--expect", str(self.sc.uavs.count))
+
+    def start_replicas(self) -> None:
+        """An etcd member of our own, then every replica as a standby: etcd elects one."""
+        from swarm.runtime.etcd import Member
+
+        self.etcd = Member(self.out / f".{self.run_id}.etcd").start(self.log_path)
+        for r in range(1, self.replicas + 1):
+            self.spawn_replica(r)
+
+    def spawn_replica(self, r: int, resume: bool = False):
+        return self.spawn(f"fusion-{r}", "fusion", *self.fusion_args, "--expect",
+                          str(self.sc.uavs.count), "--standby", "--etcd", self.etcd.url,
+                          "--replica", str(r), "--lease-ttl", str(self.args.lease_ttl),
+                          *(["--resume"] if resume else []))
+
+    def replica_child(self, role: str) -> str:
+        """The child name of the replica that leads now (``role`` "leader"), or of a live
+        one that does not ("standby"), as etcd says."""
+        from fusion.leadership import Leadership
+
+        who = Leadership(self.etcd.url, self.run_id, "launcher").leader()
+        leader = who[0] if who else ""
+        if role == "leader":
+            return leader
+        alive = [c.name for c in self.launcher.children
+                 if c.name.startswith("fusion-") and c.alive and c.name != leader]
+        return alive[0] if alive else ""
+
+    def tend_replicas(self) -> None:
+        """A replica that died (killed, or fenced off by its lease) comes back as a
+        standby; it rebuilds its state from the UAVs' histories and follows the leader."""
+        for r in range(1, self.replicas + 1):
+            c = self.launcher.find_last(f"fusion-{r}")
+            if c is None or c.alive or c.expected_exit or self.watch.final:
+                continue
+            c.expected_exit = True
+            self.event("restart", f"fusion-{r} exited with {c.proc.returncode}; back as a "
+                                  "standby", child=c.name, code=c.proc.returncode)
+            self.spawn_replica(r, resume=True)
 
     def restart_fusion(self) -> None:
         self.spawn("fusion", "fusion", *self.fusion_args, "--resume")
@@ -309,6 +353,8 @@ class Mission:
                 self.watch.pump(0.1)
                 if self.supervisor.tend():
                     last_progress = time.monotonic()
+                if self.replicas > 1:
+                    self.tend_replicas()
                 if self.nemesis is not None:
                     self.drive_nemesis()
                 est = self.watch.last_estimate
@@ -407,6 +453,8 @@ class Mission:
             self.launcher.shutdown()
         if self.lab is not None:
             self.lab.close()
+        if self.etcd is not None:
+            self.etcd.stop()
         shutil.rmtree(self.journal_dir, ignore_errors=True)
         if self.schedule is not None:
             from swarm.runtime.fault_setup import clock_dir

@@ -27,6 +27,7 @@ from swarm.runtime.faults import kinds as registry
 from swarm.runtime.faults.kinds.base import is_number, target_class
 
 CORE_TARGETS = ("fusion", "recorder", "router")
+REPLICA_TARGETS = ("fusion/leader", "fusion/standby")  # with --fusion-replicas: who, when
 TIME_FIELDS = ("step", "until_step", "at_s", "for_s")
 
 
@@ -116,7 +117,7 @@ def expand_targets(target, uavs: int, source: str, i: int, kind, hosts=(),
                                                    f"({', '.join(hosts)})")
         elif t == "uav/*":
             out += [f"uav/{j}" for j in range(1, uavs + 1)]
-        elif t in CORE_TARGETS:
+        elif t in CORE_TARGETS or t in REPLICA_TARGETS:
             out.append(t)
         elif t.startswith("uav/") and t[4:].isdigit() and 1 <= int(t[4:]) <= uavs:
             out.append(f"uav/{int(t[4:])}")
@@ -262,7 +263,7 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
             if until > steps:
                 _fail(source, i, kind, "until_step", f"{until} is past the mission's last "
                                                      f"step ({steps})")
-            if any(t in ("fusion", "router") for t in targets) and \
+            if any(t in ("fusion", "router") or t.startswith("fusion/") for t in targets) and \
                     registry.get(kind).window != "never":
                 _fail(source, i, kind, "until_step", "cannot end a window on the "
                       f"{'fusion' if 'fusion' in targets else 'router'}: it drives the "

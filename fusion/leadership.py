@@ -1,0 +1,90 @@
+"""Who of several fusion replicas leads, decided in etcd (as Patroni and Kubernetes do).
+
+A replica campaigns by creating the run's leader key only if it is absent (etcd3gw's
+``create``: a transaction), attached to a lease of ``ttl`` seconds; the key's creation
+revision is the leader's **term**, a number that only grows, carried by every estimate and
+waypoint it publishes. A UAV applies orders only from the highest term it has seen (the
+fence: Jepsen found locks and leases alone cannot give mutual exclusion). The leader renews
+its lease every ``ttl / 4`` from a thread; it may publish only while its last renewal is
+younger than ``ttl / 2`` (``valid``), so it stops before the lease can have expired and a
+successor been elected, even when it was paused or cut off from etcd and does not know it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+
+class Leadership:
+    def __init__(self, endpoint: str, run_id: str, name: str, ttl: float = 3.0):
+        import etcd3gw
+
+        host, port = endpoint.rsplit("//", 1)[-1].rsplit(":", 1)
+        self.client = etcd3gw.client(host=host, port=int(port), timeout=max(1.0, ttl / 3))
+        self.key = f"/swarm/{run_id}/fusion/leader"
+        self.name = name
+        self.ttl = ttl
+        self.term = 0
+        self.lease = None
+        self._renewed = 0.0  # monotonic time of the last renewal that etcd acknowledged
+        self._stop = threading.Event()
+        self._thread = None
+
+    # -- what a replica asks -----------------------------------------------------------------
+    def campaign(self) -> int:
+        """Become leader if nobody is: the new term, or 0 (someone leads, or etcd does not
+        answer)."""
+        try:
+            lease = self.client.lease(ttl=max(1, round(self.ttl)))
+            t = time.monotonic()
+            if not self.client.create(self.key, self.name, lease=lease):
+                lease.revoke()
+                return 0
+            meta = self.client.get(self.key, metadata=True)
+        except Exception:  # etcd down or without quorum: no leader from us
+            return 0
+        if not meta or meta[0][0].decode() != self.name:
+            return 0
+        self.lease, self._renewed = lease, t
+        self.term = int(meta[0][1]["create_revision"])
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._keep, daemon=True, name="lease")
+        self._thread.start()
+        return self.term
+
+    def leader(self) -> tuple[str, int] | None:
+        """(name, term) of the leader now, or None (none, or etcd does not answer)."""
+        try:
+            meta = self.client.get(self.key, metadata=True)
+        except Exception:
+            return None
+        if not meta:
+            return None
+        return meta[0][0].decode(), int(meta[0][1]["create_revision"])
+
+    def valid(self) -> bool:
+        """Whether a leader may still publish: renewed within half the lease."""
+        return self.term > 0 and time.monotonic() - self._renewed < self.ttl / 2
+
+    def resign(self) -> None:
+        self._stop.set()
+        lease, self.lease, self.term = self.lease, None, 0
+        if lease is not None:
+            try:
+                lease.revoke()
+            except Exception:
+                pass
+
+    # -- the lease --------------------------------------------------------------------------
+    def _keep(self) -> None:
+        while not self._stop.wait(self.ttl / 4):
+            lease = self.lease
+            if lease is None:
+                return
+            t = time.monotonic()
+            try:
+                if lease.refresh() > 0:
+                    self._renewed = t
+            except Exception:
+                pass  # not renewed: valid() runs out on its own

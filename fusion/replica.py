@@ -1,0 +1,262 @@
+"""A fusion replica (``swarm fusion --standby --etcd URL``): hot standby until etcd makes it
+leader (``fusion.leadership``), then the fusion; a leader that loses its lease stops.
+
+A standby follows the bus in shadow: it keeps every RSS sample it hears and, for each
+estimate the leader publishes, re-fuses exactly the samples that estimate lists, in its
+order, so that its state equals the leader's at every step; a difference is an event
+(``standby-diverged``, which ``swarm check`` counts). On becoming leader (a new term) it
+continues from that state: it publishes its tick again (the same estimate and waypoints,
+with its term) and fuses the next step from the samples it kept. In lockstep, with no sample
+lost, the estimates and waypoints after a failover equal those of an undisturbed run.
+
+A leader whose lease was not renewed in time (``Leadership.valid``) publishes nothing more:
+it says so on its own key and exits with ``EXIT_FENCED``; the launcher starts it again as a
+standby, which rebuilds its state from the UAVs' histories like a resumed fusion.
+"""
+
+from __future__ import annotations
+
+import time
+
+import msgspec
+
+from fusion.engine import Sample
+from swarm.kernel.messages import Estimate, Event, RssSample, Sender, decode, encode
+
+EXIT_FENCED = 4  # a leader that lost its lease: fenced off, restarted as a standby
+
+
+class Stamp(msgspec.Struct):
+    """The part of any message that says who sent it and where in its sequence."""
+
+    run: str = ""
+    sender: str = ""
+    seq: int = 0
+
+
+class Fenced(Exception):
+    """The leader's lease may have run out: it must not publish again."""
+
+
+class Shadow:
+    """The standby's bookkeeping over a ``FusionService``: the samples it heard, the
+    leader's estimates re-fused on its own engine, its own events (sender ``standby/R``)."""
+
+    def __init__(self, svc, replica: int, publish_event):
+        self.svc = svc
+        self.replica = replica
+        self.pool: dict[tuple[int, int], RssSample] = {}
+        self.me = Sender(svc.run, f"standby/{replica}")
+        self.publish_event = publish_event
+        self.diverged = 0
+        self.leader_term = 0
+        self.leader_seq = 0  # the highest sequence number heard from the leader
+
+    def event(self, kind: str, text: str, **detail) -> None:
+        self.publish_event(encode(Event(run=self.svc.run, sender=self.me.sender,
+                                        step=self.svc.step, seq=self.me.next(),
+                                        t_wall=time.time(), kind=kind, text=text,
+                                        detail=detail)))
+
+    def seen(self, payload: bytes) -> None:
+        """Any message of the leader's: where its sequence is (a successor goes on after)."""
+        try:
+            stamp = msgspec.json.decode(payload, type=Stamp)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        if stamp.sender == "fusion" and stamp.run == self.svc.run:
+            self.leader_seq = max(self.leader_seq, stamp.seq)
+
+    def on_rss(self, payload: bytes) -> None:
+        try:
+            s = decode(payload, RssSample)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return  # the leader's gate counts what is malformed
+        self.pool.setdefault((s.uav_id, s.seq), s)
+
+    def on_estimate(self, payload: bytes) -> None:
+        """The leader's estimate: re-fuse what it lists and compare."""
+        svc = self.svc
+        try:
+            est = decode(payload, Estimate)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return
+        if est.sender != "fusion" or est.run != svc.run or est.term < self.leader_term:
+            return
+        self.leader_term = est.term
+        svc.members = set(est.members)
+        if est.step <= svc.step:
+            svc._last_estimate = est if est.step == svc.step else svc._last_estimate
+            return  # a repeated tick, or a step we already have
+        if est.step != svc.step + 1:
+            self.event("standby-gap", f"standby {self.replica}: leader at step {est.step}, "
+                                      f"we at {svc.step}: catching up", leader_step=est.step)
+            self.catch_up()
+            if svc.step == est.step:
+                svc._last_estimate = est
+            if est.step != svc.step + 1:
+                return
+        batch = []
+        for ref in est.fused:
+            s = self.pool.get((ref.uav_id, ref.seq))
+            if s is None:  # not heard (we subscribed late?): the UAVs' histories have it
+                self.event("standby-gap", f"standby {self.replica}: step {est.step} fused "
+                                          f"uav {ref.uav_id} seq {ref.seq}, which we did not "
+                                          "hear: catching up", leader_step=est.step)
+                self.catch_up()
+                if svc.step == est.step:
+                    svc._last_estimate = est
+                return  # else behind still (the UAVs had not seen it yet): the next one
+            batch.append(s)
+        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db) for s in batch]
+        svc.step = est.step
+        for s in batch:
+            svc.gate.accept(s)
+            svc.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
+                                   "step": s.step}
+        svc.engine.update(est.step, samples)
+        svc._last_batch, svc._last_fused = samples, list(est.fused)
+        svc._last_estimate = est
+        mine = (tuple(float(v) for v in svc.engine.estimate),
+                tuple(tuple(float(v) for v in row) for row in svc.engine.covariance))
+        if mine != (tuple(est.estimate), tuple(tuple(r) for r in est.P)):
+            self.diverged += 1
+            self.event("standby-diverged", f"standby {self.replica}: step {est.step} "
+                                           f"re-fused to {list(mine[0])}, the leader has "
+                                           f"{list(est.estimate)}", step_of=est.step,
+                       mine=list(mine[0]), leader=list(est.estimate))
+
+    def catch_up(self) -> None:
+        """Behind the leader (started late, or missed an estimate): the state rebuilt from
+        the UAVs' histories and the recorder's, as a resumed fusion does."""
+        from fusion.engine import FusionEngine
+        from fusion.gate import SampleGate
+
+        svc = self.svc
+        e = svc.engine  # resume() re-fuses every step: on a fresh engine and gate
+        svc.engine = FusionEngine(svc.sc, e.estimator_name, e.planner_name, svc.sc.run.seed)
+        svc.gate = SampleGate(svc.run, svc.sc.uavs.step_m)
+        svc.step = 0
+        svc.resume()
+
+
+def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expect: int,
+                resume: bool) -> int:
+    """One replica's life: shadow until elected, lead until done or fenced."""
+    from fusion.leadership import Leadership
+    from swarm.kernel.bus import leave, reliable_publisher
+
+    keys = svc.keys
+    pub_event = reliable_publisher(session, keys.event)
+    shadow = Shadow(svc, replica, pub_event.put)
+    lead = Leadership(etcd, svc.run, f"fusion-{replica}", ttl)
+    subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
+            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
+                                                    svc.inbox.callback("alive"), history=True),
+            session.declare_subscriber(keys.control, svc.inbox.callback("ctl"))]
+    watching = [session.declare_subscriber(keys.estimate, svc.inbox.callback("est")),
+                session.declare_subscriber(keys.event, svc.inbox.callback("evt")),
+                session.declare_subscriber(f"{keys.prefix}/uav/*/waypoint",
+                                           svc.inbox.callback("wp"))]  # the leader's, heard
+    svc.standby = True
+    token = session.liveliness().declare_token(keys.alive("standby", replica))
+    svc.wait_for_members(expect, timeout=1.0 if resume else 60.0)
+    if not resume and (svc._ask(keys.estimate, timeout=1.0) or svc._recorded_seq() > 0):
+        resume = True  # someone led already: we come late, the state is not the prior
+    if resume:  # a replica started again (after a fence or a crash), or late
+        shadow.catch_up()
+    shadow.event("standby", f"fusion-{replica} up as a standby at step {svc.step}",
+                 replica=replica)
+    term = 0
+    while not stop and not term and not over(svc):
+        term = lead.campaign()
+        if term:
+            drain(svc, shadow, 0.2)  # what the last leader said just before it went
+            if over(svc):
+                lead.resign()
+                term = 0
+            break
+        end = time.monotonic() + ttl / 4
+        while not stop and time.monotonic() < end:
+            item = svc.inbox.get(0.05)
+            if item is None:
+                continue
+            follow(svc, shadow, item)
+
+    if stop or not term:
+        lead.resign()
+        leave(token, *subs, *watching)
+        return stop.exit_code
+    leave(token, *watching)
+    try:
+        return lead_from_shadow(session, svc, shadow, lead, stop, subs)
+    finally:
+        lead.resign()
+
+
+def drain(svc, shadow: Shadow, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        item = svc.inbox.get(0.02)
+        if item is not None:
+            follow(svc, shadow, item)
+
+
+def over(svc) -> bool:
+    """The mission is over (its last step fused, or converged early): nothing to lead."""
+    est = svc._last_estimate
+    last = est.mission_steps if est is not None and est.mission_steps else svc.steps
+    return svc.step >= last
+
+
+def follow(svc, shadow: Shadow, item) -> None:
+    """One bus item, as a standby: samples kept, the leader's estimates re-fused, tokens and
+    the scheduler's resumes noted (nothing published)."""
+    tag = item[0]
+    if tag in ("est", "ctl", "evt", "wp"):
+        shadow.seen(item[2])
+    if tag == "rss":
+        shadow.on_rss(item[2])
+    elif tag == "est":
+        shadow.on_estimate(item[2])
+    elif tag in ("alive", "ctl"):
+        svc.handle(item, {})
+
+
+def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
+    from swarm.kernel.bus import leave
+
+    keys = svc.keys
+    svc.term, svc.fence, svc.standby = lead.term, lead.valid, False
+    # go on after every number the fusion used (a standby's own publishing took none)
+    svc.me.seq = max(svc.me.seq, shadow.leader_seq, svc._recorded_seq())
+    queryables = [session.declare_queryable(
+        key, lambda q, key=key: svc.inbox.put(("query", "", (key, q), False, None)))
+        for key in (keys.poses, keys.estimate, keys.fusion_history)]
+    token = session.liveliness().declare_token(keys.alive("fusion", 0))
+    try:
+        svc.event("leader", f"fusion-{shadow.replica} leads from step {svc.step}, term "
+                            f"{svc.term}", replica=shadow.replica, term=svc.term,
+                  ttl=lead.ttl, deadline=svc.deadline_s)
+        k = svc.step + 1
+        pending = svc._early.setdefault(k, {})
+        for (_, _), s in sorted(shadow.pool.items()):  # what the UAVs sent for the next step
+            if s.step == k:
+                svc._take(keys.rss(s.uav_id), encode(s), pending)
+        done = svc.republish_tick(stop)  # step 0: the prior (a first leader: the start)
+        while not stop and not done:
+            pending = svc.gather(stop)
+            if stop:
+                break
+            done = svc.run_step(pending, stop)
+        svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
+                  rejected=dict(svc.gate.counts))
+    except Fenced as exc:
+        shadow.event("fenced", f"fusion-{shadow.replica} stops leading: {exc}",
+                     term=svc.term, step=svc.step)
+        return EXIT_FENCED
+    finally:
+        leave(token, *queryables, *subs)
+        svc.journal.close()
+    return stop.exit_code
+

@@ -1,0 +1,91 @@
+"""Fusion replicas (``--fusion-replicas``): one leader's orders at a time, failovers within
+their bound, standbys whose shadow equals the leader."""
+
+from __future__ import annotations
+
+from logs.checks.base import invariant
+
+
+@invariant("single_leader")
+def single_leader(view, res) -> None:
+    """At every step the waypoints the UAVs flew (each sample says its term) come from one
+    term, and no UAV ever goes back to an older term."""
+    by_step: dict[int, set[int]] = {}
+    last: dict[int, tuple[int, int]] = {}  # uav -> (step, term) of its latest sample
+    for (j, _seq), s in sorted(view.history.samples().items(),
+                               key=lambda kv: (kv[1].step, kv[0])):
+        if s.term:
+            by_step.setdefault(s.step, set()).add(s.term)
+        before = last.get(j)
+        if before is not None and s.term < before[1]:
+            res.fail(s.step, f"swarm/{view.history.run_id}/uav/{j}/rss", s.seq,
+                     f"uav {j} flew a waypoint of term {s.term} at step {s.step} after one of "
+                     f"term {before[1]} at step {before[0]}")
+        last[j] = (s.step, max(s.term, before[1] if before else 0))
+    for k, terms in sorted(by_step.items()):
+        if len(terms) > 1:
+            res.fail(k, f"swarm/{view.history.run_id}/uav/*/rss", None,
+                     f"step {k}: the UAVs flew waypoints of terms {sorted(terms)} (two leaders "
+                     "obeyed at once)")
+    terms = sorted({t for ts in by_step.values() for t in ts})
+    res.detail = (f"{len(by_step)} steps, terms {terms}" if terms else
+                  "a single fusion (no terms): nothing to check")
+
+
+@invariant("failover")
+def failover(view, res) -> None:
+    """After the leader's loss (a fault on fusion/leader, or a replica's restart) the next
+    estimate of a new term comes within the lease TTL plus one step deadline."""
+    events = sorted(view.history.of_kind("event"), key=lambda e: e.log_time)
+    leaders = [e for e in events if e.msg.kind == "leader"]
+    losses, current, last_fault = [], None, None
+    for e in events:
+        m = e.msg
+        if m.kind == "leader":
+            current = m.detail.get("replica")
+        elif m.sender == "launcher" and m.kind == "fault" and any(
+                t == "fusion/leader" for t in m.detail.get("targets", [])):
+            losses.append(e)
+            last_fault = e.log_time
+        elif m.sender == "launcher" and m.kind == "restart" and \
+                m.detail.get("child") == f"fusion-{current}" and \
+                (last_fault is None or e.log_time - last_fault > 10e9):
+            losses.append(e)  # the leader died by itself (not by a scheduled fault)
+    if not leaders:
+        res.detail = "a single fusion: no failover to check"
+        return
+    bound = max(float(e.msg.detail.get("ttl", 0.0)) for e in leaders) + \
+        max(float(e.msg.detail.get("deadline", 0.0)) for e in leaders)
+    times = []
+    for loss in losses:
+        t_loss = loss.log_time
+        later = [e for e in view.history.estimates() if e.log_time > t_loss and e.msg.term >
+                 max((x.msg.term for x in view.history.estimates() if x.log_time <= t_loss),
+                     default=0)]
+        if not later:
+            res.fail(loss.msg.step, loss.topic, loss.msg.seq,
+                     f"no estimate of a new term after the leader's loss at step "
+                     f"{loss.msg.step}")
+            continue
+        took = (later[0].log_time - t_loss) / 1e9
+        times.append(took)
+        if bound and took > bound:
+            res.fail(later[0].msg.step, later[0].topic, later[0].msg.seq,
+                     f"the next leader's first estimate came {took:.2f} s after the loss "
+                     f"(bound: lease TTL + deadline = {bound:g} s)")
+    res.detail = (f"{len(times)} failover(s), {', '.join(f'{t:.2f} s' for t in times)} "
+                  f"(bound {bound:g} s)" if times else
+                  f"{len(leaders)} leader(s), no leader lost")
+
+
+@invariant("standby_state")
+def standby_state(view, res) -> None:
+    """Every standby's shadow equals the leader's: it re-fused each step to the same
+    estimate (a standby says so when it does not)."""
+    events = [e for e in view.history.of_kind("event")]
+    standbys = {e.msg.sender for e in events if e.msg.sender.startswith("standby/")}
+    for e in events:
+        if e.msg.kind == "standby-diverged":
+            res.fail(e.msg.detail.get("step_of", e.msg.step), e.topic, e.msg.seq, e.msg.text)
+    res.detail = (f"{len(standbys)} standby(s) followed the leader" if standbys else
+                  "no standby: nothing to compare")

@@ -1,0 +1,96 @@
+"""An etcd member of a run (Debian's ``etcd-server``), for fusion replicas' leadership: in a
+private data directory, on free local ports, removed at the end.
+
+The member is started through this module (``python -m swarm.runtime.etcd ...``), which asks
+the kernel to SIGTERM it when the launcher dies and then becomes etcd (the request survives
+``execve``), so no etcd outlives its run.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+from swarm.kernel.errors import SwarmError, UsageError
+
+ETCD = "etcd"
+
+
+def check_installed() -> str:
+    exe = shutil.which(ETCD)
+    if exe is None:
+        raise UsageError("--fusion-replicas needs etcd, which is missing (Debian package "
+                         "etcd-server)")
+    return exe
+
+
+class Member:
+    def __init__(self, data_dir: Path, name: str = "e1", host: str = "127.0.0.1"):
+        from swarm.kernel.bus import free_port
+
+        self.data_dir = Path(data_dir)
+        self.name = name
+        self.client_port, self.peer_port = free_port(), free_port()
+        self.url = f"http://{host}:{self.client_port}"
+        self.peer_url = f"http://{host}:{self.peer_port}"
+        self.proc = None
+
+    def argv(self, exe: str) -> list[str]:
+        return [exe, "--name", self.name, "--data-dir", str(self.data_dir),
+                "--listen-client-urls", self.url, "--advertise-client-urls", self.url,
+                "--listen-peer-urls", self.peer_url, "--initial-advertise-peer-urls",
+                self.peer_url, "--initial-cluster", f"{self.name}={self.peer_url}",
+                "--log-level", "warn"]
+
+    def start(self, log_path: Path, timeout: float = 20.0) -> "Member":
+        exe = check_installed()
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        log = open(log_path, "ab")
+        self.proc = subprocess.Popen([sys.executable, "-m", "swarm.runtime.etcd",
+                                      *self.argv(exe)], stdin=subprocess.DEVNULL, stdout=log,
+                                     stderr=log, start_new_session=True)
+        log.close()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise SwarmError(f"etcd exited with {self.proc.returncode} before it served; "
+                                 f"see {log_path}")
+            try:
+                with urllib.request.urlopen(f"{self.url}/health", timeout=1) as r:
+                    if b'"true"' in r.read():
+                        return self
+            except OSError:
+                pass
+            time.sleep(0.1)
+        raise SwarmError(f"etcd does not answer at {self.url} after {timeout:g} s")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            for sig in (15, 9):
+                try:
+                    os.killpg(self.proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    self.proc.wait(5)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        shutil.rmtree(self.data_dir, ignore_errors=True)
+
+
+def main(argv: list[str]) -> int:
+    from swarm.runtime.launcher import die_with_parent
+
+    die_with_parent()
+    os.execv(argv[0], argv)
+    return 1  # not reached
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

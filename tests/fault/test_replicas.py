@@ -1,0 +1,116 @@
+"""Fusion replicas elected and fenced through a real etcd (``--fusion-replicas``): a leader
+SIGKILLed, a leader paused past its lease (the fencing case: it comes back, finds its lease
+gone and stops), a standby killed. After each the estimates equal ``swarm sim`` bit for bit,
+nothing is lost and ``swarm check`` (single_leader, failover, standby_state) exits 0."""
+
+import json
+import os
+import subprocess
+import uuid
+
+import pytest
+
+from helpers import SWARM, swarm_json, wait_gone
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return swarm_json("sim", "--uavs", "3", "--steps", "10", "--seed", "7", "--trace",
+                      "--quiet")
+
+
+def replicated(tmp_path, faults: str | None, *extra, env=None, steps: int = 10):
+    run_id = f"t-rep-{uuid.uuid4().hex[:6]}"
+    args = [*SWARM, "run", "--fusion-replicas", "2", "--steps", str(steps), "--seed", "7",
+            "--out",
+            str(tmp_path), "--run-id", run_id, "--quiet", "--no-report", "--json", "--trace",
+            *extra]
+    if faults:
+        (tmp_path / "faults.toml").write_text(faults)
+        args += ["--faults", str(tmp_path / "faults.toml")]
+    try:
+        p = subprocess.run(args, capture_output=True, text=True, timeout=300, env=env)
+    finally:
+        assert wait_gone(run_id) == []
+    assert not list(tmp_path.glob(f".{run_id}.etcd"))  # the etcd member's data removed
+    return p, (json.loads(p.stdout) if p.stdout.strip() else None)
+
+
+def verdict(path) -> dict:
+    p = subprocess.run([*SWARM, "check", path, "--json"], capture_output=True, text=True,
+                       timeout=120)
+    v = json.loads(p.stdout)
+    assert p.returncode == 0, [r for r in v["checks"] if r["status"] != "ok"]
+    return {r["name"]: r for r in v["checks"]}
+
+
+def leaders(s) -> list[dict]:
+    return [e for e in s["events"] if e["kind"] == "leader"]
+
+
+def test_two_replicas_without_faults_equal_sim(tmp_path, sim):
+    p, s = replicated(tmp_path, None)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    assert len(leaders(s)) == 1
+    assert {e["sender"] for e in s["events"] if e["kind"] == "standby"} == {"standby/1",
+                                                                            "standby/2"}
+    v = verdict(s["mcap"])
+    assert "no standby" not in v["standby_state"]["detail"]
+
+
+def test_the_leader_killed_a_standby_takes_over_from_its_shadow(tmp_path, sim):
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\n'
+                                'target = "fusion/leader"\n', "--lease-ttl", "2")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert s["trace"] == sim["trace"] and s["lost"] == 0  # as if nothing had happened
+    terms = [e["text"].rsplit(" ", 1)[1] for e in leaders(s)]
+    assert len(terms) == 2 and terms[0] != terms[1]
+    v = verdict(s["mcap"])
+    assert v["failover"]["detail"].startswith("1 failover(s)")
+
+
+def test_a_leader_paused_past_its_lease_is_fenced_off(tmp_path):
+    """Paused 4 s with a 2 s lease: a standby leads (a new term); the old leader, continued
+    while the mission goes on, finds its lease unrenewed and publishes nothing more (it
+    exits, and comes back as a standby); no UAV flies an order of the old term after one of
+    the new."""
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "pause"\n'
+                                'target = "fusion/leader"\nfor_s = 4\n', "--lease-ttl", "2",
+                      "--pace", "0.5", steps=20)
+    assert p.returncode == 0, p.stderr[-2000:]
+    sim = swarm_json("sim", "--uavs", "3", "--steps", "20", "--seed", "7", "--trace",
+                     "--quiet")
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    assert len(leaders(s)) == 2
+    assert [e for e in s["events"] if e["kind"] == "fenced"]
+    v = verdict(s["mcap"])
+    assert v["single_leader"]["status"] == "ok"
+
+
+def test_a_standby_killed_changes_nothing(tmp_path, sim):
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 4\nkind = "kill"\n'
+                                'target = "fusion/standby"\n')
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    assert len(leaders(s)) == 1
+    verdict(s["mcap"])
+
+
+def test_replicas_without_etcd_or_with_a_plain_fusion_target_are_refused(tmp_path):
+    env = dict(os.environ, PATH="/nonexistent")
+    p = subprocess.run([*SWARM, "run", "--fusion-replicas", "2", "--steps", "3", "--out",
+                        str(tmp_path), "--quiet"], capture_output=True, text=True, env=env,
+                       timeout=60)
+    assert p.returncode == 2 and "needs etcd, which is missing (Debian package etcd-server)" \
+        in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    (tmp_path / "f.toml").write_text('[[fault]]\nstep = 2\nkind = "kill"\ntarget = "fusion"\n')
+    p = subprocess.run([*SWARM, "run", "--fusion-replicas", "2", "--faults",
+                        str(tmp_path / "f.toml"), "--steps", "4", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "names fusion/leader or fusion/standby" in p.stderr
+    (tmp_path / "g.toml").write_text('[[fault]]\nstep = 2\nkind = "kill"\n'
+                                     'target = "fusion/leader"\n')
+    p = subprocess.run([*SWARM, "run", "--faults", str(tmp_path / "g.toml"), "--steps", "4",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "needs --fusion-replicas 2 or more" in p.stderr
