@@ -199,3 +199,58 @@ def test_the_nees_warning_never_fails_a_run(clean):
         it[1].P = ((1e-6, 0.0), (0.0, 1e-6))  # absurdly confident: NEES far out of band
     v = run_checks(b.view(), names={"nees", "complete"})
     assert v.result("nees").status == FAILED and v.status == OK and v.warnings
+
+
+# -- fusion replicas: single_leader, failover, standby_state ---------------------------------
+def with_terms(b, term_of_step):
+    """Every sample and estimate of step k stamped with ``term_of_step(k, uav)``."""
+    for it in b.items:
+        topic, msg, _t = it
+        if topic.endswith("/rss"):
+            it[1] = msgspec.structs.replace(msg, term=term_of_step(msg.step, msg.uav_id))
+        elif topic.endswith("/fusion/estimate"):
+            it[1] = msgspec.structs.replace(msg, term=term_of_step(msg.step, 0))
+    return b
+
+
+def test_single_leader_passes_one_term_per_step_and_fails_two_or_a_step_back():
+    ok = with_terms(fresh(), lambda k, j: 2 if k < 4 else 5)
+    assert result(ok, "single_leader").status == OK
+    two = with_terms(fresh(), lambda k, j: 2 if (k < 3 or (k == 3 and j == 1)) else 5)
+    r = result(two, "single_leader")
+    assert r.status == FAILED and "step 3: the UAVs flew waypoints of terms [2, 5]" in \
+        r.violations[0].text
+    back = with_terms(fresh(), lambda k, j: 5 if (k == 3 and j == 2) else 2)
+    r = result(back, "single_leader")
+    assert r.status == FAILED
+    assert any("uav 2 flew a waypoint of term 2 at step 4 after one of term 5" in v.text
+               for v in r.violations)
+    assert result(fresh(), "single_leader").detail.startswith("a single fusion")
+
+
+def test_failover_fails_without_a_new_terms_estimate_and_passes_with_one():
+    b = with_terms(fresh(), lambda k, j: 2 if k < 4 else 5)
+    H.event(b, "fusion", "leader", H.step_time(0) + 1, replica=1, term=2, ttl=2.0,
+            deadline=10.0)
+    H.event(b, "launcher", "fault", H.step_time(3) + 700_000_000, step=4,
+            targets=["fusion/leader"])
+    H.event(b, "fusion", "leader", H.step_time(4), replica=2, term=5, ttl=2.0, deadline=10.0)
+    r = result(b, "failover")
+    assert r.status == OK and r.detail.startswith("1 failover(s)")
+    stuck = with_terms(fresh(), lambda k, j: 2)  # no estimate of a new term ever comes
+    H.event(stuck, "fusion", "leader", H.step_time(0) + 1, replica=1, term=2, ttl=2.0,
+            deadline=10.0)
+    H.event(stuck, "launcher", "fault", H.step_time(3) + 700_000_000, step=4,
+            targets=["fusion/leader"])
+    r = result(stuck, "failover")
+    assert r.status == FAILED and "no estimate of a new term" in r.violations[0].text
+
+
+def test_standby_state_fails_on_a_standby_that_diverged():
+    b = fresh()
+    H.event(b, "standby/1", "standby", H.step_time(0) + 2)
+    assert result(b, "standby_state").status == OK
+    H.event(b, "standby/1", "standby-diverged", H.step_time(3) + 800_000_000, step=3,
+            step_of=3)
+    r = result(b, "standby_state")
+    assert r.status == FAILED and r.violations[0].step == 3

@@ -62,9 +62,8 @@ def unshape(devices: list[str]) -> str:
                      [f"tc qdisc show dev {shlex.quote(d)} root" for d in devices])
 
 
-NETEM_PROBE = ("ip link add swarm-probe type dummy 2>/dev/null || exit 3; "
-               "tc qdisc add dev swarm-probe root netem delay 1ms 2>/dev/null; r=$?; "
-               "ip link del swarm-probe; exit $r")
+# in a network namespace of its own, gone when the probe exits: the host's links untouched
+NETEM_PROBE = "unshare -n sh -c 'tc qdisc add dev lo root netem delay 1ms' 2>/dev/null"
 
 
 def add_rules(run_id: str, specs: list[list[str]]) -> str:

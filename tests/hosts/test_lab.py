@@ -50,7 +50,7 @@ def test_up_status_down_twice(tmp_path):
 def test_an_up_that_fails_half_way_leaves_nothing(tmp_path):
     d = tmp_path / "half"
     blocker = f"{HostLab(d).name}br"  # the bridge's name taken: up fails after the keys
-    subprocess.run(["ip", "link", "add", blocker, "type", "dummy"], check=True)
+    subprocess.run(["ip", "link", "add", blocker, "type", "bridge"], check=True)
     try:
         p = lab_cmd("up", "--hosts", "2", "--out", str(d))
         assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1, p.stderr
