@@ -4,7 +4,11 @@ from __future__ import annotations
 
 
 def cmd_bench(args) -> int:
+    import importlib
+
     from swarm.commands.benchmarks import bench_main
+
+    importlib.import_module("swarm.commands.bench_distributed")  # registers its benchmarks
 
     return bench_main(args)
 

@@ -114,3 +114,16 @@ def test_replicas_without_etcd_or_with_a_plain_fusion_target_are_refused(tmp_pat
     p = subprocess.run([*SWARM, "run", "--faults", str(tmp_path / "g.toml"), "--steps", "4",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "needs --fusion-replicas 2 or more" in p.stderr
+
+
+def test_bench_rows_of_replicas(tmp_path):
+    """`swarm bench --only replicas`: standbys' cost and failover time, measured for real
+    (the figures are the bench's; the test checks they were measured, not how fast)."""
+    p = subprocess.run([*SWARM, "bench", "--quick", "--only", "replicas", "--json", "--png",
+                        ""], capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = {r["name"]: r for r in json.loads(p.stdout)["results"]}
+    assert rows["lockstep_step_time_2_standbys"]["ratio"] > 0
+    assert rows["lockstep_step_time_2_standbys"]["lost"] == 0
+    fo = rows["failover_leader_sigkill_ttl2"]
+    assert fo["value"] is not None and fo["value"] > 0 and fo["lost"] == 0

@@ -1,0 +1,105 @@
+"""``swarm bench`` rows of the distributed runtime: fusion replicas (failover time, the cost
+of standbys) and, as root, a lab of three hosts over ssh against one machine. Every figure is
+a ratio or a time measured in the same bench run, from the recordings' own timestamps."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from swarm.commands.benchmarks import benchmark, result
+
+
+def swarm_run(*args: str) -> dict:
+    p = subprocess.run([sys.executable, "-m", "swarm.cli", "run", *args, "--json", "--quiet",
+                        "--no-report"], capture_output=True, text=True, timeout=900)
+    if p.returncode != 0 or not p.stdout.strip():
+        raise RuntimeError(f"swarm run {' '.join(args)} failed: {p.stderr[-400:]}")
+    return json.loads(p.stdout)
+
+
+def step_time(mcap: str) -> float:
+    """Mean seconds per lockstep step (first to last estimate, recording time)."""
+    from logs.reader import read_recording
+
+    t = {}
+    for m in read_recording(mcap).by_topic("/fusion/estimate"):
+        t[json.loads(m.data)["step"]] = m.log_time
+    steps = sorted(k for k in t if k >= 1)
+    return (t[steps[-1]] - t[steps[0]]) / 1e9 / (steps[-1] - steps[0])
+
+
+def failover_s(mcap: str) -> float | None:
+    """From the fault on fusion/leader to the first estimate of a newer term."""
+    from logs.reader import read_recording
+
+    rec = read_recording(mcap)
+    fault = next((m.log_time for m in rec.by_topic("/event")
+                  if b'"fusion/leader"' in m.data and b'"kind":"fault"' in m.data), None)
+    if fault is None:
+        return None
+    ests = [(m.log_time, json.loads(m.data)) for m in rec.by_topic("/fusion/estimate")]
+    before = max((e["term"] for t, e in ests if t <= fault), default=0)
+    after = [t for t, e in ests if t > fault and e["term"] > before]
+    return (after[0] - fault) / 1e9 if after else None
+
+
+@benchmark("replicas")
+def bench_replicas(quick: bool):
+    steps = 15 if quick else 40
+    rows = []
+    with tempfile.TemporaryDirectory() as out:
+        one = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-rep1")
+        three = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-rep3",
+                          "--fusion-replicas", "3")
+        t1, t3 = step_time(one["mcap"]), step_time(three["mcap"])
+        rows.append(result("lockstep_step_time_2_standbys", t3 * 1e3, "ms/step",
+                           baseline=t1 * 1e3, ratio=t3 / t1, target="<= 1.1x one fusion",
+                           met=t3 / t1 <= 1.1, lost=three["lost"]))
+        faults = Path(out) / "kill-leader.toml"
+        faults.write_text('[[fault]]\nstep = 5\nkind = "kill"\ntarget = "fusion/leader"\n')
+        for ttl in (("2",) if quick else ("2", "3")):
+            s = swarm_run("--steps", "12", "--out", out, "--run-id", f"bench-fo{ttl}",
+                          "--fusion-replicas", "2", "--lease-ttl", ttl, "--faults",
+                          str(faults))
+            took = failover_s(s["mcap"])
+            rows.append(result(f"failover_leader_sigkill_ttl{ttl}", took, "s",
+                               baseline=float(ttl), ratio=(took / float(ttl)) if took else None,
+                               target="<= TTL + one step deadline",
+                               met=took is not None and took <= float(ttl) + 10.0,
+                               lost=s["lost"]))
+    return rows
+
+
+@benchmark("hosts")
+def bench_hosts(quick: bool):
+    """Three hosts (network namespaces, an sshd each, reached over ssh) against this machine:
+    start-up and lockstep step time; needs root (a lab)."""
+    if os.geteuid() != 0:
+        return [result("hosts_lab", None, "", target="needs root (a lab of namespaces)")]
+    from swarm.runtime.hostlab import HostLab
+
+    steps = 15 if quick else 40
+    rows = []
+    with tempfile.TemporaryDirectory() as out:
+        lab = HostLab(Path(out) / "lab", 3)
+        try:
+            cluster = lab.up()
+            local = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-local")
+            hosts = swarm_run("--hosts", str(cluster), "--steps", str(steps), "--out", out,
+                              "--run-id", "bench-hosts")
+            rows.append(result("hosts_3_first_step", hosts["first_step_s"], "s",
+                               baseline=local["first_step_s"],
+                               ratio=hosts["first_step_s"] / local["first_step_s"],
+                               target="(3 hosts over ssh vs one machine)"))
+            th, tl = step_time(hosts["mcap"]), step_time(local["mcap"])
+            rows.append(result("hosts_3_lockstep_step_time", th * 1e3, "ms/step",
+                               baseline=tl * 1e3, ratio=th / tl,
+                               target="(3 hosts over ssh vs one machine)", lost=hosts["lost"]))
+        finally:
+            lab.down()
+    return rows
