@@ -17,11 +17,16 @@ import time
 
 
 class Leadership:
-    def __init__(self, endpoint: str, run_id: str, name: str, ttl: float = 3.0):
+    def __init__(self, endpoints: str, run_id: str, name: str, ttl: float = 3.0):
+        """``endpoints``: the etcd members' client URLs, comma-separated (any one that
+        answers will do: a member down is tried past)."""
         import etcd3gw
 
-        host, port = endpoint.rsplit("//", 1)[-1].rsplit(":", 1)
-        self.client = etcd3gw.client(host=host, port=int(port), timeout=max(1.0, ttl / 3))
+        self.clients = []
+        for url in filter(None, endpoints.split(",")):
+            host, port = url.rsplit("//", 1)[-1].rsplit(":", 1)
+            self.clients.append(etcd3gw.client(host=host, port=int(port),
+                                               timeout=max(0.5, ttl / 4)))
         self.key = f"/swarm/{run_id}/fusion/leader"
         self.name = name
         self.ttl = ttl
@@ -31,17 +36,28 @@ class Leadership:
         self._stop = threading.Event()
         self._thread = None
 
+    def _each(self, call):
+        """``call(client)`` on the members in turn, from the last that answered."""
+        last = None
+        for _ in range(len(self.clients)):
+            try:
+                return call(self.clients[0])
+            except Exception as exc:  # that member is down or cut off: the next one
+                last = exc
+                self.clients.append(self.clients.pop(0))
+        raise last if last is not None else RuntimeError("no etcd endpoint")
+
     # -- what a replica asks -----------------------------------------------------------------
     def campaign(self) -> int:
         """Become leader if nobody is: the new term, or 0 (someone leads, or etcd does not
-        answer)."""
+        answer, or has no quorum)."""
         try:
-            lease = self.client.lease(ttl=max(1, round(self.ttl)))
+            lease = self._each(lambda c: c.lease(ttl=max(1, round(self.ttl))))
             t = time.monotonic()
-            if not self.client.create(self.key, self.name, lease=lease):
+            if not lease.client.create(self.key, self.name, lease=lease):
                 lease.revoke()
                 return 0
-            meta = self.client.get(self.key, metadata=True)
+            meta = lease.client.get(self.key, metadata=True)
         except Exception:  # etcd down or without quorum: no leader from us
             return 0
         if not meta or meta[0][0].decode() != self.name:
@@ -56,7 +72,7 @@ class Leadership:
     def leader(self) -> tuple[str, int] | None:
         """(name, term) of the leader now, or None (none, or etcd does not answer)."""
         try:
-            meta = self.client.get(self.key, metadata=True)
+            meta = self._each(lambda c: c.get(self.key, metadata=True))
         except Exception:
             return None
         if not meta:
@@ -84,7 +100,12 @@ class Leadership:
                 return
             t = time.monotonic()
             try:
-                if lease.refresh() > 0:
+                if self._each(lambda c: self._refresh(lease, c)) > 0:
                     self._renewed = t
             except Exception:
-                pass  # not renewed: valid() runs out on its own
+                pass  # not renewed (no member answers, or no quorum): valid() runs out
+
+    @staticmethod
+    def _refresh(lease, client) -> int:
+        lease.client = client  # the same lease id, through whichever member answers
+        return lease.refresh()

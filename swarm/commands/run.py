@@ -115,6 +115,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
                    help="K fusion replicas: one leads (elected in an etcd the run starts), "
                         "the others follow in shadow and take over when it is lost")
+    p.add_argument("--etcd-members", type=int, choices=(1, 3), default=1, metavar="M",
+                   help="with replicas: the etcd's members, 1 or 3 (a quorum survives one "
+                        "down; faults may target etcd/J)")
     p.add_argument("--lease-ttl", type=positive_float, default=3.0, metavar="S",
                    help="with replicas: the leader's lease in etcd (a failover takes ~S s)")
     p.add_argument("--hosts", metavar="CLUSTER.toml",

@@ -39,15 +39,18 @@ class Member:
         self.url = f"http://{host}:{self.client_port}"
         self.peer_url = f"http://{host}:{self.peer_port}"
         self.proc = None
+        self.initial_cluster = f"{name}={self.peer_url}"
 
     def argv(self, exe: str) -> list[str]:
         return [exe, "--name", self.name, "--data-dir", str(self.data_dir),
                 "--listen-client-urls", self.url, "--advertise-client-urls", self.url,
                 "--listen-peer-urls", self.peer_url, "--initial-advertise-peer-urls",
-                self.peer_url, "--initial-cluster", f"{self.name}={self.peer_url}",
+                self.peer_url, "--initial-cluster", self.initial_cluster,
+                "--initial-cluster-token", self.data_dir.parent.name[:60],
                 "--log-level", "warn"]
 
-    def start(self, log_path: Path, timeout: float = 20.0) -> "Member":
+    def spawn(self, log_path: Path) -> subprocess.Popen:
+        """Start it (again: with its data directory, it rejoins as the member it was)."""
         exe = check_installed()
         self.data_dir.mkdir(parents=True, exist_ok=True)
         log = open(log_path, "ab")
@@ -55,6 +58,13 @@ class Member:
                                       *self.argv(exe)], stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=log, start_new_session=True)
         log.close()
+        return self.proc
+
+    def start(self, log_path: Path, timeout: float = 20.0) -> "Member":
+        self.spawn(log_path)
+        return self.wait(log_path, timeout)
+
+    def wait(self, log_path: Path, timeout: float = 20.0) -> "Member":
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if self.proc.poll() is not None:
@@ -69,7 +79,7 @@ class Member:
             time.sleep(0.1)
         raise SwarmError(f"etcd does not answer at {self.url} after {timeout:g} s")
 
-    def stop(self) -> None:
+    def stop(self, remove: bool = True) -> None:
         if self.proc is not None and self.proc.poll() is None:
             for sig in (15, 9):
                 try:
@@ -81,7 +91,36 @@ class Member:
                     break
                 except subprocess.TimeoutExpired:
                     continue
-        shutil.rmtree(self.data_dir, ignore_errors=True)
+        if remove:
+            shutil.rmtree(self.data_dir, ignore_errors=True)
+
+
+class Cluster:
+    """``n`` members on this machine (1 or 3: a quorum survives one member down), each in
+    ``<root>/e<J>``; ``url``: every member's client URL, comma-separated."""
+
+    def __init__(self, root: Path, n: int = 1):
+        self.root = Path(root)
+        self.members = [Member(self.root / f"e{j}", f"e{j}") for j in range(1, n + 1)]
+        initial = ",".join(f"{m.name}={m.peer_url}" for m in self.members)
+        for m in self.members:
+            m.initial_cluster = initial
+
+    @property
+    def url(self) -> str:
+        return ",".join(m.url for m in self.members)
+
+    def start(self, log_path: Path) -> "Cluster":
+        for m in self.members:  # all at once: the first to ask waits for a quorum
+            m.spawn(log_path)
+        for m in self.members:
+            m.wait(log_path)
+        return self
+
+    def stop(self) -> None:
+        for m in self.members:
+            m.stop()
+        shutil.rmtree(self.root, ignore_errors=True)
 
 
 def main(argv: list[str]) -> int:

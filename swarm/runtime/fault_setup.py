@@ -45,6 +45,11 @@ def load_schedule(args, scenario):
     named = sorted(t for t in targets if t.startswith("fusion/"))
     if named and replicas < 2:
         raise UsageError(f"target {named[0]} needs --fusion-replicas 2 or more")
+    members = getattr(args, "etcd_members", 1) or 1
+    etcd = sorted((t for t in targets if t.startswith("etcd/")), key=lambda t: int(t[5:]))
+    if etcd and (replicas < 2 or int(etcd[-1][5:]) > members):
+        raise UsageError(f"target {etcd[-1]}: the run has {members if replicas > 1 else 0} "
+                         "etcd member(s) (--fusion-replicas 2 or more, --etcd-members 3)")
     if replicas > 1 and "fusion" in targets:
         raise UsageError("with --fusion-replicas, a fault names fusion/leader or "
                          "fusion/standby (who that is is asked of etcd when it applies)")
@@ -110,6 +115,9 @@ class RunFaultHost:
         self.mission.start_router()
         self.mission.watch.forget("recorder/")
         self.mission.watch.wait_prefix("recorder/", 30.0, self.mission.files.log_path)
+
+    def restart_etcd(self, j: int) -> None:
+        self.mission.restart_etcd_member(j)
 
     def spawn_injector(self, fault, uav_id: int):
         child = self.mission.launcher.spawn(

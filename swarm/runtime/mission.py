@@ -302,11 +302,25 @@ class Mission:
 
     def start_replicas(self) -> None:
         """An etcd member of our own, then every replica as a standby: etcd elects one."""
-        from swarm.runtime.etcd import Member
+        from swarm.runtime.etcd import Cluster
+        from swarm.runtime.launcher import Child
 
-        self.etcd = Member(self.out / f".{self.run_id}.etcd").start(self.log_path)
+        self.etcd = Cluster(self.out / f".{self.run_id}.etcd",
+                            getattr(self.args, "etcd_members", 1) or 1).start(self.log_path)
+        for j, m in enumerate(self.etcd.members, 1):  # faults may target etcd/J
+            self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
         for r in range(1, self.replicas + 1):
             self.spawn_replica(r)
+
+    def restart_etcd_member(self, j: int) -> None:
+        from swarm.runtime.launcher import Child
+
+        old = self.launcher.find_last(f"etcd-{j}")
+        if old is not None:
+            old.expected_exit = True
+        m = self.etcd.members[j - 1]
+        m.spawn(self.log_path)
+        self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
 
     def spawn_replica(self, r: int, resume: bool = False):
         return self.spawn(f"fusion-{r}", "fusion", *self.fusion_args, "--expect",

@@ -127,3 +127,28 @@ def test_bench_rows_of_replicas(tmp_path):
     assert rows["lockstep_step_time_2_standbys"]["lost"] == 0
     fo = rows["failover_leader_sigkill_ttl2"]
     assert fo["value"] is not None and fo["value"] > 0 and fo["lost"] == 0
+
+
+def test_etcd_one_member_of_three_down_changes_nothing_two_down_wait_for_it(tmp_path):
+    """Three etcd members: one killed, and nothing happens; then two stopped for 4 s: no
+    quorum, the leader cannot renew and stops (fenced), no leader while it lasts, and the
+    mission goes on once they are back, with the estimates of an undisturbed run."""
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 3\nkind = "kill"\ntarget = "etcd/1"\n',
+                      "--etcd-members", "3", "--lease-ttl", "2")
+    assert p.returncode == 0, p.stderr[-2000:]
+    sim10 = swarm_json("sim", "--uavs", "3", "--steps", "10", "--seed", "7", "--trace",
+                       "--quiet")
+    assert s["trace"] == sim10["trace"] and s["lost"] == 0 and len(leaders(s)) == 1
+    verdict(s["mcap"])
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 4\nkind = "stop"\n'
+                                'target = ["etcd/2", "etcd/3"]\nfor_s = 4\n',
+                      "--etcd-members", "3", "--lease-ttl", "2", "--pace", "0.5", steps=16)
+    assert p.returncode == 0, p.stderr[-2000:]
+    sim16 = swarm_json("sim", "--uavs", "3", "--steps", "16", "--seed", "7", "--trace",
+                       "--quiet")
+    assert s["trace"] == sim16["trace"] and s["lost"] == 0
+    kinds = [e["kind"] for e in s["events"]]
+    assert "fenced" in kinds and len(leaders(s)) == 2
+    heal = next(e for e in s["events"] if e["kind"] == "heal")
+    assert not heal["detail"].get("mission_over")  # healed while the mission waited
+    verdict(s["mcap"])

@@ -27,6 +27,9 @@ class FaultHost(Protocol):
     def restart_router(self) -> None:
         """Start the run's router again on its endpoints."""
 
+    def restart_etcd(self, j: int) -> None:
+        """Start member ``j`` of the replicas' etcd again (it rejoins with its data)."""
+
     def spawn_injector(self, fault, uav_id: int):
         """Start ``swarm inject`` for ``fault`` on UAV ``uav_id``'s keys; its Popen."""
 

@@ -119,6 +119,8 @@ def expand_targets(target, uavs: int, source: str, i: int, kind, hosts=(),
             out += [f"uav/{j}" for j in range(1, uavs + 1)]
         elif t in CORE_TARGETS or t in REPLICA_TARGETS:
             out.append(t)
+        elif t.startswith("etcd/") and t[5:].isdigit() and 1 <= int(t[5:]) <= 9:
+            out.append(f"etcd/{int(t[5:])}")  # a member of the replicas' etcd
         elif t.startswith("uav/") and t[4:].isdigit() and 1 <= int(t[4:]) <= uavs:
             out.append(f"uav/{int(t[4:])}")
         else:
@@ -263,7 +265,8 @@ def _times(e: dict, kind: str, targets, source: str, i: int, *, steps: int,
             if until > steps:
                 _fail(source, i, kind, "until_step", f"{until} is past the mission's last "
                                                      f"step ({steps})")
-            if any(t in ("fusion", "router") or t.startswith("fusion/") for t in targets) and \
+            if any(t in ("fusion", "router") or t.startswith(("fusion/", "etcd/"))
+                   for t in targets) and \
                     registry.get(kind).window != "never":
                 _fail(source, i, kind, "until_step", "cannot end a window on the "
                       f"{'fusion' if 'fusion' in targets else 'router'}: it drives the "

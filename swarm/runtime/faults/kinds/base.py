@@ -130,7 +130,7 @@ class FaultKind:
 
 
 def target_class(target: str) -> str:
-    if target.startswith(("uav/", "host/", "fusion/")):
+    if target.startswith(("uav/", "host/", "fusion/", "etcd/")):
         return target.split("/", 1)[0]
     return target
 

@@ -16,7 +16,7 @@ class Pause(FaultKind):
     hits_core = True
     lane = "paused"
     color = "#ffb300"
-    targets = (*TARGET_CLASSES, "host")  # a host: every swarm process on it
+    targets = (*TARGET_CLASSES, "host", "etcd")  # a host: every swarm process on it
 
     def apply(self, host, fault, target, state):
         for name in self.children(host, target):

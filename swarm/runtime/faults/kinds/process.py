@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import signal
 
-from swarm.runtime.faults.kinds.base import FaultKind, child_name, uav_id
+from swarm.runtime.faults.kinds.base import TARGET_CLASSES, FaultKind, child_name, uav_id
 
 
 class SignalKind(FaultKind):
@@ -13,6 +13,7 @@ class SignalKind(FaultKind):
     to restart: now (inside the barrier), or when its window ends."""
 
     sig: signal.Signals
+    targets = (*TARGET_CLASSES, "etcd")  # etcd/J: a member of the replicas' etcd
     window = "optional"
     restarts = True
     hits_core = True
@@ -44,6 +45,8 @@ class SignalKind(FaultKind):
         host.supervisor.release(target)
         if target == "router":
             host.restart_router()
+        elif target.startswith("etcd/"):
+            host.restart_etcd(int(target[5:]))
         else:
             host.supervisor.expect_restart(target)
             host.supervisor.tend()  # back before the step goes on
