@@ -150,5 +150,5 @@ def test_etcd_one_member_of_three_down_changes_nothing_two_down_wait_for_it(tmp_
     kinds = [e["kind"] for e in s["events"]]
     assert "fenced" in kinds and len(leaders(s)) == 2
     heal = next(e for e in s["events"] if e["kind"] == "heal")
-    assert not heal["detail"].get("mission_over")  # healed while the mission waited
+    assert "mission" not in heal["text"], heal  # healed while the mission waited for it
     verdict(s["mcap"])

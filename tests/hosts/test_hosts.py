@@ -139,6 +139,24 @@ def test_a_host_with_little_bandwidth_and_a_delay_this_kernel_cannot_make(lab, t
     assert leftovers(lab, run_id + "d") == []
 
 
+def test_a_uav_clock_skewed_on_its_host_in_real_time(lab, tmp_path):
+    """The clock file of UAV 2 written on its host (lab-2) over ssh: its samples' clock runs
+    1.5 s off for the window, then back."""
+    run_id = rid("hclk")
+    faults = schedule(tmp_path, '[[fault]]\nat_s = 2.0\nkind = "clock"\ntarget = "uav/2"\n'
+                                'offset_s = 1.5\nfor_s = 2.0\n')
+    try:
+        s = run(lab, tmp_path, run_id, "--steps", "20", "--realtime", "--speed", "5",
+                "--faults", faults)
+    finally:
+        assert leftovers(lab, run_id) == []
+    assert s["lost"] == 0
+    rec = read_recording(s["mcap"])
+    skew = [json.loads(m.data)["t_wall"] - m.log_time / 1e9
+            for m in rec.by_topic("/uav/2/rss")]
+    assert max(skew) > 1.0 and abs(skew[-1]) < 0.5, skew  # off in the window, back after
+
+
 def test_ctrl_c_and_a_killed_controller_leave_nothing_on_any_host(lab, tmp_path):
     run_id = rid("hint")
     cmd = [*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out", str(tmp_path),
