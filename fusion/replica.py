@@ -16,6 +16,7 @@ standby, which rebuilds its state from the UAVs' histories like a resumed fusion
 
 from __future__ import annotations
 
+import os
 import time
 
 import msgspec
@@ -24,6 +25,7 @@ from fusion.engine import Sample
 from swarm.kernel.messages import Estimate, Event, RssSample, Sender, decode, encode
 
 EXIT_FENCED = 4  # a leader that lost its lease: fenced off, restarted as a standby
+STANDBY_NICE = 10
 
 
 class Stamp(msgspec.Struct):
@@ -159,6 +161,8 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
                 session.declare_subscriber(f"{keys.prefix}/uav/*/waypoint",
                                            svc.inbox.callback("wp"))]  # the leader's, heard
     svc.standby = True
+    priority = os.getpriority(os.PRIO_PROCESS, 0)
+    os.nice(STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
     token = session.liveliness().declare_token(keys.alive("standby", replica))
     svc.wait_for_members(expect, timeout=1.0 if resume else 60.0)
     if not resume and (svc._ask(keys.estimate, timeout=1.0) or svc._recorded_seq() > 0):
@@ -188,6 +192,10 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
         leave(token, *subs, *watching)
         return stop.exit_code
     leave(token, *watching)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, priority)  # back to a leader's priority
+    except PermissionError:  # (not root: it leads niced, which only costs it time)
+        pass
     try:
         return lead_from_shadow(session, svc, shadow, lead, stop, subs)
     finally:
