@@ -175,7 +175,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     while not stop and not term and not over(svc):
         term = lead.campaign()
         if term:
-            drain(svc, shadow, 0.2)  # what the last leader said just before it went
+            drain(svc, shadow, 0.2)  # all the last leader said, to its last word
             if over(svc):
                 lead.resign()
                 term = 0
@@ -202,12 +202,16 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
         lead.resign()
 
 
-def drain(svc, shadow: Shadow, seconds: float) -> None:
-    end = time.monotonic() + seconds
+def drain(svc, shadow: Shadow, quiet_s: float, most_s: float = 3.0) -> None:
+    """Follow everything queued, until the bus has been quiet for ``quiet_s`` (at most
+    ``most_s``: in real time the UAVs never fall quiet): a standby that lags (it runs niced)
+    must have shadowed every estimate before it leads."""
+    end = time.monotonic() + most_s
     while time.monotonic() < end:
-        item = svc.inbox.get(0.02)
-        if item is not None:
-            follow(svc, shadow, item)
+        item = svc.inbox.get(quiet_s)
+        if item is None:
+            return
+        follow(svc, shadow, item)
 
 
 def over(svc) -> bool:
