@@ -22,18 +22,11 @@ import time
 import msgspec
 
 from fusion.engine import Sample
-from swarm.kernel.messages import Estimate, Event, RssSample, Sender, decode, encode
+from swarm.kernel.messages import (Estimate, Event, RssSample, Sender, decode, encode,
+                                   read_stamp)
 
 EXIT_FENCED = 4  # a leader that lost its lease: fenced off, restarted as a standby
 STANDBY_NICE = 10
-
-
-class Stamp(msgspec.Struct):
-    """The part of any message that says who sent it and where in its sequence."""
-
-    run: str = ""
-    sender: str = ""
-    seq: int = 0
 
 
 class Fenced(Exception):
@@ -62,11 +55,8 @@ class Shadow:
 
     def seen(self, payload: bytes) -> None:
         """Any message of the leader's: where its sequence is (a successor goes on after)."""
-        try:
-            stamp = msgspec.json.decode(payload, type=Stamp)
-        except (msgspec.ValidationError, msgspec.DecodeError):
-            return
-        if stamp.sender == "fusion" and stamp.run == self.svc.run:
+        stamp = read_stamp(payload)
+        if stamp is not None and stamp.sender == "fusion" and stamp.run == self.svc.run:
             self.leader_seq = max(self.leader_seq, stamp.seq)
 
     def on_rss(self, payload: bytes) -> None:
@@ -88,8 +78,9 @@ class Shadow:
         self.leader_term = est.term
         svc.members = set(est.members)
         if est.step <= svc.step:
-            svc._last_estimate = est if est.step == svc.step else svc._last_estimate
-            return  # a repeated tick, or a step we already have
+            if est.step == svc.step:  # a repeated tick: the leader's latest word on it
+                svc._last_estimate = est
+            return
         if est.step != svc.step + 1:
             self.event("standby-gap", f"standby {self.replica}: leader at step {est.step}, "
                                       f"we at {svc.step}: catching up", leader_step=est.step)
@@ -242,9 +233,7 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
     svc.term, svc.fence, svc.standby = lead.term, lead.valid, False
     # go on after every number the fusion used (a standby's own publishing took none)
     svc.me.seq = max(svc.me.seq, shadow.leader_seq, svc._recorded_seq())
-    queryables = [session.declare_queryable(
-        key, lambda q, key=key: svc.inbox.put(("query", "", (key, q), False, None)))
-        for key in (keys.poses, keys.estimate, keys.fusion_history)]
+    queryables = svc.declare_queryables(session)
     token = session.liveliness().declare_token(keys.alive("fusion", 0))
     try:
         svc.event("leader", f"fusion-{shadow.replica} leads from step {svc.step}, term "
@@ -255,14 +244,8 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
         for (_, _), s in sorted(shadow.pool.items()):  # what the UAVs sent for the next step
             if s.step == k:
                 svc._take(keys.rss(s.uav_id), encode(s), pending)
-        done = svc.republish_tick(stop)  # step 0: the prior (a first leader: the start)
-        while not stop and not done:
-            pending = svc.gather(stop)
-            if stop:
-                break
-            done = svc.run_step(pending, stop)
-        svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
-                  rejected=dict(svc.gate.counts))
+        # step 0: the prior (a first leader: the start)
+        svc.run_to_end(stop, svc.republish_tick(stop))
     except Fenced as exc:
         shadow.event("fenced", f"fusion-{shadow.replica} stops leading: {exc}",
                      term=svc.term, step=svc.step)

@@ -487,6 +487,22 @@ class FusionService:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
         return final
 
+    def declare_queryables(self, session) -> list:
+        """What the fusion answers (poses, estimate, its history), handled on its loop."""
+        return [session.declare_queryable(
+            key, lambda q, key=key: self.inbox.put(("query", "", (key, q), False, None)))
+            for key in (self.keys.poses, self.keys.estimate, self.keys.fusion_history)]
+
+    def run_to_end(self, stop, done: bool = False) -> None:
+        """Gather and fuse step after step until the mission is over; then say goodbye."""
+        while not stop and not done:
+            pending = self.gather(stop)
+            if stop:
+                break
+            done = self.run_step(pending, stop)
+        self.event("bye", f"fusion done at step {self.step}", sent=self.me.seq + 1,
+                   rejected=dict(self.gate.counts))
+
     def report_infeasible(self, k: int, commands: dict) -> None:
         """Say when the planned waypoints break a distance limit: no heading set met them all
         (the planner returned the least-violating one), so a checker knows it was not a bug."""
@@ -518,16 +534,14 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
                             speed, converge_m, pace_s, barrier_steps=barrier_steps,
                             message_faults=message_faults)
+        if resume:
+            svc.take_journal()
         if etcd is not None:  # one replica of several: elected through etcd
             from fusion.replica import run_replica
 
-            if resume:
-                svc.take_journal()
             return run_replica(session, svc, stop, etcd=etcd, replica=replica, ttl=lease_ttl,
                                expect=expect, resume=resume)
         keys = svc.keys
-        if resume:
-            svc.take_journal()
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                         svc.inbox.callback("alive"),
@@ -541,9 +555,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         else:
             svc.wait_for_members(expect, timeout=60.0)
         resumed = svc.resume() if resume else None
-        queryables = [session.declare_queryable(
-            key, lambda q, key=key: svc.inbox.put(("query", "", (key, q), False, None)))
-            for key in (keys.poses, keys.estimate, keys.fusion_history)]
+        queryables = svc.declare_queryables(session)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + (0.5 if realtime else 0.0)
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
@@ -556,13 +568,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         else:
             svc.hold_before(1, stop)
             svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
-        while not stop and not done:
-            pending = svc.gather(stop)
-            if stop:
-                break
-            done = svc.run_step(pending, stop)
-        svc.event("bye", f"fusion done at step {svc.step}", sent=svc.me.seq + 1,
-                  rejected=dict(svc.gate.counts))
+        svc.run_to_end(stop, done)
         leave(token, *queryables, *subs)
         svc.journal.close()
     finally:

@@ -26,7 +26,7 @@ from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
 from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError, UsageError
-from swarm.kernel.messages import KINDS, json_schema, kind_of_key, schema_name
+from swarm.kernel.messages import KINDS, json_schema, kind_of_key, read_stamp, schema_name
 
 
 class WriteFailed(SwarmError):
@@ -358,14 +358,6 @@ class RunMemory:
                                     "fused": {str(k): v for k, v in self.fused.items()}})
 
 
-class _Stamp(msgspec.Struct):
-    sender: str
-    seq: int
-
-
-_stamp = msgspec.json.Decoder(_Stamp)
-
-
 class _Request(msgspec.Struct):
     at_step: int = 0
 
@@ -376,15 +368,6 @@ def read_request(payload: bytes) -> int:
         return msgspec.json.decode(payload, type=_Request).at_step
     except (msgspec.ValidationError, msgspec.DecodeError):
         return 0
-
-
-def read_stamp(payload: bytes):
-    """Sender and sequence number of a bus message, or None (about a microsecond: the
-    recorder reads them from every message for its status)."""
-    try:
-        return _stamp.decode(payload)
-    except (msgspec.ValidationError, msgspec.DecodeError):
-        return None
 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:

@@ -6,31 +6,10 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
-from swarm.commands.benchmarks import benchmark, result
-
-
-def swarm_run(*args: str) -> dict:
-    p = subprocess.run([sys.executable, "-m", "swarm.cli", "run", *args, "--json", "--quiet",
-                        "--no-report"], capture_output=True, text=True, timeout=900)
-    if p.returncode != 0 or not p.stdout.strip():
-        raise RuntimeError(f"swarm run {' '.join(args)} failed: {p.stderr[-400:]}")
-    return json.loads(p.stdout)
-
-
-def step_time(mcap: str) -> float:
-    """Mean seconds per lockstep step (first to last estimate, recording time)."""
-    from logs.reader import read_recording
-
-    t = {}
-    for m in read_recording(mcap).by_topic("/fusion/estimate"):
-        t[json.loads(m.data)["step"]] = m.log_time
-    steps = sorted(k for k in t if k >= 1)
-    return (t[steps[-1]] - t[steps[0]]) / 1e9 / (steps[-1] - steps[0])
+from swarm.commands.benchmarks import benchmark, result, run_json, step_time_from_recording
 
 
 def failover_s(mcap: str) -> float | None:
@@ -53,17 +32,18 @@ def bench_replicas(quick: bool):
     steps = 15 if quick else 40
     rows = []
     with tempfile.TemporaryDirectory() as out:
-        one = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-rep1")
-        three = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-rep3",
+        one = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-rep1")
+        three = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-rep3",
                           "--fusion-replicas", "3")
-        t1, t3 = step_time(one["mcap"]), step_time(three["mcap"])
+        t1 = step_time_from_recording(one["mcap"])
+        t3 = step_time_from_recording(three["mcap"])
         rows.append(result("lockstep_step_time_2_standbys", t3 * 1e3, "ms/step",
                            baseline=t1 * 1e3, ratio=t3 / t1, target="<= 1.1x one fusion",
                            met=t3 / t1 <= 1.1, lost=three["lost"]))
         faults = Path(out) / "kill-leader.toml"
         faults.write_text('[[fault]]\nstep = 5\nkind = "kill"\ntarget = "fusion/leader"\n')
         for ttl in (("2",) if quick else ("2", "3")):
-            s = swarm_run("--steps", "12", "--out", out, "--run-id", f"bench-fo{ttl}",
+            s = run_json("--steps", "12", "--out", out, "--run-id", f"bench-fo{ttl}",
                           "--fusion-replicas", "2", "--lease-ttl", ttl, "--faults",
                           str(faults))
             took = failover_s(s["mcap"])
@@ -89,14 +69,15 @@ def bench_hosts(quick: bool):
         lab = HostLab(Path(out) / "lab", 3)
         try:
             cluster = lab.up()
-            local = swarm_run("--steps", str(steps), "--out", out, "--run-id", "bench-local")
-            hosts = swarm_run("--hosts", str(cluster), "--steps", str(steps), "--out", out,
+            local = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-local")
+            hosts = run_json("--hosts", str(cluster), "--steps", str(steps), "--out", out,
                               "--run-id", "bench-hosts")
             rows.append(result("hosts_3_first_step", hosts["first_step_s"], "s",
                                baseline=local["first_step_s"],
                                ratio=hosts["first_step_s"] / local["first_step_s"],
                                target="(3 hosts over ssh vs one machine)"))
-            th, tl = step_time(hosts["mcap"]), step_time(local["mcap"])
+            th = step_time_from_recording(hosts["mcap"])
+            tl = step_time_from_recording(local["mcap"])
             rows.append(result("hosts_3_lockstep_step_time", th * 1e3, "ms/step",
                                baseline=tl * 1e3, ratio=th / tl,
                                target="(3 hosts over ssh vs one machine)", lost=hosts["lost"]))

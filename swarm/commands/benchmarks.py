@@ -316,14 +316,14 @@ def measure_rtt(endpoint: str, count: int = 300) -> float:
         echo.wait(10)
 
 
-def _run_json(*args) -> dict:
+def run_json(*args) -> dict:
     p = _swarm("run", *args, "--json", "--quiet", "--no-report")
     if p.returncode != 0:
         raise RuntimeError(f"swarm run {' '.join(args)} failed: {p.stderr[-500:]}")
     return json.loads(p.stdout)
 
 
-def _step_time_from_recording(path: str) -> float:
+def step_time_from_recording(path: str) -> float:
     from logs.reader import read_recording
 
     rec = read_recording(path)
@@ -353,9 +353,9 @@ def bench_lockstep(quick: bool):
             t = time.perf_counter()
             run_mission(sc, "grid", "fim")
             compute = (time.perf_counter() - t) / steps
-            s = _run_json("--uavs", str(n), "--steps", str(steps), "--out", out,
+            s = run_json("--uavs", str(n), "--steps", str(steps), "--out", out,
                           "--run-id", f"bench-{n}")
-            step = _step_time_from_recording(s["mcap"])
+            step = step_time_from_recording(s["mcap"])
             budget = rtt + compute
             rows.append(result(f"lockstep_step_time_N{n}", step * 1e3, "ms/step",
                                baseline=budget * 1e3, ratio=step / budget,
@@ -367,7 +367,7 @@ def bench_lockstep(quick: bool):
                                    target="< 3 s", met=s["first_step_s"] < 3.0))
         if not quick:
             # 100 UAV processes (plus router, recorder, fusion) on this machine, lockstep
-            big = _run_json("--uavs", "100", "--steps", "5", "--out", out,
+            big = run_json("--uavs", "100", "--steps", "5", "--out", out,
                             "--run-id", "bench-100")
             members = len(big.get("members", []))
             rows.append(result("lockstep_100_uav_processes", members, "UAVs at the end",
@@ -586,13 +586,13 @@ def bench_viewer(quick: bool):
                              f"127.0.0.1:{fox}"]
                     pages = _Pages(http)
                 try:
-                    s = _run_json("--uavs", "3", "--steps", str(steps), "--out", out,
+                    s = run_json("--uavs", "3", "--steps", str(steps), "--out", out,
                                   "--run-id", run_id, *extra)
                 finally:
                     if pages is not None:
                         pages.close()
                         pages_latency += pages.latencies
-                times[mode].append(_step_time_from_recording(s["mcap"]))
+                times[mode].append(step_time_from_recording(s["mcap"]))
     t_without, t_with = float(np.median(times["without"])), float(np.median(times["with"]))
     p95 = float(np.percentile(pages_latency, 95)) * 1e3 if pages_latency else float("nan")
     return [result("viewer_step_time_ratio_N3", t_with / t_without, "x",

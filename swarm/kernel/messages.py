@@ -114,6 +114,26 @@ def decode(data: bytes, cls):
     return _decoders[cls].decode(data)
 
 
+class Stamp(msgspec.Struct):
+    """Who sent a bus message and where in its sequence (any kind: the rest is not read)."""
+
+    sender: str
+    seq: int
+    run: str = ""
+
+
+_stamp = msgspec.json.Decoder(Stamp)
+
+
+def read_stamp(payload: bytes) -> Stamp | None:
+    """Sender and sequence number of a bus message, or None (about a microsecond: the
+    recorder reads them from every message for its status)."""
+    try:
+        return _stamp.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
+
+
 def kind_of_key(key: str) -> str | None:
     """Message kind of a bus key ``swarm/<run>/...`` (None for keys we do not know)."""
     parts = key.split("/")

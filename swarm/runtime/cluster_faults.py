@@ -21,7 +21,6 @@ class ClusterFaultHost(RunFaultHost):
         self.cuts: dict[str, list[tuple[str, list[str]]]] = {}  # host -> (on host, rule)
         self.lossy: dict[str, list[list[str]]] = {}  # host -> its loss rules
         self.shaped: dict[str, tuple[list[str], str]] = {}  # host -> (devices, qdisc)
-        self.crashed: set[str] = set()
 
     @property
     def cluster(self):
@@ -54,13 +53,11 @@ class ClusterFaultHost(RunFaultHost):
         if alive:
             raise HostError(f"host {host}: {', '.join(alive)} still running 15 s after the "
                             "crash")
-        self.crashed.add(host)
         return [(f"uav/{j}", False) for j in h.uavs]
 
     def reboot_host(self, host: str) -> list[tuple[str, bool]]:
         """Its router first, then its recorder (a new piece), fusion (resuming) and UAVs."""
         m, h = self.mission, self.cluster.host(host)
-        self.crashed.discard(host)
         if h.router:
             m.start_router_on(h)
         if "recorder" in h.roles:

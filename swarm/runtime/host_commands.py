@@ -100,10 +100,3 @@ def cleanup(run_id: str, run_dir: str, remove_files: bool) -> str:
           if remove_files else "")
     return f"({kill_all(run_dir)}); ({remove_chain(run_id)}){rm}"
 
-
-def leftovers(run_id: str, run_dir: str) -> str:
-    """Prints what of the run is still on the host (nothing: all is gone)."""
-    c = chain(run_id)
-    pids = shlex.quote(f"{run_dir}/pids")
-    return (f"ls {pids} 2>/dev/null | sed 's/^/pidfile /'; "
-            f"iptables -S {c} 2>/dev/null | sed 's/^/rule /'; exit 0")

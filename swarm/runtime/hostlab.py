@@ -177,10 +177,6 @@ class HostLab:
         path.write_text("\n".join(lines))
         return path
 
-    def exec_argv(self, host: str, argv: list[str]) -> list[str]:
-        ns = next(h["namespace"] for h in self.state["hosts"] if h["name"] == host)
-        return ["ip", "netns", "exec", ns, *argv]
-
     # -- status -----------------------------------------------------------------------------
     def status(self) -> list[dict]:
         """Each host: its name, namespace, address, whether it exists, and what runs on it."""

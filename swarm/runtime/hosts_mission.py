@@ -20,7 +20,7 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.runtime import host_commands
-from swarm.runtime.mission import Mission
+from swarm.runtime.mission import Mission, keeps_journal
 from swarm.runtime.remote import UNREACHABLE, HostError, Remote
 
 HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
@@ -167,8 +167,7 @@ class HostsMission(Mission):
         h = self.placement(name)
         from agents.clock import CLOCK_FILE_ENV
 
-        env = {JOURNAL_ENV: f"journals/{name}.jsonl"} \
-            if name.startswith("uav-") or name == "fusion" else {}
+        env = {JOURNAL_ENV: f"journals/{name}.jsonl"} if keeps_journal(name) else {}
         if name.startswith("uav-") and self.schedule is not None and \
                 "clock" in self.schedule.kinds:
             env[CLOCK_FILE_ENV] = f"clock/uav-{name[4:]}.offset"
@@ -212,9 +211,7 @@ class HostsMission(Mission):
         remote = self.remotes[self.recorder_host.name]
         for piece in self.pieces:
             path = f"{self.dirs[remote.name]}/{self.remote_paths[str(piece)]}"
-            try:
-                if remote.shell(f"test -e {shlex.quote(path)}", check=False).returncode != 0:
-                    continue  # never made (stopped first): the verdict counts missing pieces
+            try:  # a piece never made (stopped first) is not there: the verdict counts it
                 remote.get(path, piece)
             except (HostError, UsageError) as exc:
                 failed.append(str(exc))

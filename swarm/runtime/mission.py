@@ -23,6 +23,11 @@ from swarm.runtime.run_summary import summarize
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
+def keeps_journal(name: str) -> bool:
+    """The children that journal what they publish, kept when they die (UAVs, fusions)."""
+    return name.startswith(("uav-", "fusion"))
+
+
 class Mission:
     """One mission's processes on this machine (or against --connect), from claiming its
     files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
@@ -161,7 +166,7 @@ class Mission:
         if self.lab is not None and name in self.lab.links:
             wrap = self.lab.exec_argv(name, [])
             connect = [self.lab.endpoint(name, self.port)]
-        if name.startswith(("uav-", "fusion")):  # what it published, kept when it dies
+        if keeps_journal(name):
             from swarm.kernel.journal import JOURNAL_ENV
 
             env[JOURNAL_ENV] = str(self.journal_dir / f"{name}.jsonl")

@@ -18,6 +18,7 @@ from swarm.kernel.errors import SwarmError, UsageError
 SSH_BASE = ("-o", "BatchMode=yes", "-o", "ConnectTimeout=5", "-o", "ServerAliveInterval=2",
             "-o", "ServerAliveCountMax=3", "-o", "LogLevel=ERROR")
 UNREACHABLE = 255  # ssh's own failure (the remote command's status otherwise)
+ABSENT = 66  # get: the file is not on the host (EX_NOINPUT)
 
 
 class HostError(SwarmError):
@@ -81,22 +82,27 @@ class Remote:
         self.shell(f"cat > {shlex.quote(tmp)} && mv {shlex.quote(tmp)} {shlex.quote(path)}",
                    input=text)
 
-    def get(self, path: str, local: Path, timeout: float = 120.0) -> None:
+    def get(self, path: str, local: Path, timeout: float = 120.0) -> bool:
         """Copy ``path`` on the host to ``local`` (through a temporary name, so that a
-        failed copy leaves no half file behind)."""
+        failed copy leaves no half file behind); False when the host has no such file."""
         tmp = local.with_name(local.name + ".part")
+        q = shlex.quote(path)
         with open(tmp, "wb") as out:
-            try:
-                p = subprocess.run(self.argv(["cat", path]), stdout=out,
-                                   stderr=subprocess.PIPE, timeout=timeout)
+            try:  # one call: whether it is there, and its bytes
+                p = subprocess.run(self.shell_argv(f"[ -e {q} ] || exit {ABSENT}; exec cat {q}"),
+                                   stdout=out, stderr=subprocess.PIPE, timeout=timeout)
             except subprocess.TimeoutExpired:
                 tmp.unlink(missing_ok=True)
                 raise HostError(f"host {self.name}: copying {path} took over {timeout:g} s") \
                     from None
+        if p.returncode == ABSENT:
+            tmp.unlink(missing_ok=True)
+            return False
         if p.returncode != 0:
             tmp.unlink(missing_ok=True)
             raise HostError(f"host {self.name}: cannot copy {path}: {self.why(p)}")
         tmp.replace(local)
+        return True
 
     def swarm_argv(self, *args: str) -> list[str]:
         return [*self.swarm, *args]

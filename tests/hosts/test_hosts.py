@@ -45,6 +45,16 @@ def schedule(tmp_path, text: str):
     return str(p)
 
 
+def faulted(lab, tmp_path, tag: str, faults: str, *args) -> dict:
+    """A run with the schedule ``faults``; nothing of it left on any host, even if it
+    failed."""
+    run_id = rid(tag)
+    try:
+        return run(lab, tmp_path, run_id, *args, "--faults", schedule(tmp_path, faults))
+    finally:
+        assert leftovers(lab, run_id) == []
+
+
 def test_lockstep_over_three_hosts_equals_sim_bit_for_bit(lab, tmp_path):
     run_id = rid("h3")
     try:
@@ -61,13 +71,8 @@ def test_lockstep_over_three_hosts_equals_sim_bit_for_bit(lab, tmp_path):
 
 
 def test_a_host_crash_its_uavs_rejoin_and_nothing_fused_is_lost(lab, tmp_path):
-    run_id = rid("hcrash")
-    faults = schedule(tmp_path, '[[fault]]\nstep = 4\nkind = "crash"\ntarget = "host/lab-2"\n'
-                                'until_step = 7\n')
-    try:
-        s = run(lab, tmp_path, run_id, "--steps", "10", "--faults", faults)
-    finally:
-        assert leftovers(lab, run_id) == []
+    s = faulted(lab, tmp_path, "hcrash", '[[fault]]\nstep = 4\nkind = "crash"\n'
+                'target = "host/lab-2"\nuntil_step = 7\n', "--steps", "10")
     assert s["lost"] == 0 and s["complete"]
     assert check(s["mcap"]).returncode == 0
     ev = events(s["mcap"])
@@ -82,8 +87,7 @@ def test_a_host_crash_its_uavs_rejoin_and_nothing_fused_is_lost(lab, tmp_path):
 
 
 def test_a_host_partitioned_then_a_bridge_partition_then_a_lossy_host_each_healed(lab, tmp_path):
-    run_id = rid("hpart")
-    faults = schedule(tmp_path, '''
+    s = faulted(lab, tmp_path, "hpart", '''
 [[fault]]
 step = 3
 kind = "partition"
@@ -103,11 +107,7 @@ kind = "loss"
 target = "host/lab-3"
 percent = 20
 until_step = 9
-''')
-    try:
-        s = run(lab, tmp_path, run_id, "--steps", "10", "--faults", faults)
-    finally:
-        assert leftovers(lab, run_id) == []
+''', "--steps", "10")
     assert s["lost"] == 0 and s["complete"]
     assert check(s["mcap"]).returncode == 0
     ev = events(s["mcap"])
@@ -119,37 +119,28 @@ until_step = 9
 
 
 def test_a_host_with_little_bandwidth_and_a_delay_this_kernel_cannot_make(lab, tmp_path):
-    run_id = rid("hbw")
-    faults = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "bandwidth"\n'
-                                'target = "host/lab-3"\nkbit = 64\nuntil_step = 5\n')
-    try:
-        s = run(lab, tmp_path, run_id, "--steps", "8", "--faults", faults)
-    finally:
-        assert leftovers(lab, run_id) == []  # the tbf qdisc gone with the heal
+    s = faulted(lab, tmp_path, "hbw", '[[fault]]\nstep = 3\nkind = "bandwidth"\n'
+                'target = "host/lab-3"\nkbit = 64\nuntil_step = 5\n', "--steps", "8")
     assert s["lost"] == 0 and check(s["mcap"]).returncode == 0
     heal = next(e for e in events(s["mcap"]) if e["kind"] == "heal")
     assert heal["detail"]["targets"] == ["host/lab-3"]
     # netem is probed on the host before anything starts (this kernel has none)
     delay = schedule(tmp_path, '[[fault]]\nstep = 3\nkind = "delay"\ntarget = "host/lab-2"\n'
                                'ms = 50\nuntil_step = 5\n')
+    run_id = rid("hdelay")
     p = subprocess.run([*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out",
-                        str(tmp_path / "d"), "--run-id", run_id + "d", "--faults", delay,
+                        str(tmp_path / "d"), "--run-id", run_id, "--faults", delay,
                         "--quiet"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "host lab-2: a delay fault needs the netem qdisc" in p.stderr
-    assert leftovers(lab, run_id + "d") == []
+    assert leftovers(lab, run_id) == []
 
 
 def test_a_uav_clock_skewed_on_its_host_in_real_time(lab, tmp_path):
     """The clock file of UAV 2 written on its host (lab-2) over ssh: its samples' clock runs
     1.5 s off for the window, then back."""
-    run_id = rid("hclk")
-    faults = schedule(tmp_path, '[[fault]]\nat_s = 2.0\nkind = "clock"\ntarget = "uav/2"\n'
-                                'offset_s = 1.5\nfor_s = 2.0\n')
-    try:
-        s = run(lab, tmp_path, run_id, "--steps", "20", "--realtime", "--speed", "5",
-                "--faults", faults)
-    finally:
-        assert leftovers(lab, run_id) == []
+    s = faulted(lab, tmp_path, "hclk", '[[fault]]\nat_s = 2.0\nkind = "clock"\n'
+                'target = "uav/2"\noffset_s = 1.5\nfor_s = 2.0\n', "--steps", "20",
+                "--realtime", "--speed", "5")
     assert s["lost"] == 0
     rec = read_recording(s["mcap"])
     skew = [json.loads(m.data)["t_wall"] - m.log_time / 1e9
