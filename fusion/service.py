@@ -412,15 +412,18 @@ class FusionService:
         scheduler resumes it (its faults are in place), handling the bus meanwhile."""
         if step not in self.barriers or step in self.resumed_steps:
             return
-        data = encode(Control(run=self.run, sender="fusion", step=self.step,
-                              seq=self.me.next(), t_wall=time.time(), action="barrier",
-                              at_step=step))
-        self.publish(self.pub_control, self.keys.control, data)
         end = time.monotonic() + self.barrier_timeout_s
         later = self._early.setdefault(step, {})
         self._holding = True
+        again = 0.0
         try:
             while step not in self.resumed_steps and not stop and time.monotonic() < end:
+                if time.monotonic() >= again:  # said again: a barrier lost on the way (a
+                    # session that dropped) would leave the scheduler waiting for it forever
+                    self.publish(self.pub_control, self.keys.control, encode(Control(
+                        run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
+                        t_wall=time.time(), action="barrier", at_step=step)))
+                    again = time.monotonic() + REPEAT_TICK_S
                 item = self.inbox.get(0.1)
                 if item is not None:
                     self.handle(item, later)

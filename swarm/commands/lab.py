@@ -15,7 +15,7 @@ def cmd_lab_up(args) -> int:
     from swarm.runtime.hostlab import HostLab
 
     lab = HostLab(args.dir, args.hosts)
-    cluster = lab.up(uavs=args.uavs)
+    cluster = lab.up(uavs=args.uavs, replicas=args.fusion_replicas)
     hosts = lab.status()
     if args.json:
         print(json.dumps({"cluster": str(cluster), "hosts": hosts}))
@@ -66,6 +66,9 @@ def add_parsers(sub) -> None:
     up.add_argument("--hosts", type=int_at_least(1, 200), default=3, metavar="N")
     up.add_argument("--uavs", type=int_at_least(1, 1000), metavar="N",
                     help="UAVs dealt round the hosts (default: one per host)")
+    up.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
+                    help="a fusion replica on each of the first K hosts, etcd members on the "
+                         "first three (as swarm run --fusion-replicas, over the lab)")
     up.add_argument("--out", dest="dir", required=True, metavar="DIR",
                     help="the lab's directory: keys, state, cluster.toml")
     up.add_argument("--json", action="store_true")

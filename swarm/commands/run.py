@@ -55,6 +55,14 @@ def cluster_of(args):
     if args.uavs is not None and args.uavs != n:
         raise UsageError(f"--uavs {args.uavs}: the cluster file {args.hosts} places {n} UAVs")
     args.uavs = n
+    fusions, members = len(cluster.fusion_hosts), len(cluster.etcd_hosts)
+    if args.fusion_replicas not in (1, fusions):
+        raise UsageError(f"--fusion-replicas {args.fusion_replicas}: the cluster file "
+                         f"{args.hosts} places {fusions} fusion(s) (a replica per fusion host)")
+    if args.etcd_members not in (1, members or 1):
+        raise UsageError(f"--etcd-members {args.etcd_members}: the cluster file {args.hosts} "
+                         f"places {members} (one per host with the etcd role)")
+    args.fusion_replicas, args.etcd_members = fusions, members or 1
     return cluster
 
 

@@ -119,6 +119,13 @@ def cmd_keep(args) -> int:
     return keep(service, args.pidfile, args.cwd)
 
 
+def cmd_etcd(args) -> int:
+    from swarm.runtime.etcd import become_etcd, check_installed
+
+    member = args.member[1:] if args.member[:1] == ["--"] else args.member
+    return become_etcd([check_installed(), *member])
+
+
 def add_parsers(sub) -> None:
     import argparse
 
@@ -128,6 +135,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--cwd", metavar="DIR", help="run the service in this directory")
     p.add_argument("service", nargs=argparse.REMAINDER, help="-- then the service's arguments")
     p.set_defaults(func=cmd_keep)
+
+    p = sub.add_parser("etcd", help="an etcd member of a multi-host run with fusion replicas "
+                                    "(swarm run --hosts starts it on the hosts with the etcd "
+                                    "role); dies with its parent")
+    p.add_argument("member", nargs=argparse.REMAINDER, help="-- then etcd's own arguments")
+    p.set_defaults(func=cmd_etcd)
 
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     add_zenoh(p)

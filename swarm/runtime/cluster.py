@@ -7,7 +7,7 @@ validation, no processes.
 options = ["-i", "~/.ssh/swarm"]     # extra ssh(1) arguments
 swarm = "swarm"                      # the command that runs the project on a host
 workdir = "/tmp/swarm"               # where a host keeps a run's files (scenario, recording)
-port = 7447                          # the port of every host's router
+port = 7447                          # the port of every host's router (etcd: port+1, +2)
 
 [[host]]
 name = "a"                           # [a-z][a-z0-9-]*, unique
@@ -16,9 +16,11 @@ address = "198.18.5.1"               # where the other hosts reach this host's s
 roles = ["router", "recorder", "fusion", "uav/1", "uav/2"]
 ```
 
-Roles: ``router``, ``recorder`` (one in the cluster), ``fusion`` (one), ``uav/J`` (the
-swarm's UAVs are those the roles name: 1..N, each once). Every error is one line naming the
-file, the host and the key.
+Roles: ``router``, ``recorder`` (one in the cluster), ``fusion`` (on one host, or on
+several: fusion replicas, one per host, elected through etcd), ``etcd`` (with replicas: one
+etcd member per host that has the role, 1, 3 or 5 of them), ``uav/J`` (the swarm's UAVs are
+those the roles name: 1..N, each once). Every error is one line naming the file, the host
+and the key.
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ from swarm.kernel.errors import UsageError
 NAME = re.compile(r"[a-z][a-z0-9-]{0,30}\Z")
 SSH_KEYS = {"options", "swarm", "workdir", "port"}
 HOST_KEYS = {"name", "ssh", "address", "roles"}
-SINGLE_ROLES = ("recorder", "fusion")
+SINGLE_ROLES = ("recorder",)
+SERVICE_ROLES = ("router", "recorder", "fusion", "etcd")
+ETCD_MEMBERS = (1, 3, 5)  # odd: a majority survives (n - 1) / 2 members down
 LOCAL = "local"
 
 
@@ -75,7 +79,7 @@ class Cluster:
         return self.names[name]
 
     def host_of(self, role: str) -> Host:
-        """The host that runs ``role`` (``uav/J``, ``recorder``, ``fusion``)."""
+        """The (first) host that runs ``role`` (``uav/J``, ``recorder``, ``fusion``)."""
         for h in self.hosts:
             if role in h.roles:
                 return h
@@ -88,6 +92,21 @@ class Cluster:
     @property
     def routers(self) -> list[Host]:
         return [h for h in self.hosts if h.router]
+
+    @property
+    def fusion_hosts(self) -> list[Host]:
+        """Where the fusion runs: replica R on the R-th of these (one: no replicas)."""
+        return [h for h in self.hosts if "fusion" in h.roles]
+
+    @property
+    def etcd_hosts(self) -> list[Host]:
+        """Where etcd member J runs: the J-th of these."""
+        return [h for h in self.hosts if "etcd" in h.roles]
+
+    @property
+    def etcd_ports(self) -> tuple[int, int]:
+        """An etcd member's client and peer ports (next to the router's)."""
+        return self.port + 1, self.port + 2
 
     def endpoint(self, h: Host) -> str:
         return f"tcp/{h.address}:{self.port}"
@@ -117,11 +136,11 @@ def _strings(v, source: str, where: str) -> tuple[str, ...]:
 def _roles(raw, source: str, where: str) -> tuple[str, ...]:
     roles = _strings(raw, source, f"{where}: roles")
     for r in roles:
-        if r in ("router", *SINGLE_ROLES):
+        if r in SERVICE_ROLES:
             continue
         if r.startswith("uav/") and r[4:].isdigit() and int(r[4:]) >= 1 and r[4] != "0":
             continue
-        _fail(source, f"{where}: roles", f"{r!r} is not router, recorder, fusion or uav/J")
+        _fail(source, f"{where}: roles", f"{r!r} is not router, recorder, fusion, etcd or uav/J")
     if len(set(roles)) != len(roles):
         _fail(source, f"{where}: roles", "names a role twice")
     return roles
@@ -174,7 +193,7 @@ def parse(data: dict, source: str = "cluster") -> Cluster:
     if not isinstance(workdir, str) or not workdir.startswith("/") or "'" in workdir:
         _fail(source, "ssh: workdir", "must be an absolute path")
     port = ssh.get("port", 7447)
-    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65533:
         _fail(source, "ssh: port", f"must be a port number, got {port!r}")
     entries = data.get("host", [])
     if not isinstance(entries, list) or not entries:
@@ -198,12 +217,21 @@ def _check_whole(hosts: list[Host], source: str) -> None:
     owner: dict[str, str] = {}
     for h in hosts:
         for r in h.roles:
-            if r != "router" and r in owner:
+            if r not in ("router", "fusion", "etcd") and r in owner:
                 _fail(source, f"host {h.name!r}: roles", f"{r} is already on host {owner[r]!r}")
             owner[r] = h.name
-    for role in ("router", *SINGLE_ROLES):
+    for role in ("router", "fusion", *SINGLE_ROLES):
         if role not in owner:
             raise UsageError(f"{source}: no host has the {role} role")
+    fusions = sum("fusion" in h.roles for h in hosts)
+    etcds = sum("etcd" in h.roles for h in hosts)
+    if fusions > 1 and etcds not in ETCD_MEMBERS:
+        raise UsageError(f"{source}: {fusions} hosts run a fusion replica: their leader is "
+                         f"elected through etcd, so 1, 3 or 5 hosts need the etcd role "
+                         f"({etcds} have it)")
+    if fusions == 1 and etcds:
+        raise UsageError(f"{source}: etcd roles elect a leader among fusion replicas: give "
+                         "the fusion role to two or more hosts, or drop the etcd roles")
     ids = sorted(int(r[4:]) for r in owner if r.startswith("uav/"))
     if not ids:
         raise UsageError(f"{source}: no host has a uav/J role")

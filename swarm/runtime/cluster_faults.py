@@ -13,6 +13,7 @@ from swarm.runtime.fault_setup import RunFaultHost
 from swarm.runtime.remote import HostError
 
 CORE = ("recorder", "fusion")
+MACHINE_KINDS = ("crash", "partition", "loss", "bandwidth", "delay")  # act on a host
 
 
 class ClusterFaultHost(RunFaultHost):
@@ -31,6 +32,18 @@ class ClusterFaultHost(RunFaultHost):
             return self.cluster.host(target[5:]).uavs
         return super().uav_ids(target)
 
+    def resolve(self, target: str, kind: str) -> str:
+        """A machine fault on fusion/leader (fusion/standby): the host of the replica that
+        leads (a standby) when it applies, as etcd says; the heal acts on that same host."""
+        from swarm.runtime.faults.schedule import REPLICA_TARGETS
+
+        if target not in REPLICA_TARGETS or kind not in MACHINE_KINDS:
+            return target
+        child = self.mission.replica_child(target[7:])
+        if not child:
+            raise HostError(f"{target}: no such replica now (etcd names no leader)")
+        return f"host/{self.mission.placement(child).name}"
+
     def children_on(self, host: str) -> list[str]:
         return [c.name for c in self.mission.launcher.children
                 if c.host == host and c.alive and not c.name.startswith("injector-")]
@@ -42,8 +55,8 @@ class ClusterFaultHost(RunFaultHost):
             if c.host == host:
                 c.expected_exit = True
         for role in CORE:
-            if role in h.roles:
-                self.supervisor.hold(role)
+            if role in h.roles and not (role == "fusion" and self.mission.replicas > 1):
+                self.supervisor.hold(role)  # (replicas: the others lead; it comes back)
         self.mission.remotes[host].shell(host_commands.kill_all(self.mission.dirs[host]))
         end = time.monotonic() + 15.0
         on_host = [c for c in self.mission.launcher.children if c.host == host]
@@ -63,8 +76,15 @@ class ClusterFaultHost(RunFaultHost):
         if "recorder" in h.roles:
             self.supervisor.release("recorder")
             m.restart_recorder(m.launcher.find_last("recorder"))
+        for j, e in enumerate(self.cluster.etcd_hosts, 1):
+            if e is h:  # with its data directory: it rejoins as the member it was
+                m.restart_etcd_member(j)
         waits = [(f"uav/{j}", True) for j in h.uavs]
-        if "fusion" in h.roles:
+        if "fusion" in h.roles and m.replicas > 1:
+            for r, f in enumerate(self.cluster.fusion_hosts, 1):
+                if f is h:  # a standby again: it rebuilds its state and follows the leader
+                    m.spawn_replica(r, resume=True)
+        elif "fusion" in h.roles:
             self.supervisor.release("fusion")
             m.restart_fusion()
             # up (its queryables with it) before the heal's backfill asks it for what its

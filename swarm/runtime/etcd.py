@@ -1,9 +1,10 @@
 """An etcd member of a run (Debian's ``etcd-server``), for fusion replicas' leadership: in a
-private data directory, on free local ports, removed at the end.
+private data directory, on free local ports, removed at the end; or (a cluster run) on a
+host of the cluster, at its address, started there by ``swarm etcd`` under the keeper.
 
-The member is started through this module (``python -m swarm.runtime.etcd ...``), which asks
-the kernel to SIGTERM it when the launcher dies and then becomes etcd (the request survives
-``execve``), so no etcd outlives its run.
+The member is started through ``become_etcd`` (``python -m swarm.runtime.etcd ...`` here,
+``swarm etcd ...`` on a host), which asks the kernel to SIGTERM it when its parent dies and
+then becomes etcd (the request survives ``execve``), so no etcd outlives its run.
 """
 
 from __future__ import annotations
@@ -30,23 +31,28 @@ def check_installed() -> str:
 
 
 class Member:
-    def __init__(self, data_dir: Path, name: str = "e1", host: str = "127.0.0.1"):
+    def __init__(self, data_dir, name: str = "e1", host: str = "127.0.0.1",
+                 ports: tuple[int, int] | None = None):
         from swarm.kernel.bus import free_port
 
-        self.data_dir = Path(data_dir)
+        self.data_dir = Path(data_dir)  # (on a cluster host: a path there)
         self.name = name
-        self.client_port, self.peer_port = free_port(), free_port()
+        self.client_port, self.peer_port = ports or (free_port(), free_port())
         self.url = f"http://{host}:{self.client_port}"
         self.peer_url = f"http://{host}:{self.peer_port}"
         self.proc = None
         self.initial_cluster = f"{name}={self.peer_url}"
+        self.token = self.data_dir.parent.name[:60]  # the same for every member of a cluster
 
     def argv(self, exe: str) -> list[str]:
-        return [exe, "--name", self.name, "--data-dir", str(self.data_dir),
+        return [exe, *self.args()]
+
+    def args(self) -> list[str]:
+        return ["--name", self.name, "--data-dir", str(self.data_dir),
                 "--listen-client-urls", self.url, "--advertise-client-urls", self.url,
                 "--listen-peer-urls", self.peer_url, "--initial-advertise-peer-urls",
                 self.peer_url, "--initial-cluster", self.initial_cluster,
-                "--initial-cluster-token", self.data_dir.parent.name[:60],
+                "--initial-cluster-token", self.token,
                 "--log-level", "warn"]
 
     def spawn(self, log_path: Path) -> subprocess.Popen:
@@ -97,14 +103,17 @@ class Member:
 
 class Cluster:
     """``n`` members on this machine (1 or 3: a quorum survives one member down), each in
-    ``<root>/e<J>``; ``url``: every member's client URL, comma-separated."""
+    ``<root>/e<J>`` (or the ``members`` given: a cluster's, on its hosts); ``url``: every
+    member's client URL, comma-separated."""
 
-    def __init__(self, root: Path, n: int = 1):
-        self.root = Path(root)
-        self.members = [Member(self.root / f"e{j}", f"e{j}") for j in range(1, n + 1)]
+    def __init__(self, root: Path | None, n: int = 1, members: list[Member] | None = None):
+        self.root = None if root is None else Path(root)
+        self.members = members or [Member(self.root / f"e{j}", f"e{j}")
+                                   for j in range(1, n + 1)]
         initial = ",".join(f"{m.name}={m.peer_url}" for m in self.members)
         for m in self.members:
             m.initial_cluster = initial
+            m.token = self.members[0].token
 
     @property
     def url(self) -> str:
@@ -118,12 +127,15 @@ class Cluster:
         return self
 
     def stop(self) -> None:
+        if self.root is None:
+            return  # a cluster's: its keepers stop them, the hosts' cleanup removes the data
         for m in self.members:
             m.stop()
         shutil.rmtree(self.root, ignore_errors=True)
 
 
-def main(argv: list[str]) -> int:
+def become_etcd(argv: list[str]) -> int:
+    """This process becomes ``argv`` (etcd), dying with its parent."""
     from swarm.runtime.launcher import die_with_parent
 
     die_with_parent()
@@ -132,4 +144,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(become_etcd(sys.argv[1:]))

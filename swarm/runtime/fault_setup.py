@@ -24,7 +24,11 @@ def load_schedule(args, scenario):
                  realtime=args.realtime,
                  hosts=tuple(h.name for h in cluster.hosts) if cluster else ())
     if cluster is not None:  # acts on the hosts: checked by swarm.runtime.hosts_mission
+        check_replica_targets({t for f in sched.faults for t in f.targets}, args)
         return sched
+    if "crash" in sched.kinds:
+        raise UsageError("fault kind crash takes a machine down: it is for a run over a "
+                         "cluster (--hosts)")
     network = sorted(k for k in sched.kinds if registry.get(k).network)
     targets = {t for f in sched.faults for t in f.targets}
     if network:
@@ -41,10 +45,23 @@ def load_schedule(args, scenario):
         why = registry.get(kind).probe()
         if why is not None:
             raise UsageError(f"fault kind {kind} {why}; the run is refused, not run without it")
+    check_replica_targets(targets, args)
+    if "router" in targets and args.connect:
+        raise UsageError("a fault on the router needs the run's own router (without --connect)")
+    if "inject" in sched.kinds and args.secure:
+        raise UsageError("inject faults do not work with --secure: access control refuses the "
+                         "injector's forgeries before they reach anyone")
+    return sched
+
+
+def check_replica_targets(targets: set[str], args) -> None:
+    """fusion/leader, fusion/standby and etcd/J only where the run has them; the plain
+    fusion not where it has several."""
     replicas = getattr(args, "fusion_replicas", 1) or 1
     named = sorted(t for t in targets if t.startswith("fusion/"))
     if named and replicas < 2:
-        raise UsageError(f"target {named[0]} needs --fusion-replicas 2 or more")
+        raise UsageError(f"target {named[0]} needs --fusion-replicas 2 or more (over --hosts: "
+                         "the fusion role on two or more hosts)")
     members = getattr(args, "etcd_members", 1) or 1
     etcd = sorted((t for t in targets if t.startswith("etcd/")), key=lambda t: int(t[5:]))
     if etcd and (replicas < 2 or int(etcd[-1][5:]) > members):
@@ -53,12 +70,6 @@ def load_schedule(args, scenario):
     if replicas > 1 and "fusion" in targets:
         raise UsageError("with --fusion-replicas, a fault names fusion/leader or "
                          "fusion/standby (who that is is asked of etcd when it applies)")
-    if "router" in targets and args.connect:
-        raise UsageError("a fault on the router needs the run's own router (without --connect)")
-    if "inject" in sched.kinds and args.secure:
-        raise UsageError("inject faults do not work with --secure: access control refuses the "
-                         "injector's forgeries before they reach anyone")
-    return sched
 
 
 class RunFaultHost:
@@ -79,6 +90,9 @@ class RunFaultHost:
 
     def event(self, kind: str, text: str, step: int | None = None, **detail) -> None:
         self.mission.event(kind, text, step=step, **detail)
+
+    def resolve(self, target: str, kind: str) -> str:
+        return target  # (fusion/leader: which replica is asked when it is signalled)
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
         if name in ("fusion-leader", "fusion-standby"):

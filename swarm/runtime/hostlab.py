@@ -59,13 +59,15 @@ class HostLab:
 
     # -- up ---------------------------------------------------------------------------------
     def up(self, roles: list[list[str]] | None = None, swarm: str | None = None,
-           uavs: int | None = None) -> Path:
+           uavs: int | None = None, replicas: int = 1) -> Path:
         """Make the hosts and write ``cluster.toml`` (``roles``: each host's roles; default:
-        router everywhere, recorder and fusion on the first, ``uavs`` UAVs (default: one per
-        host) dealt round the hosts). A failure half-way removes what was made."""
+        ``default_roles``). A failure half-way removes what was made."""
         self.check_can()
+        if not 1 <= replicas <= self.count:
+            raise UsageError(f"--fusion-replicas {replicas}: a lab of {self.count} host(s) "
+                             "runs at most one replica per host")
         try:
-            return self._up(roles, swarm, uavs)
+            return self._up(roles or self.default_roles(uavs, replicas), swarm)
         except BaseException:
             self.down()
             raise
@@ -87,7 +89,20 @@ class HostLab:
         if not 1 <= self.count <= 200:
             raise UsageError(f"--hosts {self.count}: a lab has 1 to 200 hosts")
 
-    def _up(self, roles, swarm, uavs) -> Path:
+    def default_roles(self, uavs: int | None = None, replicas: int = 1) -> list[list[str]]:
+        """A router on every host, the recorder on the first, a fusion replica on each of
+        the first ``replicas`` with etcd members on the first three (one if fewer hosts),
+        and ``uavs`` UAVs (default: one per host) dealt round the hosts."""
+        n = self.count
+        etcd = (3 if n >= 3 else 1) if replicas > 1 else 0
+        roles = [["router"] + (["recorder"] if i == 0 else []) +
+                 (["fusion"] if i < replicas else []) + (["etcd"] if i < etcd else [])
+                 for i in range(n)]
+        for j in range(1, (uavs or n) + 1):
+            roles[(j - 1) % n].append(f"uav/{j}")
+        return roles
+
+    def _up(self, roles, swarm) -> Path:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.save()
         self.keys()
@@ -104,7 +119,7 @@ class HostLab:
             self.host(i, str(addresses[9 + i]), bridge)
         for h in self.state["hosts"]:
             self.wait_ssh(h)
-        return self.write_cluster(roles, swarm, uavs)
+        return self.write_cluster(roles, swarm)
 
     def keys(self) -> None:
         for key in ("id_ed25519", "host_ed25519"):
@@ -153,18 +168,14 @@ class HostLab:
                 f"UserKnownHostsFile={self.dir / 'known_hosts'}", "-o",
                 "StrictHostKeyChecking=yes"]
 
-    def write_cluster(self, roles, swarm, uavs=None) -> Path:
+    def write_cluster(self, roles, swarm=None, name: str = "cluster.toml") -> Path:
+        """The cluster file ``name`` in the lab's directory: each host with ``roles``."""
         from swarm.kernel.toml_files import literal
 
         hostkey = (self.dir / "host_ed25519.pub").read_text().split()[:2]
         (self.dir / "known_hosts").write_text(
             "".join(f"{h['address']} {' '.join(hostkey)}\n" for h in self.state["hosts"]))
         hosts = self.state["hosts"]
-        if roles is None:
-            roles = [["router"] + (["recorder", "fusion"] if i == 0 else [])
-                     for i in range(len(hosts))]
-            for j in range(1, (uavs or len(hosts)) + 1):
-                roles[(j - 1) % len(hosts)].append(f"uav/{j}")
         swarm = swarm or f"{sys.executable} -m swarm.cli"
         lines = ["# written by swarm lab: hosts are network namespaces of this machine",
                  "[ssh]", f"options = {literal(self.ssh_options())}", f"swarm = {literal(swarm)}",
@@ -173,7 +184,7 @@ class HostLab:
             lines += ["[[host]]", f"name = {literal(h['name'])}",
                       f"ssh = {literal('root@' + h['address'])}",
                       f"address = {literal(h['address'])}", f"roles = {literal(r)}", ""]
-        path = self.dir / "cluster.toml"
+        path = self.dir / name
         path.write_text("\n".join(lines))
         return path
 

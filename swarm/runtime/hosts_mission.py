@@ -20,6 +20,7 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.runtime import host_commands
+from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
 from swarm.runtime.remote import UNREACHABLE, HostError, Remote
 
@@ -60,13 +61,15 @@ class HostsMission(Mission):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): target "
                                  "'router': a cluster has a router per host (crash or "
                                  "partition host/NAME)")
-            if f.kind in BETWEEN_HOSTS and not all(t.startswith("host/") for t in f.targets):
+            if f.kind in (*BETWEEN_HOSTS, "crash") and not all(
+                    t.startswith("host/") or t in REPLICA_TARGETS for t in f.targets):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
-                                 f"--hosts a {f.kind} acts between hosts (target host/NAME)")
+                                 f"--hosts a {f.kind} acts on hosts (target host/NAME, or "
+                                 "fusion/leader or fusion/standby: that replica's host)")
             for t in f.targets:
                 h = self.cluster.host(t[5:]) if t.startswith("host/") else None
                 if f.kind == "crash" and h is not None and "fusion" in h.roles and \
-                        f.for_s is None:
+                        f.for_s is None and self.replicas < 2:
                     raise UsageError(f"{self.args.faults}: fault {f.index} (crash): host "
                                      f"{h.name} runs the fusion, which drives the steps: "
                                      "give the window in seconds (for_s)")
@@ -80,11 +83,16 @@ class HostsMission(Mission):
         return [self.remote_paths.get(a, a) for a in args]
 
     def placement(self, name: str):
+        c = self.cluster
         if name.startswith("router@"):
-            return self.cluster.host(name[7:])
+            return c.host(name[7:])
         if name.startswith("uav-"):
-            return self.cluster.host_of(f"uav/{name[4:]}")
-        return self.cluster.host_of(name)
+            return c.host_of(f"uav/{name[4:]}")
+        if name.startswith("fusion-"):  # replica R on the R-th fusion host
+            return c.fusion_hosts[int(name[7:]) - 1]
+        if name.startswith("etcd-"):
+            return c.etcd_hosts[int(name[5:]) - 1]
+        return c.host_of(name)
 
     # -- before anything starts -------------------------------------------------------------
     def write_run_files(self) -> None:
@@ -139,6 +147,10 @@ class HostsMission(Mission):
             if q.returncode != 0:
                 raise UsageError(f"host {r.name}: cannot make {run_dir}: {r.why(q)}")
             self.claimed.add(r.name)
+            if "etcd" in self.cluster.host(r.name).roles and \
+                    r.shell("command -v etcd", check=False).returncode != 0:
+                raise UsageError(f"host {r.name}: has no etcd, which its etcd role needs "
+                                 "(Debian package etcd-server)")
             if r.name in delayed and r.shell(host_commands.NETEM_PROBE,
                                              check=False).returncode != 0:
                 raise UsageError(f"host {r.name}: a delay fault needs the netem qdisc (kernel "
@@ -171,7 +183,8 @@ class HostsMission(Mission):
         if name.startswith("uav-") and self.schedule is not None and \
                 "clock" in self.schedule.kinds:
             env[CLOCK_FILE_ENV] = f"clock/uav-{name[4:]}.offset"
-        connect = None if name.startswith("router@") else self.cluster.connect_for(h)
+        connect = None if name.startswith(("router@", "etcd-")) else \
+            self.cluster.connect_for(h)
         return self.launcher.spawn(name, *self.remote_args(list(args)),
                                    remote=self.remotes[h.name], connect=connect, env=env,
                                    zenoh_args=False, cwd=self.dirs[h.name],
@@ -198,6 +211,30 @@ class HostsMission(Mission):
         from swarm.runtime.launcher import wait_port
 
         wait_port(h.address, self.cluster.port, 30.0, self.launcher.find_last(f"router@{h.name}"))
+
+    def start_etcd(self):
+        """A member on every host with the etcd role, at its address (its data in the run
+        directory there), under the keeper like every service: etcd/J is the J-th."""
+        from swarm.runtime.etcd import Cluster, Member
+
+        c = self.cluster
+        etcd = Cluster(None, members=[Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address,
+                                             c.etcd_ports)
+                                      for j, h in enumerate(c.etcd_hosts, 1)])
+        for m in etcd.members:
+            m.token = self.run_id[:60]
+        for j, m in enumerate(etcd.members, 1):
+            m.proc = self.spawn(f"etcd-{j}", "etcd", "--", *m.args()).proc
+        for m in etcd.members:  # all started first: the first to ask waits for a quorum
+            m.wait(self.log_path, 30.0)
+        return etcd
+
+    def restart_etcd_member(self, j: int) -> None:
+        old = self.launcher.find_last(f"etcd-{j}")
+        if old is not None:
+            old.expected_exit = True
+        m = self.etcd.members[j - 1]
+        m.proc = self.spawn(f"etcd-{j}", "etcd", "--", *m.args()).proc
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         self.remote_paths[str(path)] = path.name

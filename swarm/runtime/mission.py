@@ -306,16 +306,22 @@ class Mission:
         self.spawn("fusion", "fusion", *self.fusion_args, "--expect", str(self.sc.uavs.count))
 
     def start_replicas(self) -> None:
-        """An etcd member of our own, then every replica as a standby: etcd elects one."""
+        """The run's etcd, then every replica as a standby: etcd elects one."""
+        self.etcd = self.start_etcd()
+        for r in range(1, self.replicas + 1):
+            self.spawn_replica(r)
+
+    def start_etcd(self):
+        """Members of our own, in a private data directory (children etcd-J: faults may
+        target etcd/J)."""
         from swarm.runtime.etcd import Cluster
         from swarm.runtime.launcher import Child
 
-        self.etcd = Cluster(self.out / f".{self.run_id}.etcd",
-                            getattr(self.args, "etcd_members", 1) or 1).start(self.log_path)
-        for j, m in enumerate(self.etcd.members, 1):  # faults may target etcd/J
+        etcd = Cluster(self.out / f".{self.run_id}.etcd",
+                       getattr(self.args, "etcd_members", 1) or 1).start(self.log_path)
+        for j, m in enumerate(etcd.members, 1):
             self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
-        for r in range(1, self.replicas + 1):
-            self.spawn_replica(r)
+        return etcd
 
     def restart_etcd_member(self, j: int) -> None:
         from swarm.runtime.launcher import Child

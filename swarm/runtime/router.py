@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 from swarm.kernel.bus import DEFAULT_PORT, StopFlag, make_config, open_session
@@ -26,7 +27,15 @@ def router_config(listen=(), config_file=None):
     return make_config("router", listen=list(listen), config_file=config_file)
 
 
+# Zenoh closes a link that lost its peer with SO_LINGER (10 s): the close blocks the thread
+# of the link's receive pool while unsent data stays queued. With the default two threads,
+# two UAVs cut off silently at once stalled this router (every other link) for 10 s; more
+# threads leave the others served. Read by Zenoh from the environment at its first use.
+RUNTIME = "(rx: (worker_threads: 8))"
+
+
 def run_from_args(args) -> int:
+    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
     stop = StopFlag()
     conf = router_config(args.listen, args.zenoh_config)
     import json

@@ -6,53 +6,15 @@ import json
 import signal
 import subprocess
 import time
-import uuid
 
 import pytest
 
 from helpers import SWARM, swarm_json
 from hosts.leftover import leftovers
+from hosts.runs import check, events, faulted, rid, run, schedule
 from logs.reader import read_recording
 
 pytestmark = pytest.mark.root
-
-
-def rid(tag: str) -> str:
-    return f"t-{tag}-{uuid.uuid4().hex[:6]}"
-
-
-def run(lab, tmp_path, run_id, *args, check_exit=0, timeout=300):
-    p = subprocess.run([*SWARM, "run", "--hosts", str(lab.dir / "cluster.toml"), "--out",
-                        str(tmp_path), "--run-id", run_id, "--quiet", "--no-report", "--json",
-                        *args], capture_output=True, text=True, timeout=timeout)
-    assert p.returncode == check_exit, p.stderr[-3000:]
-    return json.loads(p.stdout) if p.stdout.strip() else None
-
-
-def check(path) -> subprocess.CompletedProcess:
-    return subprocess.run([*SWARM, "check", str(path)], capture_output=True, text=True,
-                          timeout=120)
-
-
-def events(path) -> list[dict]:
-    rec = read_recording(path)
-    return [json.loads(m.data) for m in rec.messages if m.topic.endswith("/event")]
-
-
-def schedule(tmp_path, text: str):
-    p = tmp_path / "faults.toml"
-    p.write_text(text)
-    return str(p)
-
-
-def faulted(lab, tmp_path, tag: str, faults: str, *args) -> dict:
-    """A run with the schedule ``faults``; nothing of it left on any host, even if it
-    failed."""
-    run_id = rid(tag)
-    try:
-        return run(lab, tmp_path, run_id, *args, "--faults", schedule(tmp_path, faults))
-    finally:
-        assert leftovers(lab, run_id) == []
 
 
 def test_lockstep_over_three_hosts_equals_sim_bit_for_bit(lab, tmp_path):

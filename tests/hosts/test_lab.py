@@ -96,4 +96,19 @@ def test_the_ready_schedules_fit_a_lab_of_three():
                                        "lossy-link"}
     for f in files:
         s = load(f, uavs=3, steps=20, realtime=False, hosts=("lab-1", "lab-2", "lab-3"))
-        assert s.faults and all(t.startswith("host/") for x in s.faults for t in x.targets)
+        assert s.faults and all(t.startswith("host/") or t == "fusion/leader"
+                                for x in s.faults for t in x.targets)
+
+
+def test_a_lab_with_replicas_places_them_and_three_etcd_members(tmp_path):
+    from swarm.runtime.cluster import parse
+    from swarm.runtime.hostlab import HostLab
+
+    roles = HostLab(tmp_path / "lab", 4).default_roles(uavs=5, replicas=2)
+    hosts = [{"name": f"lab-{i}", "ssh": "local", "address": f"198.18.9.{i}", "roles": r}
+             for i, r in enumerate(roles, 1)]
+    c = parse({"host": hosts})
+    assert [h.name for h in c.fusion_hosts] == ["lab-1", "lab-2"]
+    assert [h.name for h in c.etcd_hosts] == ["lab-1", "lab-2", "lab-3"]
+    assert c.uav_ids == [1, 2, 3, 4, 5] and c.host_of("recorder").name == "lab-1"
+    assert "etcd" not in str(HostLab(tmp_path / "one", 3).default_roles())

@@ -36,7 +36,13 @@ def variant(**change) -> dict:
     (variant(**{"1__name": "B!"}), "host 2: name: 'B!' is not [a-z][a-z0-9-]*"),
     (variant(**{"1__roles": ["router", "uav/1"]}), "uav/1 is already on host 'a'"),
     (variant(**{"1__roles": ["router", "uav/3"]}), "uav/2 is on no host"),
-    (variant(**{"1__roles": ["router", "gpu"]}), "'gpu' is not router, recorder, fusion or uav/J"),
+    (variant(**{"1__roles": ["router", "gpu"]}),
+     "'gpu' is not router, recorder, fusion, etcd or uav/J"),
+    (variant(**{"1__roles": ["router", "fusion", "uav/2"]}),
+     "2 hosts run a fusion replica: their leader is elected through etcd, so 1, 3 or 5 hosts "
+     "need the etcd role (0 have it)"),
+    (variant(**{"1__roles": ["router", "etcd", "uav/2"]}),
+     "etcd roles elect a leader among fusion replicas"),
     (variant(**{"0__roles": ["router", "recorder", "uav/1"]}), "no host has the fusion role"),
     (variant(**{"0__roles": ["router", "fusion", "uav/1"]}), "no host has the recorder role"),
     (variant(**{"0__roles": ["recorder", "fusion", "uav/1"], "1__roles": ["uav/2"]}),
@@ -57,6 +63,11 @@ def test_bad_cluster_files(data, message):
 def test_a_good_cluster_file_places_every_service():
     c = parse(GOOD, "c.toml")
     assert c.uav_ids == [1, 2] and c.host_of("fusion").name == "a"
+    assert [h.name for h in c.fusion_hosts] == ["a"] and c.etcd_hosts == []
+    r = parse(variant(**{"0__roles": ["router", "recorder", "fusion", "etcd", "uav/1"],
+                         "1__roles": ["router", "fusion", "uav/2"]}), "r.toml")
+    assert [h.name for h in r.fusion_hosts] == ["a", "b"]
+    assert [h.name for h in r.etcd_hosts] == ["a"] and r.etcd_ports == (7448, 7449)
     assert c.connect_for(c.host("b")) == ["tcp/198.18.5.2:7447", "tcp/198.18.5.1:7447"]
 
 
@@ -77,6 +88,8 @@ def refused(tmp_path, cluster_text: str, *args) -> str:
 def test_uavs_must_agree_with_the_cluster(tmp_path, lab):
     text = (lab.dir / "cluster.toml").read_text()
     assert "places 3 UAVs" in refused(tmp_path, text, "--uavs", "4")
+    assert "places 1 fusion(s) (a replica per fusion host)" in refused(
+        tmp_path, text, "--fusion-replicas", "2")
 
 
 @pytest.mark.root

@@ -49,6 +49,10 @@ class FaultHost(Protocol):
     def uav_ids(self, target: str) -> list[int]:
         """The UAVs a target holds (``uav/J``: J; ``host/NAME``: those on the host)."""
 
+    def resolve(self, target: str, kind: str) -> str:
+        """What a fault of ``kind`` on ``target`` acts on now: the target itself, or (over a
+        cluster, a machine fault on fusion/leader or fusion/standby) that replica's host."""
+
     # -- a run over a cluster (``swarm run --hosts``); a local run has no host targets ------
     def children_on(self, host: str) -> list[str]:
         """The run's child names on ``host`` (its router included)."""

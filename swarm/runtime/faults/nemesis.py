@@ -37,6 +37,7 @@ class Opened:
     since: float
     heal_at: float | None = None  # wall time of a for_s window's end
     procs: list = field(default_factory=list)
+    targets: list = field(default_factory=list)  # as resolved when applied (the heal's too)
 
 
 class Nemesis:
@@ -109,10 +110,13 @@ class Nemesis:
         o = Opened(f, time.time(), heal_at=(time.time() + f.for_s) if f.for_s else None)
         if f.windowed or kind.window == "never":
             self.open[f.index] = o
-        h.event("fault", f"fault {f.index}: {f.describe()}", step=f.step, index=f.index,
-                entry=f.raw, targets=list(f.targets), action=f.kind, lane=kind.lane,
-                color=kind.color)
-        waits = [w for t in f.targets for w in kind.apply(h, f, t, o)]
+        # a role that moves (fusion/leader over hosts: its host) is asked where it is now
+        o.targets = [h.resolve(t, f.kind) for t in f.targets]
+        where = "" if o.targets == list(f.targets) else f" ({', '.join(o.targets)} now)"
+        h.event("fault", f"fault {f.index}: {f.describe()}{where}", step=f.step,
+                index=f.index, entry=f.raw, targets=list(f.targets), action=f.kind,
+                lane=kind.lane, color=kind.color, resolved=o.targets)
+        waits = [w for t in o.targets for w in kind.apply(h, f, t, o)]
         self._wait(waits)
 
     def heal(self, index: int, mission_over: bool = False, backfill: bool = True) -> None:
@@ -128,7 +132,7 @@ class Nemesis:
                 self._check_proc(o, proc, wait=True)
             return
         skip = mission_over and kind.restarts  # no process back after the last step
-        waits = [] if skip else [w for t in f.targets for w in kind.heal(h, f, t)]
+        waits = [] if skip else [w for t in o.targets or f.targets for w in kind.heal(h, f, t)]
         self._wait(waits)  # back first: the heal event must reach the recorder
         self.healed.add(index)
         note = " (the mission ended first: nothing restarted)" if skip else (

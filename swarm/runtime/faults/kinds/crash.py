@@ -12,8 +12,9 @@ class Crash(FaultKind):
     name = "crash"
     rank = 20
     doc = "SIGKILL every swarm process of a host at once; a window reboots it when it ends"
-    targets = ("host",)
-    target_rule = "a crash is for a host of the cluster (host/NAME)"
+    targets = ("host", "fusion")
+    target_rule = ("a crash is for a host of the cluster (host/NAME, or the host of "
+                   "fusion/leader or fusion/standby)")
     window = "optional"
     restarts = True
     lane = "dead"
