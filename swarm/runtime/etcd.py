@@ -43,13 +43,15 @@ class Member:
         self.proc = None
         self.initial_cluster = f"{name}={self.peer_url}"
         self.token = self.data_dir.parent.name[:60]  # the same for every member of a cluster
+        self.also_on: list[str] = []  # more addresses it serves clients at (network faults)
 
     def argv(self, exe: str) -> list[str]:
         return [exe, *self.args()]
 
     def args(self) -> list[str]:
+        listen = ",".join([self.url, *(f"http://{a}:{self.client_port}" for a in self.also_on)])
         return ["--name", self.name, "--data-dir", str(self.data_dir),
-                "--listen-client-urls", self.url, "--advertise-client-urls", self.url,
+                "--listen-client-urls", listen, "--advertise-client-urls", self.url,
                 "--listen-peer-urls", self.peer_url, "--initial-advertise-peer-urls",
                 self.peer_url, "--initial-cluster", self.initial_cluster,
                 "--initial-cluster-token", self.token,
@@ -118,6 +120,14 @@ class Cluster:
     @property
     def url(self) -> str:
         return ",".join(m.url for m in self.members)
+
+    def url_at(self, address: str) -> str:
+        """Every member's client URL at ``address`` (one of its ``also_on``)."""
+        return ",".join(f"http://{address}:{m.client_port}" for m in self.members)
+
+    @property
+    def client_ports(self) -> list[int]:
+        return [m.client_port for m in self.members]
 
     def start(self, log_path: Path) -> "Cluster":
         for m in self.members:  # all at once: the first to ask waits for a quorum

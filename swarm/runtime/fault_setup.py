@@ -92,7 +92,20 @@ class RunFaultHost:
         self.mission.event(kind, text, step=step, **detail)
 
     def resolve(self, target: str, kind: str) -> str:
-        return target  # (fusion/leader: which replica is asked when it is signalled)
+        """A link fault on fusion/leader (fusion/standby): that replica's link now, as etcd
+        says (a signal asks when it is sent)."""
+        from swarm.runtime.faults import kinds as registry
+        from swarm.runtime.faults.schedule import REPLICA_TARGETS
+
+        if target not in REPLICA_TARGETS or not registry.get(kind).network:
+            return target
+        child = self.mission.replica_child(target[7:])
+        if not child:
+            raise SwarmError(f"{target}: no such replica now (etcd names no leader)")
+        return child.replace("-", "/")
+
+    def etcd_ports(self) -> list[int]:
+        return self.mission.etcd.client_ports
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
         if name in ("fusion-leader", "fusion-standby"):
@@ -191,7 +204,10 @@ def prepare(mission) -> None:
     prefix = namespace_prefix(mission.run_id) if any(f.network for f in schedule.faults) else ""
     mission.guardian = guardian.start(prefix)
     if prefix:
-        names = ["recorder", "fusion"] + [f"uav-{j}" for j in range(1, mission.sc.uavs.count + 1)]
+        fusions = ["fusion"] if mission.replicas < 2 else [
+            f"fusion-{r}" for r in range(1, mission.replicas + 1)]
+        uavs = [f"uav-{j}" for j in range(1, mission.sc.uavs.count + 1)]
+        names = ["recorder", *fusions, *uavs]
         relayed = any(registry.get(k).relayed for k in schedule.kinds)
         mission.lab = Lab(prefix, names, seed=zlib.crc32(mission.run_id.encode()),
                           relayed=relayed).create()

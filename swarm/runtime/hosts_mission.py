@@ -66,6 +66,10 @@ class HostsMission(Mission):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
                                  f"--hosts a {f.kind} acts on hosts (target host/NAME, or "
                                  "fusion/leader or fusion/standby: that replica's host)")
+            if "etcd" in (f.params.get("peers") or []):
+                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
+                                 "--hosts the peers are hosts: cut the leader's host from "
+                                 "the etcd hosts with peers = [\"host/NAME\", ...]")
             for t in f.targets:
                 h = self.cluster.host(t[5:]) if t.startswith("host/") else None
                 if f.kind == "crash" and h is not None and "fusion" in h.roles and \

@@ -318,7 +318,11 @@ class Mission:
         from swarm.runtime.launcher import Child
 
         etcd = Cluster(self.out / f".{self.run_id}.etcd",
-                       getattr(self.args, "etcd_members", 1) or 1).start(self.log_path)
+                       getattr(self.args, "etcd_members", 1) or 1)
+        for m in etcd.members:  # replicas in network namespaces reach it on their links
+            m.also_on = [self.lab.router_address(f"fusion-{r}")
+                         for r in range(1, self.replicas + 1)] if self.lab else []
+        etcd.start(self.log_path)
         for j, m in enumerate(etcd.members, 1):
             self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
         return etcd
@@ -335,9 +339,15 @@ class Mission:
 
     def spawn_replica(self, r: int, resume: bool = False):
         return self.spawn(f"fusion-{r}", "fusion", *self.fusion_args, "--expect",
-                          str(self.sc.uavs.count), "--standby", "--etcd", self.etcd.url,
+                          str(self.sc.uavs.count), "--standby", "--etcd", self.etcd_url(r),
                           "--replica", str(r), "--lease-ttl", str(self.args.lease_ttl),
                           *(["--resume"] if resume else []))
+
+    def etcd_url(self, r: int) -> str:
+        """Where replica ``r`` reaches etcd (in its namespace: over its own link)."""
+        if self.lab is None:
+            return self.etcd.url
+        return self.etcd.url_at(self.lab.router_address(f"fusion-{r}"))
 
     def replica_child(self, role: str) -> str:
         """The child name of the replica that leads now (``role`` "leader"), or of a live

@@ -88,6 +88,27 @@ def test_a_leader_paused_past_its_lease_is_fenced_off(tmp_path):
     assert v["single_leader"]["status"] == "ok"
 
 
+@pytest.mark.root
+@pytest.mark.parametrize("peers", ['peers = ["etcd"]\n', ""])
+def test_a_leader_partitioned_from_etcd_or_from_everyone_is_fenced_off(tmp_path, peers):
+    """Silently cut from the etcd members alone (the fencing case: it still reaches the
+    UAVs and could go on ordering them), or from everyone: it cannot renew its lease and
+    stops before the lease can expire; a standby leads (a new term) from its shadow."""
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "partition"\nmode = "silent"\n'
+                                f'target = "fusion/leader"\n{peers}for_s = 4\n',
+                      "--lease-ttl", "2", "--pace", "0.5", steps=20)
+    assert p.returncode == 0, p.stderr[-2000:]
+    sim = swarm_json("sim", "--uavs", "3", "--steps", "20", "--seed", "7", "--trace",
+                     "--quiet")
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    fault = next(e for e in s["events"] if e["kind"] == "fault")
+    first = leaders(s)[0]["text"].split()[0]  # "fusion-R leads from ..."
+    assert f"({first.replace('-', '/')} now)" in fault["text"]  # the replica that led
+    assert len(leaders(s)) == 2 and [e for e in s["events"] if e["kind"] == "fenced"]
+    v = verdict(s["mcap"])
+    assert v["single_leader"]["status"] == "ok" and v["failover"]["status"] == "ok"
+
+
 def test_a_standby_killed_changes_nothing(tmp_path, sim):
     p, s = replicated(tmp_path, '[[fault]]\nstep = 4\nkind = "kill"\n'
                                 'target = "fusion/standby"\n')

@@ -158,6 +158,17 @@ class Lab:
             sh("ip", "netns", "exec", self.ns(name), "iptables", "-A", *r)
         self.rules.setdefault(name, []).extend(rules)
 
+    def block_ports(self, name: str, ports: list[int], mode: str) -> None:
+        """Cut ``name`` from the services at these TCP ports across its link (hard: refused
+        with a reset; silent: dropped), and from nothing else."""
+        _, _, here_ip, _ = self.links[name]
+        verdict = ["REJECT", "--reject-with", "tcp-reset"] if mode == "hard" else ["DROP"]
+        rules = [["OUTPUT", "-d", here_ip, "-p", "tcp", "--dport", str(p), "-j", *verdict]
+                 for p in ports]
+        for r in rules:
+            sh("ip", "netns", "exec", self.ns(name), "iptables", "-A", *r)
+        self.rules.setdefault(name, []).extend(rules)
+
     def undrop(self, name: str) -> None:
         for r in self.rules.pop(name, []):
             sh("ip", "netns", "exec", self.ns(name), "iptables", "-D", *r, check=False)

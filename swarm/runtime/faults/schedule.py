@@ -119,6 +119,8 @@ def expand_targets(target, uavs: int, source: str, i: int, kind, hosts=(),
             out += [f"uav/{j}" for j in range(1, uavs + 1)]
         elif t in CORE_TARGETS or t in REPLICA_TARGETS:
             out.append(t)
+        elif t == "etcd" and field_name == "peers":
+            out.append(t)  # every member of the replicas' etcd (a partition's peers)
         elif t.startswith("etcd/") and t[5:].isdigit() and 1 <= int(t[5:]) <= 9:
             out.append(f"etcd/{int(t[5:])}")  # a member of the replicas' etcd
         elif t.startswith("uav/") and t[4:].isdigit() and 1 <= int(t[4:]) <= uavs:
@@ -166,6 +168,9 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
         params = _params(e, kind, source, i, uavs, hosts)
         times = _times(e, kind, targets, source, i, steps=steps, realtime=realtime)
         _kind_rules(kind, targets, times, realtime, source, i)
+        broken = registry.get(kind).param_rules(targets, params)
+        if broken is not None:
+            _fail(source, i, kind, *broken)
         faults.append(Fault(index=i, kind=kind, targets=targets, params=params, raw=dict(e),
                             **times))
     _refuse_overlaps(faults, source, realtime)

@@ -105,6 +105,10 @@ class FaultKind:
         """Extra rules of this kind: (field, what is wrong) or None."""
         return None
 
+    def param_rules(self, targets: tuple[str, ...], params: dict):
+        """Rules between this kind's parameters and its targets: (field, what) or None."""
+        return None
+
     # -- this machine ---------------------------------------------------------------------
     def probe(self) -> str | None:
         """Why this machine cannot inject this kind (None: it can)."""

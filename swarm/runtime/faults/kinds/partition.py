@@ -3,7 +3,7 @@ silent (every packet dropped with iptables: nobody is told until a lease runs ou
 
 from swarm.runtime.faults import netns
 from swarm.runtime.faults.kinds import register
-from swarm.runtime.faults.kinds.base import Param, host_name
+from swarm.runtime.faults.kinds.base import Param, child_name, host_name
 from swarm.runtime.faults.kinds.network import LinkKind
 
 
@@ -16,7 +16,9 @@ class Partition(LinkKind):
                             "silent: every packet dropped",
                     type="choice", choices=("hard", "silent"), default="hard"),
               Param("peers", "a host target: cut only from these hosts (default: from every "
-                             "other host)", type="targets"))
+                             "other host); fusion/leader or fusion/standby: [\"etcd\"], cut "
+                             "from the etcd members only (it still reaches the UAVs)",
+                    type="targets"))
     targets = ("uav", "fusion", "recorder", "router", "host")
     lane = "cut"
     color = "#e53935"
@@ -33,10 +35,26 @@ class Partition(LinkKind):
                               "processes' links, not both")
         return None
 
+    def param_rules(self, targets, params):
+        hosts = [t for t in targets if t.startswith("host/")]
+        peers = params.get("peers") or []
+        if "etcd" in peers and (peers != ["etcd"] or
+                                not all(t in ("fusion/leader", "fusion/standby")
+                                        for t in targets)):
+            return ("peers", "[\"etcd\"] cuts fusion/leader or fusion/standby from etcd "
+                             "alone: give no other peer and no other target")
+        if peers and not hosts and "etcd" not in peers:
+            return ("peers", "a process's partition takes peers [\"etcd\"] only (between "
+                             "hosts: host/NAME)")
+        return None
+
     def apply(self, host, fault, target, state):
         if target.startswith("host/"):
             peers = [host_name(p) for p in fault.params.get("peers") or []]
             return host.cut_host(host_name(target), peers, fault.params["mode"])
+        if fault.params.get("peers") == ["etcd"]:  # the leadership's store only
+            host.lab.block_ports(child_name(target), host.etcd_ports(), fault.params["mode"])
+            return []
         for name in self.links(host, target):
             (host.lab.cut if fault.params["mode"] == "hard" else host.lab.drop)(name)
         return [(w, False) for w in self.watched(target)]
