@@ -32,6 +32,19 @@ def _times(pd, ns):
     return pd.to_datetime(pd.Series(ns, dtype="int64"), unit="ns", utc=True)
 
 
+def portable_times(df):
+    """``df`` with its time columns in microseconds (UTC): the unit every common engine does
+    arithmetic on as it reads it (DuckDB reads nanosecond ones as TIMESTAMPTZ_NS, on which
+    neither ``max - min`` nor ``epoch_ms`` works; Spark has no nanosecond timestamps)."""
+    times = [c for c in df.columns if str(df[c].dtype).startswith("datetime64[ns")]
+    if not times:
+        return df
+    out = df.copy()
+    for c in times:
+        out[c] = out[c].dt.as_unit("us")
+    return out
+
+
 class RunTables:
     """The tables of one run (a recording, or the pieces of one)."""
 
@@ -199,7 +212,7 @@ class RunTables:
             tmp = temporary_beside(path)
             try:
                 if fmt == "parquet":
-                    df.to_parquet(tmp, engine="pyarrow", index=False)
+                    portable_times(df).to_parquet(tmp, engine="pyarrow", index=False)
                 else:
                     flat = df.copy()
                     for col in ("members", "fused"):

@@ -74,7 +74,7 @@ def test_export_rows_are_exactly_the_recordings_messages(recording, tmp_path):
         assert rows[kind] + bad.get(kind, 0) == by_kind[kind], kind
     rss = pd.read_parquet(tmp_path / "pq" / "rss.parquet")
     assert str(rss["uav"].dtype) == "int32" and str(rss["x"].dtype) == "float64"
-    assert str(rss["log_time"].dtype).startswith("datetime64[ns")
+    assert str(rss["log_time"].dtype).startswith("datetime64[us")  # what engines compute on
     # the values, one by one, against the mcap library's own read of the file
     want = []
     for topic, m in msgs:
@@ -82,12 +82,20 @@ def test_export_rows_are_exactly_the_recordings_messages(recording, tmp_path):
             try:
                 d = json.loads(m.data)
                 want.append((d["uav_id"], d["seq"], d["position"][0], d["position"][1],
-                             d["rss_db"], m.log_time))
+                             d["rss_db"], m.log_time // 1000))
             except (ValueError, KeyError):
                 continue
     got = list(zip(rss["uav"], rss["seq"], rss["x"], rss["y"], rss["rss_db"],
                    rss["log_time"].astype("int64")))
     assert sorted(got) == sorted(want)
+    # DuckDB, as its users write it: time arithmetic on the columns as they come
+    import duckdb
+
+    [(span, first_ms, n)] = duckdb.sql(
+        f"select max(log_time) - min(log_time), epoch_ms(min(log_time)), count(*) "
+        f"from '{tmp_path / 'pq' / 'rss.parquet'}'").fetchall()
+    assert n == len(rss) and abs(first_ms - min(w[5] for w in want) / 1000) <= 1
+    assert round(span.total_seconds() * 1e6) == max(w[5] for w in want) - min(w[5] for w in want)
     est = pd.read_parquet(tmp_path / "pq" / "estimates.parquet")
     assert est["step"].max() == 12 and est["error_m"].notna().all()
     assert list(est["members"].iloc[-1]) == [1, 2, 3]
