@@ -3,9 +3,10 @@
 Uses the schemas Foxglove publishes (``foxglove-schemas-protobuf``), protobuf-encoded:
 - ``/viz/scene`` foxglove.SceneUpdate, one per fused step: every UAV (sphere) and its trail
   (line strip), the estimate (sphere) with its 2-sigma uncertainty ellipse (line loop), the true
-  source (red cube) when recorded. Frame ``map``, metres. Lines are drawn a fixed number of
-  pixels wide and the markers are sized from the ellipse (at most a third of its smaller
-  semi-axis), so the ellipse stays visible from the 7 km search disc down to a few metres.
+  source (red cube) when recorded, each labelled. Frame ``map``, metres. Lines and labels are
+  drawn a fixed number of pixels wide; markers are at least ``MIN_MARKER_M`` (a few pixels at
+  the layout's default view, a camera 18 km above the 14 km area) and grow with the ellipse,
+  translucent so that an ellipse smaller than its marker shows through when zoomed in.
 - ``/viz/log`` foxglove.Log: every bus event (joins, leaves, rejections, faults).
 The original bus channels are untouched; these are extra channels for the 3D and Log panels.
 """
@@ -22,6 +23,10 @@ from google.protobuf.descriptor_pb2 import FileDescriptorSet
 SCENE_TOPIC = "/viz/scene"
 LOG_TOPIC = "/viz/log"
 FRAME = "map"
+# the layout's camera (swarm/view/foxglove_layout.json): orthographic, 18 km away, fovy 45°,
+# shows ~15 km over a panel's ~800 px: ~19 m a pixel. 120 m is ~6 px there.
+MIN_MARKER_M = 120.0
+MARKER_ALPHA = 0.6
 COLORS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74),
           (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13),
           (0.09, 0.75, 0.81)]
@@ -45,10 +50,11 @@ def file_descriptor_set(message_class) -> bytes:
 
 
 def marker_size(P, cap_m: float, sigmas: float = 2.0) -> float:
-    """A marker's size (m) that leaves the ``sigmas`` ellipse of P visible around it."""
+    """A marker's size (m): seen at the default view, larger with a wide ``sigmas`` ellipse
+    of P (a third of its smaller semi-axis, at most ``cap_m``)."""
     semi_minor = sigmas * math.sqrt(max(float(np.min(np.linalg.eigvalsh(np.asarray(P, float)))),
                                         0.0))
-    return float(min(cap_m, max(0.3 * semi_minor, 0.05)))
+    return float(max(MIN_MARKER_M, min(cap_m, 0.3 * semi_minor)))
 
 
 def ellipse_points(center, P, sigmas: float = 2.0, count: int = 48) -> np.ndarray:
@@ -128,7 +134,7 @@ class SceneDeriver:
             s.pose.position.x, s.pose.position.y = trail[-1]
             s.pose.orientation.w = 1.0
             s.size.x = s.size.y = s.size.z = marker_size(P, 150.0)
-            s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, 1.0
+            s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, MARKER_ALPHA
             ln = e.lines.add()
             ln.type = LinePrimitive.LINE_STRIP
             ln.thickness = 2.0  # pixels
@@ -138,15 +144,7 @@ class SceneDeriver:
             for x, y in trail:
                 p = ln.points.add()
                 p.x, p.y = x, y
-            t = e.texts.add()
-            t.pose.position.x, t.pose.position.y = trail[-1]
-            t.pose.position.z = 200.0
-            t.pose.orientation.w = 1.0
-            t.billboard = True
-            t.font_size = 14.0
-            t.scale_invariant = True
-            t.color.r = t.color.g = t.color.b = t.color.a = 1.0
-            t.text = f"UAV {j}"
+            self._label(e, trail[-1], f"UAV {j}")
         center = [float(v) for v in est["estimate"]]
         e = up.entities.add()
         e.frame_id = FRAME
@@ -155,8 +153,9 @@ class SceneDeriver:
         s = e.spheres.add()
         s.pose.position.x, s.pose.position.y = center
         s.pose.orientation.w = 1.0
-        s.size.x = s.size.y = s.size.z = marker_size(P, 120.0)
-        s.color.r, s.color.g, s.color.b, s.color.a = 0.1, 0.1, 0.1, 1.0
+        s.size.x = s.size.y = s.size.z = marker_size(P, 160.0)
+        s.color.r, s.color.g, s.color.b, s.color.a = 0.1, 0.1, 0.1, MARKER_ALPHA
+        self._label(e, center, "estimate")
         ln = e.lines.add()
         ln.type = LinePrimitive.LINE_LOOP
         ln.thickness = 3.0  # pixels
@@ -176,8 +175,22 @@ class SceneDeriver:
             c.pose.position.x, c.pose.position.y = self.truth
             c.pose.orientation.w = 1.0
             c.size.x = c.size.y = c.size.z = marker_size(P, 200.0)
-            c.color.r, c.color.a = 1.0, 1.0
+            c.color.r, c.color.a = 1.0, MARKER_ALPHA
+            self._label(e, self.truth, "source")
         return up.SerializeToString()
+
+    @staticmethod
+    def _label(entity, xy, text: str) -> None:
+        """A name beside a marker, a fixed 14 px high at any zoom, facing the camera."""
+        t = entity.texts.add()
+        t.pose.position.x, t.pose.position.y = xy
+        t.pose.position.z = 200.0
+        t.pose.orientation.w = 1.0
+        t.billboard = True
+        t.font_size = 14.0
+        t.scale_invariant = True
+        t.color.r = t.color.g = t.color.b = t.color.a = 1.0
+        t.text = text
 
     def log(self, ev: dict, t_ns: int) -> bytes:
         lg = self._Log()

@@ -432,7 +432,7 @@ def test_every_recorded_message_validates_against_its_schema_with_a_standard_val
     assert {"rss", "waypoint", "estimate", "truth", "event", "alive"} <= set(counts)
 
 
-def test_foxglove_markers_leave_the_ellipse_visible(run_dir):
+def test_foxglove_markers_are_seen_at_the_default_view_and_show_the_ellipse(run_dir):
     import numpy as np
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
@@ -443,13 +443,26 @@ def test_foxglove_markers_leave_the_ellipse_visible(run_dir):
     pts = np.array([[p.x, p.y] for p in est.lines[0].points])
     center = np.array([est.spheres[0].pose.position.x, est.spheres[0].pose.position.y])
     semi_minor = np.min(np.linalg.norm(pts - center, axis=1))
-    assert est.lines[0].scale_invariant
-    assert est.spheres[0].size.x / 2 < semi_minor
-    cube = [e for e in scene.entities if e.id == "source"][0].cubes[0]
-    assert cube.size.x / 2 < semi_minor
-    for e in scene.entities:
-        for sph in e.spheres:
-            assert sph.size.x / 2 < semi_minor, e.id
+    assert est.lines[0].scale_invariant and est.lines[0].thickness >= 2
+    # the layout's camera: orthographic, `distance` away, fovy: metres per pixel of an
+    # 800-pixel-high 3D panel; every marker at least 5 pixels across there
+    import json as js
+    from pathlib import Path
+
+    layout = js.loads((Path(__file__).parents[1] / "swarm/view/foxglove_layout.json")
+                      .read_text())
+    cam = next(c["cameraState"] for c in layout["configById"].values() if "cameraState" in c)
+    m_per_px = 2 * cam["distance"] * np.tan(np.radians(cam["fovy"] / 2)) / 800
+    source = [e for e in scene.entities if e.id == "source"][0]
+    markers = [s.size.x for e in scene.entities for s in e.spheres] + \
+        [c.size.x for c in source.cubes]
+    assert len(markers) == 5 and min(markers) / m_per_px >= 5, (markers, m_per_px)
+    for e in scene.entities:  # translucent where larger than the ellipse: it shows through
+        for s in list(e.spheres) + list(e.cubes):
+            assert s.size.x / 2 < semi_minor or s.color.a < 1, e.id
+        assert [t.text for t in e.texts] and all(t.scale_invariant for t in e.texts), e.id
+    assert {t.text for e in scene.entities for t in e.texts} >= {"estimate", "source"}
+    assert [e for e in scene.entities if e.id.startswith("uav-")][0].lines[0].points  # trails
 
 
 def test_payloads_carry_their_encoding_and_the_latest_estimate_answers_a_get(tmp_path):

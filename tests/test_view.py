@@ -180,6 +180,8 @@ def test_a_recording_played_back_on_the_same_page(tmp_path):
         assert page_step(html) == 12 and 'id="play"' in html and 'id="speed"' in html
         assert re.search(r'id="slider"[^>]*max="13"', html)  # the prior and 12 steps
         assert ">recording<" in html
+        assert re.search(r'<button id="live"[^>]*hidden', html)  # nothing newer to follow
+        assert "u-cursor-x" in html and "u-cursor-y" not in html  # no stray dashed line
         with urllib.request.urlopen(f"http://127.0.0.1:{http}/foxglove-layout.json",
                                     timeout=10) as r:
             layout = json.loads(r.read())

@@ -55,6 +55,7 @@ function current() {
 function render() {
   $("run").textContent = S.hello.run || "-";
   $("mode").textContent = S.mode === "recording" ? "recording" : (S.follow ? "live" : "paused");
+  $("live").hidden = S.mode === "recording";  // a recording has no newest step to follow
   setStatus(S.status);
   const i = current();
   const slider = $("slider");
@@ -242,6 +243,7 @@ function drawChart(i) {
     chart = new uPlot({
       width: Math.max($("right").clientWidth - 20, 400), height: 260,
       scales: { x: { time: false }, y: { distr: 3 } },
+      cursor: { y: false },  // the step's vertical line only (the legend gives its values)
       axes: [{ label: "step" }, { label: "m", size: 60 }],
       series: [{ label: "step" },
                { label: "true error", stroke: "#d62728", width: 2 },
