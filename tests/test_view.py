@@ -192,6 +192,34 @@ def test_a_recording_played_back_on_the_same_page(tmp_path):
         viewer.wait(10)
 
 
+def test_a_recording_played_to_foxglove_under_its_playback_control(tmp_path):
+    """``swarm view FILE.mcap``: a plain Foxglove client that only subscribes gets the
+    recording's scenes and estimates from its start; the server offers Foxglove's playback
+    control over the file's time range and says the playback time as it goes."""
+    from helpers import swarm_json
+
+    s = swarm_json("run", "--steps", "8", "--out", str(tmp_path), "--run-id",
+                   f"t-vfox-{uuid.uuid4().hex[:6]}", "--quiet", "--no-report")
+    http, fox = free_port(), free_port()
+    viewer = start("view", s["mcap"], "--http", f"127.0.0.1:{http}", "--foxglove",
+                   f"127.0.0.1:{fox}")
+    try:
+        wait_state(http, lambda st: st["step"] == 8, timeout=30)
+        info, scene_ch, est_ch, scene, estimate = asyncio.run(foxglove_scene(fox))
+        assert {"playbackControl", "time"} <= set(info["capabilities"])
+        from logs.reader import read_recording
+
+        played = sorted(m.log_time for m in read_recording(s["mcap"]).messages
+                        if m.topic.startswith(("/viz/", "swarm/")) and "/alive/" not in m.topic)
+        ns = lambda t: t["sec"] * 10**9 + t["nsec"]  # noqa: E731
+        assert (ns(info["dataStartTime"]), ns(info["dataEndTime"])) == (played[0], played[-1])
+        assert "estimate" in {e.id for e in scene.entities}
+        assert estimate["step"] == 0 and estimate["sender"] == "fusion"  # from its start
+    finally:
+        viewer.terminate()
+        viewer.wait(10)
+
+
 def test_bad_input_a_busy_port_and_a_run_that_does_not_exist(tmp_path):
     import socket
 

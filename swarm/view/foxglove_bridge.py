@@ -18,16 +18,26 @@ BACKLOG = 1024  # messages buffered per Foxglove client
 
 
 class FoxgloveBridge:
-    def __init__(self, host: str, port: int):
+    def __init__(self, host: str, port: int, player=None):
+        """``player`` (``swarm.view.foxglove_player.RecordingPlayer``): a recording, played
+        under Foxglove's playback control, instead of a live run."""
         import foxglove
+        from foxglove.websocket import Capability
         from foxglove_schemas_protobuf.Log_pb2 import Log
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
         self._fg = foxglove
         self.context = foxglove.Context()
+        playback = {}
+        if player is not None:
+            from swarm.view.foxglove_player import listener_for
+
+            playback = dict(capabilities=[Capability.PlaybackControl, Capability.Time],
+                            playback_time_range=player.time_range(),
+                            server_listener=listener_for(player))
         self.server = foxglove.start_server(name="swarm view", host=host, port=port,
                                             context=self.context,
-                                            message_backlog_size=BACKLOG)
+                                            message_backlog_size=BACKLOG, **playback)
         self.channels = {}
         self.deriver = SceneDeriver()
         for topic, cls in (("/viz/scene", SceneUpdate), ("/viz/log", Log)):

@@ -235,14 +235,17 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
     os.nice(10)  # best effort: on a busy machine the run's own processes come first
     check_addresses([("--http", http)] + ([("--foxglove", fox)] if fox else []))
     host, port = split_address(http, "--http")
-    bridge = fhost = fport = None
+    bridge = fhost = fport = player = None
     if fox:
         from swarm.view.foxglove_bridge import FoxgloveBridge
+        from swarm.view.foxglove_player import RecordingPlayer
 
         fhost, fport = split_address(fox, "--foxglove")
-        bridge = FoxgloveBridge(fhost, fport)
+        if recording is not None:  # the file's own channels, under Foxglove's controls
+            player = RecordingPlayer(played_messages(recording, run_id))
+        bridge = FoxgloveBridge(fhost, fport, player)
     viewer = Viewer(run_id, mode="recording" if recording is not None else "live",
-                    foxglove=bridge)
+                    foxglove=bridge if recording is None else None)
     session = subs = None
     try:
         if recording is not None:
@@ -250,6 +253,13 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
                 if m.topic.startswith("swarm/"):
                     viewer.feed(m.topic, m.data, m.log_time)
             viewer.status = f"recording {recording.path}"
+            if player is not None:
+                from swarm.view.foxglove_player import play
+
+                for topic, _data, _t in player.messages:  # advertised before anyone asks
+                    bridge.channel(topic)
+                threading.Thread(target=play, args=(player, bridge, stop), daemon=True,
+                                 name="foxglove-player").start()
         else:
             session, subs = listen(config, viewer, run_id)
         ready = threading.Event()
@@ -265,6 +275,18 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
         if bridge is not None:
             bridge.close()
     return stop.exit_code
+
+
+def played_messages(recording, run_id: str) -> list[tuple[str, bytes, int]]:
+    """What Foxglove is played of a recording: the run's bus messages of a known kind and
+    the recorded ``/viz`` channels, in time order."""
+    from logs.foxglove import LOG_TOPIC, SCENE_TOPIC
+    from swarm.kernel.messages import kind_of_key
+
+    return [(m.topic, m.data, m.log_time)
+            for m in sorted(recording.messages, key=lambda m: m.log_time)
+            if m.topic in (SCENE_TOPIC, LOG_TOPIC) or (
+                m.topic.startswith(f"swarm/{run_id}/") and kind_of_key(m.topic) is not None)]
 
 
 def listen(config, viewer: Viewer, run_id: str | None):
