@@ -1,0 +1,171 @@
+"""How a fusion comes back (a ``FusionService`` part): its own journal, the UAVs' and the
+recorder's histories re-fused step by step into the same state bit for bit, and the tick it
+publishes again so that the UAVs go on.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+from fusion.engine import Sample
+from swarm.kernel.messages import Estimate, FusedRef, RssSample, decode
+
+
+class Recovery:
+    """The resume half of ``fusion.service.FusionService`` (its state, its bus)."""
+
+    def take_journal(self) -> int:
+        """A resuming fusion: what its earlier lives published (on this host's disk) is
+        answered for as its own, and its sequence goes on after theirs. Returns how many."""
+        import json
+
+        earlier = []
+        for key, data in self.journal.entries():
+            try:
+                msg = json.loads(data)
+                seq = int(msg["seq"])
+            except (ValueError, KeyError, TypeError):
+                continue  # not a message of ours (a torn or foreign line)
+            earlier.append((key, data.decode()))
+            self.me.seq = max(self.me.seq, seq)
+            if key == self.keys.estimate:  # what each step fused ([uav, seq] pairs)
+                try:
+                    est = decode(data, Estimate)
+                except (msgspec.ValidationError, msgspec.DecodeError):
+                    continue
+                if est.step > 0:
+                    self._journal_fused[est.step] = {(f.uav_id, f.seq) for f in est.fused}
+        self.published[:0] = earlier
+        return len(earlier)
+
+    def _ask(self, key: str, timeout: float) -> list[dict]:
+        """The decoded JSON replies to a query (the ones that decode)."""
+        import json
+
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is None:
+                continue
+            try:
+                d = json.loads(reply.ok.payload.to_bytes())
+            except ValueError:
+                continue
+            if isinstance(d, dict):
+                out.append(d)
+        return out
+
+    def resume(self, timeout: float = 3.0) -> bool:
+        """Rebuild the state of a fusion that died, from what the others kept.
+
+        Every UAV keeps its samples and which step fused each (it saw the estimates); the
+        recorder keeps every sample and every step's fused list (it is the only one left when
+        the UAVs died with the fusion). Fusing the same samples in the same steps again gives
+        the same state bit for bit; samples published but never fused (the step in progress)
+        become this step's pending ones. Returns False when nobody has anything (nothing was
+        fused yet: start afresh).
+        """
+        histories = self._ask(f"{self.keys.prefix}/uav/*/history", timeout)
+        kept = self._ask(f"{self.keys.prefix}/recorder/history", timeout)
+        samples: dict[tuple[int, int], dict] = {}
+        fused: dict[int, set] = {}
+        last_seq, garbled = 0, 0
+        for h in histories:  # each answer on its own: a garbled one is counted, not half-read
+            try:
+                last_seq = max(last_seq, take_uav_history(h, samples, fused))
+            except (KeyError, TypeError, ValueError, AttributeError):
+                garbled += 1
+        for r in kept:
+            try:
+                take_recorder_history(r, samples, fused)
+            except (KeyError, TypeError, ValueError, AttributeError):
+                garbled += 1
+        for k, refs in self._journal_fused.items():  # our own word for what each step fused
+            fused[k] = set(refs)
+        if not samples and not fused:
+            return False
+        k_last = max(fused, default=0)
+        gaps = 0
+        for k in range(1, k_last + 1):
+            refs = sorted(fused.get(k, ()))
+            batch = [samples[r] for r in refs if r in samples]
+            gaps += len(refs) - len(batch)
+            for s in batch:
+                self.gate.accept(decode_sample(s))
+                self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
+                                           "step": k}
+            self._last_batch = [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
+                                       s["rss_db"]) for s in batch]
+            self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
+            self.engine.update(k, self._last_batch)
+        self.step = k_last
+        # carry on the sequence: past what the UAVs saw, what the recorder has of us and what
+        # our earlier lives journaled
+        self.me.seq = max(self.me.seq, last_seq, self._recorded_seq())
+        pending = self._early.setdefault(k_last + 1, {})
+        done = set().union(*fused.values()) if fused else set()
+        for ref, s in sorted(samples.items()):
+            if s["step"] == k_last + 1 and ref not in done:
+                self.handle(("rss", self.keys.rss(s["uav_id"]), msgspec.json.encode(s), False,
+                             None), pending)
+        self.event("resume", f"fusion resumed at step {k_last} from {len(histories)} UAV "
+                             f"histories{' and the recorder' if kept else ''}"
+                             + (f"; {gaps} fused samples nowhere to be found" if gaps else "")
+                             + (f"; {garbled} garbled answers left out" if garbled else ""),
+                   step=k_last, uavs=len(histories), recorder=bool(kept), missing=gaps,
+                   garbled=garbled)
+        return True
+
+    def _recorded_seq(self) -> int:
+        """The highest sequence number of ours a recorder has (0 without a recorder)."""
+        import json
+
+        try:
+            for reply in self.session.get(f"{self.keys.prefix}/recorder/status", timeout=1.0):
+                if reply.ok is not None:
+                    st = json.loads(reply.ok.payload.to_bytes())
+                    return int(st.get("max_seq", {}).get("fusion", 0))
+        except (ValueError, TypeError, AttributeError):
+            pass
+        return 0
+
+    def republish_tick(self, stop=None) -> bool:
+        """After a resume: publish again what the dead fusion published (or was about to) at
+        the end of its last step: the waypoints and the estimate that tick the UAVs. A UAV
+        that already got them ignores the copies; one that did not can go on."""
+        if self.step == 0:
+            self.hold_before(1, stop)
+            self.publish_estimate([])
+            return False
+        return self.publish_step(self._last_batch, self._last_fused, stop)
+
+
+def decode_sample(d: dict) -> RssSample:
+    return msgspec.convert(d, RssSample)
+
+
+def take_uav_history(h: dict, samples: dict, fused: dict) -> int:
+    """One UAV's history answer into ``samples`` and ``fused``, all or nothing; the last
+    fusion sequence number it saw."""
+    mine = {(s["uav_id"], s["seq"]): s for s in h.get("samples", [])}
+    steps = {int(step): (int(h["uav_id"]), int(seq)) for step, seq in h.get("fused", {}).items()}
+    last = int(h.get("last_fusion_seq", 0))
+    samples.update(mine)
+    for step, ref in steps.items():
+        fused.setdefault(step, set()).add(ref)
+    return last
+
+
+def take_recorder_history(r: dict, samples: dict, fused: dict) -> None:
+    """The recorder's answer (every sample, every step's fused list), all or nothing."""
+    import json
+
+    mine = {}
+    for text in r.get("samples", []):
+        s = json.loads(text)
+        mine[(s["uav_id"], s["seq"])] = s
+    steps = {int(step): {(int(a), int(b)) for a, b in refs}
+             for step, refs in r.get("fused", {}).items()}
+    for ref, s in mine.items():
+        samples.setdefault(ref, s)
+    for step, refs in steps.items():
+        fused.setdefault(step, set()).update(refs)
