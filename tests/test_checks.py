@@ -246,6 +246,23 @@ def test_failover_fails_without_a_new_terms_estimate_and_passes_with_one():
     assert r.status == FAILED and "no estimate of a new term" in r.violations[0].text
 
 
+def test_failover_counts_a_short_pause_the_leader_led_through_and_times_a_kill():
+    def leader_hit(action: str):
+        b = with_terms(fresh(), lambda k, j: 2)  # one term throughout
+        H.event(b, "fusion", "leader", H.step_time(0) + 1, replica=1, term=2, ttl=2.0,
+                deadline=10.0)
+        H.event(b, "launcher", "fault", H.step_time(3) + 700_000_000, step=4, index=1,
+                action=action, targets=["fusion/leader"])
+        H.event(b, "launcher", "heal", H.step_time(3) + 900_000_000, step=4, index=1,
+                action=action, targets=["fusion/leader"])
+        return result(b, "failover")
+
+    r = leader_hit("pause")  # 0.2 s, lease 2 s: it kept leading, nothing failed over
+    assert r.status == OK and "1 fault(s) on the leader it led through" in r.detail
+    r = leader_hit("kill")  # a killed leader is lost: a new term must come
+    assert r.status == FAILED and "no estimate of a new term" in r.violations[0].text
+
+
 def test_standby_state_fails_on_a_standby_that_diverged():
     b = fresh()
     H.event(b, "standby/1", "standby", H.step_time(0) + 2)

@@ -32,20 +32,28 @@ def single_leader(view, res) -> None:
                   "a single fusion (no terms): nothing to check")
 
 
+LOSING_KINDS = ("kill", "crash")  # a leader they hit is gone; the others may leave it leading
+
+
 @invariant("failover")
 def failover(view, res) -> None:
-    """After the leader's loss (a fault on fusion/leader, or a replica's restart) the next
-    estimate of a new term comes within the lease TTL plus one step deadline."""
+    """After the leader's loss (killed or crashed, or stopped, paused or cut off until it
+    lost its lease: a fenced leader or a newer term before its heal; or a replica's restart)
+    the next estimate of a new term comes within the lease TTL plus one step deadline. A
+    leader that kept its lease through a short fault lost nothing: counted, not timed."""
     events = sorted(view.history.of_kind("event"), key=lambda e: e.log_time)
     leaders = [e for e in events if e.msg.kind == "leader"]
-    losses, current, last_fault = [], None, None
+    losses, current, last_fault, kept = [], None, None, 0
     for e in events:
         m = e.msg
         if m.kind == "leader":
             current = m.detail.get("replica")
         elif m.sender == "launcher" and m.kind == "fault" and any(
                 t == "fusion/leader" for t in m.detail.get("targets", [])):
-            losses.append(e)
+            if m.detail.get("action") in LOSING_KINDS or lost_lease(view, events, e):
+                losses.append(e)
+            else:
+                kept += 1
             last_fault = e.log_time
         elif m.sender == "launcher" and m.kind == "restart" and \
                 m.detail.get("child") == f"fusion-{current}" and \
@@ -75,7 +83,29 @@ def failover(view, res) -> None:
                      f"(bound: lease TTL + deadline = {bound:g} s)")
     res.detail = (f"{len(times)} failover(s), {', '.join(f'{t:.2f} s' for t in times)} "
                   f"(bound {bound:g} s)" if times else
-                  f"{len(leaders)} leader(s), no leader lost")
+                  f"{len(leaders)} leader(s), no leader lost") + (
+        f"; {kept} fault(s) on the leader it led through (lease kept)" if kept else "")
+
+
+def lost_lease(view, events, fault) -> bool:
+    """Did the leader a (non-killing) fault hit stop leading before the fault was healed
+    (plus the lease TTL: a paused one finds out when it is continued)? Yes if it was fenced
+    or a newer term published by then; without a heal in the recording: assume it did."""
+    index = fault.msg.detail.get("index")
+    heal = next((e for e in events if e.msg.sender == "launcher" and e.msg.kind == "heal"
+                 and e.msg.detail.get("index") == index and e.log_time >= fault.log_time),
+                None)
+    if heal is None:
+        return True
+    ttl = max((float(e.msg.detail.get("ttl", 0.0)) for e in events if e.msg.kind == "leader"),
+              default=0.0)
+    until = heal.log_time + ttl * 1e9
+    before = max((x.msg.term for x in view.history.estimates() if x.log_time <= fault.log_time),
+                 default=0)
+    return any(fault.log_time < e.log_time <= until for e in events
+               if e.msg.kind == "fenced") or any(
+        fault.log_time < x.log_time <= until and x.msg.term > before
+        for x in view.history.estimates())
 
 
 @invariant("standby_state")

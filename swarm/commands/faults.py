@@ -166,7 +166,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
                                  steps=args.steps, kinds=kinds)
     else:
         entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
-                           realtime=args.realtime)
+                           realtime=args.realtime, replicas=args.fusion_replicas,
+                           etcd_members=args.etcd_members)
     sched = out / "faults.toml"
     sched.write_text(to_toml(entries))
     run_id = f"chaos-{seed}"
@@ -176,6 +177,9 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
         run_args += ["--realtime", "--speed", str(args.speed)]
     if args.hosts:
         run_args += ["--hosts", str(args.hosts)]
+    if args.fusion_replicas > 1:
+        run_args += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
+                     str(args.etcd_members), "--lease-ttl", "2"]
     cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
            "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
     t = time.perf_counter()
@@ -187,7 +191,9 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
                [f"--uavs {args.uavs}", f"--steps {args.steps}", f"--kinds {','.join(kinds)}",
                 f"--deadline {args.deadline}"] + (["--realtime", f"--speed {args.speed}"]
                                                   if args.realtime else [])
-               + ([f"--hosts {args.hosts}"] if args.hosts else []))}
+               + ([f"--hosts {args.hosts}"] if args.hosts else [])
+               + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members "
+                   f"{args.etcd_members}"] if args.fusion_replicas > 1 else []))}
     summary = None
     if p.stdout.strip():
         try:
@@ -427,6 +433,11 @@ def add_parsers(sub) -> None:
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="runs over a cluster (swarm run --hosts): host crashes, partition "
                         "shapes (isolated, halves, bridge), host pauses, UAV kills")
+    p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
+                   help="runs with K fusion replicas (swarm run --fusion-replicas): the fusion "
+                        "is hit as fusion/leader or fusion/standby")
+    p.add_argument("--etcd-members", type=int, choices=(1, 3), default=1, metavar="M",
+                   help="with replicas: 3 lets chaos hit etcd members too")
     p.add_argument("--speed", type=float_in(1.0, 1000.0), default=20.0, metavar="X")
     p.add_argument("--run-timeout", type=float_in(10.0, 86400.0), default=900.0, metavar="S",
                    help="a run that takes longer fails")

@@ -26,8 +26,9 @@ def load_schedule(args, scenario):
     if cluster is not None:  # acts on the hosts: checked by swarm.runtime.hosts_mission
         check_replica_targets({t for f in sched.faults for t in f.targets}, args)
         return sched
-    if "crash" in sched.kinds:
-        raise UsageError("fault kind crash takes a machine down: it is for a run over a "
+    machine = sorted(k for k in sched.kinds if registry.get(k).cluster_only)
+    if machine:
+        raise UsageError(f"fault kind {machine[0]} acts on machines: it is for a run over a "
                          "cluster (--hosts)")
     network = sorted(k for k in sched.kinds if registry.get(k).network)
     targets = {t for f in sched.faults for t in f.targets}

@@ -173,3 +173,28 @@ def test_etcd_one_member_of_three_down_changes_nothing_two_down_wait_for_it(tmp_
     heal = next(e for e in s["events"] if e["kind"] == "heal")
     assert "mission" not in heal["text"], heal  # healed while the mission waited for it
     verdict(s["mcap"])
+
+
+def test_chaos_with_replicas_hits_the_leader_a_standby_and_etcd(tmp_path):
+    """`swarm chaos --fusion-replicas 2 --etcd-members 3`: the seed's schedule names
+    fusion/leader, fusion/standby and an etcd member (asked of etcd when each applies), and
+    the run passes the checker."""
+    from swarm.runtime.faults.chaos import generate
+
+    entries = generate(5, uavs=3, steps=12, kinds=["kill", "pause"], replicas=2,
+                       etcd_members=3)
+    named = {t for e in entries for t in ([e["target"]] if isinstance(e["target"], str)
+                                          else e["target"])}
+    assert {"fusion/leader", "fusion/standby"} <= named and any(t.startswith("etcd/")
+                                                                 for t in named)
+    assert not any(t.startswith("fusion/") for e in generate(5, uavs=3, steps=12,
+                                                             kinds=["kill", "pause"])
+                   for t in [str(e["target"])])
+    p = subprocess.run([*SWARM, "chaos", "--seed", "5", "--runs", "1", "--steps", "12",
+                        "--kinds", "kill,pause", "--fusion-replicas", "2", "--etcd-members",
+                        "3", "--out", str(tmp_path), "--json", "--quiet"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    run = json.loads(p.stdout)["runs"][0]
+    assert run["ok"] and run["lost"] == 0 and run["violations"] == [], run
+    assert "--fusion-replicas 2 --etcd-members 3" in run["reproduce"]

@@ -21,7 +21,7 @@ def default_kinds(realtime: bool, network_ok: bool) -> list[str]:
     return [k.name for k in registry.load().values()
             if (network_ok or not k.network) and (realtime or not k.realtime_only)
             and not (realtime and k.lockstep_only)
-            and set(k.targets) - {"host"}]  # a host-only kind: chaos --hosts draws it
+            and not k.cluster_only]  # a machine's kind: chaos --hosts draws it
 
 
 def _uav_targets(rng: random.Random, uavs: int) -> list[str]:
@@ -33,8 +33,11 @@ def _uav_targets(rng: random.Random, uavs: int) -> list[str]:
 
 
 def generate(seed: int, *, uavs: int, steps: int, kinds: list[str], realtime: bool = False,
-             period_s: float = 10.0, max_faults: int = 4) -> list[dict]:
-    """The schedule entries of ``seed`` (dicts, as a schedule file writes them)."""
+             period_s: float = 10.0, max_faults: int = 4, replicas: int = 1,
+             etcd_members: int = 1) -> list[dict]:
+    """The schedule entries of ``seed`` (dicts, as a schedule file writes them). With
+    ``replicas``, the fusion is hit as fusion/leader or fusion/standby, and with three etcd
+    members a member may be too (the same seed, another schedule: replicas are a setting)."""
     rng = random.Random(f"swarm-chaos:{seed}")
     busy: dict[str, list[tuple[float, float]]] = {}  # target -> open windows (start, end)
     entries = []
@@ -43,10 +46,14 @@ def generate(seed: int, *, uavs: int, steps: int, kinds: list[str], realtime: bo
         return []
     for _ in range(rng.randint(1, max_faults)):
         for _attempt in range(20):
-            e, targets, span = _draw(rng, kinds, uavs, steps, first, last, realtime, period_s)
+            e, targets, span = _draw(rng, kinds, uavs, steps, first, last, realtime, period_s,
+                                     _core_targets(replicas, etcd_members))
             if any(s < span[1] and span[0] < t for tg in targets
                    for s, t in busy.get(tg, [])):
                 continue  # that process is already under a fault then: draw again
+            if any(t.startswith("etcd/") for t in targets) and \
+                    any(t.startswith("etcd/") for t in busy):
+                continue  # one etcd member at most: two down for good is no quorum ever
             if registry.get(e["kind"]).window == "optional" and targets[0].startswith("uav/") \
                     and "until_step" not in e and "for_s" not in e and len(targets) == uavs:
                 continue  # not every UAV down for good: nothing would be left to check
@@ -57,11 +64,21 @@ def generate(seed: int, *, uavs: int, steps: int, kinds: list[str], realtime: bo
     return entries
 
 
-def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s):
+def _core_targets(replicas: int, etcd_members: int) -> list[str]:
+    """The services chaos may hit besides the UAVs."""
+    if replicas < 2:
+        return ["fusion", "recorder"]
+    return ["fusion/leader", "fusion/standby", "recorder",
+            *([f"etcd/{j}" for j in range(1, etcd_members + 1)] if etcd_members > 1 else [])]
+
+
+def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s,
+          core=("fusion", "recorder")):
     """One random entry: (entry, its targets, its span in steps or seconds)."""
     spec = registry.get(rng.choice(kinds))
-    if spec.hits_core and rng.random() < 0.3:
-        targets = [rng.choice(["fusion", "recorder"])]
+    hit = [t for t in core if t.split("/", 1)[0] in spec.targets]
+    if spec.hits_core and hit and rng.random() < 0.3:
+        targets = [rng.choice(hit)]
     else:
         targets = _uav_targets(rng, uavs)
     e = {}
@@ -77,7 +94,7 @@ def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s):
     if spec.window == "never":
         e.update(spec.draw(rng, period_s))
         return e, targets, (start, start)
-    if targets[0] == "fusion" or realtime:
+    if targets[0].startswith(("fusion", "etcd/")) or realtime:
         # a core process under a kind that must end always gets a timed window
         if (spec.hits_core and spec.window == "required") or rng.random() < 0.5 or realtime:
             e["for_s"] = round(rng.uniform(0.3, 2.0), 3)

@@ -90,6 +90,7 @@ class FaultKind:
     network: ClassVar[bool] = False  # acts on links: each process in its own namespace
     relayed: ClassVar[bool] = False  # needs every link through a relay (delay)
     hits_core: ClassVar[bool] = False  # chaos may draw the fusion or the recorder as target
+    cluster_only: ClassVar[bool] = False  # acts on machines: only over --hosts
     reproducible: ClassVar[bool] = True  # same seed, same history in lockstep
     rank: ClassVar[int] = 100  # where chaos's list of kinds has it (then by name)
     restarts: ClassVar[bool] = False  # its heal starts processes again (never past the end)

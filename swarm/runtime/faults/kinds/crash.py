@@ -16,6 +16,7 @@ class Crash(FaultKind):
     target_rule = ("a crash is for a host of the cluster (host/NAME, or the host of "
                    "fusion/leader or fusion/standby)")
     window = "optional"
+    cluster_only = True
     restarts = True
     lane = "dead"
     color = "#212121"
