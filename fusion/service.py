@@ -24,7 +24,7 @@ from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
 from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, RssSample, Sender,
-                                   Waypoint, decode, encode)
+                                   Waypoint, decode, encode, flat)
 
 
 EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
@@ -122,8 +122,7 @@ class FusionService(Recovery, BarrierProtocol):
         info = e.information
         msg = Estimate(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
                        t_wall=time.time(), estimate=tuple(float(v) for v in e.estimate),
-                       P=tuple(tuple(float(v) for v in row) for row in P),
-                       information=tuple(tuple(float(v) for v in row) for row in info),
+                       P_flat=flat(P), information_flat=flat(info),
                        members=sorted(self.members), fused=fused, estimator=e.estimator_name,
                        planner=e.planner_name, rejected=dict(self.gate.counts),
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0,

@@ -123,7 +123,7 @@ class SceneDeriver:
 
     def scene(self, est: dict, t_ns: int) -> bytes:
         up = self._SceneUpdate()
-        P = est["P"]
+        P = np.asarray(est["P"], float).reshape(2, 2)  # flat rows, or nested (older files)
         for j, trail in sorted(self.trails.items()):
             r, g, b = COLORS[(j - 1) % len(COLORS)]
             e = up.entities.add()

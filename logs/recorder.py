@@ -26,7 +26,8 @@ from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
 from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError, UsageError
-from swarm.kernel.messages import KINDS, json_schema, kind_of_key, read_stamp, schema_name
+from swarm.kernel.messages import (KINDS, Estimate, decode, json_schema, kind_of_key, read_stamp,
+                                   schema_name)
 
 
 class WriteFailed(SwarmError):
@@ -349,8 +350,10 @@ class RunMemory:
             if kind == "rss":
                 self.samples.setdefault((int(d["uav_id"]), int(d["seq"])), payload.decode())
             elif kind == "estimate" and d.get("sender") == "fusion" and d["step"] >= 1:
-                self.fused[int(d["step"])] = [[int(a), int(b)] for a, b in d["fused"]]
-        except (msgspec.DecodeError, KeyError, TypeError, ValueError, AttributeError):
+                est = decode(payload, Estimate)  # (today's wire shape, or an earlier one)
+                self.fused[est.step] = [[f.uav_id, f.seq] for f in est.fused]
+        except (msgspec.DecodeError, msgspec.ValidationError, KeyError, TypeError, ValueError,
+                AttributeError):
             pass  # not the fusion's or a UAV's: nothing to resume from
 
     def answer(self) -> bytes:

@@ -13,7 +13,7 @@ from logs.checks import RunView
 from logs.history import History
 from logs.reader import RecordedMessage
 from swarm.kernel.channel import draw_source, measure
-from swarm.kernel.messages import (Estimate, Event, FusedRef, RssSample, Truth, Waypoint,
+from swarm.kernel.messages import (Estimate, Event, FusedRef, RssSample, Truth, Waypoint, flat,
                                    encode)
 from swarm.kernel.scenario import from_dict
 
@@ -99,8 +99,8 @@ def mission(steps: int = 6, uavs: int = 3, seed: int = 4) -> Built:
         info = tuple(tuple(float(v) for v in row) for row in engine.information)
         b.add(key("fusion/estimate"),
               Estimate(run=RUN, sender="fusion", step=k, seq=seq("fusion"),
-                       estimate=tuple(float(v) for v in engine.estimate), P=P,
-                       information=info, members=sorted(poses), fused=fused,
+                       estimate=tuple(float(v) for v in engine.estimate), P_flat=flat(P),
+                       information_flat=flat(info), members=sorted(poses), fused=fused,
                        estimator="grid", planner="fim", mission_steps=steps), t + 600_000_000)
     return b
 

@@ -432,6 +432,71 @@ def test_every_recorded_message_validates_against_its_schema_with_a_standard_val
     assert {"rss", "waypoint", "estimate", "truth", "event", "alive"} <= set(counts)
 
 
+def foxglove_schema_problems(schema: dict, where: str = "root") -> list[str]:
+    """Foxglove's (and Lichtblick's) ``parseJsonSchema`` rules, which turn a channel's JSON
+    Schema into datatypes: every object typed "object" with a properties map, every property
+    one type string, an array's items one primitive or an object (never an array), oneOf only
+    of numeric constants. The problems found (none: the panel can read the channel)."""
+    out = []
+    if schema.get("type") != "object" or not isinstance(schema.get("properties"), dict):
+        return [f"{where}: an object needs type object and a properties map"]
+    for name, prop in schema["properties"].items():
+        at = f"{where}.{name}"
+        if "oneOf" in prop:
+            if not all(isinstance(o.get("const"), (int, float)) for o in prop["oneOf"]):
+                out.append(f"{at}: oneOf other than numeric constants")
+            continue
+        kind = prop.get("type")
+        if not isinstance(kind, str):
+            out.append(f"{at}: type {kind!r} is not one type string")
+        elif kind == "object":
+            out += foxglove_schema_problems(prop, at)
+        elif kind == "array":
+            items = prop.get("items")
+            if not isinstance(items, dict) or items.get("type") not in (
+                    "boolean", "number", "integer", "string", "object"):
+                out.append(f"{at}: array items {items!r} are not a primitive or an object")
+            elif items["type"] == "object":
+                out += foxglove_schema_problems(items, f"{at}[]")
+    return out
+
+
+def test_every_schema_passes_foxgloves_parser_rules(run_dir):
+    from swarm.kernel.messages import KINDS, json_schema
+
+    for kind in KINDS:  # every kind (control: only in faulted runs)
+        assert foxglove_schema_problems(json.loads(json_schema(kind))) == [], kind
+    _, _, s = run_dir
+    seen = set()
+    with open(s["mcap"], "rb") as fh:
+        for schema, _channel, _message in make_reader(fh).iter_messages():
+            if schema is not None and schema.encoding == "jsonschema" and \
+                    schema.name not in seen:
+                seen.add(schema.name)
+                assert foxglove_schema_problems(json.loads(schema.data)) == [], schema.name
+    assert {"swarm.Estimate", "swarm.Event", "swarm.Truth"} <= seen
+    # the rules themselves catch what Foxglove rejects
+    bad = {"type": "object", "properties": {"P": {"type": "array", "items": {
+        "type": "array", "items": {"type": "number"}}}, "detail": {"type": "object"},
+        "x": {"type": ["number", "null"]}}}
+    assert len(foxglove_schema_problems(bad)) == 3
+
+
+def test_a_recording_of_the_earlier_wire_shape_is_read_by_every_command(tmp_path):
+    """tests/data/recording-0.1.mcap: estimates with nested P and fused pairs, as version
+    0.1 recorded them (a replicated run over three hosts)."""
+    old = str(Path(__file__).parent / "data" / "recording-0.1.mcap")
+    for args in (["check", old], ["info", old], ["export", old, "--out", str(tmp_path / "t")],
+                 ["report", old, "--out", str(tmp_path / "r")]):
+        p = subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, (args, p.stderr[-2000:])
+    from logs import load
+
+    est = load(old).estimates
+    assert len(est) == 11 and est["P_xx"].gt(0).all() and est["n_fused"].iloc[-1] == 3
+    assert len(load(old).problems) == 0
+
+
 def test_foxglove_markers_are_seen_at_the_default_view_and_show_the_ellipse(run_dir):
     import numpy as np
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -510,3 +575,26 @@ def test_payloads_carry_their_encoding_and_the_latest_estimate_answers_a_get(tmp
         kill_all(run_id)
         kill_all(ep)
     assert encodings and set(encodings) == {"application/json"}
+
+
+def test_the_recorders_memory_for_a_resuming_fusion_reads_both_wire_shapes():
+    """What the recorder answers a fusion that resumes with no UAV left: every step's fused
+    samples, from today's estimates and from those of the earlier shape alike."""
+    from logs.recorder import RunMemory
+    from swarm.kernel.messages import Estimate, FusedRef, encode
+
+    new = Estimate(run="r", sender="fusion", step=3, seq=9, estimate=(1.0, 2.0),
+                   P_flat=(4.0, 0.5, 0.5, 3.0), information_flat=(1.0, 0.0, 0.0, 1.0),
+                   members=[1, 2], fused=[FusedRef(1, 4), FusedRef(2, 5)], estimator="grid",
+                   planner="fim")
+    data = json.loads(encode(new))
+    assert data["P"] == [4.0, 0.5, 0.5, 3.0] and data["fused"][0] == {"uav_id": 1, "seq": 4}
+    old = dict(data, step=4, seq=10, P=[[4.0, 0.5], [0.5, 3.0]],
+               information=[[1.0, 0.0], [0.0, 1.0]], fused=[[1, 6], [2, 7]])
+    m = RunMemory()
+    m.take("estimate", encode(new))
+    m.take("estimate", json.dumps(old).encode())
+    assert json.loads(m.answer())["fused"] == {"3": [[1, 4], [2, 5]], "4": [[1, 6], [2, 7]]}
+    from swarm.kernel.messages import decode
+
+    assert decode(json.dumps(old).encode(), Estimate).P == ((4.0, 0.5), (0.5, 3.0))

@@ -90,7 +90,7 @@ def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
     assert members[5] == [1, 2]
     assert 3 in members[15] and 2 in members[15]
     assert members[30] == [1, 3]
-    fused = {e["step"]: [f[0] for f in e["fused"]] for e in ests}
+    fused = {e["step"]: [f["uav_id"] for f in e["fused"]] for e in ests}
     assert 3 not in fused[9] and 3 in fused[12]
     assert 2 in fused[19] and 2 not in fused[25]
     kinds = [(json.loads(m.data)["kind"], json.loads(m.data).get("detail", {}).get("uav"))

@@ -45,17 +45,25 @@ class Waypoint(Header, kw_only=True):
     term: int = 0  # the fusion leader's term (etcd's creation revision of its key): a fence
 
 
-class FusedRef(msgspec.Struct, array_like=True):
+class FusedRef(msgspec.Struct):
     uav_id: int
     seq: int
 
 
+Flat2x2 = tuple[float, float, float, float]  # a 2x2 matrix row by row: xx, xy, yx, yy
+
+
 class Estimate(Header, kw_only=True):
-    """The fusion's state after step ``step``: enough to draw, check, and resume from."""
+    """The fusion's state after step ``step``: enough to draw, check, and resume from.
+
+    On the wire P and the information matrix are flat rows (``[xx, xy, yx, yy]``) and each
+    fused sample an object: Foxglove's schema parser takes no array of arrays. ``P`` and
+    ``information`` read them as 2x2 tuples; recordings of the earlier shape still decode
+    (``decode``)."""
 
     estimate: tuple[float, float]
-    P: tuple[tuple[float, float], tuple[float, float]]
-    information: tuple[tuple[float, float], tuple[float, float]]  # paper eq. 14
+    P_flat: Flat2x2 = msgspec.field(name="P")
+    information_flat: Flat2x2 = msgspec.field(name="information")  # paper eq. 14
     members: list[int]
     fused: list[FusedRef]  # the samples fused at this step (uav id, that UAV's seq)
     estimator: str
@@ -66,6 +74,31 @@ class Estimate(Header, kw_only=True):
     # posterior (mean, sd) of each channel parameter the estimator does not know
     nuisance: dict[str, tuple[float, float]] = {}
     term: int = 0  # the leader's term (0: a single fusion, no etcd)
+
+    @property
+    def P(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return rows(self.P_flat)
+
+    @P.setter
+    def P(self, matrix) -> None:
+        self.P_flat = flat(matrix)
+
+    @property
+    def information(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return rows(self.information_flat)
+
+    @information.setter
+    def information(self, matrix) -> None:
+        self.information_flat = flat(matrix)
+
+
+def rows(flat) -> tuple[tuple[float, float], tuple[float, float]]:
+    return (flat[0], flat[1]), (flat[2], flat[3])
+
+
+def flat(matrix) -> Flat2x2:
+    """A 2x2 matrix (nested sequences, a numpy array) as the wire's flat rows of floats."""
+    return tuple(float(v) for row in matrix for v in row)[:4]
 
 
 class Truth(Header, kw_only=True):
@@ -109,9 +142,43 @@ def encode(msg) -> bytes:
     return _encoder.encode(msg)
 
 
+class _EstimateBefore(Header, kw_only=True, forbid_unknown_fields=True):
+    """The estimate as recordings before version 0.2 hold it (nested P, fused as pairs)."""
+
+    estimate: tuple[float, float]
+    P: tuple[tuple[float, float], tuple[float, float]]
+    information: tuple[tuple[float, float], tuple[float, float]]
+    members: list[int]
+    fused: list[tuple[int, int]]
+    estimator: str
+    planner: str
+    rejected: dict[str, int] = {}
+    mission_steps: int = 0
+    t0_wall: float = 0.0
+    nuisance: dict[str, tuple[float, float]] = {}
+    term: int = 0
+
+
+_before = msgspec.json.Decoder(_EstimateBefore)
+
+
 def decode(data: bytes, cls):
-    """Decode and validate; raises ``msgspec.ValidationError`` or ``DecodeError``."""
-    return _decoders[cls].decode(data)
+    """Decode and validate; raises ``msgspec.ValidationError`` or ``DecodeError``. An
+    estimate of the earlier wire shape is read as one of today's."""
+    try:
+        return _decoders[cls].decode(data)
+    except msgspec.ValidationError as exc:
+        if cls is not Estimate:
+            raise
+        error = exc
+    try:
+        old = _before.decode(data)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        raise error from None  # what is wrong with it as today's estimate
+    fields = {f: getattr(old, f) for f in old.__struct_fields__
+              if f not in ("P", "information", "fused")}
+    return Estimate(**fields, P_flat=flat(old.P), information_flat=flat(old.information),
+                    fused=[FusedRef(a, b) for a, b in old.fused])
 
 
 class Stamp(msgspec.Struct):
@@ -176,6 +243,9 @@ def portable_schema(cls) -> dict:
         if "$ref" in node:
             return plain(defs[node["$ref"].rsplit("/", 1)[1]])
         out = {k: plain(v) for k, v in node.items() if k not in ("$defs",)}
+        if out.get("type") == "object" and "properties" not in out:
+            out["properties"] = {}  # a free-form map (detail, scenario, counts): Foxglove
+            # types an object by its properties map, and an empty one is a valid map
         if "prefixItems" in out:
             items = out.pop("prefixItems")
             out.pop("items", None)

@@ -23,7 +23,7 @@ def delivery(rec) -> dict:
         except ValueError:  # garbage a test injected on the estimate key
             continue
         if isinstance(d, dict) and d.get("sender") == "fusion":
-            fused |= {(f[0], f[1]) for f in d.get("fused", [])}
+            fused |= {(f["uav_id"], f["seq"]) for f in d.get("fused", [])}
     for m in rec.by_topic("/rss"):
         try:
             d = json.loads(m.data)

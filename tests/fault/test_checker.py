@@ -62,7 +62,7 @@ def test_the_clean_faulted_run_passes(faulted):
 
 def test_a_removed_acknowledged_sample_is_named(faulted, tmp_path):
     rec = read_recording(faulted["mcap"])
-    ref = payload(estimate_of(rec, 10))["fused"][0]  # [uav, seq]
+    ref = list(payload(estimate_of(rec, 10))["fused"][0].values())  # [uav, seq]
     f = rewrite(rec, tmp_path / "lost.mcap", edit=lambda m: None if (
         m.topic.endswith("/rss") and [payload(m)["uav_id"], payload(m)["seq"]] == ref)
         else m.data)
@@ -75,7 +75,7 @@ def test_a_removed_acknowledged_sample_is_named(faulted, tmp_path):
 
 def test_a_sample_fused_twice_is_named(faulted, tmp_path):
     rec = read_recording(faulted["mcap"])
-    again = payload(estimate_of(rec, 11))["fused"][0]
+    again = payload(estimate_of(rec, 11))["fused"][0]  # {uav_id, seq}
 
     def edit(m):
         if m.topic.endswith("/fusion/estimate") and payload(m)["step"] == 12:
@@ -87,12 +87,12 @@ def test_a_sample_fused_twice_is_named(faulted, tmp_path):
     code, v = verdict(rewrite(rec, tmp_path / "twice.mcap", edit=edit))
     assert code == 1
     twice = [x for x in v["violations"] if x["check"] == "fused_once"]
-    assert twice and twice[0]["step"] == 12 and twice[0]["seq"] == again[1]
+    assert twice and twice[0]["step"] == 12 and twice[0]["seq"] == again["seq"]
 
 
 def test_an_r_min_violation_is_named(faulted, tmp_path):
     rec = read_recording(faulted["mcap"])
-    fused = {(r[0], r[1]) for r in payload(estimate_of(rec, 13))["fused"]}
+    fused = {(r["uav_id"], r["seq"]) for r in payload(estimate_of(rec, 13))["fused"]}
     samples = {(payload(m)["uav_id"], payload(m)["seq"]): payload(m)
                for m in rec.by_topic("/rss")}
     a, b = sorted(k for k in fused)[:2]

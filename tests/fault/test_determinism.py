@@ -123,7 +123,7 @@ def test_one_fused_sample_different_is_named(tmp_path):
     rec = read_recording(s["mcap"])
     est = [json.loads(m.data) for m in rec.by_topic("/fusion/estimate")
            if json.loads(m.data)["step"] == 9][-1]
-    uav, seq = est["fused"][0]
+    uav, seq = est["fused"][0]["uav_id"], est["fused"][0]["seq"]
 
     def edit(m):  # the same sample, one dB off
         if m.topic.endswith(f"/uav/{uav}/rss") and json.loads(m.data)["seq"] == seq:

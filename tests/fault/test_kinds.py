@@ -298,7 +298,7 @@ def fused_steps(rec, uav: int) -> set[int]:
     out = set()
     for m in rec.by_topic("/fusion/estimate"):
         d = json.loads(m.data)
-        if any(f[0] == uav for f in d["fused"]):
+        if any(f["uav_id"] == uav for f in d["fused"]):
             out.add(d["step"])
     return out
 

@@ -139,9 +139,9 @@ def test_hard_and_silent_cuts_heal_and_nothing_delivered_is_lost(tmp_path, fault
     for m in rec.by_topic("/rss"):
         d = json.loads(m.data)
         recorded.add((d["uav_id"], d["seq"]))
-    fused = {(f[0], f[1]) for e in ests.values() for f in e["fused"]}
+    fused = {(f["uav_id"], f["seq"]) for e in ests.values() for f in e["fused"]}
     assert fused and fused <= recorded  # every delivered sample is in the recording
-    during = [e for k, e in ests.items() if 3 not in [f[0] for f in e["fused"]] and k > 8]
+    during = [e for k, e in ests.items() if 3 not in [f["uav_id"] for f in e["fused"]] and k > 8]
     assert during, "the run went on during the cut"
     from fault.conftest import delivery
 

@@ -175,7 +175,7 @@ def test_uav_killed_and_restarted_rejoins_at_its_last_known_pose(tmp_path, fault
     assert len([e for e in events if e["kind"] == "join" and e["detail"].get("uav") == 2]) == 2
     assert not [e for e in events if e["kind"] == "reject"]  # no jump: it came back in place
     ests = {d["step"]: d for d in (json.loads(m.data) for m in rec.by_topic("/fusion/estimate"))}
-    fused2 = [k for k, e in ests.items() if 2 in [f[0] for f in e["fused"]]]
+    fused2 = [k for k, e in ests.items() if 2 in [f["uav_id"] for f in e["fused"]]]
     gap = [k for k in range(1, steps + 1) if k not in fused2]
     assert gap and max(fused2) == steps  # out for a while, then back to the end
     # its first sample after the restart is where the fusion last saw or sent it
