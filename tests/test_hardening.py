@@ -14,6 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 from crafted import chunk_offsets, flip_byte, rewrite
+from foxglove_rules import foxglove_schema_problems
 from helpers import SWARM, kill_all, start, swarm_json, wait_gone
 from logs.reader import read_recording
 from swarm.kernel.bus import free_port
@@ -430,35 +431,6 @@ def test_every_recorded_message_validates_against_its_schema_with_a_standard_val
             counts[kind_of_key(channel.topic) or "alive"] = counts.get(
                 kind_of_key(channel.topic) or "alive", 0) + 1
     assert {"rss", "waypoint", "estimate", "truth", "event", "alive"} <= set(counts)
-
-
-def foxglove_schema_problems(schema: dict, where: str = "root") -> list[str]:
-    """Foxglove's (and Lichtblick's) ``parseJsonSchema`` rules, which turn a channel's JSON
-    Schema into datatypes: every object typed "object" with a properties map, every property
-    one type string, an array's items one primitive or an object (never an array), oneOf only
-    of numeric constants. The problems found (none: the panel can read the channel)."""
-    out = []
-    if schema.get("type") != "object" or not isinstance(schema.get("properties"), dict):
-        return [f"{where}: an object needs type object and a properties map"]
-    for name, prop in schema["properties"].items():
-        at = f"{where}.{name}"
-        if "oneOf" in prop:
-            if not all(isinstance(o.get("const"), (int, float)) for o in prop["oneOf"]):
-                out.append(f"{at}: oneOf other than numeric constants")
-            continue
-        kind = prop.get("type")
-        if not isinstance(kind, str):
-            out.append(f"{at}: type {kind!r} is not one type string")
-        elif kind == "object":
-            out += foxglove_schema_problems(prop, at)
-        elif kind == "array":
-            items = prop.get("items")
-            if not isinstance(items, dict) or items.get("type") not in (
-                    "boolean", "number", "integer", "string", "object"):
-                out.append(f"{at}: array items {items!r} are not a primitive or an object")
-            elif items["type"] == "object":
-                out += foxglove_schema_problems(items, f"{at}[]")
-    return out
 
 
 def test_every_schema_passes_foxgloves_parser_rules(run_dir):

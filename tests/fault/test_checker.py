@@ -60,6 +60,20 @@ def test_the_clean_faulted_run_passes(faulted):
     assert faulted["lost"] == 0
 
 
+def test_every_schema_of_a_faulted_recording_passes_foxgloves_parser(faulted):
+    from mcap.reader import make_reader
+
+    from foxglove_rules import foxglove_schema_problems
+
+    names = set()
+    with open(faulted["mcap"], "rb") as fh:
+        for schema, _channel, _message in make_reader(fh).iter_messages():
+            if schema is not None and schema.encoding == "jsonschema":
+                names.add(schema.name)
+                assert foxglove_schema_problems(json.loads(schema.data)) == [], schema.name
+    assert {"swarm.Estimate", "swarm.Event", "swarm.Control", "swarm.Truth"} <= names
+
+
 def test_a_removed_acknowledged_sample_is_named(faulted, tmp_path):
     rec = read_recording(faulted["mcap"])
     ref = list(payload(estimate_of(rec, 10))["fused"][0].values())  # [uav, seq]
