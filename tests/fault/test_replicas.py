@@ -89,13 +89,13 @@ def test_a_leader_paused_past_its_lease_is_fenced_off(tmp_path):
 
 
 @pytest.mark.root
-@pytest.mark.parametrize("peers", ['peers = ["etcd"]\n', ""])
-def test_a_leader_partitioned_from_etcd_or_from_everyone_is_fenced_off(tmp_path, peers):
+def test_a_leader_partitioned_from_etcd_alone_is_fenced_off(tmp_path):
     """Silently cut from the etcd members alone (the fencing case: it still reaches the
-    UAVs and could go on ordering them), or from everyone: it cannot renew its lease and
-    stops before the lease can expire; a standby leads (a new term) from its shadow."""
+    UAVs and could go on ordering them): it cannot renew its lease and stops before the
+    lease can expire; a standby leads (a new term) from its shadow. (Cut from everyone: the
+    leader's host isolated, tests/hosts/test_hosts_replicas.py.)"""
     p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "partition"\nmode = "silent"\n'
-                                f'target = "fusion/leader"\n{peers}for_s = 4\n',
+                                'target = "fusion/leader"\npeers = ["etcd"]\nfor_s = 4\n',
                       "--lease-ttl", "2", "--pace", "0.5", steps=20)
     assert p.returncode == 0, p.stderr[-2000:]
     sim = swarm_json("sim", "--uavs", "3", "--steps", "20", "--seed", "7", "--trace",
