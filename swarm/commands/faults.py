@@ -163,7 +163,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
         c = args.cluster
         entries = generate_hosts(seed, hosts=[h.name for h in c.hosts],
                                  fusion_host=c.host_of("fusion").name, uavs=args.uavs,
-                                 steps=args.steps, kinds=kinds)
+                                 steps=args.steps, kinds=kinds,
+                                 replicas=len(c.fusion_hosts) > 1)
     else:
         entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
                            realtime=args.realtime, replicas=args.fusion_replicas,

@@ -48,3 +48,27 @@ def test_the_leaders_host_lost_a_standby_on_another_host_leads(replicas, tmp_pat
     p = check(s["mcap"])
     assert p.returncode == 0, p.stdout[-3000:]
     assert "failover(s)" in p.stdout
+
+
+def test_chaos_over_a_cluster_with_replicas_draws_the_leaders_host():
+    """`swarm chaos --hosts` with fusion replicas on several hosts: a crash or isolation may
+    name fusion/leader (in seconds, the schedule's last fault); without replicas the same
+    seeds draw what they drew before."""
+    import tomllib
+
+    from swarm.runtime.faults.chaos import generate_hosts
+    from swarm.runtime.faults.schedule import parse, to_toml
+
+    hosts, kinds = ["lab-1", "lab-2", "lab-3"], ["crash", "partition", "pause", "kill"]
+    drawn = [generate_hosts(s, hosts=hosts, fusion_host="lab-2", uavs=3, steps=16,
+                            kinds=kinds, replicas=True) for s in range(20)]
+    leader = [e for d in drawn for e in d if e.get("target") == "fusion/leader"]
+    assert leader and all(e["for_s"] > 2.0 and e["kind"] in ("crash", "partition")
+                          for e in leader)
+    for d in drawn:
+        assert d[-1] in leader or not any(e in leader for e in d)  # the last one
+        parse(tomllib.loads(to_toml(d)), uavs=3, steps=16, realtime=False,
+              hosts=tuple(hosts))
+    plain = [generate_hosts(s, hosts=hosts, fusion_host="lab-2", uavs=3, steps=16,
+                            kinds=kinds) for s in range(20)]
+    assert not any(e.get("target") == "fusion/leader" for d in plain for e in d)

@@ -111,11 +111,12 @@ HOST_KINDS = ("crash", "partition", "pause", "kill")  # what chaos draws over a 
 
 
 def generate_hosts(seed: int, *, hosts: list[str], fusion_host: str, uavs: int, steps: int,
-                   kinds: list[str], max_faults: int = 3) -> list[dict]:
+                   kinds: list[str], max_faults: int = 3, replicas: bool = False) -> list[dict]:
     """The schedule of ``seed`` over a cluster, one fault at a time: host crashes (a
     window in seconds on the fusion's host), Jepsen's partition shapes (one host isolated,
     random halves, a bridge: two halves that one host still joins), pauses of a host, and
-    kills of UAVs."""
+    kills of UAVs. With ``replicas`` (fusion replicas on several hosts), a crash or an
+    isolation may hit the leader's host (fusion/leader: who leads is asked when it applies)."""
     rng = random.Random(f"swarm-chaos-hosts:{seed}")
     entries, at = [], 2
     for _ in range(rng.randint(1, max_faults)):
@@ -131,7 +132,13 @@ def generate_hosts(seed: int, *, hosts: list[str], fusion_host: str, uavs: int, 
             e["target"] = f"uav/{rng.randint(1, uavs)}"
         else:
             e["target"] = f"host/{rng.choice(hosts)}"
-        if kind == "crash" and e["target"] == f"host/{fusion_host}":
+        if replicas and kind in ("crash", "partition") and rng.random() < 0.4:
+            e["target"] = "fusion/leader"
+            e.pop("peers", None)
+            e["for_s"] = round(rng.uniform(3.0, 6.0), 3)  # past a 2 s lease: a failover
+            entries.append(e)
+            break  # the last one: a window in seconds spans steps no later fault may share
+        elif kind == "crash" and e["target"] == f"host/{fusion_host}" and not replicas:
             e["for_s"] = round(rng.uniform(0.5, 2.0), 3)
             at += 2
         else:
