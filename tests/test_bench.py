@@ -23,3 +23,16 @@ def test_bench_json_shape(tmp_path):
     # the fast path's statistics equal the plain loop's on the same seeds (speed: the bench's)
     assert mc["same_statistics"] is True and mc["baseline"] > 0 and mc["ratio"] > 0
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_target_gives_a_row_its_text_and_its_verdict_from_the_same_numbers():
+    from swarm.bench.core import Target, result
+
+    t = Target("<=", 10, " ms (N=100)", on="value")
+    assert str(t) == "<= 10 ms (N=100)"
+    assert result("a", 9.5, "ms", target=t)["met"] is True
+    assert result("a", 26.0, "ms", target=t)["met"] is False  # what the text says is tested
+    assert result("b", 1.0, "x", ratio=1.05, target=Target("<=", 1.1, "x one fusion"),
+                  also=False)["met"] is False  # e.g. data lost: not met, however fast
+    assert result("c", float("nan"), "ms", target=t)["met"] is False  # not measured
+    assert result("d", 1.0, "x", target="(a note)")["met"] is None

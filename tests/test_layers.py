@@ -22,8 +22,9 @@ ALLOWED = {
     "swarm.sim": {"swarm.kernel", "agents", "fusion"},
     "swarm.runtime": {"swarm.kernel", "agents", "fusion", "logs", "swarm.sim"},
     "swarm.view": {"swarm.kernel", "fusion", "logs"},
+    "swarm.bench": {"swarm.kernel", "agents", "fusion", "logs", "swarm.sim", "swarm.runtime"},
     "swarm.commands": {"swarm.kernel", "agents", "fusion", "logs", "swarm.sim",
-                       "swarm.runtime", "swarm.view"},
+                       "swarm.runtime", "swarm.view", "swarm.bench"},
 }
 COMMAND_FILES = {"swarm.cli", "swarm.__main__", "swarm.mctable"}  # the commands layer too
 

@@ -1,15 +1,18 @@
-"""``swarm bench``: the benchmark suite (``swarm.commands.benchmarks``)."""
+"""``swarm bench``: the benchmark suite (``swarm.bench``: one module per area, each row's
+target one object that gives its text and its ``met``)."""
 
 from __future__ import annotations
+
+BENCH_MODULES = ("planning", "runtime", "viewer", "campaigns", "distributed")
 
 
 def cmd_bench(args) -> int:
     import importlib
 
-    from swarm.commands.benchmarks import bench_main
+    from swarm.bench.core import bench_main
 
-    importlib.import_module("swarm.commands.bench_distributed")  # registers its benchmarks
-
+    for name in BENCH_MODULES:  # each registers its benchmarks
+        importlib.import_module(f"swarm.bench.{name}")
     return bench_main(args)
 
 

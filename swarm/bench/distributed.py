@@ -9,7 +9,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from swarm.commands.benchmarks import benchmark, result, run_json, step_time_from_recording
+from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording
 
 
 def failover_s(mcap: str) -> float | None:
@@ -38,8 +38,8 @@ def bench_replicas(quick: bool):
         t1 = step_time_from_recording(one["mcap"])
         t3 = step_time_from_recording(three["mcap"])
         rows.append(result("lockstep_step_time_2_standbys", t3 * 1e3, "ms/step",
-                           baseline=t1 * 1e3, ratio=t3 / t1, target="<= 1.1x one fusion",
-                           met=t3 / t1 <= 1.1, lost=three["lost"]))
+                           baseline=t1 * 1e3, ratio=t3 / t1, target=Target("<=", 1.1, "x one fusion"),
+                           lost=three["lost"]))
         faults = Path(out) / "kill-leader.toml"
         faults.write_text('[[fault]]\nstep = 5\nkind = "kill"\ntarget = "fusion/leader"\n')
         for ttl in (("2",) if quick else ("2", "3")):
@@ -49,8 +49,8 @@ def bench_replicas(quick: bool):
             took = failover_s(s["mcap"])
             rows.append(result(f"failover_leader_sigkill_ttl{ttl}", took, "s",
                                baseline=float(ttl), ratio=(took / float(ttl)) if took else None,
-                               target="<= TTL + one step deadline",
-                               met=took is not None and took <= float(ttl) + 10.0,
+                               target=Target("<=", float(ttl) + 10.0,
+                                             " s (lease TTL + one step deadline)", on="value"),
                                lost=s["lost"]))
     return rows
 

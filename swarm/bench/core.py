@@ -1,0 +1,158 @@
+"""The frame of ``swarm bench``: the registry of benchmarks, their result rows and targets,
+the helpers they share (a ``swarm`` subprocess, a run's JSON summary, its step time from the
+recording), and the command's main (a table, JSON, a figure).
+
+Each benchmark returns result rows ``{"name", "value", "unit", "baseline", "ratio", "target",
+"met"}``; ``--json`` prints ``{"machine": {...}, "results": [...]}``. Every figure is a ratio
+or a time measured in the same bench run (machines here are noisy).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+BENCHMARKS = {}
+
+
+@dataclass(frozen=True)
+class Target:
+    """What a row must reach, as one object: the text the table shows and the test ``met``
+    are made from the same numbers (``on``: which of the row's figures it is about)."""
+
+    op: str  # "<=", ">=" or "<"
+    limit: float
+    unit: str = ""  # shown after the limit: "x one fusion", " ms (N=100)"
+    on: str = "ratio"  # "ratio" or "value"
+
+    def __str__(self) -> str:
+        return f"{self.op} {self.limit:g}{self.unit}"
+
+    def met(self, row: dict) -> bool | None:
+        x = row.get(self.on)
+        if x is None or (isinstance(x, float) and x != x):
+            return False  # not measured: not met
+        return {"<=": x <= self.limit, ">=": x >= self.limit, "<": x < self.limit}[self.op]
+
+
+def benchmark(name):
+    def register(fn):
+        BENCHMARKS[name] = fn
+        return fn
+
+    return register
+
+
+def plain(v):
+    """numpy scalars to Python ones, so that every row is JSON."""
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def result(name, value, unit, baseline=None, ratio=None, target: Target | str = "", met=None,
+           also: bool = True, **extra):
+    """One row. A ``Target`` gives the row its text and its ``met`` (and ``also``: what else
+    must hold, e.g. nothing lost); a plain string is a note, with ``met`` as given."""
+    row = {"name": name, "value": value, "unit": unit, "baseline": baseline, "ratio": ratio,
+           "target": str(target), "met": met}
+    if isinstance(target, Target):
+        row["met"] = bool(target.met(row) and also)
+    row.update(extra)
+    return {k: plain(v) for k, v in row.items()}
+
+
+def timeit(fn, repeat: int) -> float:
+    """Median wall time of ``fn()`` over ``repeat`` calls (seconds)."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def machine_info() -> dict:
+    return {"python": platform.python_version(), "platform": platform.platform(),
+            "cpus": os.cpu_count(), "numpy": np.__version__}
+
+
+def bench_main(args) -> int:
+    from swarm.kernel.errors import UsageError
+
+    names = [n for n in BENCHMARKS if not args.only or any(n.startswith(o) for o in args.only)]
+    if not names:
+        raise UsageError(f"no benchmark matches {args.only} (have {', '.join(BENCHMARKS)})")
+    rows = []
+    for name in names:
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        rows += BENCHMARKS[name](args.quick)
+    out = {"machine": machine_info(), "results": rows}
+    if args.json:
+        print(json.dumps(out))
+    table(rows, sys.stderr if args.json else sys.stdout)
+    if args.png:
+        from swarm.bench.plot import plot_bench
+
+        Path(args.png).parent.mkdir(parents=True, exist_ok=True)
+        if plot_bench(rows, out["machine"], args.png):
+            print(f"plot: {args.png}", file=sys.stderr)
+    return 0
+
+
+def table(rows, stream) -> None:
+    from rich.table import Table
+
+    from swarm.kernel.terminal import console
+
+    t = Table(title="swarm bench")
+    for col in ("name", "value", "unit", "baseline", "ratio", "target", "met"):
+        t.add_column(col)
+
+    def fmt(v):
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    for r in rows:
+        t.add_row(*(fmt(r[c]) for c in ("name", "value", "unit", "baseline", "ratio", "target",
+                                        "met")))
+    console(stream, width=140).print(t)
+
+
+def swarm_cli(*args, timeout=600, **kw):
+    """``swarm ARGS`` in a subprocess, its output captured."""
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "swarm.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, **kw)
+
+
+def run_json(*args) -> dict:
+    p = swarm_cli("run", *args, "--json", "--quiet", "--no-report")
+    if p.returncode != 0:
+        raise RuntimeError(f"swarm run {' '.join(args)} failed: {p.stderr[-500:]}")
+    return json.loads(p.stdout)
+
+
+def step_time_from_recording(path: str) -> float:
+    from logs.reader import read_recording
+
+    rec = read_recording(path)
+    t = {}
+    for m in rec.by_topic("/fusion/estimate"):
+        d = json.loads(m.data)
+        t[d["step"]] = m.log_time
+    steps = sorted(k for k in t if k >= 1)
+    return (t[steps[-1]] - t[steps[0]]) / 1e9 / (steps[-1] - steps[0])

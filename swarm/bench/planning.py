@@ -1,0 +1,162 @@
+"""Benchmarks of the numerics: the planner against the exhaustive and multi-start
+references (log-det and time), batched Monte Carlo against the plain loop, and fim against
+the clairvoyant bound."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from fusion.planners.builtin import FimPlanner
+from swarm.bench.core import Target, benchmark, result, timeit
+
+
+class RequestRecorder(FimPlanner):
+    """The fim planner, keeping every request it was given after step 5 (a plug-in: the
+    benchmark captures real mid-mission problems through the same door a user's planner
+    comes in)."""
+
+    captured: list = []
+
+    def plan(self, request):
+        if request.step > 5:
+            RequestRecorder.captured.append(request)
+        return super().plan(request)
+
+
+def planner_requests(n: int, count: int, seed: int = 0):
+    """Planning problems as they occur mid-mission: the requests of a real ``sim`` run of N
+    UAVs on the paper scenario (steps 6 to 6 + count), captured at the planner."""
+    from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.mission import run_mission
+
+    RequestRecorder.captured = []
+    run_mission(with_overrides(Scenario(), uavs=n, steps=6 + count, seed=seed), "grid",
+                f"{__name__}:RequestRecorder", keep_positions=False)
+    return RequestRecorder.captured[:count]
+
+
+@benchmark("planner")
+def bench_planner(quick: bool):
+    from fusion.planners.fim_planner import plan_fim, plan_fim_reference
+    from fusion.planners.joint import plan_exhaustive
+    from fusion.planners.objective import FimObjective
+
+    rows = []
+    count = 3 if quick else 10
+    for n in (1, 3, 10, 30, 100):
+        reqs = planner_requests(n, count)
+        t_fim = np.median([timeit(lambda r=r: plan_fim(r), 1 if quick else 3) for r in reqs])
+        if n <= 3:
+            t_ex = np.median([timeit(lambda r=r: plan_exhaustive(r), 1) for r in reqs])
+            ratios = [FimObjective(r).det(plan_fim(r)) / FimObjective(r).det(plan_exhaustive(r))
+                      for r in reqs]
+            worst = float(min(ratios))
+            rows.append(result(f"planner_fim_vs_exhaustive_det_N{n}", worst, "ratio (worst)",
+                               baseline=1.0, ratio=worst, target=Target(">=", 0.999)))
+            rows.append(result(f"planner_fim_speedup_vs_exhaustive_N{n}", float(t_ex / t_fim),
+                               "x", baseline=float(t_ex * 1e3), ratio=float(t_ex / t_fim),
+                               target=Target(">=", 1000, "x (N=3)") if n == 3 else "",
+                               fim_ms=float(t_fim * 1e3), exhaustive_ms=float(t_ex * 1e3)))
+        if n >= 10:
+            t = time.perf_counter()
+            refs = [plan_fim_reference(r, starts=2 if quick else 4) for r in reqs]
+            t_ref = (time.perf_counter() - t) / len(reqs)
+            ratios = [FimObjective(r).det(plan_fim(r)) / FimObjective(r).det(h)
+                      for r, h in zip(reqs, refs)]
+            worst = float(min(ratios))
+            rows.append(result(f"planner_fim_vs_multistart_det_N{n}", worst, "ratio (worst)",
+                               baseline=1.0, ratio=worst,
+                               target=Target(">=", 0.995, " (N=100)") if n == 100 else "",
+                               median_ratio=float(np.median(ratios)),
+                               reference_ms=t_ref * 1e3))
+        if n == 3:
+            # the batched planner with one run vs the single-run one: why both exist
+            t_b1 = np.median([timeit(lambda r=r: plan_batch_of_one(r), 1 if quick else 3)
+                              for r in reqs])
+            rows.append(result("planner_batch_of_one_vs_single_N3", float(t_b1 / t_fim), "x",
+                               baseline=float(t_fim * 1e3), ratio=float(t_b1 / t_fim),
+                               target="(> 1: the live fusion keeps the single-run ascent)",
+                               batch_ms=float(t_b1 * 1e3)))
+        rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
+                           target=Target("<=", 10, " ms (N=100)", on="value") if n == 100
+                           else ""))
+    return rows
+
+
+def plan_batch_of_one(r):
+    from fusion.batch import BatchRequest, plan_fim_batch
+
+    return plan_fim_batch(BatchRequest(r.positions[None], r.headings[None], r.estimate[None],
+                                       r.prior_information[None], r.exponent, r.d0_m,
+                                       r.sigma_db, r.limits))[0]
+
+
+@benchmark("montecarlo")
+def bench_montecarlo(quick: bool):
+    """``swarm sim --runs R --steps 100`` (N = 3, grid + fim) against the plain loop, one
+    mission after another in this process, on the same seeds; statistics compared."""
+    from fusion.metrics import per_step_stats
+    from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.mission import run_mission
+    from swarm.sim.montecarlo import monte_carlo
+
+    runs, loop_runs = (128, 4) if quick else (1000, 16)
+    sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
+
+    def plain(seeds):
+        t = time.perf_counter()
+        out = [run_mission(sc, "grid", "fim", seed, keep_positions=False) for seed in seeds]
+        return out, time.perf_counter() - t
+
+    # the loop's runs half before and half after the fast run: a noisy machine's slow spell
+    # does not land on one side only
+    first, t_first = plain(range(loop_runs // 2))
+    t = time.perf_counter()
+    fast = monte_carlo(sc, "grid", "fim", runs)
+    t_fast = (time.perf_counter() - t) / runs
+    second, t_second = plain(range(loop_runs // 2, loop_runs))
+    loop = first + second
+    t_loop = (t_first + t_second) / loop_runs
+    same = per_step_stats(fast[:loop_runs]) == per_step_stats(loop)
+    ratio = t_loop / t_fast
+    return [result("montecarlo_speedup_N3", float(t_fast * runs), "s", baseline=t_loop * runs,
+                   ratio=float(ratio), target=Target(">=", 10, "x the plain loop, same statistics"),
+                   also=bool(same), runs=runs, steps=100,
+                   loop_ms_per_run=t_loop * 1e3, fast_ms_per_run=t_fast * 1e3,
+                   same_statistics=bool(same), workers=os.cpu_count())]
+
+
+@benchmark("emitters")
+def bench_emitters(quick: bool):
+    """The planner against its bound: fim's median steps until the error stays under 100 m,
+    against ``clairvoyant`` (fim given the true source: it uses the truth, a bound, not a
+    planner), N = 1..3, on the paper's channel and with Pt unknown (the prior's centre 6 dB
+    off); 200 runs (quick: 40), seeds 0.., 60 steps."""
+    from fusion.metrics import steps_to_converge
+    from swarm.kernel.scenario import EstimatorModel, Scenario, with_overrides
+    from swarm.sim.montecarlo import monte_carlo
+
+    runs = 40 if quick else 200
+    cases = {"paper": Scenario(),
+             "pt_unknown": Scenario(estimator=EstimatorModel(pt="unknown",
+                                                             pt_range_dbm=(4.0, 44.0)))}
+    rows = []
+    for label, base in cases.items():
+        for n in (1, 2, 3):
+            sc = with_overrides(base, uavs=n, steps=60, seed=0)
+            steps = {}
+            for planner in ("fim", "clairvoyant"):
+                t = time.perf_counter()
+                res = monte_carlo(sc, "grid", planner, runs)
+                steps[planner] = (float(np.median([steps_to_converge(r.errors) for r in res])),
+                                  time.perf_counter() - t)
+            (fim, t_fim), (clair, t_clair) = steps["fim"], steps["clairvoyant"]
+            rows.append(result(f"fim_vs_clairvoyant_steps_{label}_N{n}", fim, "steps",
+                               baseline=clair, ratio=fim / clair,
+                               target=Target("<=", 1.3, "x clairvoyant (which uses the truth)"),
+                               runs=runs, fim_wall_s=t_fim,
+                               clairvoyant_wall_s=t_clair))
+    return rows
