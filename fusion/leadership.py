@@ -28,6 +28,7 @@ class Leadership:
             self.clients.append(etcd3gw.client(host=host, port=int(port),
                                                timeout=max(0.5, ttl / 4)))
         self.key = f"/swarm/{run_id}/fusion/leader"
+        self.done_key = f"/swarm/{run_id}/fusion/done"  # the mission's last step was led
         self.name = name
         self.ttl = ttl
         self.term = 0
@@ -78,6 +79,22 @@ class Leadership:
         if not meta:
             return None
         return meta[0][0].decode(), int(meta[0][1]["create_revision"])
+
+    def mark_done(self, step: int) -> None:
+        """Say in etcd that the mission is over (no lease: it outlives us), so that no
+        standby that missed the final estimate leads after it. Best effort."""
+        try:
+            self._each(lambda c: c.put(self.done_key, f"{self.name} {step}"))
+        except Exception:
+            pass
+
+    def done(self) -> bool:
+        """Whether a leader said the mission is over (False when etcd does not answer:
+        then nobody can be elected either)."""
+        try:
+            return bool(self._each(lambda c: c.get(self.done_key)))
+        except Exception:
+            return False
 
     def valid(self) -> bool:
         """Whether a leader may still publish: renewed within half the lease."""

@@ -81,6 +81,7 @@ class Recovery:
                 garbled += 1
         for k, refs in self._journal_fused.items():  # our own word for what each step fused
             fused[k] = set(refs)
+        self.resume_gaps = 0
         if not samples and not fused:
             return False
         k_last = max(fused, default=0)
@@ -89,6 +90,7 @@ class Recovery:
             refs = sorted(fused.get(k, ()))
             batch = [samples[r] for r in refs if r in samples]
             gaps += len(refs) - len(batch)
+            self.resume_gaps = gaps
             for s in batch:
                 self.gate.accept(decode_sample(s))
                 self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],

@@ -44,6 +44,7 @@ class Shadow:
         self.me = Sender(svc.run, f"standby/{replica}")
         self.publish_event = publish_event
         self.diverged = 0
+        self.complete = True  # the shadow equals the leader's state (a fresh one: the prior)
         self.leader_term = 0
         self.leader_seq = 0  # the highest sequence number heard from the leader
 
@@ -112,7 +113,7 @@ class Shadow:
         svc._last_estimate = est
         mine = (tuple(float(v) for v in svc.engine.estimate),
                 tuple(tuple(float(v) for v in row) for row in svc.engine.covariance))
-        if mine != (tuple(est.estimate), tuple(tuple(r) for r in est.P)):
+        if self.complete and mine != (tuple(est.estimate), tuple(tuple(r) for r in est.P)):
             self.diverged += 1
             self.event("standby-diverged", f"standby {self.replica}: step {est.step} "
                                            f"re-fused to {list(mine[0])}, the leader has "
@@ -130,7 +131,12 @@ class Shadow:
         svc.engine = FusionEngine(svc.sc, e.estimator_name, e.planner_name, svc.sc.run.seed)
         svc.gate = SampleGate(svc.run, svc.sc.uavs.step_m)
         svc.step = 0
+        svc.resume_gaps = 0
         svc.resume()
+        # samples fused that nobody can give us now (their UAVs and the recorder out of
+        # reach): a state that is not the leader's; such a standby must not lead until a
+        # later catch-up finds them
+        self.complete = svc.resume_gaps == 0
 
 
 def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expect: int,
@@ -162,12 +168,17 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
         shadow.catch_up()
     shadow.event("standby", f"fusion-{replica} up as a standby at step {svc.step}",
                  replica=replica)
-    term = 0
-    while not stop and not term and not over(svc):
-        term = lead.campaign()
+    term, retry_at = 0, time.monotonic() + 2.0
+    while not stop and not term and not over(svc) and not lead.done():
+        if not shadow.complete:  # not eligible: try again to find what its state lacks
+            if time.monotonic() >= retry_at:
+                shadow.catch_up()
+                retry_at = time.monotonic() + 2.0
+        else:
+            term = lead.campaign()
         if term:
             drain(svc, shadow, 0.2)  # all the last leader said, to its last word
-            if over(svc):
+            if over(svc) or lead.done():  # (one that missed the final estimate)
                 lead.resign()
                 term = 0
             break
@@ -246,6 +257,8 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
                 svc._take(keys.rss(s.uav_id), encode(s), pending)
         # step 0: the prior (a first leader: the start)
         svc.run_to_end(stop, svc.republish_tick(stop))
+        if over(svc):  # no standby that missed the final estimate leads after it
+            lead.mark_done(svc.step)
     except Fenced as exc:
         shadow.event("fenced", f"fusion-{shadow.replica} stops leading: {exc}",
                      term=svc.term, step=svc.step)

@@ -198,3 +198,23 @@ def test_chaos_with_replicas_hits_the_leader_a_standby_and_etcd(tmp_path):
     run = json.loads(p.stdout)["runs"][0]
     assert run["ok"] and run["lost"] == 0 and run["violations"] == [], run
     assert "--fusion-replicas 2 --etcd-members 3" in run["reproduce"]
+
+
+def test_a_mission_said_over_in_etcd_outlives_its_leader(tmp_path):
+    """The last leader says in etcd that the mission is over (a key without a lease), so a
+    standby that missed the final estimate (cut off when it was published) finds out before
+    it leads after it: a real etcd member."""
+    from fusion.leadership import Leadership
+    from swarm.runtime.etcd import Member
+
+    m = Member(tmp_path / "e1").start(tmp_path / "etcd.log")
+    try:
+        a = Leadership(m.url, "t-done", "fusion-1", ttl=2.0)
+        assert a.campaign() > 0 and not a.done()
+        a.mark_done(10)
+        a.resign()
+        b = Leadership(m.url, "t-done", "fusion-2", ttl=2.0)
+        assert b.done()  # what run_replica asks before it campaigns, and after it won
+        assert not Leadership(m.url, "t-other", "fusion-2", ttl=2.0).done()
+    finally:
+        m.stop()
