@@ -90,7 +90,6 @@ class Recovery:
             refs = sorted(fused.get(k, ()))
             batch = [samples[r] for r in refs if r in samples]
             gaps += len(refs) - len(batch)
-            self.resume_gaps = gaps
             for s in batch:
                 self.gate.accept(decode_sample(s))
                 self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
@@ -100,6 +99,7 @@ class Recovery:
             self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
             self.engine.update(k, self._last_batch)
         self.step = k_last
+        self.resume_gaps = gaps  # fused samples nobody could give back: a state with holes
         # carry on the sequence: past what the UAVs saw, what the recorder has of us and what
         # our earlier lives journaled
         self.me.seq = max(self.me.seq, last_seq, self._recorded_seq())

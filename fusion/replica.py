@@ -131,7 +131,6 @@ class Shadow:
         svc.engine = FusionEngine(svc.sc, e.estimator_name, e.planner_name, svc.sc.run.seed)
         svc.gate = SampleGate(svc.run, svc.sc.uavs.step_m)
         svc.step = 0
-        svc.resume_gaps = 0
         svc.resume()
         # samples fused that nobody can give us now (their UAVs and the recorder out of
         # reach): a state that is not the leader's; such a standby must not lead until a

@@ -346,12 +346,13 @@ class RunMemory:
 
     def take(self, kind: str, payload: bytes) -> None:
         try:
-            d = msgspec.json.decode(payload)
             if kind == "rss":
+                d = msgspec.json.decode(payload)
                 self.samples.setdefault((int(d["uav_id"]), int(d["seq"])), payload.decode())
-            elif kind == "estimate" and d.get("sender") == "fusion" and d["step"] >= 1:
+            elif kind == "estimate":
                 est = decode(payload, Estimate)  # (today's wire shape, or an earlier one)
-                self.fused[est.step] = [[f.uav_id, f.seq] for f in est.fused]
+                if est.sender == "fusion" and est.step >= 1:
+                    self.fused[est.step] = [[f.uav_id, f.seq] for f in est.fused]
         except (msgspec.DecodeError, msgspec.ValidationError, KeyError, TypeError, ValueError,
                 AttributeError):
             pass  # not the fusion's or a UAV's: nothing to resume from

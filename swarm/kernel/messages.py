@@ -53,6 +53,19 @@ class FusedRef(msgspec.Struct):
 Flat2x2 = tuple[float, float, float, float]  # a 2x2 matrix row by row: xx, xy, yx, yy
 
 
+class Matrix2:
+    """A flat-rows field read and set as a 2x2 tuple of rows (``Estimate.P``)."""
+
+    def __init__(self, field: str):
+        self.field = field
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else rows(getattr(obj, self.field))
+
+    def __set__(self, obj, matrix) -> None:
+        setattr(obj, self.field, flat(matrix))
+
+
 class Estimate(Header, kw_only=True):
     """The fusion's state after step ``step``: enough to draw, check, and resume from.
 
@@ -75,25 +88,12 @@ class Estimate(Header, kw_only=True):
     nuisance: dict[str, tuple[float, float]] = {}
     term: int = 0  # the leader's term (0: a single fusion, no etcd)
 
-    @property
-    def P(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return rows(self.P_flat)
-
-    @P.setter
-    def P(self, matrix) -> None:
-        self.P_flat = flat(matrix)
-
-    @property
-    def information(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return rows(self.information_flat)
-
-    @information.setter
-    def information(self, matrix) -> None:
-        self.information_flat = flat(matrix)
+    P = Matrix2("P_flat")
+    information = Matrix2("information_flat")
 
 
-def rows(flat) -> tuple[tuple[float, float], tuple[float, float]]:
-    return (flat[0], flat[1]), (flat[2], flat[3])
+def rows(values) -> tuple[tuple[float, float], tuple[float, float]]:
+    return (values[0], values[1]), (values[2], values[3])
 
 
 def flat(matrix) -> Flat2x2:

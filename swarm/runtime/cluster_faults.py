@@ -32,16 +32,12 @@ class ClusterFaultHost(RunFaultHost):
             return self.cluster.host(target[5:]).uavs
         return super().uav_ids(target)
 
-    def resolve(self, target: str, kind: str) -> str:
-        """A machine fault on fusion/leader (fusion/standby): the host of the replica that
-        leads (a standby) when it applies, as etcd says; the heal acts on that same host."""
-        from swarm.runtime.faults.schedule import REPLICA_TARGETS
+    @staticmethod
+    def follows_replica(kind: str) -> bool:
+        """A machine fault: it acts on the replica's host (and the heal on that same one)."""
+        return kind in MACHINE_KINDS
 
-        if target not in REPLICA_TARGETS or kind not in MACHINE_KINDS:
-            return target
-        child = self.mission.replica_child(target[7:])
-        if not child:
-            raise HostError(f"{target}: no such replica now (etcd names no leader)")
+    def replica_target(self, child: str) -> str:
         return f"host/{self.mission.placement(child).name}"
 
     def children_on(self, host: str) -> list[str]:

@@ -108,14 +108,15 @@ class Cluster:
     ``<root>/e<J>`` (or the ``members`` given: a cluster's, on its hosts); ``url``: every
     member's client URL, comma-separated."""
 
-    def __init__(self, root: Path | None, n: int = 1, members: list[Member] | None = None):
+    def __init__(self, root: Path | None, n: int = 1, members: list[Member] | None = None,
+                 token: str | None = None):
         self.root = None if root is None else Path(root)
         self.members = members or [Member(self.root / f"e{j}", f"e{j}")
                                    for j in range(1, n + 1)]
         initial = ",".join(f"{m.name}={m.peer_url}" for m in self.members)
         for m in self.members:
             m.initial_cluster = initial
-            m.token = self.members[0].token
+            m.token = token or self.members[0].token
 
     @property
     def url(self) -> str:
@@ -128,13 +129,6 @@ class Cluster:
     @property
     def client_ports(self) -> list[int]:
         return [m.client_port for m in self.members]
-
-    def start(self, log_path: Path) -> "Cluster":
-        for m in self.members:  # all at once: the first to ask waits for a quorum
-            m.spawn(log_path)
-        for m in self.members:
-            m.wait(log_path)
-        return self
 
     def stop(self) -> None:
         if self.root is None:

@@ -93,16 +93,27 @@ class RunFaultHost:
         self.mission.event(kind, text, step=step, **detail)
 
     def resolve(self, target: str, kind: str) -> str:
-        """A link fault on fusion/leader (fusion/standby): that replica's link now, as etcd
-        says (a signal asks when it is sent)."""
-        from swarm.runtime.faults import kinds as registry
+        """A fault on fusion/leader (fusion/standby) that ``follows_replica``: what it acts
+        on is that replica's (``replica_target``) as etcd says when it applies."""
         from swarm.runtime.faults.schedule import REPLICA_TARGETS
 
-        if target not in REPLICA_TARGETS or not registry.get(kind).network:
+        if target not in REPLICA_TARGETS or not self.follows_replica(kind):
             return target
         child = self.mission.replica_child(target[7:])
         if not child:
             raise SwarmError(f"{target}: no such replica now (etcd names no leader)")
+        return self.replica_target(child)
+
+    @staticmethod
+    def follows_replica(kind: str) -> bool:
+        """A link fault (a signal asks who leads when it is sent)."""
+        from swarm.runtime.faults import kinds as registry
+
+        return registry.get(kind).network
+
+    @staticmethod
+    def replica_target(child: str) -> str:
+        """The replica's own link (fusion-2 -> fusion/2)."""
         return child.replace("-", "/")
 
     def etcd_ports(self) -> list[int]:

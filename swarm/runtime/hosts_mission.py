@@ -20,13 +20,13 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.runtime import host_commands
+from swarm.runtime.cluster_faults import MACHINE_KINDS
 from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
 from swarm.runtime.remote import UNREACHABLE, HostError, Remote
 
 HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
               "clock", "inject", "drop", "duplicate", "reorder", "late")
-BETWEEN_HOSTS = ("partition", "loss", "bandwidth", "delay")  # act on a host's links
 
 
 ROUTER_LEASE_S = 3.0  # a silent link between hosts is closed after this (Zenoh's default: 10)
@@ -61,7 +61,7 @@ class HostsMission(Mission):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): target "
                                  "'router': a cluster has a router per host (crash or "
                                  "partition host/NAME)")
-            if f.kind in (*BETWEEN_HOSTS, "crash") and not all(
+            if f.kind in MACHINE_KINDS and not all(
                     t.startswith("host/") or t in REPLICA_TARGETS for t in f.targets):
                 raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
                                  f"--hosts a {f.kind} acts on hosts (target host/NAME, or "
@@ -216,28 +216,21 @@ class HostsMission(Mission):
 
         wait_port(h.address, self.cluster.port, 30.0, self.launcher.find_last(f"router@{h.name}"))
 
-    def start_etcd(self):
+    etcd_wait_s = 30.0  # (over ssh)
+
+    def etcd_cluster(self):
         """A member on every host with the etcd role, at its address (its data in the run
-        directory there), under the keeper like every service: etcd/J is the J-th."""
+        directory there): etcd/J is the J-th."""
         from swarm.runtime.etcd import Cluster, Member
 
         c = self.cluster
-        etcd = Cluster(None, members=[Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address,
+        return Cluster(None, members=[Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address,
                                              c.etcd_ports)
-                                      for j, h in enumerate(c.etcd_hosts, 1)])
-        for m in etcd.members:
-            m.token = self.run_id[:60]
-        for j, m in enumerate(etcd.members, 1):
-            m.proc = self.spawn(f"etcd-{j}", "etcd", "--", *m.args()).proc
-        for m in etcd.members:  # all started first: the first to ask waits for a quorum
-            m.wait(self.log_path, 30.0)
-        return etcd
+                                      for j, h in enumerate(c.etcd_hosts, 1)],
+                       token=self.run_id[:60])
 
-    def restart_etcd_member(self, j: int) -> None:
-        old = self.launcher.find_last(f"etcd-{j}")
-        if old is not None:
-            old.expected_exit = True
-        m = self.etcd.members[j - 1]
+    def spawn_etcd_member(self, j: int, m) -> None:
+        """On its host, under the keeper like every service (``swarm etcd``)."""
         m.proc = self.spawn(f"etcd-{j}", "etcd", "--", *m.args()).proc
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:

@@ -15,29 +15,40 @@ class ReplicaSet:
         for r in range(1, self.replicas + 1):
             self.spawn_replica(r)
 
+    etcd_wait_s = 20.0  # how long a member may take to answer its health check
+
     def start_etcd(self):
-        """Members of our own, in a private data directory (children etcd-J: faults may
-        target etcd/J)."""
+        """Every member of ``etcd_cluster`` started at once (the first to ask waits for a
+        quorum), then each waited for."""
+        etcd = self.etcd_cluster()
+        for j, m in enumerate(etcd.members, 1):
+            self.spawn_etcd_member(j, m)
+        for m in etcd.members:
+            m.wait(self.log_path, self.etcd_wait_s)
+        return etcd
+
+    def etcd_cluster(self):
+        """Members of our own, in a private data directory."""
         from swarm.runtime.etcd import Cluster
-        from swarm.runtime.launcher import Child
 
         etcd = Cluster(self.out / f".{self.run_id}.etcd",
                        getattr(self.args, "etcd_members", 1) or 1)
         for m in etcd.members:  # replicas in network namespaces reach it on their links
             m.also_on = [self.lab.router_address(f"fusion-{r}")
                          for r in range(1, self.replicas + 1)] if self.lab else []
-        etcd.start(self.log_path)
-        for j, m in enumerate(etcd.members, 1):
-            self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
         return etcd
 
     def restart_etcd_member(self, j: int) -> None:
-        from swarm.runtime.launcher import Child
-
+        """Member ``j`` again, with its data directory: it rejoins as the member it was."""
         old = self.launcher.find_last(f"etcd-{j}")
         if old is not None:
             old.expected_exit = True
-        m = self.etcd.members[j - 1]
+        self.spawn_etcd_member(j, self.etcd.members[j - 1])
+
+    def spawn_etcd_member(self, j: int, m) -> None:
+        """Member ``j`` started, a child ``etcd-J`` of the run (faults may target etcd/J)."""
+        from swarm.runtime.launcher import Child
+
         m.spawn(self.log_path)
         self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
 

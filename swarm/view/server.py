@@ -236,20 +236,21 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
     check_addresses([("--http", http)] + ([("--foxglove", fox)] if fox else []))
     host, port = split_address(http, "--http")
     bridge = fhost = fport = player = None
+    ordered = [] if recording is None else sorted(recording.messages, key=lambda m: m.log_time)
     if fox:
         from swarm.view.foxglove_bridge import FoxgloveBridge
         from swarm.view.foxglove_player import RecordingPlayer
 
         fhost, fport = split_address(fox, "--foxglove")
         if recording is not None:  # the file's own channels, under Foxglove's controls
-            player = RecordingPlayer(played_messages(recording, run_id))
+            player = RecordingPlayer(played_messages(ordered, run_id))
         bridge = FoxgloveBridge(fhost, fport, player)
     viewer = Viewer(run_id, mode="recording" if recording is not None else "live",
                     foxglove=bridge if recording is None else None)
     session = subs = None
     try:
         if recording is not None:
-            for m in sorted(recording.messages, key=lambda m: m.log_time):
+            for m in ordered:
                 if m.topic.startswith("swarm/"):
                     viewer.feed(m.topic, m.data, m.log_time)
             viewer.status = f"recording {recording.path}"
@@ -277,14 +278,13 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
     return stop.exit_code
 
 
-def played_messages(recording, run_id: str) -> list[tuple[str, bytes, int]]:
-    """What Foxglove is played of a recording: the run's bus messages of a known kind and
-    the recorded ``/viz`` channels, in time order."""
+def played_messages(messages, run_id: str) -> list[tuple[str, bytes, int]]:
+    """What Foxglove is played of a recording's ``messages`` (in time order): the run's bus
+    messages of a known kind and the recorded ``/viz`` channels."""
     from logs.foxglove import LOG_TOPIC, SCENE_TOPIC
     from swarm.kernel.messages import kind_of_key
 
-    return [(m.topic, m.data, m.log_time)
-            for m in sorted(recording.messages, key=lambda m: m.log_time)
+    return [(m.topic, m.data, m.log_time) for m in messages
             if m.topic in (SCENE_TOPIC, LOG_TOPIC) or (
                 m.topic.startswith(f"swarm/{run_id}/") and kind_of_key(m.topic) is not None)]
 

@@ -153,18 +153,18 @@ class Lab:
         """Drop every packet (a silent cut), or a random ``percent`` of them (loss)."""
         match = [] if percent is None else ["-m", "statistic", "--mode", "random",
                                             "--probability", f"{percent / 100:.6f}"]
-        rules = self._rules(name, match)
-        for r in rules:
-            sh("ip", "netns", "exec", self.ns(name), "iptables", "-A", *r)
-        self.rules.setdefault(name, []).extend(rules)
+        self._add(name, self._rules(name, match))
 
     def block_ports(self, name: str, ports: list[int], mode: str) -> None:
         """Cut ``name`` from the services at these TCP ports across its link (hard: refused
         with a reset; silent: dropped), and from nothing else."""
         _, _, here_ip, _ = self.links[name]
         verdict = ["REJECT", "--reject-with", "tcp-reset"] if mode == "hard" else ["DROP"]
-        rules = [["OUTPUT", "-d", here_ip, "-p", "tcp", "--dport", str(p), "-j", *verdict]
-                 for p in ports]
+        self._add(name, [["OUTPUT", "-d", here_ip, "-p", "tcp", "--dport", str(p), "-j",
+                          *verdict] for p in ports])
+
+    def _add(self, name: str, rules: list[list[str]]) -> None:
+        """``rules`` appended in ``name``'s namespace, kept for its heal."""
         for r in rules:
             sh("ip", "netns", "exec", self.ns(name), "iptables", "-A", *r)
         self.rules.setdefault(name, []).extend(rules)
