@@ -27,6 +27,7 @@ from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse
                               reliable_publisher)
 from swarm.kernel.channel import draw_source, measure
 from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
+from swarm.kernel.timemode import RealTime, time_mode
 
 
 class UavAgent:
@@ -185,9 +186,10 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         token = session.liveliness().declare_token(keys.alive("uav", uav_id))
         agent.event("join", f"uav {uav_id} up at ({agent.pos[0]:.1f}, {agent.pos[1]:.1f})",
                     position=list(agent.pos))
-        if realtime:
-            _realtime_loop(agent, inbox, stop, speed)
-        else:
+        mode = time_mode(realtime, scenario.uavs.period_s, speed)
+        if mode.realtime:  # the wall clock ticks
+            _realtime_loop(agent, inbox, stop, mode)
+        else:  # the fusion's estimates tick
             _lockstep_loop(agent, inbox, stop)
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
@@ -206,7 +208,7 @@ def _previous_life(session, keys: Keys, uav_id: int):
 
     pose, seq = None, 0
     for key, pick in ((keys.poses, lambda d: d.get(str(uav_id))),
-                      (f"{keys.prefix}/recorder/status", lambda d: d)):
+                      (keys.recorder_status, lambda d: d)):
         try:
             for reply in session.get(key, timeout=1.0):
                 if reply.ok is None:
@@ -275,9 +277,9 @@ def _await_command(agent: UavAgent, inbox: Inbox, stop: StopFlag, step: int,
         inbox.put(item)
 
 
-def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, speed: float) -> None:
+def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, mode: RealTime) -> None:
     """Measure every T/speed s from the fusion's t0; fly whatever command is fresh, else loiter."""
-    period = agent.sc.uavs.period_s / speed
+    period = mode.period
     clock = agent.clock
     t0 = None
     steps = agent.sc.run.steps

@@ -64,8 +64,8 @@ class Recovery:
         become this step's pending ones. Returns False when nobody has anything (nothing was
         fused yet: start afresh).
         """
-        histories = self._ask(f"{self.keys.prefix}/uav/*/history", timeout)
-        kept = self._ask(f"{self.keys.prefix}/recorder/history", timeout)
+        histories = self._ask(self.keys.history("*"), timeout)
+        kept = self._ask(self.keys.recorder_history, timeout)
         samples: dict[tuple[int, int], dict] = {}
         fused: dict[int, set] = {}
         last_seq, garbled = 0, 0
@@ -85,19 +85,7 @@ class Recovery:
         if not samples and not fused:
             return False
         k_last = max(fused, default=0)
-        gaps = 0
-        for k in range(1, k_last + 1):
-            refs = sorted(fused.get(k, ()))
-            batch = [samples[r] for r in refs if r in samples]
-            gaps += len(refs) - len(batch)
-            for s in batch:
-                self.gate.accept(decode_sample(s))
-                self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
-                                           "step": k}
-            self._last_batch = [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
-                                       s["rss_db"]) for s in batch]
-            self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
-            self.engine.update(k, self._last_batch)
+        gaps = self.refuse(samples, fused, k_last)
         self.step = k_last
         self.resume_gaps = gaps  # fused samples nobody could give back: a state with holes
         # carry on the sequence: past what the UAVs saw, what the recorder has of us and what
@@ -117,12 +105,30 @@ class Recovery:
                    garbled=garbled)
         return True
 
+    def refuse(self, samples: dict, fused: dict, k_last: int) -> int:
+        """Fuse again, step by step, the samples each step fused; returns how many of them
+        nobody could give back."""
+        gaps = 0
+        for k in range(1, k_last + 1):
+            refs = sorted(fused.get(k, ()))
+            batch = [samples[r] for r in refs if r in samples]
+            gaps += len(refs) - len(batch)
+            for s in batch:
+                self.gate.accept(decode_sample(s))
+                self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
+                                           "step": k}
+            self._last_batch = [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
+                                       s["rss_db"]) for s in batch]
+            self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
+            self.engine.update(k, self._last_batch)
+        return gaps
+
     def _recorded_seq(self) -> int:
         """The highest sequence number of ours a recorder has (0 without a recorder)."""
         import json
 
         try:
-            for reply in self.session.get(f"{self.keys.prefix}/recorder/status", timeout=1.0):
+            for reply in self.session.get(self.keys.recorder_status, timeout=1.0):
                 if reply.ok is not None:
                     st = json.loads(reply.ok.payload.to_bytes())
                     return int(st.get("max_seq", {}).get("fusion", 0))

@@ -107,8 +107,19 @@ def load_estimator(name: str) -> type[Estimator]:
 
 
 def make_estimator(name: str, scenario, seed: int) -> Estimator:
-    return load_estimator(name).from_scenario(scenario, seed)
+    return built(lambda: load_estimator(name).from_scenario(scenario, seed), "estimator", name)
 
 
 def make_planner(name: str, scenario, seed: int) -> Planner:
-    return load_planner(name)(scenario, seed)
+    return built(lambda: load_planner(name)(scenario, seed), "planner", name)
+
+
+def built(make, what: str, name: str):
+    """A plug-in's instance; one that leaves out a method the engine calls (an abstract
+    one of its base) is refused in one line, before anything starts."""
+    try:
+        return make()
+    except TypeError as exc:
+        if "abstract" not in str(exc):
+            raise
+        raise UsageError(f"{what} {name!r} cannot be used: {exc}") from None

@@ -138,10 +138,36 @@ class Shadow:
         self.complete = svc.resume_gaps == 0
 
 
+def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
+    """Follow the leader, campaigning while our state is complete, until elected (the
+    term), or the mission is over or we are stopped (0)."""
+    term, retry_at = 0, time.monotonic() + 2.0
+    while not stop and not term and not over(svc) and not lead.done():
+        if not shadow.complete:  # not eligible: try again to find what its state lacks
+            if time.monotonic() >= retry_at:
+                shadow.catch_up()
+                retry_at = time.monotonic() + 2.0
+        else:
+            term = lead.campaign()
+        if term:
+            drain(svc, shadow, 0.2)  # all the last leader said, to its last word
+            if over(svc) or lead.done():  # (one that missed the final estimate)
+                lead.resign()
+                term = 0
+            break
+        end = time.monotonic() + ttl / 4
+        while not stop and time.monotonic() < end:
+            item = svc.inbox.get(0.05)
+            if item is not None:
+                follow(svc, shadow, item)
+    return term
+
+
 def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expect: int,
                 resume: bool) -> int:
     """One replica's life: shadow until elected, lead until done or fenced."""
     from fusion.leadership import Leadership
+    from fusion.numerics import fingerprint
     from swarm.kernel.bus import leave, reliable_publisher
 
     keys = svc.keys
@@ -166,28 +192,8 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     if resume:  # a replica started again (after a fence or a crash), or late
         shadow.catch_up()
     shadow.event("standby", f"fusion-{replica} up as a standby at step {svc.step}",
-                 replica=replica)
-    term, retry_at = 0, time.monotonic() + 2.0
-    while not stop and not term and not over(svc) and not lead.done():
-        if not shadow.complete:  # not eligible: try again to find what its state lacks
-            if time.monotonic() >= retry_at:
-                shadow.catch_up()
-                retry_at = time.monotonic() + 2.0
-        else:
-            term = lead.campaign()
-        if term:
-            drain(svc, shadow, 0.2)  # all the last leader said, to its last word
-            if over(svc) or lead.done():  # (one that missed the final estimate)
-                lead.resign()
-                term = 0
-            break
-        end = time.monotonic() + ttl / 4
-        while not stop and time.monotonic() < end:
-            item = svc.inbox.get(0.05)
-            if item is None:
-                continue
-            follow(svc, shadow, item)
-
+                 replica=replica, numerics=fingerprint())
+    term = stand_by(svc, shadow, lead, stop, ttl)
     if stop or not term:
         lead.resign()
         leave(token, *subs, *watching)
@@ -253,7 +259,7 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
         pending = svc._early.setdefault(k, {})
         for (_, _), s in sorted(shadow.pool.items()):  # what the UAVs sent for the next step
             if s.step == k:
-                svc._take(keys.rss(s.uav_id), encode(s), pending)
+                svc.take_sample(keys.rss(s.uav_id), encode(s), pending)
         # step 0: the prior (a first leader: the start)
         svc.run_to_end(stop, svc.republish_tick(stop))
         if over(svc):  # no standby that missed the final estimate leads after it

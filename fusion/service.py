@@ -17,27 +17,27 @@ import numpy as np
 
 from fusion.barrier import BarrierProtocol
 from fusion.engine import FusionEngine, Sample
-from fusion.gate import Rejected, SampleGate
+from fusion.gate import SampleGate
+from fusion.intake import Intake
+from fusion.numerics import fingerprint
 from fusion.recovery import Recovery
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
                               reliable_publisher)
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
-from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, RssSample, Sender,
-                                   Waypoint, decode, encode, flat)
+from swarm.kernel.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode, flat
+from swarm.kernel.timemode import Lockstep, time_mode
 
 
-EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
 REPEAT_TICK_S = 2.0  # lockstep: a step still missing samples after this publishes its tick again
 
 
-class FusionService(Recovery, BarrierProtocol):
+class FusionService(Intake, Recovery, BarrierProtocol):
     """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus."""
 
     def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
-                 deadline_s: float, realtime: bool, speed: float, converge_m: float | None,
-                 pace_s: float = 0.0, barrier_steps=(), barrier_timeout_s: float = 120.0,
-                 message_faults=()):
+                 deadline_s: float, mode: Lockstep, converge_m: float | None,
+                 barrier_steps=(), barrier_timeout_s: float = 120.0, message_faults=()):
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
@@ -48,10 +48,8 @@ class FusionService(Recovery, BarrierProtocol):
         self.inbox = Inbox()
         self.members: set[int] = set()
         self.deadline_s = deadline_s
-        self.realtime = realtime
-        self.period = scenario.uavs.period_s / speed
+        self.mode = mode  # lockstep or real time (swarm.kernel.timemode)
         self.converge_m = converge_m
-        self.pace_s = pace_s
         self._last_estimate = None
         self.steps = scenario.run.steps
         self._early: dict[int, dict[int, object]] = {}  # samples for the next step
@@ -132,91 +130,12 @@ class FusionService(Recovery, BarrierProtocol):
         self._last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
-    def _liveliness(self, key: str, deleted: bool) -> None:
-        try:
-            uav_id = int(key.rsplit("/", 1)[1])
-        except ValueError:
-            return
-        if deleted and uav_id in self.members:
-            self.members.discard(uav_id)
-            self.gate.forget(uav_id)
-            self.event("leave", f"uav {uav_id} left at step {self.step}", uav=uav_id)
-        elif not deleted and uav_id not in self.members:
-            self.members.add(uav_id)
-            self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
-            if self._last_estimate is not None and not self._holding:
-                # A joiner ticks on estimates: repeat the last one so it sends its sample for
-                # the step being gathered now instead of waiting out the deadline. The others
-                # have already sent theirs and ignore an estimate they have seen.
-                self.repeat_tick()
-
     def repeat_tick(self) -> None:
         """The last estimate again (same content, new seq and members)."""
         data = encode(msgspec.structs.replace(
             self._last_estimate, seq=self.me.next(), t_wall=time.time(),
             members=sorted(self.members), term=self.term))
         self.publish(self.pub_estimate, self.keys.estimate, data)
-
-    def handle(self, item, pending: dict) -> None:
-        tag, key, payload, deleted, _ts = item
-        if tag in ("est", "evt", "wp"):
-            return  # a replica's view of a leader, queued before it led (fusion.replica)
-        if tag == "alive":
-            self._liveliness(key, deleted)
-            return
-        if tag == "ctl":
-            try:
-                c = decode(payload, Control)
-            except (msgspec.ValidationError, msgspec.DecodeError):
-                return
-            if c.action == "resume" and c.sender == "launcher" and c.run == self.run:
-                self.resumed_steps.add(c.at_step)
-                self.expected[c.at_step] = set(c.members)
-                self.excused = set(c.excused)
-            return
-        copies = self._message_fault(item) if self.message_faults else 1
-        for _ in range(copies):  # 0: dropped or held back; 2: a duplicate
-            self._take(key, payload, pending)
-
-    def _take(self, key: str, payload: bytes, pending: dict) -> None:
-        """A sample through the gate into this step's pending ones (or a later step's)."""
-        try:
-            s = self.gate.check(key, payload, self.step + 1, self.members)
-        except Rejected as exc:
-            n = self.gate.counts[exc.kind]
-            if n <= EVENTS_PER_KIND or n % 100 == 0:  # a flood must not become an event flood
-                self.event("reject", str(exc)[:300], reason=exc.kind, key=key[:200], count=n)
-            return
-        self.gate.accept(s)
-        self.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
-                                "step": s.step}
-        target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
-        target[s.uav_id] = s
-
-    def _message_fault(self, item) -> int:
-        """How many copies of this sample to hand over now, after the message faults
-        (1: none holds it). A fault's doing is an event; what is held back is kept until
-        its step and not waited for meanwhile."""
-        try:
-            hdr = decode(item[2], RssSample)
-        except (msgspec.ValidationError, msgspec.DecodeError):
-            return 1  # the gate refuses it, as any other
-        copies, what, due = self.message_faults.deliveries(hdr.uav_id, hdr.seq, hdr.step)
-        if what is None:
-            return 1
-        action, index = what.split(":")
-        self.event("message-fault", f"fault {index}: {action} uav {hdr.uav_id}'s sample "
-                                    f"{hdr.seq} (step {hdr.step})" +
-                   (f", delivered at step {due}" if due is not None else ""),
-                   index=int(index), action=action, uav=hdr.uav_id, seq=hdr.seq,
-                   for_step=hdr.step, due_step=due)
-        if due is not None and due <= self.step + 1:
-            return 1  # held to the step being gathered now: it is due already
-        if copies == 0:
-            self.withheld.setdefault(hdr.step, set()).add(hdr.uav_id)
-        if due is not None:
-            self.message_faults.hold(due, hdr.seq, item)
-        return copies
 
     def _answer(self, asked) -> None:
         """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
@@ -250,26 +169,23 @@ class FusionService(Recovery, BarrierProtocol):
         """Samples of step ``self.step + 1``: every member's, or whatever came by the deadline."""
         k = self.step + 1
         pending = self._early.pop(k, {})
-        if self.realtime:
-            end = self.t0 + k * self.period - 0.05 * self.period
-        else:
-            end = time.time() + self.deadline_s
-            if self.pace_s > 0:  # demo pacing: at most one lockstep step per pace_s
-                next_ok = self._step_started + self.pace_s
-                while not stop and time.time() < next_ok:
-                    item = self.inbox.get(min(0.05, max(next_ok - time.time(), 0.0)))
-                    if item is not None:
-                        self.handle(item, pending)
-                end = max(end, next_ok + self.deadline_s)
+        end = self.mode.gather_end(self.t0, k, self.deadline_s)
+        next_ok = self.mode.not_before(self._step_started)
+        if next_ok is not None:  # demo pacing: the bus is handled meanwhile
+            while not stop and time.time() < next_ok:
+                item = self.inbox.get(min(0.05, max(next_ok - time.time(), 0.0)))
+                if item is not None:
+                    self.handle(item, pending)
+            end = max(end, next_ok + self.deadline_s)
         self._step_started = time.time()
         for item in self.message_faults.due(k):  # what a message fault held until now
-            self._take(item[1], item[2], pending)
+            self.take_sample(item[1], item[2], pending)
         repeat_at = time.time() + REPEAT_TICK_S
         while not stop and time.time() < end:
             waited = self.members - self.excused - self.withheld.get(k, set())
-            if not self.realtime and waited <= set(pending):
+            if self.mode.closes_when_complete and waited <= set(pending):
                 break  # every member's sample is in (paused or held back: not waited for)
-            if not self.realtime and time.time() >= repeat_at and \
+            if self.mode.repeats_ticks and time.time() >= repeat_at and \
                     self._last_estimate is not None:
                 # a member whose tick went astray (a router's subscriptions arrive after its
                 # token, over a mesh that just healed) gets it again; the others ignore it
@@ -364,8 +280,9 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         if etcd is None:
             refuse_if_live(session, Keys(run_id).alive("fusion", "*"),
                            f"a fusion of run {run_id}")
-        svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, realtime,
-                            speed, converge_m, pace_s, barrier_steps=barrier_steps,
+        mode = time_mode(realtime, scenario.uavs.period_s, speed, pace_s)
+        svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, mode,
+                            converge_m, barrier_steps=barrier_steps,
                             message_faults=message_faults)
         if resume:
             svc.take_journal()
@@ -390,11 +307,12 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
         resumed = svc.resume() if resume else None
         queryables = svc.declare_queryables(session)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
-        svc.t0 = time.time() + (0.5 if realtime else 0.0)
+        svc.t0 = time.time() + mode.start_delay_s
         svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
-                           f"{'real time' if realtime else 'lockstep'}"
+                           f"{mode.label}"
                            + (f", resumed at step {svc.step}" if resumed else ""),
-                  members=sorted(svc.members), resumed=bool(resumed))
+                  members=sorted(svc.members), resumed=bool(resumed),
+                  numerics=fingerprint())  # (what "bit for bit" is measured against)
         done = False
         if resumed:
             done = svc.republish_tick(stop)

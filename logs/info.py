@@ -110,49 +110,14 @@ def write_recording(recordings: list[Recording], out: Path, overwrite: bool = Fa
     tmp = temporary_beside(out)
     try:
         with open(tmp, "xb") as fh:
-            w = Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True)
-            w.start(profile="", library=f"swarm {__version__}")
-            schema_ids, channel_ids = {}, {}
-
-            def schema_id(rec, sid):
-                s = rec.schemas.get(sid)
-                if s is None:
-                    return 0
-                key = (s.name, s.encoding, s.data)
-                if key not in schema_ids:
-                    schema_ids[key] = w.register_schema(name=s.name, encoding=s.encoding,
-                                                        data=s.data)
-                return schema_ids[key]
-
-            def channel_id(rec, cid):
-                c = rec.channels[cid]
-                key = (c.topic, c.message_encoding, schema_id(rec, c.schema_id),
-                       tuple(sorted(c.metadata.items())))
-                if key not in channel_ids:
-                    channel_ids[key] = w.register_channel(topic=c.topic,
-                                                          message_encoding=c.message_encoding,
-                                                          schema_id=key[2],
-                                                          metadata=dict(c.metadata))
-                return channel_ids[key]
-
-            seen_meta = set()
-            for rec in recordings:
-                for name, data in rec.metadata.items():
-                    if name not in seen_meta:
-                        seen_meta.add(name)
-                        w.add_metadata(name, data)
-            attachments = []
-            for rec in recordings:
-                for a in rec.attachments:
-                    if a not in attachments:
-                        attachments.append(a)
-                        w.add_attachment(create_time=a.create_time, log_time=a.log_time,
-                                         name=a.name, media_type=a.media_type, data=a.data)
+            w = MergedWriter(Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True))
+            w.writer.start(profile="", library=f"swarm {__version__}")
+            w.add_records(recordings)
             for m in msgs:
-                w.add_message(channel_id=channel_id(source[id(m)], m.channel_id),
-                              log_time=m.log_time, data=m.data, publish_time=m.publish_time,
-                              sequence=m.sequence)
-            w.finish()
+                w.writer.add_message(channel_id=w.channel_id(source[id(m)], m.channel_id),
+                                     log_time=m.log_time, data=m.data,
+                                     publish_time=m.publish_time, sequence=m.sequence)
+            w.writer.finish()
             fh.flush()
             os.fsync(fh.fileno())
         if overwrite:
@@ -162,3 +127,49 @@ def write_recording(recordings: list[Recording], out: Path, overwrite: bool = Fa
     finally:
         tmp.unlink(missing_ok=True)
     return len(msgs)
+
+
+class MergedWriter:
+    """An MCAP writer fed by several recordings: each schema and channel registered once
+    (by content), each metadata record and attachment written once."""
+
+    def __init__(self, writer: Writer):
+        self.writer = writer
+        self.schema_ids: dict = {}
+        self.channel_ids: dict = {}
+
+    def schema_id(self, rec: Recording, sid: int) -> int:
+        s = rec.schemas.get(sid)
+        if s is None:
+            return 0
+        key = (s.name, s.encoding, s.data)
+        if key not in self.schema_ids:
+            self.schema_ids[key] = self.writer.register_schema(name=s.name, encoding=s.encoding,
+                                                               data=s.data)
+        return self.schema_ids[key]
+
+    def channel_id(self, rec: Recording, cid: int) -> int:
+        c = rec.channels[cid]
+        key = (c.topic, c.message_encoding, self.schema_id(rec, c.schema_id),
+               tuple(sorted(c.metadata.items())))
+        if key not in self.channel_ids:
+            self.channel_ids[key] = self.writer.register_channel(
+                topic=c.topic, message_encoding=c.message_encoding, schema_id=key[2],
+                metadata=dict(c.metadata))
+        return self.channel_ids[key]
+
+    def add_records(self, recordings: list[Recording]) -> None:
+        """Metadata (the first of each name) and attachments (each distinct one)."""
+        seen_meta, attachments = set(), []
+        for rec in recordings:
+            for name, data in rec.metadata.items():
+                if name not in seen_meta:
+                    seen_meta.add(name)
+                    self.writer.add_metadata(name, data)
+        for rec in recordings:
+            for a in rec.attachments:
+                if a not in attachments:
+                    attachments.append(a)
+                    self.writer.add_attachment(create_time=a.create_time, log_time=a.log_time,
+                                               name=a.name, media_type=a.media_type,
+                                               data=a.data)

@@ -13,21 +13,20 @@ with what it has so far, which ``swarm run`` uses to know that nothing is still 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import queue
 import time
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
-import msgspec
 from mcap.writer import CompressionType, Writer
 
 from swarm import __version__
 from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError, UsageError
-from swarm.kernel.messages import (KINDS, Estimate, decode, json_schema, kind_of_key, read_stamp,
-                                   schema_name)
+from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
+from swarm.kernel.messages import KINDS, json_schema, kind_of_key, read_stamp, schema_name
 
 
 class WriteFailed(SwarmError):
@@ -169,6 +168,145 @@ def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, 
             "swarm.versions": versions}
 
 
+class BusRecorder:
+    """The recorder's loop over a Zenoh session: bus messages (and liveliness changes) are
+    queued by Zenoh's threads and written here, in one thread, with the queries it answers
+    (its status, and its memory for a resuming fusion) and the backfills it is asked for."""
+
+    def __init__(self, session, rec: McapRecorder, prefix: str, run_id: str | None):
+        self.session, self.rec, self.prefix, self.run_id = session, rec, prefix, run_id
+        self.q: queue.Queue = queue.Queue()  # (key, bytes, log ns, zenoh timestamp, origin)
+        self.byes: set[str] = set()
+        self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
+        self.kept = RunMemory()  # what a resuming fusion may ask us for
+        self.recorded: set[bytes] = set()  # identities of bus messages recorded
+        self.backfills = 0  # backfills done
+        self.answered = 0  # the number of the last backfill request done (the launcher waits)
+        self.wanted: list[int] = []  # backfills asked for on control (after a cut or a pause)
+        self.status_key = f"{prefix}/recorder/status"
+        self.history_key = f"{prefix}/recorder/history"
+
+    # -- in -----------------------------------------------------------------------------------
+    def on_sample(self, sample) -> None:
+        self.q.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
+                    sample.timestamp, LIVE))
+
+    def on_alive(self, sample) -> None:
+        import zenoh
+
+        alive = sample.kind != zenoh.SampleKind.DELETE
+        self.q.put((str(sample.key_expr), json.dumps({"alive": alive}).encode(),
+                    time.time_ns(), None, LIVE))
+
+    def read_earlier(self, pieces) -> None:
+        """The pieces of this run before us: what we need not record again, and what a
+        resume may want."""
+        from logs.reader import read_recording
+
+        for earlier in pieces:
+            for m in read_recording(earlier).messages:
+                if kind_of_key(m.topic) in BACKFILLED:
+                    self.recorded.add(identity(m.topic, m.data))
+                    self.kept.take(kind_of_key(m.topic), m.data)
+
+    def fill_gaps(self) -> None:
+        """Queue what everyone kept that we have not recorded."""
+        self.backfills += 1
+        for key, payload, t_ns, ts in backfill_messages(self.session, self.prefix):
+            if identity(key, payload) not in self.recorded:
+                self.q.put((key, payload, t_ns, ts, BACKFILL))
+
+    # -- out ----------------------------------------------------------------------------------
+    def write(self, item) -> None:
+        from swarm.kernel.bus import timestamp_seconds
+
+        key, payload, t_ns, ts, origin = item
+        if "/recorder/" in key:
+            return
+        if origin == BACKFILL and identity(key, payload) in self.recorded:
+            return  # a backfilled copy of what arrived live meanwhile
+        secs = timestamp_seconds(ts)
+        self.rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
+        self.note(key, payload, origin)
+
+    def note(self, key: str, payload: bytes, origin: str) -> None:
+        """What a recorded message tells the recorder: a sender's sequence, a copy not to
+        record again, a backfill asked for live, a goodbye."""
+        stamp = read_stamp(payload)
+        last = self.max_seq.get(stamp.sender, 0) if stamp is not None else 0
+        if stamp is not None and last < stamp.seq <= last + PLAUSIBLE_SEQ_JUMP:
+            self.max_seq[stamp.sender] = stamp.seq
+        kind = kind_of_key(key)
+        if kind in BACKFILLED:
+            self.recorded.add(identity(key, payload))
+            self.kept.take(kind, payload)
+        if kind == "control" and b'"backfill"' in payload and origin == LIVE:
+            self.wanted.append(read_request(payload))  # (a backfilled one is history)
+        if kind == "event" and b'"bye"' in payload:
+            try:
+                ev = json.loads(payload)
+                if ev.get("kind") == "bye":
+                    self.byes.add(ev.get("sender", ""))
+            except (ValueError, AttributeError):
+                pass
+
+    def drain(self, wait_s: float) -> None:
+        """Write what is queued (waiting up to ``wait_s`` for a first item)."""
+        try:
+            self.write(self.q.get(timeout=wait_s) if wait_s else self.q.get_nowait())
+            while True:
+                self.write(self.q.get_nowait())
+        except queue.Empty:
+            pass
+
+    def status(self, path) -> dict:
+        return {"messages": self.rec.messages, "byes": sorted(self.byes), "path": str(path),
+                "counts": dict(self.rec.counts), "max_seq": self.max_seq,
+                "backfills": self.backfills, "answered": self.answered,
+                "queued": self.q.qsize()}
+
+    def serve(self, stop, path) -> None:
+        """Until stopped: write, flush every second, do asked backfills, answer queries."""
+        from swarm.kernel.bus import JSON
+
+        status_q = self.session.declare_queryable(self.status_key)
+        history_q = self.session.declare_queryable(self.history_key)
+        try:
+            while not stop:
+                with written(path):
+                    self.drain(0.05)
+                    self.rec.maybe_flush()
+                if self.wanted and self.run_id:
+                    asked = max(self.wanted)
+                    self.wanted.clear()
+                    self.fill_gaps()
+                    self.answered = asked
+                query = status_q.try_recv()
+                if query is not None:
+                    query.reply(self.status_key, json.dumps(self.status(path)).encode(),
+                                encoding=JSON)
+                    del query
+                query = history_q.try_recv()
+                if query is not None:
+                    query.reply(self.history_key, self.kept.answer(), encoding=JSON)
+                    del query
+        finally:
+            status_q.undeclare()
+            history_q.undeclare()
+
+
+LIVE, BACKFILL = "live", "backfill"  # where a queued message came from: the bus, or a journal
+
+
+@contextmanager
+def written(path):
+    """An OSError while writing (disk full, read-only, I/O error) ends the recording: named."""
+    try:
+        yield
+    except OSError as exc:
+        raise WriteFailed(path, exc) from None
+
+
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
          truth_scenario=None, backfill: bool = False, overwrite: bool = False,
          continues=()) -> int:
@@ -183,195 +321,45 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     ``backfill`` on the run's control key (the nemesis, after the recorder was cut off or
     paused) does the same for what this recorder has not recorded.
     """
-    import zenoh
-
-    from swarm.kernel.bus import JSON, open_session, timestamp_seconds
+    from swarm.kernel.bus import open_session
 
     prefix = f"swarm/{run_id}" if run_id else "swarm"
     session = open_session(config)
-    q: queue.Queue = queue.Queue()
-
-    def on_sample(sample):
-        q.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(),
-               sample.timestamp))
-
-    BACKFILL = "backfill"  # the tag of a queued message that came from someone's journal
-
-    def on_alive(sample):
-        alive = sample.kind != zenoh.SampleKind.DELETE
-        q.put((str(sample.key_expr), json.dumps({"alive": alive}).encode(), time.time_ns(), None))
-
     rec = McapRecorder(path, metadata, overwrite=overwrite).start()
     if foxglove:
         from logs.foxglove import SceneDeriver
 
         rec.extra.append(SceneDeriver(rec).derive)
-    byes: set[str] = set()
-    max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
+    loop = BusRecorder(session, rec, prefix, run_id)
     try:
-        subs = [session.declare_subscriber(f"{prefix}/**", on_sample),
-                session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
-        status_key = f"{prefix}/recorder/status"
-        history_key = f"{prefix}/recorder/history"
-        queryable = session.declare_queryable(status_key)
-        history_q = session.declare_queryable(history_key)
-        kept = RunMemory()  # what a resuming fusion may ask us for
-        recorded: set[int] = set()  # bus messages recorded: a backfill skips these
-
-        backfills = [0]  # backfills done
-        answered = [0]  # the number of the last backfill request done (the launcher waits)
-
-        def fill_gaps():
-            backfills[0] += 1
-            for key, payload, t_ns, ts in backfill_messages(session, prefix):
-                if identity(key, payload) not in recorded:
-                    q.put((key, payload, t_ns, ts, BACKFILL))
-
-        for earlier in continues:  # the pieces of this run before us: what we need not
-            from logs.reader import read_recording  # record again, and a resume may want
-
-            for m in read_recording(earlier).messages:
-                if kind_of_key(m.topic) in BACKFILLED:
-                    recorded.add(identity(m.topic, m.data))
-                    kept.take(kind_of_key(m.topic), m.data)
+        subs = [session.declare_subscriber(f"{prefix}/**", loop.on_sample),
+                session.liveliness().declare_subscriber(f"{prefix}/**", loop.on_alive,
+                                                        history=True)]
+        loop.read_earlier(continues)
         if backfill and run_id:
-            fill_gaps()  # before the token: "up" means "has what the others kept"
+            loop.fill_gaps()  # before the token: "up" means "has what the others kept"
         token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")
-        wanted = []  # a backfill asked for on control (after a cut or a pause of us)
-
-        def write(item):
-            key, payload, t_ns, ts = item[:4]
-            if "/recorder/" in key:
-                return
-            if len(item) > 4 and identity(key, payload) in recorded:
-                return  # a backfilled copy of what arrived live meanwhile
-            secs = timestamp_seconds(ts)
-            rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
-            stamp = read_stamp(payload)
-            if stamp is not None and max_seq.get(stamp.sender, 0) < stamp.seq <= \
-                    max_seq.get(stamp.sender, 0) + PLAUSIBLE_SEQ_JUMP:
-                max_seq[stamp.sender] = stamp.seq
-            if kind_of_key(key) in BACKFILLED:
-                recorded.add(identity(key, payload))
-                kept.take(kind_of_key(key), payload)
-            if key.endswith("/control") and b'"backfill"' in payload and len(item) == 4:
-                wanted.append(read_request(payload))  # asked live (a backfilled one: history)
-            if key.endswith("/event") and b'"bye"' in payload:
-                try:
-                    ev = json.loads(payload)
-                    if ev.get("kind") == "bye":
-                        byes.add(ev.get("sender", ""))
-                except (ValueError, AttributeError):
-                    pass
-
-        while not stop:
-            try:
-                write(q.get(timeout=0.05))
-                while True:  # drain whatever else is queued before flushing
-                    write(q.get_nowait())
-            except queue.Empty:
-                pass
-            except OSError as exc:  # disk full, read-only, I/O error: nothing more can be kept
-                raise WriteFailed(path, exc) from None
-            try:
-                rec.maybe_flush()
-            except OSError as exc:
-                raise WriteFailed(path, exc) from None
-            if wanted and run_id:
-                asked = max(wanted)
-                wanted.clear()
-                fill_gaps()
-                answered[0] = asked
-            query = queryable.try_recv()
-            if query is not None:
-                status = {"messages": rec.messages, "byes": sorted(byes), "path": str(path),
-                          "counts": dict(rec.counts), "max_seq": max_seq,
-                          "backfills": backfills[0], "answered": answered[0],
-                          "queued": q.qsize()}
-                query.reply(status_key, json.dumps(status).encode(), encoding=JSON)
-                del query
-            query = history_q.try_recv()
-            if query is not None:
-                query.reply(history_key, kept.answer(), encoding=JSON)
-                del query
-        # Stopping: record what already arrived, then close the file properly.
-        for s in subs:
+        loop.serve(stop, path)
+        for s in subs:  # stopping: record what already arrived, then close the file properly
             s.undeclare()
-        try:
-            while True:
-                write(q.get_nowait())
-        except queue.Empty:
-            pass
-        except OSError as exc:
-            raise WriteFailed(path, exc) from None
+        with written(path):
+            loop.drain(0)
         token.undeclare()
-        queryable.undeclare()
-        history_q.undeclare()
     finally:
         try:
-            rec.finish()
-        except OSError as exc:
-            raise WriteFailed(path, exc) from None
+            with written(path):
+                rec.finish()
         finally:
             session.close()
     return stop.exit_code
 
 
-BACKFILLED = ("rss", "estimate", "waypoint", "event", "control", "truth")  # kept by senders
 # A sender's sequence grows by one per message; the recorder may miss some (a cut), never
 # millions: a forgery with a huge sequence number (it cannot be told apart by content
 # without --secure) must not move the number a restarted process continues from.
 PLAUSIBLE_SEQ_JUMP = 10000
-
-
-def identity(key: str, payload: bytes) -> bytes:
-    """What tells a recorded bus message from another: a 128-bit digest of key and bytes
-    (Python's hash() collides, and a collision would drop a message as a copy)."""
-    h = hashlib.blake2b(key.encode(), digest_size=16)
-    h.update(b"\0")
-    h.update(payload)
-    return h.digest()
-
-
-class RunMemory:
-    """What the recorder keeps in memory for a fusion that resumes after a crash which took
-    the UAVs' histories with it (all of them down at once): every RSS sample and, per step,
-    the samples the fusion's last estimate of it lists as fused."""
-
-    def __init__(self):
-        self.samples: dict[tuple[int, int], str] = {}
-        self.fused: dict[int, list] = {}
-
-    def take(self, kind: str, payload: bytes) -> None:
-        try:
-            if kind == "rss":
-                d = msgspec.json.decode(payload)
-                self.samples.setdefault((int(d["uav_id"]), int(d["seq"])), payload.decode())
-            elif kind == "estimate":
-                est = decode(payload, Estimate)  # (today's wire shape, or an earlier one)
-                if est.sender == "fusion" and est.step >= 1:
-                    self.fused[est.step] = [[f.uav_id, f.seq] for f in est.fused]
-        except (msgspec.DecodeError, msgspec.ValidationError, KeyError, TypeError, ValueError,
-                AttributeError):
-            pass  # not the fusion's or a UAV's: nothing to resume from
-
-    def answer(self) -> bytes:
-        return msgspec.json.encode({"samples": list(self.samples.values()),
-                                    "fused": {str(k): v for k, v in self.fused.items()}})
-
-
-class _Request(msgspec.Struct):
-    at_step: int = 0
-
-
-def read_request(payload: bytes) -> int:
-    """The number a backfill request carries (its ``at_step``; 0 when it has none)."""
-    try:
-        return msgspec.json.decode(payload, type=_Request).at_step
-    except (msgspec.ValidationError, msgspec.DecodeError):
-        return 0
 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:
@@ -388,43 +376,3 @@ def publish_truth(session, scenario, run_id: str, sender: str) -> None:
     pub.undeclare()
 
 
-def backfill_messages(session, prefix: str, timeout: float = 3.0):
-    """What the processes keep of what they published, as (key, bytes, log ns, None): every
-    UAV's samples (its history queryable), the fusion's estimates and waypoints, and the
-    launcher's events and controls (theirs).
-
-    A sample's bytes are re-encoded by the same encoder the UAV used, so they equal what it
-    published (msgspec writes fields in order and floats as shortest round-trip); the
-    fusion keeps its bytes as sent."""
-    from swarm.kernel.messages import RssSample, encode
-
-    out = []
-    for reply in session.get(f"{prefix}/uav/*/history", timeout=timeout):
-        if reply.ok is None:
-            continue
-        try:
-            hist = msgspec.json.decode(reply.ok.payload.to_bytes())
-            for s in hist.get("samples", []):
-                sample = msgspec.convert(s, RssSample)
-                out.append((f"{prefix}/uav/{sample.uav_id}/rss", encode(sample),
-                            int(sample.t_wall * 1e9) or time.time_ns(), None))
-            for text in hist.get("events", []):
-                data = text.encode()
-                t_wall = msgspec.json.decode(data).get("t_wall", 0)
-                out.append((f"{prefix}/event", data, int(t_wall * 1e9) or time.time_ns(),
-                            None))
-        except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
-            continue
-    for reply in (r for who in ("fusion", "launcher")
-                  for r in session.get(f"{prefix}/{who}/history", timeout=timeout)):
-        if reply.ok is None:
-            continue
-        try:
-            for key, text in msgspec.json.decode(reply.ok.payload.to_bytes())["messages"]:
-                data = text.encode()
-                stamp = msgspec.json.decode(data)
-                out.append((key, data, int(stamp.get("t_wall", 0) * 1e9) or time.time_ns(),
-                            None))
-        except (msgspec.DecodeError, KeyError, TypeError, ValueError, AttributeError):
-            continue
-    return out

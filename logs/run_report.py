@@ -61,40 +61,9 @@ def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
     estimated = any(r.get("nuisance") for r in trace)
     fig, axes = plt.subplots(3 if estimated else 2, 2, figsize=(13, 15 if estimated else 10))
     draw_trajectories(axes[0, 0], trace, truth, f"{path.stem}: trajectories")
-    ax = axes[0, 1]
-    k = [r["step"] for r in trace]
-    claim = [float(np.sqrt(max(np.trace(np.array(r["P"])), 0.0))) for r in trace]
-    ax.semilogy(k, claim, label="sqrt(trace P) (filter's claim)")
-    if res is not None:
-        ax.semilogy(k, np.maximum(res.errors, 1e-3), label="true error (recorded truth)")
-        ax.semilogy(k, np.sqrt(res.pcrlb_trace), ":", color="k", label="PCRLB")
-    ax.axhline(100.0, color="grey", lw=0.8, ls="--")
-    ax.set_xlabel("step k")
-    ax.set_ylabel("m")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    ax.set_title("error vs. claim")
-    ax = axes[1, 0]
-    est = [e.msg for e in history_of(rec).estimates()]
-    ax.step([e.step for e in est], [len(e.members) for e in est], where="post",
-            label="members (liveliness)")
-    ax.step([e.step for e in est], [len(e.fused) for e in est], where="post",
-            label="samples fused")
-    ax.set_xlabel("step k")
-    ax.set_ylabel("UAVs")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax.set_title("membership")
-    ax = axes[1, 1]
-    evs = [e for e in events_of(rec) if e["kind"] not in ("loiter",)]
-    kinds = sorted({e["kind"] for e in evs})
-    for i, kind in enumerate(kinds):
-        steps = [e["step"] for e in evs if e["kind"] == kind]
-        ax.plot(steps, [i] * len(steps), "|", ms=14, mew=2, label=f"{kind} ({len(steps)})")
-    ax.set_yticks(range(len(kinds)), kinds)
-    ax.set_xlabel("step k")
-    ax.set_title("events")
-    ax.grid(True, alpha=0.3)
+    draw_error_vs_claim(axes[0, 1], trace, res)
+    draw_membership(axes[1, 0], [e.msg for e in history_of(rec).estimates()])
+    draw_events(axes[1, 1], [e for e in events_of(rec) if e["kind"] not in ("loiter",)])
     if estimated:
         from logs.plots import draw_nuisance
 
@@ -117,3 +86,44 @@ def report_recording(source, out: Path, json_mode: bool = False) -> list[Path]:
     if not json_mode:
         print(summary, file=sys.stdout)
     return made + [txt]
+
+
+def draw_error_vs_claim(ax, trace: list, res) -> None:
+    """The filter's sqrt(trace P) against the true error and the PCRLB (with a truth)."""
+    k = [r["step"] for r in trace]
+    claim = [float(np.sqrt(max(np.trace(np.array(r["P"])), 0.0))) for r in trace]
+    ax.semilogy(k, claim, label="sqrt(trace P) (filter's claim)")
+    if res is not None:
+        ax.semilogy(k, np.maximum(res.errors, 1e-3), label="true error (recorded truth)")
+        ax.semilogy(k, np.sqrt(res.pcrlb_trace), ":", color="k", label="PCRLB")
+    ax.axhline(100.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("m")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title("error vs. claim")
+
+
+def draw_membership(ax, est: list) -> None:
+    """Members (from liveliness) and samples fused, per step."""
+    ax.step([e.step for e in est], [len(e.members) for e in est], where="post",
+            label="members (liveliness)")
+    ax.step([e.step for e in est], [len(e.fused) for e in est], where="post",
+            label="samples fused")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("UAVs")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title("membership")
+
+
+def draw_events(ax, evs: list) -> None:
+    """One row of ticks per event kind, at the steps it happened."""
+    kinds = sorted({e["kind"] for e in evs})
+    for i, kind in enumerate(kinds):
+        steps = [e["step"] for e in evs if e["kind"] == kind]
+        ax.plot(steps, [i] * len(steps), "|", ms=14, mew=2, label=f"{kind} ({len(steps)})")
+    ax.set_yticks(range(len(kinds)), kinds)
+    ax.set_xlabel("step k")
+    ax.set_title("events")
+    ax.grid(True, alpha=0.3)

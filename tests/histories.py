@@ -46,6 +46,9 @@ class Built:
         for n, (topic, msg, t) in enumerate(sorted(self.items, key=lambda it: it[2])):
             data = msg if isinstance(msg, bytes) else encode(msg)
             h.add(RecordedMessage(topic, "", "json", t, t, n, data))
+        from fusion.numerics import fingerprint
+
+        facts.setdefault("numerics", (fingerprint(),))  # fused here, by this machine
         return RunView(history=h, scenario=self.scenario, schedule=self.schedule, **facts)
 
 

@@ -168,6 +168,19 @@ def test_an_estimate_off_by_1e_9_fails_refusion():
     assert res.status == FAILED and "step 4" in res.violations[0].text
 
 
+def test_a_difference_fused_on_other_numerics_is_unknown_not_a_violation():
+    b = fresh()
+    e = b.find(H.is_estimate(4))[0][1]
+    e.estimate = (e.estimate[0] + 1e-9, e.estimate[1])
+    for numerics, words in ((("0123456789abcdef",), "0123456789abcdef"),
+                            ((), "no numerics fingerprint")):
+        res = result(b, "refusion", numerics=numerics)
+        assert res.status == UNKNOWN and not res.violations, res.status
+        assert "differs at step 4" in res.unseen[0] and words in res.unseen[0]
+    clean = fresh()  # and with nothing different, other numerics are no reason for doubt
+    assert result(clean, "refusion", numerics=()).status == OK
+
+
 def test_a_recorder_fault_makes_token_checks_unknown_not_ok():
     b = fresh()
     entry = {"step": 2, "kind": "pause", "target": "recorder", "for_s": 1.0}

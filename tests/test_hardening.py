@@ -458,10 +458,18 @@ def test_a_recording_of_the_earlier_wire_shape_is_read_by_every_command(tmp_path
     """tests/data/recording-0.1.mcap: estimates with nested P and fused pairs, as version
     0.1 recorded them (a replicated run over three hosts)."""
     old = str(Path(__file__).parent / "data" / "recording-0.1.mcap")
-    for args in (["check", old], ["info", old], ["export", old, "--out", str(tmp_path / "t")],
+    for args in (["info", old], ["export", old, "--out", str(tmp_path / "t")],
                  ["report", old, "--out", str(tmp_path / "r")]):
         p = subprocess.run([*SWARM, *args], capture_output=True, text=True, timeout=120)
         assert p.returncode == 0, (args, p.stderr[-2000:])
+    # 0.1 recorded no numerics fingerprint: where re-fusing it differs (a machine of another
+    # SIMD level than the one that fused it), refusion is unknown (exit 3), never failed
+    p = subprocess.run([*SWARM, "check", old, "--json"], capture_output=True, text=True,
+                       timeout=120)
+    verdict = json.loads(p.stdout)
+    assert p.returncode in (0, 3) and not verdict["violations"], p.stdout[-2000:]
+    assert all("refusion" in u and "no numerics fingerprint" in u for u in verdict["unknown"])
+    assert (p.returncode == 3) == bool(verdict["unknown"])
     from logs import load
 
     est = load(old).estimates
@@ -552,7 +560,7 @@ def test_payloads_carry_their_encoding_and_the_latest_estimate_answers_a_get(tmp
 def test_the_recorders_memory_for_a_resuming_fusion_reads_both_wire_shapes():
     """What the recorder answers a fusion that resumes with no UAV left: every step's fused
     samples, from today's estimates and from those of the earlier shape alike."""
-    from logs.recorder import RunMemory
+    from logs.backfill import RunMemory
     from swarm.kernel.messages import Estimate, FusedRef, encode
 
     new = Estimate(run="r", sender="fusion", step=3, seq=9, estimate=(1.0, 2.0),

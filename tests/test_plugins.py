@@ -103,3 +103,62 @@ def test_swarm_plugins_lists_what_can_be_named_with_what_each_declares():
     assert {"kill", "delay", "drop", "tag"} <= set(kinds)  # tag: the toy kind, from the env
     assert not kinds["loss"]["reproducible"] and kinds["drop"]["needs"] == "lockstep"
     assert [q["name"] for q in kinds["delay"]["params"]] == ["ms", "jitter_ms"]
+    # each plug-in's parameters, with default, range and doc; batching a declared capability
+    grid_params = {q["name"]: q for q in est["grid"]["params"]}
+    assert grid_params["size"]["default"] == 64 and grid_params["size"]["range"] == "[8, 512]"
+    assert grid_params["size"]["doc"] and est["ekf"]["params"] == []
+    assert [q["name"] for q in plan["fim"]["params"]] == ["grid_count", "refine",
+                                                          "lookahead_steps"]
+    assert est["grid"]["batched"] and plan["fim"]["batched"] and not plan["clairvoyant"]["batched"]
+
+
+def scenario_file(tmp_path, text: str) -> str:
+    path = tmp_path / f"s{uuid.uuid4().hex[:6]}.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_plugin_parameters_from_the_scenario_are_used_and_checked(tmp_path):
+    env = env_with(PLUGINS)
+    base = ["sim", "--steps", "6", "--trace", "--json", "--quiet"]
+    default = json.loads(cli(*base, env=env).stdout)["trace"]
+    spelled = scenario_file(tmp_path, "[estimator.params]\nsize = 64\n"
+                                      "[planner.params]\nrefine = 3\ngrid_count = 81\n")
+    assert json.loads(cli(*base, "--scenario", spelled, env=env).stdout)["trace"] == default
+    tuned = scenario_file(tmp_path, "[estimator.params]\nsize = 40\n[planner.params]\nrefine = 1\n")
+    p = cli(*base, "--scenario", tuned, env=env)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["trace"] != default  # the parameters reached the plug-ins
+    for text, words in (("[planner.params]\nrefine = 99\n", "planner.params.refine"),
+                        ("[estimator.params]\nsizes = 4\n", "unknown field `sizes`"),
+                        ("[estimator.params]\nsize = \"big\"\n", "estimator.params.size")):
+        bad = scenario_file(tmp_path, text)
+        for cmd in (["sim", "--steps", "2", "--quiet"],
+                    ["run", "--steps", "2", "--quiet", "--out", str(tmp_path)]):
+            p = cli(*cmd, "--scenario", bad, env=env, timeout=120)
+            assert p.returncode == 2, (cmd, p.stderr)
+            assert words in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_a_plugin_missing_a_method_the_engine_calls_is_refused(tmp_path):
+    p = cli("sim", "--steps", "2", "--quiet", "--estimator", "demo_plugins:HalfBuilt",
+            env=env_with(PLUGINS))
+    assert p.returncode == 2 and "abstract methods covariance, update" in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_batching_is_a_capability_the_plugin_class_declares():
+    from swarm.kernel.scenario import from_dict
+    from swarm.sim.batch import batch_supported
+    import sys
+
+    sys.path.insert(0, str(PLUGINS))
+    try:
+        sc = from_dict({})
+        assert batch_supported(sc, "grid", "fim")
+        assert not batch_supported(sc, "demo_plugins:CoarseGrid", "fim")  # inherits, not says
+        assert not batch_supported(sc, "grid", "clairvoyant")
+        assert not batch_supported(from_dict({"planner": {"params": {"refine": 2}}}),
+                                   "grid", "fim")
+    finally:
+        sys.path.remove(str(PLUGINS))

@@ -10,35 +10,54 @@ estimates (e.g. an unknown transmit power), carried in every estimate message.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
+from fusion.params import NoParams, read_params
 
-class Estimator:
+
+class Estimator(ABC):
     """Base class of a source estimator (a plug-in: see ``fusion.registry``).
 
     ``from_scenario(scenario, seed)`` builds one for a mission (the channel the estimator
-    assumes is ``scenario.channel``; it never sees the truth).
+    assumes is ``scenario.channel``; it never sees the truth); its tuning knobs are its
+    ``Params`` (``fusion.params``), read from the scenario's ``[estimator.params]`` with
+    ``params_of``. The engine calls ``update`` every step, reads ``estimate``, ``covariance``
+    and ``nuisance()``, and, when the scenario's [estimator] says a channel parameter is
+    unknown (which only an estimator that lists it in ``estimates`` is given), ``joint()``.
     """
 
     name = "estimator"
     # the channel parameters it can estimate when the scenario's [estimator] calls them
     # unknown (pt_dbm, path_loss_exponent); a scenario asking for others is refused up front
     estimates: frozenset[str] = frozenset()
+    Params = NoParams
+    batched = False  # swarm.sim.batch can advance many missions of it at once
 
     @classmethod
+    def params_of(cls, scenario):
+        """This plug-in's ``Params`` as the scenario sets them (exit 2 on a bad one)."""
+        return read_params(cls, scenario.estimator.params, "estimator")
+
+    @classmethod
+    @abstractmethod
     def from_scenario(cls, scenario, seed: int) -> "Estimator":
-        raise NotImplementedError
+        """One estimator for a mission of ``scenario`` (``seed``: its random guess)."""
 
+    @abstractmethod
     def update(self, positions, rss) -> None:
-        raise NotImplementedError
+        """Fuse one step's samples: ``positions`` (n, 2) m, ``rss`` (n,) dB, n >= 0."""
 
     @property
+    @abstractmethod
     def estimate(self) -> np.ndarray:
-        raise NotImplementedError
+        """The source estimate (2,)."""
 
     @property
+    @abstractmethod
     def covariance(self) -> np.ndarray:
-        raise NotImplementedError
+        """Its covariance (2, 2)."""
 
     def nuisance(self) -> dict[str, tuple[float, float]]:
         """{parameter: (posterior mean, posterior sd)} of what it estimates besides the

@@ -1,13 +1,27 @@
 """The built-in estimators as plug-ins (registered under ``uav_swarm_rss.estimators``): each
-name picks its variant from what the scenario's [estimator] section says is unknown."""
+is a family whose ``from_scenario`` picks its variant from what the scenario's [estimator]
+section says is unknown, and declares the parameters the scenario may set."""
 
 from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
 
 from fusion.estimators.base import Estimator, initial_covariance
 from fusion.estimators.ekf import EkfEstimator, NuisanceEkfEstimator
 from fusion.estimators.grid import GridEstimator
-from fusion.estimators.nuisance_grid import NuisanceGridEstimator
+from fusion.estimators.nuisance_grid import LAMBDAS, NuisanceGridEstimator
 from swarm.kernel.channel import draw_guess
+
+
+class GridParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    size: Annotated[int, msgspec.Meta(
+        ge=8, le=512, description="cells per side of the position grid (its cost grows "
+                                  "with the square)")] = 64
+    exponent_points: Annotated[int, msgspec.Meta(
+        ge=3, le=401, description="path-loss exponents marginalised over when the "
+                                  "exponent is unknown")] = LAMBDAS
 
 
 class GridFilter(Estimator):
@@ -15,12 +29,16 @@ class GridFilter(Estimator):
 
     name = "grid"
     estimates = frozenset({"pt_dbm", "path_loss_exponent"})
+    Params = GridParams
+    batched = True  # (fusion.batch: the known channel, default parameters)
 
     @classmethod
     def from_scenario(cls, scenario, seed: int):
+        p = cls.params_of(scenario)
         if scenario.estimator.nuisance:
-            return NuisanceGridEstimator(scenario.channel, scenario.area, scenario.estimator)
-        return GridEstimator(scenario.channel, scenario.area)
+            return NuisanceGridEstimator(scenario.channel, scenario.area, scenario.estimator,
+                                         size=p.size, lambdas=p.exponent_points)
+        return GridEstimator(scenario.channel, scenario.area, size=p.size)
 
 
 class EkfFilter(Estimator):

@@ -76,15 +76,16 @@ class NuisanceGridEstimator(GridEstimator):
 
     name = "grid"
 
-    def __init__(self, channel, area, model, size: int = 64):
+    def __init__(self, channel, area, model, size: int = 64, lambdas: int = LAMBDAS):
         self.model = model
+        self.lambdas = lambdas
         self.pt_unknown = model.pt_unknown
         lo, hi = model.pt_range_dbm
         self.c = 0.5 * (lo + hi) if self.pt_unknown else channel.pt_dbm
         self.pt_lo, self.pt_hi = lo - self.c, hi - self.c
         self.lam_range = tuple(model.exponent_range)
         if model.exponent_unknown:
-            self.lams = np.linspace(*self.lam_range, LAMBDAS)
+            self.lams = np.linspace(*self.lam_range, self.lambdas)
         else:
             self.lams = np.array([channel.path_loss_exponent])
         self._joint = None
@@ -183,14 +184,14 @@ class NuisanceGridEstimator(GridEstimator):
             new = (lams[max(lo_i - 1, 0)], lams[min(hi_i + 1, len(lams) - 1)])
         else:
             return False
-        self.lams = np.linspace(new[0], new[1], LAMBDAS)
+        self.lams = np.linspace(new[0], new[1], self.lambdas)
         return True
 
     # -- the grid ---------------------------------------------------------------------------
     def _build(self, box) -> None:
         self._prior = self._lay(box)
         if len(self.lams) > 1:
-            self.lams = np.linspace(*self.lam_range, LAMBDAS)  # the new cells: all of it
+            self.lams = np.linspace(*self.lam_range, self.lambdas)  # the new cells: all of it
         self.G1[:], self.G2[:], self.GH[:] = 0.0, 0.0, 0.0
         self.count, self.H1, self.H2 = 0, 0.0, 0.0
         if self._hist_pos:

@@ -66,97 +66,114 @@ def parallel_ascent(req: PlanRequest, obj: FimObjective, cands, headings,
     down to the single best improver, whose move alone is an exact improvement. Only pairs
     that can come near a distance limit within one step are checked for violations.
     """
-    lim = req.limits
-    n = len(headings)
-    ar = np.arange(n)
-    C, P, T = candidates(req, cands, headings)
-    idx = np.zeros(n, dtype=int)
-    # A pair's distance over all candidate choices stays within its incumbents' distance
-    # +- both UAVs' largest candidate displacement: pairs that cannot reach a limit (or its
-    # margin) are left out. Narrow refinement windows leave very few.
-    inc = P[:, 0, :]
-    d_inc = np.linalg.norm(inc[:, None, :] - inc[None, :, :], axis=-1)
-    disp = np.max(np.linalg.norm(P - inc[:, None, :], axis=-1), axis=1)
-    margin = safety_margin(lim)
-    iu, ju = np.triu_indices(n, 1)
-    dn = d_inc[iu, ju]
-    reach = disp[iu] + disp[ju] + 1e-6
-    near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
-    pa, pb = iu[near], ju[near]
+    return ParallelAscent(req, obj, cands, headings).run(rounds)
 
-    Px, Py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
-    Txx, Txy, Tyy = (np.ascontiguousarray(T[..., e]) for e in range(3))
-    m = C.shape[1]
-    flat_a = (pa[:, None] * m + np.arange(m)[None, :]).ravel()
-    flat_b = (pb[:, None] * m + np.arange(m)[None, :]).ravel()
 
-    rows = {}  # per near pair: a's candidates vs b's chosen waypoint ("a"), and vice versa
+class ParallelAscent:
+    """The state of one ``parallel_ascent``: every UAV's candidates (waypoints ``P``, their
+    information terms ``T``), the pairs near a distance limit, the incumbent choice."""
 
-    incidence = {}  # side -> near pairs ordered by that end's UAV, and where each UAV's start
-    for side, ends in (("a", pa), ("b", pb)):
-        order = np.argsort(ends, kind="stable")
-        incidence[side] = order, np.searchsorted(ends[order], np.arange(n + 1))
+    def __init__(self, req: PlanRequest, obj: FimObjective, cands, headings):
+        self.lim, self.obj = req.limits, obj
+        n = self.n = len(headings)
+        self.ar = np.arange(n)
+        self.C, P, self.T = candidates(req, cands, headings)
+        self.pa, self.pb = self.near_pairs(P)
+        self.Px, self.Py = np.ascontiguousarray(P[..., 0]), np.ascontiguousarray(P[..., 1])
+        self.Txx, self.Txy, self.Tyy = (np.ascontiguousarray(self.T[..., e]) for e in range(3))
+        m = self.m = self.C.shape[1]
+        self.flat_a = (self.pa[:, None] * m + np.arange(m)[None, :]).ravel()
+        self.flat_b = (self.pb[:, None] * m + np.arange(m)[None, :]).ravel()
+        self.rows = {}  # per near pair: a's candidates vs b's chosen waypoint ("a"), and back
+        self.incidence = {}  # side -> near pairs ordered by that end's UAV, each UAV's start
+        for side, ends in (("a", self.pa), ("b", self.pb)):
+            order = np.argsort(ends, kind="stable")
+            self.incidence[side] = order, np.searchsorted(ends[order], np.arange(n + 1))
 
-    def pairs_of(side, moved):
+    def near_pairs(self, P):
+        """A pair's distance over all candidate choices stays within its incumbents' distance
+        +- both UAVs' largest candidate displacement: pairs that cannot reach a limit (or its
+        margin) are left out. Narrow refinement windows leave very few."""
+        lim, n = self.lim, self.n
+        inc = P[:, 0, :]
+        d_inc = np.linalg.norm(inc[:, None, :] - inc[None, :, :], axis=-1)
+        disp = np.max(np.linalg.norm(P - inc[:, None, :], axis=-1), axis=1)
+        margin = safety_margin(lim)
+        iu, ju = np.triu_indices(n, 1)
+        dn = d_inc[iu, ju]
+        reach = disp[iu] + disp[ju] + 1e-6
+        near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
+        return iu[near], ju[near]
+
+    def pairs_of(self, side, moved):
         """Indices of the near pairs whose ``side`` end is one of ``moved``."""
-        order, bounds = incidence[side]
+        order, bounds = self.incidence[side]
         return np.concatenate([order[bounds[u]:bounds[u + 1]] for u in moved])
 
-    def violations(choice, moved=None):
+    def violations(self, choice, moved=None):
         """(n, m) violation of every candidate given the others' ``choice``; ``moved``: the
         UAVs whose choice changed since the last call (only their pairs' rows change)."""
+        pa, pb, Px, Py, rows, m = self.pa, self.pb, self.Px, self.Py, self.rows, self.m
         if not len(pa):
-            return np.zeros(C.shape)
-        cx, cy = Px[ar, choice], Py[ar, choice]
+            return np.zeros(self.C.shape)
+        cx, cy = Px[self.ar, choice], Py[self.ar, choice]
         if moved is None or not rows:
             ra = rb = slice(None)
             rows["a"], rows["b"] = np.empty((len(pa), m)), np.empty((len(pa), m))
         else:
-            ra, rb = pairs_of("b", moved), pairs_of("a", moved)
+            ra, rb = self.pairs_of("b", moved), self.pairs_of("a", moved)
         rows["a"][ra] = selection_violation(np.hypot(Px[pa[ra]] - cx[pb[ra]][:, None],
-                                                     Py[pa[ra]] - cy[pb[ra]][:, None]), lim)
+                                                     Py[pa[ra]] - cy[pb[ra]][:, None]), self.lim)
         rows["b"][rb] = selection_violation(np.hypot(Px[pb[rb]] - cx[pa[rb]][:, None],
-                                                     Py[pb[rb]] - cy[pa[rb]][:, None]), lim)
+                                                     Py[pb[rb]] - cy[pa[rb]][:, None]), self.lim)
         # bincount is the fast scatter-add: one UAV is in many pairs
-        V = np.bincount(flat_a, rows["a"].ravel(), minlength=n * m)
-        V += np.bincount(flat_b, rows["b"].ravel(), minlength=n * m)
-        return V.reshape(n, m)
+        V = np.bincount(self.flat_a, rows["a"].ravel(), minlength=self.n * m)
+        V += np.bincount(self.flat_b, rows["b"].ravel(), minlength=self.n * m)
+        return V.reshape(self.n, m)
 
-    def joint(choice):
-        cx, cy = Px[ar, choice], Py[ar, choice]
+    def joint(self, choice):
+        """(violation, det) of the joint objective for ``choice``."""
+        pa, pb, ar = self.pa, self.pb, self.ar
+        cx, cy = self.Px[ar, choice], self.Py[ar, choice]
         v = float(np.sum(selection_violation(np.hypot(cx[pa] - cx[pb], cy[pa] - cy[pb]),
-                                             lim))) if len(pa) else 0.0
-        return v, float(det_sym(obj.prior + np.sum(T[ar, choice], axis=0)))
+                                             self.lim))) if len(pa) else 0.0
+        return v, float(det_sym(self.obj.prior + np.sum(self.T[ar, choice], axis=0)))
 
-    cur_v, cur_d = joint(idx)
-    moved = None
-    for _ in range(rounds):
-        chosen = T[ar, idx]
-        S = obj.prior + np.sum(chosen, axis=0)
-        others = S[None, :] - chosen  # each UAV's det with the others' terms fixed
-        sxy = others[:, 1, None] + Txy
-        scores = (others[:, 0, None] + Txx) * (others[:, 2, None] + Tyy) - sxy * sxy
-        V = violations(idx, moved)
-        ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
-        best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
-        vb, vi = V[ar, best], V[ar, idx]
-        sb, si = scores[ar, best], scores[ar, idx]
-        improve = (vb < vi - VIOLATION_TOL) | ((vb <= vi + VIOLATION_TOL) & (sb > si))
-        if not improve.any():
-            break
-        # Move the k best improvers together, halving k until the joint objective improves;
-        # k = 1 always does (an exact single-UAV improvement).
-        gain = (vi - vb) * HARD_WEIGHT + (sb - si)
+    def run(self, rounds: int) -> np.ndarray:
+        ar = self.ar
+        idx = np.zeros(self.n, dtype=int)
+        cur_v, cur_d = self.joint(idx)
+        moved = None
+        for _ in range(rounds):
+            chosen = self.T[ar, idx]
+            S = self.obj.prior + np.sum(chosen, axis=0)
+            others = S[None, :] - chosen  # each UAV's det with the others' terms fixed
+            sxy = others[:, 1, None] + self.Txy
+            scores = (others[:, 0, None] + self.Txx) * (others[:, 2, None] + self.Tyy) - sxy * sxy
+            V = self.violations(idx, moved)
+            ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
+            best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
+            vb, vi = V[ar, best], V[ar, idx]
+            sb, si = scores[ar, best], scores[ar, idx]
+            improve = (vb < vi - VIOLATION_TOL) | ((vb <= vi + VIOLATION_TOL) & (sb > si))
+            if not improve.any():
+                break
+            gain = (vi - vb) * HARD_WEIGHT + (sb - si)
+            idx, cur_v, cur_d, moved = self.move(idx, best, improve, gain, cur_v, cur_d)
+        return self.C[ar, idx]
+
+    def move(self, idx, best, improve, gain, cur_v, cur_d):
+        """Move the k best improvers together, halving k until the joint objective improves;
+        k = 1 always does (an exact single-UAV improvement)."""
         order = np.argsort(-np.where(improve, gain, -np.inf), kind="stable")
         k = int(improve.sum())
         while k >= 1:
             trial = idx.copy()
             trial[order[:k]] = best[order[:k]]
-            tv, td = joint(trial)
+            tv, td = self.joint(trial)
             if k == 1 or tv < cur_v - VIOLATION_TOL or (tv <= cur_v + VIOLATION_TOL and
                                                         td > cur_d):
                 moved = order[:k][trial[order[:k]] != idx[order[:k]]]
-                idx, cur_v, cur_d = trial, tv, td
-                break
+                return trial, tv, td, moved
             k //= 2
-    return C[ar, idx]
+        return idx, cur_v, cur_d, None  # (not reached: k = 1 always moves)

@@ -10,9 +10,12 @@ a heading outside the turn window is clipped by the UAV itself and reported as a
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+
+from fusion.params import NoParams, read_params
 
 
 @dataclass(frozen=True)
@@ -55,25 +58,35 @@ class PlanRequest:
     nuisance: tuple[str, ...] = ()
 
 
-class Planner:
+class Planner(ABC):
     """Base class of a waypoint planner (a plug-in: see ``fusion.registry``).
 
-    ``__init__(scenario, seed)`` is called once per mission; ``plan(request)`` once per step
-    with the UAVs that sent a sample, returning headings (N,) in radians. ``uses_truth`` marks
-    a reference planner that is given the true source (never a default: it bounds what a
+    ``__init__(scenario, seed)`` is called once per mission (``self.params``: its ``Params``
+    as the scenario's ``[planner.params]`` sets them); ``plan(request)`` once per step with
+    the UAVs that sent a sample, returning headings (N,) in radians. ``uses_truth`` marks a
+    reference planner that is given the true source (never a default: it bounds what a
     planner could do, it is not one a real swarm can run).
     """
 
     name = "planner"
     uses_truth = False
     max_uavs: int | None = None  # the most UAVs it can plan for (checked before a run starts)
+    Params = NoParams
+    batched = False  # swarm.sim.batch can plan many missions of it at once
 
     def __init__(self, scenario=None, seed: int = 0):
         self.scenario = scenario
         self.seed = seed
+        self.params = self.params_of(scenario) if scenario is not None else self.Params()
 
+    @classmethod
+    def params_of(cls, scenario):
+        """This plug-in's ``Params`` as the scenario sets them (exit 2 on a bad one)."""
+        return read_params(cls, scenario.planner.params, "planner")
+
+    @abstractmethod
     def plan(self, request: PlanRequest) -> np.ndarray:
-        raise NotImplementedError
+        """One heading per UAV of ``request``, in radians, within its turn window."""
 
 
 def wrap_angle(a):

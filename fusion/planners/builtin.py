@@ -3,10 +3,25 @@ pyproject.toml, found like any third-party one)."""
 
 from __future__ import annotations
 
+from typing import Annotated
+
+import msgspec
+
 from fusion.planners.base import Planner, PlanRequest
 from fusion.planners.baselines import plan_circle, plan_random, plan_straight
 from fusion.planners.fim_planner import plan_fim
 from fusion.planners.joint import JOINT_MAX_UAVS, plan_exhaustive
+from fusion.planners.nuisance import LOOKAHEAD_STEPS
+
+
+class FimParams(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    grid_count: Annotated[int, msgspec.Meta(
+        ge=9, le=721, description="headings per UAV on the first grid of its turn window")] = 81
+    refine: Annotated[int, msgspec.Meta(
+        ge=0, le=8, description="refinements around the best heading, each 10x finer")] = 3
+    lookahead_steps: Annotated[int, msgspec.Meta(
+        ge=1, le=50, description="unknown channel parameters: waypoints flown straight "
+                                 "that score a heading")] = LOOKAHEAD_STEPS
 
 
 class FimPlanner(Planner):
@@ -14,13 +29,16 @@ class FimPlanner(Planner):
     position's Schur complement of the full information."""
 
     name = "fim"
+    Params = FimParams
+    batched = True  # (fusion.batch: the known channel, default parameters)
 
     def plan(self, request: PlanRequest):
+        p = self.params
         if request.prior_full is not None:
             from fusion.planners.nuisance import plan_fim_nuisance
 
-            return plan_fim_nuisance(request)
-        return plan_fim(request)
+            return plan_fim_nuisance(request, p.grid_count, p.refine, p.lookahead_steps)
+        return plan_fim(request, p.grid_count, p.refine)
 
 
 class ClairvoyantPlanner(FimPlanner):
@@ -29,6 +47,7 @@ class ClairvoyantPlanner(FimPlanner):
 
     name = "clairvoyant"
     uses_truth = True
+    batched = False
 
     def plan(self, request: PlanRequest):
         import dataclasses

@@ -35,8 +35,9 @@ LOOKAHEAD_STEPS = 5  # 3: 97.5 % within 100 m at step 60 (N = 1); 5: 99 %; 10: 9
 
 
 class SchurObjective:
-    def __init__(self, req: PlanRequest):
+    def __init__(self, req: PlanRequest, lookahead: int = LOOKAHEAD_STEPS):
         self.req = req
+        self.lookahead = lookahead
         self.J0 = np.asarray(req.prior_full, float)
         self.inv_var = 1.0 / (req.sigma_db * req.sigma_db)
 
@@ -45,7 +46,7 @@ class SchurObjective:
         ``headings`` from ``positions`` (..., 2), and (..., 2) the first waypoint."""
         req = self.req
         h = np.asarray(headings, float)[..., None]
-        t = np.arange(1, LOOKAHEAD_STEPS + 1) * req.limits.step_m
+        t = np.arange(1, self.lookahead + 1) * req.limits.step_m
         u = np.asarray(positions, float)[..., None, :] + np.stack(
             [t * np.cos(h), t * np.sin(h)], axis=-1)  # (..., H, 2)
         g = full_gradients(req.estimate, u, req.exponent, req.d0_m, req.nuisance)
@@ -96,9 +97,10 @@ def _ascent(req: PlanRequest, obj: SchurObjective, cands, headings, sweeps: int 
     return C[ar, idx]
 
 
-def plan_fim_nuisance(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
+def plan_fim_nuisance(req: PlanRequest, grid_count: int = 81, refine: int = 3,
+                      lookahead: int = LOOKAHEAD_STEPS) -> np.ndarray:
     n = len(req.positions)
-    obj = SchurObjective(req)
+    obj = SchurObjective(req, lookahead)
     phi = req.limits.max_turn_rad
     start = _joint_start(req, obj) if n <= JOINT_MAX_UAVS else np.array(req.headings, float)
     if n <= JOINT_MAX_UAVS and request_violation(req, start) > 0:

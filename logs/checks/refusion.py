@@ -21,6 +21,12 @@ def refusion(view, res) -> None:
         res.fail(None, view.key("fusion/estimate"), None, f"cannot re-fuse the recording: {exc}")
         return
     d = out["first_difference"]
+    if d is not None and not same_numerics(view):
+        res.cannot_see(
+            f"re-fusing here differs at step {d['step']} ({d['what']}), but the recording was "
+            f"fused {elsewhere(view)}: bit for bit is a promise of one machine's floating "
+            "point (check it where it was fused)")
+        return
     if d is not None:
         est = view.ests.get(d["step"])
         res.fail(d["step"], view.key("fusion/estimate"), est.seq if est is not None else None,
@@ -32,6 +38,22 @@ def refusion(view, res) -> None:
     if c["waypoints_not_recorded"]:
         res.cannot_see(f"{c['waypoints_not_recorded']} planned waypoints are not in the "
                        "recording, so they could not be compared")
+
+
+def same_numerics(view) -> bool:
+    """Every fusion of the run computed with this machine's floating point."""
+    from fusion.numerics import fingerprint
+
+    return bool(view.numerics) and all(n == fingerprint() for n in view.numerics)
+
+
+def elsewhere(view) -> str:
+    from fusion.numerics import fingerprint
+
+    if not view.numerics:
+        return "where no numerics fingerprint was recorded (before 0.2)"
+    return (f"with numerics {', '.join(view.numerics)}, and this machine's are "
+            f"{fingerprint()}")
 
 
 @invariant("nees", warning=True)

@@ -42,6 +42,7 @@ class RunView:
     earlier_cuts: list[str] = field(default_factory=list)  # cut pieces a later one continues
     gaps: list[tuple[float, float]] = field(default_factory=list)  # between a cut piece's
     # last record and the next piece's first live token: liveliness unseen (log time, ns)
+    numerics: tuple[str, ...] = ()  # fingerprints the fusion(s) reported (fusion.numerics)
 
     @classmethod
     def of(cls, rec) -> "RunView":
@@ -65,7 +66,7 @@ class RunView:
                    missing_pieces=[n for n in range(1, numbers[-1]) if n not in numbers],
                    earlier_cuts=[f"{r.path.name}: {r.cut or 'no footer'}" for r in pieces[:-1]
                                  if not r.footer_seen],
-                   gaps=_piece_gaps(pieces))
+                   gaps=_piece_gaps(pieces), numerics=_numerics(h))
 
     @property
     def run(self) -> str | None:
@@ -198,3 +199,10 @@ def step_ranges(steps) -> str:
         else:
             groups.append([k, k])
     return ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in groups)
+
+
+def _numerics(h) -> tuple[str, ...]:
+    """The floating-point fingerprints the fusion's replicas said they compute with."""
+    return tuple(sorted({str(e.detail["numerics"]) for e in h.events()
+                         if e.sender == "fusion" and e.kind in ("start", "standby")
+                         and isinstance(e.detail, dict) and e.detail.get("numerics")}))

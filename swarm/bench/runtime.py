@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -201,71 +202,25 @@ def bench_memory(quick: bool):
 @benchmark("recorder")
 def bench_recorder(quick: bool):
     """Recorder sustained rate with nothing lost, replay --max rate, bytes per message."""
-    import subprocess
-    import tempfile
-
-    from swarm.kernel.bus import make_config, open_session, reliable_publisher
-
     count = 20000 if quick else 100000
-    rows = []
     with tempfile.TemporaryDirectory() as out, Router() as router:
-        run_id = f"bench-rec-{os.urandom(3).hex()}"
         path = Path(out) / "flood.mcap"
-        rec = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--run-id", run_id,
-                                "--connect", router.endpoint, "--output", str(path),
-                                "--no-foxglove"], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-        session = open_session(make_config("client", connect=[router.endpoint]))
-        try:
-            prefix = f"swarm/{run_id}"
-            end = time.monotonic() + 20
-            while time.monotonic() < end and not any(
-                    r.ok is not None for r in session.liveliness().get(f"{prefix}/alive/recorder/*",
-                                                                       timeout=1.0)):
-                time.sleep(0.1)
-            from swarm.kernel.messages import RssSample, encode
-
-            pub = reliable_publisher(session, f"{prefix}/uav/1/rss")
-            msgs = [encode(RssSample(run=run_id, sender="uav/1", step=i, seq=i, t_wall=0.0,
-                                     uav_id=1, position=(1234.5678 + i, -987.654321),
-                                     heading=0.123456789, rss_db=-71.23456789))
-                    for i in range(1, count + 1)]
-            t0 = time.perf_counter()
-            for m in msgs:
-                pub.put(m)
-            t_pub = time.perf_counter() - t0
-            got = 0
-            end = time.monotonic() + 120
-            from swarm.runtime.watch import recorder_status
-
-            while time.monotonic() < end:
-                st = recorder_status(session, f"{prefix}/recorder/status")
-                got = st["messages"] if st else 0
-                if got >= count:
-                    break
-                time.sleep(0.05)
-            t_all = time.perf_counter() - t0
-        finally:
-            session.close()
-            rec.send_signal(__import__("signal").SIGINT)
-            rec.wait(60)
+        msgs, t_pub, t_all = flood_recorder(router.endpoint, path, count)
         from logs.reader import read_recording
 
-        recd = read_recording(path)
-        recorded = len(recd.by_topic("/rss"))
-        rate = count / t_all
-        rows.append(result("recorder_msgs_per_s", rate, "msg/s", baseline=count / t_pub,
-                           ratio=rate / (count / t_pub),
-                           target=Target(">=", 50000, " msg/s, lost 0", on="value"),
-                           also=recorded == count, lost=count - recorded,
-                           publisher_msgs_per_s=count / t_pub))
-        rows.append(result("recording_bytes_per_msg", path.stat().st_size / max(recorded, 1),
-                           "B/msg", baseline=float(np.mean([len(m) for m in msgs])),
-                           ratio=path.stat().st_size / max(recorded, 1) / np.mean(
-                               [len(m) for m in msgs]), target="(zstd vs. raw JSON)"))
+        recorded = len(read_recording(path).by_topic("/rss"))
+        rate, raw = count / t_all, float(np.mean([len(m) for m in msgs]))
+        rows = [result("recorder_msgs_per_s", rate, "msg/s", baseline=count / t_pub,
+                       ratio=rate / (count / t_pub),
+                       target=Target(">=", 50000, " msg/s, lost 0", on="value"),
+                       also=recorded == count, lost=count - recorded,
+                       publisher_msgs_per_s=count / t_pub),
+                result("recording_bytes_per_msg", path.stat().st_size / max(recorded, 1),
+                       "B/msg", baseline=raw, ratio=path.stat().st_size / max(recorded, 1) / raw,
+                       target="(zstd vs. raw JSON)")]
         # replay --max, to the same router (nobody subscribed: the publish path only)
         p = swarm_cli("replay", str(path), "--max", "--json", "--connect", router.endpoint,
-                   "--warmup", "0")
+                      "--warmup", "0")
         res = json.loads(p.stdout)
         # end to end: read the file, select, publish every message (no subscriber attached)
         e2e = res["published"] / (res["read_s"] + res["wall_s"])
@@ -274,6 +229,51 @@ def bench_recorder(quick: bool):
                            target=Target(">=", 100000, " msg/s (read + publish)", on="value"),
                            publish_only_msgs_per_s=res["messages_per_s"]))
     return rows
+
+
+def flood_recorder(endpoint: str, path: Path, count: int):
+    """A real ``swarm record`` on ``endpoint`` sent ``count`` samples as fast as one publisher
+    can: (the messages, seconds to publish them, seconds until all were recorded)."""
+    import signal
+    import subprocess
+
+    from swarm.kernel.bus import make_config, open_session, reliable_publisher
+    from swarm.kernel.messages import RssSample, encode
+    from swarm.runtime.watch import recorder_status
+
+    run_id = f"bench-rec-{os.urandom(3).hex()}"
+    rec = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--run-id", run_id,
+                            "--connect", endpoint, "--output", str(path), "--no-foxglove"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    session = open_session(make_config("client", connect=[endpoint]))
+    try:
+        prefix = f"swarm/{run_id}"
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not any(
+                r.ok is not None for r in session.liveliness().get(f"{prefix}/alive/recorder/*",
+                                                                   timeout=1.0)):
+            time.sleep(0.1)
+        pub = reliable_publisher(session, f"{prefix}/uav/1/rss")
+        msgs = [encode(RssSample(run=run_id, sender="uav/1", step=i, seq=i, t_wall=0.0,
+                                 uav_id=1, position=(1234.5678 + i, -987.654321),
+                                 heading=0.123456789, rss_db=-71.23456789))
+                for i in range(1, count + 1)]
+        t0 = time.perf_counter()
+        for m in msgs:
+            pub.put(m)
+        t_pub = time.perf_counter() - t0
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            st = recorder_status(session, f"{prefix}/recorder/status")
+            if st and st["messages"] >= count:
+                break
+            time.sleep(0.05)
+        t_all = time.perf_counter() - t0
+    finally:
+        session.close()
+        rec.send_signal(signal.SIGINT)
+        rec.wait(60)
+    return msgs, t_pub, t_all
 
 
 if __name__ == "__main__":

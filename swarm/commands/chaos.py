@@ -81,48 +81,21 @@ def recovery_times(files) -> list[float]:
 
 def run_one(args, kinds, seed: int, out: Path) -> dict:
     """One chaos run: schedule, real `swarm run`, checker verdict, timeline."""
-    from swarm.runtime.faults.chaos import generate
     from swarm.runtime.faults.schedule import to_toml
 
     out.mkdir(parents=True, exist_ok=True)
-    if args.hosts:
-        from swarm.runtime.faults.chaos import generate_hosts
-
-        c = args.cluster
-        entries = generate_hosts(seed, hosts=[h.name for h in c.hosts],
-                                 fusion_host=c.host_of("fusion").name, uavs=args.uavs,
-                                 steps=args.steps, kinds=kinds,
-                                 replicas=len(c.fusion_hosts) > 1)
-    else:
-        entries = generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
-                           realtime=args.realtime, replicas=args.fusion_replicas,
-                           etcd_members=args.etcd_members)
+    entries = draw_schedule(args, kinds, seed)
     sched = out / "faults.toml"
     sched.write_text(to_toml(entries))
     run_id = f"chaos-{seed}"
-    run_args = ["--uavs", str(args.uavs), "--steps", str(args.steps), "--seed", str(seed),
-                "--deadline", str(args.deadline), "--pace", str(args.pace)]
-    if args.realtime:
-        run_args += ["--realtime", "--speed", str(args.speed)]
-    if args.hosts:
-        run_args += ["--hosts", str(args.hosts)]
-    if args.fusion_replicas > 1:
-        run_args += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
-                     str(args.etcd_members), "--lease-ttl", "2"]
     cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
-           "--out", str(out), "--json", "--quiet", "--overwrite", *run_args]
+           "--out", str(out), "--json", "--quiet", "--overwrite", *run_options(args, seed)]
     t = time.perf_counter()
     p, stopped = run_bounded(cmd, args.run_timeout)
-    wall = time.perf_counter() - t
     row = {"seed": seed, "schedule": str(sched), "faults": len(entries),
-           "kinds": sorted({e["kind"] for e in entries}), "wall_s": wall,
-           "reproduce": f"swarm chaos --seed {seed} --runs 1 " + " ".join(
-               [f"--uavs {args.uavs}", f"--steps {args.steps}", f"--kinds {','.join(kinds)}",
-                f"--deadline {args.deadline}"] + (["--realtime", f"--speed {args.speed}"]
-                                                  if args.realtime else [])
-               + ([f"--hosts {args.hosts}"] if args.hosts else [])
-               + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members "
-                   f"{args.etcd_members}"] if args.fusion_replicas > 1 else []))}
+           "kinds": sorted({e["kind"] for e in entries}), "wall_s": time.perf_counter() - t,
+           "reproduce": reproduce_line(args, kinds, seed), "violations": [],
+           "interrupted": stopped == "interrupted"}
     summary = None
     if p.stdout.strip():
         try:
@@ -133,43 +106,90 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     pieces = [x for x in pieces if Path(x).exists()]
     row["mcap"] = pieces[0] if pieces else None
     row["pieces"] = pieces
-    row["violations"] = []
-    row["interrupted"] = stopped == "interrupted"
-    if stopped == "timeout":
-        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
-                                  "text": f"swarm run took longer than --run-timeout "
-                                          f"{args.run_timeout:g} s and was stopped"})
-    elif stopped == "interrupted":
-        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
-                                  "text": "interrupted (Ctrl-C): the run was stopped before "
-                                          "its mission ended"})
-    elif p.returncode != 0:
-        last = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
-        row["violations"].append({"check": "run", "step": None, "key": "", "seq": None,
-                                  "text": f"swarm run exited {p.returncode}: {last}"})
+    run_failure = how_the_run_failed(args, p, stopped)
+    if run_failure:
+        row["violations"].append(violation("run", run_failure))
     if pieces:
-        try:
-            verdict = check_files(pieces)
-        except SwarmError as exc:  # a recording the checker cannot read is a failed run
-            verdict = {"status": "failed", "ok": False, "unknown": [], "checks": [],
-                       "violations": [{"check": "recording", "step": None, "key": pieces[0],
-                                       "seq": None, "text": str(exc)}], "warnings": []}
-        (out / "verdict.json").write_text(json.dumps(verdict))
-        row["violations"] += verdict["violations"]
-        row["unknown"] = verdict["unknown"]
-        row["warnings"] = verdict["warnings"]
-        row["recovery_s"] = recovery_times(pieces)
-        tl = out / f"{run_id}_timeline.png"  # drawn by the run's own report
-        row["timeline"] = str(tl) if tl.exists() else None
+        judge_recording(row, pieces, out / f"{run_id}_timeline.png", out / "verdict.json")
     elif p.returncode == 0:
-        row["violations"].append({"check": "recording", "step": None, "key": "", "seq": None,
-                                  "text": "no recording was written"})
+        row["violations"].append(violation("recording", "no recording was written"))
     row["lost"] = summary.get("lost") if summary else None
     if args.replay_check and not row["interrupted"]:
         replay_check(args, cmd, row, entries, out)
     row["status"] = "failed" if row["violations"] else "unknown" if row.get("unknown") else "ok"
     row["ok"] = row["status"] == "ok"
     return row
+
+
+def draw_schedule(args, kinds, seed: int) -> list[dict]:
+    """The seed's schedule, over this machine or over the cluster's hosts."""
+    from swarm.runtime.faults.chaos import generate, generate_hosts
+
+    if args.hosts:
+        c = args.cluster
+        return generate_hosts(seed, hosts=[h.name for h in c.hosts],
+                              fusion_host=c.host_of("fusion").name, uavs=args.uavs,
+                              steps=args.steps, kinds=kinds, replicas=len(c.fusion_hosts) > 1)
+    return generate(seed, uavs=args.uavs, steps=args.steps, kinds=kinds,
+                    realtime=args.realtime, replicas=args.fusion_replicas,
+                    etcd_members=args.etcd_members)
+
+
+def run_options(args, seed: int) -> list[str]:
+    """The options of the run of one seed (besides its schedule and outputs)."""
+    opts = ["--uavs", str(args.uavs), "--steps", str(args.steps), "--seed", str(seed),
+            "--deadline", str(args.deadline), "--pace", str(args.pace)]
+    if args.realtime:
+        opts += ["--realtime", "--speed", str(args.speed)]
+    if args.hosts:
+        opts += ["--hosts", str(args.hosts)]
+    if args.fusion_replicas > 1:
+        opts += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
+                 str(args.etcd_members), "--lease-ttl", "2"]
+    return opts
+
+
+def reproduce_line(args, kinds, seed: int) -> str:
+    """The command that runs this seed again, alone."""
+    return f"swarm chaos --seed {seed} --runs 1 " + " ".join(
+        [f"--uavs {args.uavs}", f"--steps {args.steps}", f"--kinds {','.join(kinds)}",
+         f"--deadline {args.deadline}"]
+        + (["--realtime", f"--speed {args.speed}"] if args.realtime else [])
+        + ([f"--hosts {args.hosts}"] if args.hosts else [])
+        + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members {args.etcd_members}"]
+           if args.fusion_replicas > 1 else []))
+
+
+def violation(check: str, text: str, key: str = "") -> dict:
+    return {"check": check, "step": None, "key": key, "seq": None, "text": text}
+
+
+def how_the_run_failed(args, p, stopped) -> str | None:
+    """Why the run itself did not do what was asked (None: it did)."""
+    if stopped == "timeout":
+        return f"swarm run took longer than --run-timeout {args.run_timeout:g} s and was stopped"
+    if stopped == "interrupted":
+        return "interrupted (Ctrl-C): the run was stopped before its mission ended"
+    if p.returncode != 0:
+        last = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
+        return f"swarm run exited {p.returncode}: {last}"
+    return None
+
+
+def judge_recording(row: dict, pieces: list, timeline: Path, verdict_path: Path) -> None:
+    """The checker's verdict on the run's recording, into ``row`` (and ``verdict_path``)."""
+    try:
+        verdict = check_files(pieces)
+    except SwarmError as exc:  # a recording the checker cannot read is a failed run
+        verdict = {"status": "failed", "ok": False, "unknown": [], "checks": [],
+                   "violations": [violation("recording", str(exc), key=pieces[0])],
+                   "warnings": []}
+    verdict_path.write_text(json.dumps(verdict))
+    row["violations"] += verdict["violations"]
+    row["unknown"] = verdict["unknown"]
+    row["warnings"] = verdict["warnings"]
+    row["recovery_s"] = recovery_times(pieces)
+    row["timeline"] = str(timeline) if timeline.exists() else None  # the run's own report
 
 
 def replay_check(args, cmd: list[str], row: dict, entries: list[dict], out: Path) -> None:
@@ -241,27 +261,8 @@ def run_bounded(cmd: list[str], timeout: float):
 def cmd_chaos(args) -> int:
     from swarm.commands.progress import progress_bar
 
-    if args.replay_check and args.realtime:
-        raise UsageError("--replay-check needs lockstep: a real-time run's history depends on "
-                         "its clocks")
-    if args.hosts:
-        from swarm.runtime.cluster import load
-
-        if args.realtime:
-            raise UsageError("--hosts chaos runs in lockstep (leave out --realtime)")
-        args.cluster = load(args.hosts)
-        args.uavs = len(args.cluster.uav_ids)  # the cluster's UAVs
-    kinds = chaos_kinds(args)
-    if not kinds:
-        raise UsageError("no fault kind this machine can inject was asked for")
-    out = Path(args.out)
-    earlier = sorted(out.glob("run-*")) + [p for p in [out / "summary.json"] if p.exists()]
-    if earlier and not args.overwrite:
-        raise UsageError(f"{out} holds an earlier chaos session ({earlier[0].name}, ...): "
-                         "another --out, or --overwrite to replace it")
-    for p in earlier:  # replaced whole: no stale run beside a summary that omits it
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+    kinds = checked_session(args)
+    out = claim_out(Path(args.out), args.overwrite)
     stream = human(args)
     print(f"swarm chaos: {args.runs} runs from seed {args.seed}, N={args.uavs}, "
           f"{args.steps} steps, kinds {','.join(kinds)}; results in {out}", file=stream)
@@ -285,6 +286,47 @@ def cmd_chaos(args) -> int:
 
     write_atomic(out / "summary.json", json.dumps(summary, indent=1))
     print_chaos_table(rows, stream)
+    print_reproductions(rows, stream)
+    print(f"{sum(r['ok'] for r in rows)} of {len(rows)} runs passed in {wall:.0f} s; "
+          f"{out / 'summary.json'}", file=stream)
+    if args.json:
+        print(json.dumps(summary))
+    if rows and rows[-1]["interrupted"]:
+        raise Interrupted()
+    return verdict_exit(status)
+
+
+def checked_session(args) -> list[str]:
+    """The kinds a session of ``args`` draws, once its options are known to fit together."""
+    if args.replay_check and args.realtime:
+        raise UsageError("--replay-check needs lockstep: a real-time run's history depends on "
+                         "its clocks")
+    if args.hosts:
+        from swarm.runtime.cluster import load
+
+        if args.realtime:
+            raise UsageError("--hosts chaos runs in lockstep (leave out --realtime)")
+        args.cluster = load(args.hosts)
+        args.uavs = len(args.cluster.uav_ids)  # the cluster's UAVs
+    kinds = chaos_kinds(args)
+    if not kinds:
+        raise UsageError("no fault kind this machine can inject was asked for")
+    return kinds
+
+
+def claim_out(out: Path, overwrite: bool) -> Path:
+    """The session's folder: refused when it holds an earlier session, unless replaced."""
+    earlier = sorted(out.glob("run-*")) + [p for p in [out / "summary.json"] if p.exists()]
+    if earlier and not overwrite:
+        raise UsageError(f"{out} holds an earlier chaos session ({earlier[0].name}, ...): "
+                         "another --out, or --overwrite to replace it")
+    for p in earlier:  # replaced whole: no stale run beside a summary that omits it
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def print_reproductions(rows, stream) -> None:
     for r in rows:
         if r["status"] == "failed":
             v = r["violations"][0]
@@ -293,13 +335,6 @@ def cmd_chaos(args) -> int:
         elif r["status"] == "unknown":
             print(f"seed {r['seed']} UNKNOWN ({r['unknown'][0][:160]}); reproduce with: "
                   f"{r['reproduce']}", file=stream)
-    print(f"{sum(r['ok'] for r in rows)} of {len(rows)} runs passed in {wall:.0f} s; "
-          f"{out / 'summary.json'}", file=stream)
-    if args.json:
-        print(json.dumps(summary))
-    if rows and rows[-1]["interrupted"]:
-        raise Interrupted()
-    return verdict_exit(status)
 
 
 def print_chaos_table(rows, stream) -> None:

@@ -111,22 +111,27 @@ def load_scenario(args):
 def check_plugins(args, scenario) -> None:
     """Resolve --estimator and --planner now (exit 2 on an unknown name, or a planner that
     cannot plan for this many UAVs), not in a child process later."""
-    from fusion.registry import load_estimator, load_planner
+    from fusion.registry import load_estimator, load_planner, make_estimator, make_planner
     from swarm.kernel.errors import UsageError
 
     if getattr(args, "estimator", None):
         from fusion.estimators.base import unsupported
 
-        missing = unsupported(load_estimator(args.estimator), scenario)
+        estimator = load_estimator(args.estimator)
+        missing = unsupported(estimator, scenario)
         if missing:
             raise UsageError(f"--estimator {args.estimator} cannot estimate an unknown "
                              f"{', '.join(missing)} (the scenario's [estimator] says unknown): "
                              "give it known, or use grid or ekf")
+        estimator.params_of(scenario)  # [estimator.params]: this plug-in's, in range
+        make_estimator(args.estimator, scenario, scenario.run.seed)  # every method there
     if getattr(args, "planner", None):
         planner = load_planner(args.planner)
         if planner.max_uavs is not None and scenario.uavs.count > planner.max_uavs:
             raise UsageError(f"--planner {args.planner} plans for at most {planner.max_uavs} "
                              f"UAVs, not {scenario.uavs.count}")
+        planner.params_of(scenario)  # [planner.params]
+        make_planner(args.planner, scenario, scenario.run.seed)
 
 
 def human(args):

@@ -17,6 +17,7 @@ def first_line(doc: str | None) -> str:
 def catalogue() -> dict:
     """{"estimators": [...], "planners": [...], "fault_kinds": [...]}, each entry a name, its
     source, its first doc line and what it declares."""
+    from fusion.params import describe
     from fusion.registry import (ESTIMATOR_GROUP, PLANNER_GROUP, load_estimator, load_planner,
                                  registered)
     from swarm.runtime.faults import kinds as registry
@@ -25,11 +26,15 @@ def catalogue() -> dict:
     for name, target in sorted(registered(ESTIMATOR_GROUP).items()):
         cls = load_estimator(name)
         out["estimators"].append({"name": name, "source": target, "doc": first_line(cls.__doc__),
-                                  "estimates": sorted(cls.estimates)})
+                                  "estimates": sorted(cls.estimates),
+                                  "batched": bool(vars(cls).get("batched", False)),
+                                  "params": describe(cls.Params)})
     for name, target in sorted(registered(PLANNER_GROUP).items()):
         cls = load_planner(name)
         out["planners"].append({"name": name, "source": target, "doc": first_line(cls.__doc__),
-                                "max_uavs": cls.max_uavs, "uses_truth": cls.uses_truth})
+                                "max_uavs": cls.max_uavs, "uses_truth": cls.uses_truth,
+                                "batched": bool(vars(cls).get("batched", False)),
+                                "params": describe(cls.Params)})
     for kind in registry.load().values():
         out["fault_kinds"].append({
             "name": kind.name, "doc": kind.doc, "window": kind.window,
@@ -40,6 +45,12 @@ def catalogue() -> dict:
                         "default": q.default, "range": q.describe() if q.type != "choice"
                         else list(q.choices), "doc": q.doc} for q in kind.params]})
     return out
+
+
+def param_text(params: list[dict]) -> str:
+    """``name = default (range)``, one per line ("-": none)."""
+    return "\n".join(f"{q['name']} = {q['default']} {q['range']}".rstrip()
+                     for q in params) or "-"
 
 
 def cmd_plugins(args) -> int:
@@ -53,17 +64,19 @@ def cmd_plugins(args) -> int:
         print(json.dumps(c))
     out = console(human(args), width=130)
     t = Table(title="estimators (--estimator NAME, or module:Class)")
-    for col in ("name", "estimates unknown", "source", "about"):
+    for col in ("name", "estimates unknown", escape("[estimator.params]"), "source", "about"):
         t.add_column(col)
     for e in c["estimators"]:
-        t.add_row(e["name"], ", ".join(e["estimates"]) or "-", e["source"], escape(e["doc"]))
+        t.add_row(e["name"], ", ".join(e["estimates"]) or "-", param_text(e["params"]),
+                  e["source"], escape(e["doc"]))
     out.print(t)
     t = Table(title="planners (--planner NAME, or module:Class)")
-    for col in ("name", "max UAVs", "source", "about"):
+    for col in ("name", "max UAVs", escape("[planner.params]"), "source", "about"):
         t.add_column(col)
     for p in c["planners"]:
         t.add_row(p["name"] + (" (uses the truth)" if p["uses_truth"] else ""),
-                  str(p["max_uavs"] or "any"), p["source"], escape(p["doc"]))
+                  str(p["max_uavs"] or "any"), param_text(p["params"]), p["source"],
+                  escape(p["doc"]))
     out.print(t)
     t = Table(title="fault kinds (swarm run --faults; more from $SWARM_FAULT_KINDS)")
     for col in ("kind", "window", "targets", "fields", "reproducible", "about"):

@@ -127,6 +127,12 @@ def cmd_etcd(args) -> int:
 
 
 def add_parsers(sub) -> None:
+    for add in (add_keep_parser, add_etcd_parser, add_router_parser, add_uav_parser,
+                add_fusion_parser, add_inject_parser, add_record_parser):
+        add(sub)
+
+
+def add_keep_parser(sub) -> None:
     import argparse
 
     p = sub.add_parser("keep", help="run one service of a multi-host run under the "
@@ -136,12 +142,18 @@ def add_parsers(sub) -> None:
     p.add_argument("service", nargs=argparse.REMAINDER, help="-- then the service's arguments")
     p.set_defaults(func=cmd_keep)
 
+
+def add_etcd_parser(sub) -> None:
+    import argparse
+
     p = sub.add_parser("etcd", help="an etcd member of a multi-host run with fusion replicas "
                                     "(swarm run --hosts starts it on the hosts with the etcd "
                                     "role); dies with its parent")
     p.add_argument("member", nargs=argparse.REMAINDER, help="-- then etcd's own arguments")
     p.set_defaults(func=cmd_etcd)
 
+
+def add_router_parser(sub) -> None:
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     add_zenoh(p)
     p.add_argument("--lease-s", type=positive_float, metavar="S",
@@ -149,6 +161,8 @@ def add_parsers(sub) -> None:
                         "routers use 3, so that a partition shows within seconds)")
     p.set_defaults(func=cmd_router)
 
+
+def add_uav_parser(sub) -> None:
     p = sub.add_parser("uav", help="one UAV agent process")
     p.add_argument("--id", type=positive_int, required=True, metavar="J", help="UAV id (>= 1)")
     p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"),
@@ -159,6 +173,8 @@ def add_parsers(sub) -> None:
     add_realtime(p)
     p.set_defaults(func=cmd_uav)
 
+
+def add_fusion_parser(sub) -> None:
     p = sub.add_parser("fusion", help="the fusion service (estimator + planner)")
     add_mission(p)
     add_zenoh(p)
@@ -187,6 +203,8 @@ def add_parsers(sub) -> None:
                         "late) this fusion applies to incoming samples")
     p.set_defaults(func=cmd_fusion)
 
+
+def add_inject_parser(sub) -> None:
     from swarm.runtime.faults.kinds.inject import INPUTS as INJECT_INPUTS
 
     p = sub.add_parser("inject", help="forge hostile input on a run's keys (fault injection)")
@@ -201,6 +219,8 @@ def add_parsers(sub) -> None:
     add_run_id(p, default="demo")
     p.set_defaults(func=cmd_inject)
 
+
+def add_record_parser(sub) -> None:
     p = sub.add_parser("record", help="record the bus to MCAP")
     add_mission(p)
     add_output(p)

@@ -119,6 +119,7 @@ class Run(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 KNOWN, UNKNOWN = "known", "unknown"
+PluginValue = bool | int | float | str  # a plug-in parameter's value in a scenario file
 
 
 class EstimatorModel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -130,6 +131,9 @@ class EstimatorModel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     pt_range_dbm: tuple[float, float] = (-20.0, 80.0)  # 10 uW to 100 kW: a wide flat prior
     exponent: str = KNOWN  # "known" | "unknown": the path-loss exponent lambda
     exponent_range: tuple[float, float] = (2.0, 4.5)
+    # the estimator plug-in's own parameters (its Params: ``swarm plugins`` lists them),
+    # checked against the plug-in the run uses
+    params: dict[str, PluginValue] = msgspec.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("pt", "exponent"):
@@ -161,6 +165,13 @@ class EstimatorModel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
             ("path_loss_exponent",) if self.exponent_unknown else ())
 
 
+class PlannerModel(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """What the scenario asks of the planner plug-in: its parameters (its Params: ``swarm
+    plugins`` lists them), checked against the planner the run uses."""
+
+    params: dict[str, PluginValue] = msgspec.field(default_factory=dict)
+
+
 class TruthChannel(msgspec.Struct, forbid_unknown_fields=True, frozen=True, omit_defaults=True):
     """The channel the sensors measure with, where it differs from ``[channel]`` (the
     estimator's model); an absent key is the same as there."""
@@ -177,6 +188,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     uavs: Uavs = msgspec.field(default_factory=Uavs)
     run: Run = msgspec.field(default_factory=Run)
     estimator: EstimatorModel = msgspec.field(default_factory=EstimatorModel)
+    planner: PlannerModel = msgspec.field(default_factory=PlannerModel)
     truth: TruthChannel = msgspec.field(default_factory=TruthChannel)
 
     def __post_init__(self) -> None:

@@ -35,7 +35,7 @@ def parse(text: str, source: str, error: type[Exception]) -> dict:
 
 
 def literal(value) -> str:
-    """A TOML literal for a bool, number, string or list of them."""
+    """A TOML literal for a bool, number, string, list of them, or a table of them (inline)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
@@ -46,4 +46,6 @@ def literal(value) -> str:
         return "[" + ", ".join(literal(v) for v in value) + "]"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {literal(v)}" for k, v in value.items()) + "}"
     raise TypeError(value)

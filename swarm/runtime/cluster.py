@@ -32,10 +32,27 @@ from dataclasses import dataclass, field
 
 from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
+from swarm.kernel.filekeys import FileKey
 
 NAME = re.compile(r"[a-z][a-z0-9-]{0,30}\Z")
-SSH_KEYS = {"options", "swarm", "workdir", "port"}
-HOST_KEYS = {"name", "ssh", "address", "roles"}
+SSH_KEYS = {  # [ssh]: what every ssh call gets
+    "options": FileKey("list of strings", "extra ssh(1) arguments", []),
+    "swarm": FileKey("string", "the command that runs the project on a host", "swarm"),
+    "workdir": FileKey("string", "an absolute path: where a host keeps a run's files "
+                                 "(scenario, recording)", "/tmp/swarm"),
+    "port": FileKey("integer", "every host's router port (etcd: port + 1, + 2)", 7447,
+                    lo=1, hi=65533),
+}
+HOST_KEYS = {  # [[host]], one table per machine
+    "name": FileKey("string", "[a-z][a-z0-9-]*, at most 31 characters, unique"),
+    "ssh": FileKey("string", "the ssh destination (user@host); \"local\": this machine, no "
+                             "ssh"),
+    "address": FileKey("string", "an address or a name: where the other hosts reach this "
+                                 "host's services"),
+    "roles": FileKey("list of strings", "router, recorder (one in the cluster), fusion (one "
+                                        "host, or several: replicas elected through etcd), "
+                                        "etcd (1, 3 or 5 hosts, with replicas), uav/J"),
+}
 SINGLE_ROLES = ("recorder",)
 SERVICE_ROLES = ("router", "recorder", "fusion", "etcd")
 ETCD_MEMBERS = (1, 3, 5)  # odd: a majority survives (n - 1) / 2 members down
@@ -150,10 +167,10 @@ def _host(e, i: int, source: str) -> Host:
     where = f"host {i}"
     if not isinstance(e, dict):
         _fail(source, where, "must be a table ([[host]])")
-    if set(e) - HOST_KEYS:
-        _fail(source, where, f"unknown key {sorted(set(e) - HOST_KEYS)[0]!r} (a host has "
+    if set(e) - set(HOST_KEYS):
+        _fail(source, where, f"unknown key {sorted(set(e) - set(HOST_KEYS))[0]!r} (a host has "
                              f"{', '.join(sorted(HOST_KEYS))})")
-    for key in ("name", "ssh", "address", "roles"):
+    for key in (k for k, declared in HOST_KEYS.items() if declared.required):
         if key not in e:
             _fail(source, where, f"{key} is missing")
     name = e["name"]
@@ -182,18 +199,19 @@ def parse(data: dict, source: str = "cluster") -> Cluster:
     ssh = data.get("ssh", {})
     if not isinstance(ssh, dict):
         _fail(source, "ssh", "must be a table")
-    if set(ssh) - SSH_KEYS:
-        _fail(source, "ssh", f"unknown key {sorted(set(ssh) - SSH_KEYS)[0]!r} (it has "
+    if set(ssh) - set(SSH_KEYS):
+        _fail(source, "ssh", f"unknown key {sorted(set(ssh) - set(SSH_KEYS))[0]!r} (it has "
                              f"{', '.join(sorted(SSH_KEYS))})")
-    options = _strings(ssh.get("options", []), source, "ssh: options")
-    swarm = ssh.get("swarm", "swarm")
+    options = _strings(ssh.get("options", SSH_KEYS["options"].default), source, "ssh: options")
+    swarm = ssh.get("swarm", SSH_KEYS["swarm"].default)
     if not isinstance(swarm, str) or not shlex.split(swarm):
         _fail(source, "ssh: swarm", "must be a command, e.g. \"swarm\" or \"/opt/venv/bin/swarm\"")
-    workdir = ssh.get("workdir", "/tmp/swarm")
+    workdir = ssh.get("workdir", SSH_KEYS["workdir"].default)
     if not isinstance(workdir, str) or not workdir.startswith("/") or "'" in workdir:
         _fail(source, "ssh: workdir", "must be an absolute path")
-    port = ssh.get("port", 7447)
-    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65533:
+    port, declared = ssh.get("port", SSH_KEYS["port"].default), SSH_KEYS["port"]
+    if isinstance(port, bool) or not isinstance(port, int) or \
+            not declared.lo <= port <= declared.hi:
         _fail(source, "ssh: port", f"must be a port number, got {port!r}")
     entries = data.get("host", [])
     if not isinstance(entries, list) or not entries:

@@ -197,7 +197,10 @@ class RunFaultHost:
         self.mission.control("resume", step, members=alive, excused=list(excused))
 
     def backfill(self) -> None:
-        self.mission.control("backfill", 0)
+        if self.mission.args.realtime:  # the schedule's clock does not wait
+            self.mission.control("backfill", 0)
+        else:  # between two steps: done before the fusion goes on
+            self.mission.request_backfill()
 
     def uav_ids(self, target: str) -> list[int]:
         return [int(target[4:])] if target.startswith("uav/") else []

@@ -17,6 +17,8 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.kernel.messages import check_run_id
+from swarm.kernel.timemode import time_mode
+from swarm.runtime.ending import MissionEnd
 from swarm.runtime.replicas import ReplicaSet
 from swarm.runtime.run_files import RunFiles
 from swarm.runtime.run_summary import summarize
@@ -29,7 +31,7 @@ def keeps_journal(name: str) -> bool:
     return name.startswith(("uav-", "fusion"))
 
 
-class Mission(ReplicaSet):
+class Mission(ReplicaSet, MissionEnd):
     """One mission's processes on this machine (or against --connect), from claiming its
     files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
     ``advance(step, info=)`` (the command layer's progress bar); ``viewer(launcher, run_id,
@@ -76,7 +78,8 @@ class Mission(ReplicaSet):
         self.first_step_s = None
         self.interrupted = False
         self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]
-        self.mode = ["--realtime", "--speed", str(args.speed)] if args.realtime else []
+        # the children's time mode, as options (swarm.kernel.timemode)
+        self.mode = time_mode(args.realtime, scenario.uavs.period_s, args.speed).args()
         self.fusion_args = [*self.common, "--estimator", args.estimator, "--planner",
                             args.planner, "--deadline", str(args.deadline), "--pace",
                             str(args.pace), *self.mode,
@@ -348,60 +351,6 @@ class Mission(ReplicaSet):
         if n.t0 is None and est and self.args.realtime and est.get("t0_wall"):
             n.t0 = float(est["t0_wall"])
         n.tick()
-
-    def wind_down(self) -> None:
-        """Mission over: the UAVs and the fusion finish by themselves; then wait until the
-        recorder has every sender's goodbye (nothing still in flight)."""
-        from swarm.runtime.watch import recorder_status
-
-        if self.nemesis is not None:
-            from swarm.runtime.fault_setup import check_schedule_done
-
-            self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
-            check_schedule_done(self.nemesis)
-        from swarm.runtime.launcher import is_router
-
-        end = time.monotonic() + 15.0
-        while time.monotonic() < end and any(c.alive for c in self.launcher.children
-                                             if c.name not in ("recorder", "viewer")
-                                             and not is_router(c.name)):
-            time.sleep(0.05)
-        self.final_backfill()
-        self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
-        expected = {"launcher", "fusion"} | {
-            f"uav/{c.name[4:]}" for c in self.launcher.children
-            if c.name.startswith("uav-") and c.proc.poll() == 0}
-        status_key = f"{self.keys.prefix}/recorder/status"
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end:
-            st = recorder_status(self.session, status_key)
-            if st is not None and expected <= set(st.get("byes", [])):
-                break
-            time.sleep(0.1)
-
-    def final_backfill(self, timeout: float = 15.0) -> None:
-        """After a run with faults: the recorder records what anyone kept and it missed (a
-        message lost live while it was cut off), and we wait until it has done this very
-        request (its number is the request's sequence number)."""
-        from swarm.runtime.watch import recorder_status
-
-        if self.nemesis is None:
-            return
-        key = f"{self.keys.prefix}/recorder/status"
-        end = time.monotonic() + timeout
-        # a recorder busy with an earlier backfill answers late: ask until it does
-        while recorder_status(self.session, key) is None:
-            if time.monotonic() > end:
-                return  # no recorder answers: the loss count will say what is missing
-            self.watch.pump(0.05)
-        ticket = self.me.seq + 1
-        self.control("backfill", ticket)
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            st = recorder_status(self.session, key)
-            if st is not None and st.get("answered", 0) >= ticket and not st.get("queued"):
-                return
-            self.watch.pump(0.1)  # answers the recorder's query for our own journal
 
     def shutdown(self) -> None:
         """Heal what is still open, stop every child, remove the namespaces; the guardian is

@@ -88,65 +88,75 @@ def _rule(rid, messages, keys, flows=("ingress", "egress")):
 def acl(run_id: str, uav_ids: list[int]) -> dict:
     """The router's access_control block for one run (default deny)."""
     p = f"swarm/{run_id}"
-    rules, subjects, policies = [], [], []
-
-    def grant(subject: str, *rule_list):
-        # Everyone may learn where subscribers and queryables are (declarations only, no
-        # data): a publisher that is not told of a subscriber sends nothing to it.
-        rule_list = rule_list + (_rule("", ["declare_subscriber", "declare_queryable"],
-                                       [f"{p}/**"], flows=("egress",)),)
-        subjects.append({"id": subject, "cert_common_names": [subject]})
-        ids = []
-        for i, r in enumerate(rule_list):
-            r = dict(r, id=f"{subject}-{i}")  # (rule templates are shared between subjects)
-            rules.append(r)
-            ids.append(r["id"])
-        policies.append({"id": f"{subject}-policy", "rules": ids, "subjects": [subject]})
-
-    def send(keys):  # publish on keys
-        return _rule("", ["put", "delete"], keys, flows=("ingress",))
-
-    def receive(keys):  # subscribe to keys and be sent their data
-        return [_rule("", ["declare_subscriber"], keys, flows=("ingress",)),
-                _rule("", ["put", "delete"], keys, flows=("egress",))]
-
+    block = AclBlock(p)
     for j in uav_ids:
-        grant(f"uav-{j}",
-              send([f"{p}/uav/{j}/rss", f"{p}/event"]),
-              *receive([f"{p}/uav/{j}/waypoint", f"{p}/fusion/estimate"]),
-              _rule("", ["liveliness_token"], [f"{p}/alive/uav/{j}"], flows=("ingress",)),
-              _rule("", ["declare_queryable", "reply"], [f"{p}/uav/{j}/history"],
-                    flows=("ingress",)),
-              _rule("", ["query"], [f"{p}/uav/{j}/history"], flows=("egress",)),
-              _rule("", ["query"], [f"{p}/fusion/poses"], flows=("ingress",)),
-              _rule("", ["reply"], [f"{p}/fusion/poses"], flows=("egress",)))
+        block.grant(f"uav-{j}",
+                    _sends([f"{p}/uav/{j}/rss", f"{p}/event"]),
+                    *_receives([f"{p}/uav/{j}/waypoint", f"{p}/fusion/estimate"]),
+                    _token(f"{p}/alive/uav/{j}"), *_serves(f"{p}/uav/{j}/history"),
+                    *_asks(f"{p}/fusion/poses"))
     watch_alive = [_rule("", ["declare_liveliness_subscriber", "liveliness_query"],
                          [f"{p}/alive/**"], flows=("ingress",)),
                    _rule("", ["liveliness_token"], [f"{p}/alive/**"], flows=("egress",))]
-    grant("fusion",
-          send([f"{p}/uav/*/waypoint", f"{p}/fusion/estimate", f"{p}/event"]),
-          *receive([f"{p}/uav/*/rss"]), *watch_alive,
-          _rule("", ["liveliness_token"], [f"{p}/alive/fusion/*"], flows=("ingress",)),
-          _rule("", ["query"], [f"{p}/uav/*/history"], flows=("ingress",)),
-          _rule("", ["reply"], [f"{p}/uav/*/history"], flows=("egress",)),
-          _rule("", ["declare_queryable", "reply"], [f"{p}/fusion/poses"], flows=("ingress",)),
-          _rule("", ["query"], [f"{p}/fusion/poses"], flows=("egress",)))
-    grant("recorder",
-          *receive([f"{p}/**"]), *watch_alive,
-          send([f"{p}/truth", f"{p}/event"]),
-          _rule("", ["liveliness_token"], [f"{p}/alive/recorder/*"], flows=("ingress",)),
-          _rule("", ["query"], [f"{p}/uav/*/history"], flows=("ingress",)),  # --backfill
-          _rule("", ["reply"], [f"{p}/uav/*/history"], flows=("egress",)),
-          _rule("", ["declare_queryable", "reply"], [f"{p}/recorder/status"],
-                flows=("ingress",)),
-          _rule("", ["query"], [f"{p}/recorder/status"], flows=("egress",)))
-    grant("launcher",
-          send([f"{p}/truth", f"{p}/event"]),
-          *receive([f"{p}/fusion/estimate"]), *watch_alive,
-          _rule("", ["query"], [f"{p}/recorder/status"], flows=("ingress",)),
-          _rule("", ["reply"], [f"{p}/recorder/status"], flows=("egress",)))
-    return {"enabled": True, "default_permission": DEFAULT_PERMISSION, "rules": rules,
-            "subjects": subjects, "policies": policies}
+    block.grant("fusion",
+                _sends([f"{p}/uav/*/waypoint", f"{p}/fusion/estimate", f"{p}/event"]),
+                *_receives([f"{p}/uav/*/rss"]), *watch_alive, _token(f"{p}/alive/fusion/*"),
+                *_asks(f"{p}/uav/*/history"), *_serves(f"{p}/fusion/poses"))
+    block.grant("recorder",
+                *_receives([f"{p}/**"]), *watch_alive, _sends([f"{p}/truth", f"{p}/event"]),
+                _token(f"{p}/alive/recorder/*"),
+                *_asks(f"{p}/uav/*/history"),  # --backfill
+                *_serves(f"{p}/recorder/status"))
+    block.grant("launcher",
+                _sends([f"{p}/truth", f"{p}/event"]),
+                *_receives([f"{p}/fusion/estimate"]), *watch_alive,
+                *_asks(f"{p}/recorder/status"))
+    return {"enabled": True, "default_permission": DEFAULT_PERMISSION, "rules": block.rules,
+            "subjects": block.subjects, "policies": block.policies}
+
+
+class AclBlock:
+    """Rules, subjects and policies of an access_control block, a subject at a time."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self.rules, self.subjects, self.policies = [], [], []
+
+    def grant(self, subject: str, *rule_list) -> None:
+        # Everyone may learn where subscribers and queryables are (declarations only, no
+        # data): a publisher that is not told of a subscriber sends nothing to it.
+        rule_list = rule_list + (_rule("", ["declare_subscriber", "declare_queryable"],
+                                       [f"{self.prefix}/**"], flows=("egress",)),)
+        self.subjects.append({"id": subject, "cert_common_names": [subject]})
+        ids = []
+        for i, r in enumerate(rule_list):
+            r = dict(r, id=f"{subject}-{i}")  # (rule templates are shared between subjects)
+            self.rules.append(r)
+            ids.append(r["id"])
+        self.policies.append({"id": f"{subject}-policy", "rules": ids, "subjects": [subject]})
+
+
+def _sends(keys) -> dict:  # publish on keys
+    return _rule("", ["put", "delete"], keys, flows=("ingress",))
+
+
+def _receives(keys) -> list:  # subscribe to keys and be sent their data
+    return [_rule("", ["declare_subscriber"], keys, flows=("ingress",)),
+            _rule("", ["put", "delete"], keys, flows=("egress",))]
+
+
+def _token(key: str) -> dict:  # hold a liveliness token
+    return _rule("", ["liveliness_token"], [key], flows=("ingress",))
+
+
+def _serves(key: str) -> list:  # answer queries on key
+    return [_rule("", ["declare_queryable", "reply"], [key], flows=("ingress",)),
+            _rule("", ["query"], [key], flows=("egress",))]
+
+
+def _asks(key: str) -> list:  # query key and be sent the replies
+    return [_rule("", ["query"], [key], flows=("ingress",)),
+            _rule("", ["reply"], [key], flows=("egress",))]
 
 
 def tls_block(pki: dict, name: str, listen: bool) -> dict:

@@ -20,10 +20,16 @@ from swarm.kernel.channel import draw_source, noise_series, rss_mean
 
 
 def batch_supported(scenario, estimator: str, planner: str) -> bool:
-    """The built-in grid estimator and fim planner by name (a plug-in of another name runs
-    one mission at a time, even if it wraps them)."""
-    return (estimator == "grid" and planner == "fim" and scenario.uavs.count <= BATCH_MAX_UAVS
-            and not scenario.estimator.nuisance)
+    """An estimator and a planner that both declare ``batched`` (the arrays here are the
+    grid filter's and the det-FIM planner's), the known channel, their default parameters."""
+    from fusion.registry import load_estimator, load_planner
+
+    # declared by the class itself: a subclass that changes the plan is not what the arrays
+    # here compute, unless it says so again
+    return (vars(load_estimator(estimator)).get("batched", False)
+            and vars(load_planner(planner)).get("batched", False)
+            and scenario.uavs.count <= BATCH_MAX_UAVS and not scenario.estimator.nuisance
+            and not scenario.estimator.params and not scenario.planner.params)
 
 
 def run_missions(scenario, seeds, keep_positions: bool = False,

@@ -49,9 +49,7 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
     statistics are deterministic. ``progress(done)`` is called with the runs done so far
     (fractional while batches are under way).
     """
-    import multiprocessing as mp
     import os
-    import queue as queue_mod
 
     base = scenario.run.seed
     if batched is None:
@@ -61,34 +59,48 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
     if batched:
         chunk = max(1, min(BATCH_CHUNK, -(-runs // workers)))
         jobs = [(scenario, seeds[i:i + chunk], keep_positions) for i in range(0, runs, chunk)]
-        work = _run_batch
     else:
         jobs = [(scenario, estimator, planner, s, keep_positions) for s in seeds]
-        work = _run_one
-    results: list[MissionResult | None] = [None] * runs
-    finished = 0
-    run_steps = 0  # steps advanced by batched runs so far: a step of a batch of c runs adds c
-
-    def collect(out):
-        nonlocal finished
-        for res in out if isinstance(out, list) else [out]:
-            results[res.seed - base] = res
-            finished += 1
-
-    def report():
-        if progress:
-            progress(max(finished, min(run_steps / max(scenario.run.steps, 1), runs)))
-
-    def stepped(n):
-        nonlocal run_steps
-        run_steps += n
-        report()
-
+    tally = Tally(runs, scenario.run.steps, base, progress)
     if workers <= 1 or len(jobs) == 1:
         for job in jobs:
-            collect(_run_batch(job, stepped) if batched else work(job))
-            report()
-        return results  # type: ignore[return-value]
+            tally.collect(_run_batch(job, tally.stepped) if batched else _run_one(job))
+            tally.report()
+    else:
+        run_in_pool(jobs, _run_batch if batched else _run_one, workers, tally)
+    return tally.results
+
+
+class Tally:
+    """The results in seed order as they come, and the progress: runs done, or (while
+    batches are under way) the steps advanced, a step of a batch of c runs counting c."""
+
+    def __init__(self, runs: int, steps: int, base_seed: int, progress=None):
+        self.runs, self.steps, self.base, self.progress = runs, steps, base_seed, progress
+        self.results: list = [None] * runs
+        self.finished = 0
+        self.run_steps = 0
+
+    def collect(self, out) -> None:
+        for res in out if isinstance(out, list) else [out]:
+            self.results[res.seed - self.base] = res
+            self.finished += 1
+
+    def stepped(self, n: int) -> None:
+        self.run_steps += n
+        self.report()
+
+    def report(self) -> None:
+        if self.progress:
+            self.progress(max(self.finished,
+                              min(self.run_steps / max(self.steps, 1), self.runs)))
+
+
+def run_in_pool(jobs, work, workers: int, tally: Tally) -> None:
+    """``work(job)`` for every job on spawned worker processes, progress as they go."""
+    import multiprocessing as mp
+    import queue as queue_mod
+
     ctx = mp.get_context("spawn")
     steps_queue = ctx.Queue()
     with ctx.Pool(min(workers, len(jobs)), initializer=_set_progress_queue,
@@ -96,20 +108,19 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
         pending = [pool.apply_async(work, (job,)) for job in jobs]
         while pending:
             try:
-                run_steps += steps_queue.get(timeout=0.2)
+                tally.run_steps += steps_queue.get(timeout=0.2)
                 while True:
-                    run_steps += steps_queue.get_nowait()
+                    tally.run_steps += steps_queue.get_nowait()
             except queue_mod.Empty:
                 pass
             still = []
             for job in pending:
                 if job.ready():
-                    collect(job.get())  # a worker's exception surfaces here
+                    tally.collect(job.get())  # a worker's exception surfaces here
                 else:
                     still.append(job)
             pending = still
-            report()
-    return results  # type: ignore[return-value]
+            tally.report()
 
 
 def summary(scenario, estimator: str, planner: str, results: list[MissionResult],

@@ -32,9 +32,18 @@ from pathlib import Path
 
 from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
+from swarm.kernel.filekeys import FileKey
 
-SWEEP_KEYS = {"runs": int, "steps": int, "seed": int, "scenario": str}
-PLAIN_KEYS = {"uavs": int, "planner": str, "estimator": str}
+SWEEP_KEYS = {  # [sweep]
+    "runs": FileKey("integer", "Monte Carlo runs of every cell", 200, lo=1, hi=1_000_000),
+    "steps": FileKey("integer", "steps of every run", 60, lo=1, hi=100000),
+    "seed": FileKey("integer", "the first run's seed (run r has seed + r, in every cell)", 0,
+                    lo=0),
+    "scenario": FileKey("string", "a scenario file, relative to the sweep file: every cell's "
+                                  "starting point (default: the paper's)", None),
+}
+PY_TYPES = {"integer": int, "string": str}
+PLAIN_KEYS = {"uavs": int, "planner": str, "estimator": str}  # [grid], besides scenario fields
 ROOT = Path(__file__).resolve().parents[2]
 NUMERICS = ("swarm/kernel", "swarm/sim", "agents", "fusion")  # what a cell's numbers depend on
 
@@ -100,30 +109,53 @@ MAX_CELLS = 10_000  # a bigger grid is a mistake more often than a plan: refused
 
 def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sweep:
     """A validated sweep (every error one line naming the key, exit 2)."""
-    from swarm.kernel.scenario import ScenarioError, from_dict, load, with_overrides
+    from swarm.kernel.scenario import load
 
     if not isinstance(data, dict):
         raise UsageError(f"{source}: not a sweep file")
     for key in data:
         if key not in ("sweep", "grid"):
             _fail(source, key, "unknown key (a sweep file has [sweep] and [grid])")
-    params = data.get("sweep", {})
+    params = parse_params(data.get("sweep", {}), source)
+    runs, steps, seed = (params.get(k, SWEEP_KEYS[k].default) for k in ("runs", "steps", "seed"))
+    base = load((base_dir or Path(".")) / params["scenario"]) if "scenario" in params else None
+    grid = parse_grid(data.get("grid", {}), source)
+    cells = math.prod(len(v) for v in grid.values())
+    if cells > MAX_CELLS:
+        _fail(source, "grid", f"has {cells} cells ({cells * runs} runs): more than "
+                              f"{MAX_CELLS}; split the sweep")
+    sweep = Sweep(runs, steps, seed, grid, source=source)
+    keys = list(grid)
+    for combo in itertools.product(*(grid[k] for k in keys)):
+        sweep.cells.append(make_cell(dict(zip(keys, combo)), base, runs, steps, seed, source))
+    version = code_version()
+    for cell in sweep.cells:
+        cell.key = cell_key(cell, version)
+    return sweep
+
+
+def parse_params(params, source: str) -> dict:
+    """The ``[sweep]`` table, checked key by key."""
     if not isinstance(params, dict):
         _fail(source, "sweep", "must be a table")
     for key, v in params.items():
         if key not in SWEEP_KEYS:
             _fail(source, f"sweep.{key}", f"unknown key (one of {', '.join(SWEEP_KEYS)})")
-        if not _typed(v, SWEEP_KEYS[key]):
-            _fail(source, f"sweep.{key}", f"must be {SWEEP_KEYS[key].__name__}, got {v!r}")
-    runs, steps, seed = params.get("runs", 200), params.get("steps", 60), params.get("seed", 0)
-    if not 1 <= runs <= 1_000_000:
-        _fail(source, "sweep.runs", f"must be in [1, 1000000], got {runs}")
-    if not 1 <= steps <= 100000:
-        _fail(source, "sweep.steps", f"must be in [1, 100000], got {steps}")
-    if seed < 0:
-        _fail(source, "sweep.seed", f"must be >= 0, got {seed}")
-    base = load((base_dir or Path(".")) / params["scenario"]) if "scenario" in params else None
-    grid = data.get("grid", {})
+        want = PY_TYPES[SWEEP_KEYS[key].type]
+        if not _typed(v, want):
+            _fail(source, f"sweep.{key}", f"must be {want.__name__}, got {v!r}")
+    for key, declared in SWEEP_KEYS.items():
+        v = params.get(key, declared.default)
+        if declared.lo is not None and declared.hi is not None and \
+                not declared.lo <= v <= declared.hi:
+            _fail(source, f"sweep.{key}", f"must be in [{declared.lo}, {declared.hi}], got {v}")
+        if declared.lo is not None and declared.hi is None and v < declared.lo:
+            _fail(source, f"sweep.{key}", f"must be >= {declared.lo}, got {v}")
+    return params
+
+
+def parse_grid(grid, source: str) -> dict:
+    """The ``[grid]`` table: known keys, each a non-empty list of distinct typed values."""
     if not isinstance(grid, dict) or not grid:
         _fail(source, "grid", "must be a table with at least one key")
     fields = scenario_fields()
@@ -140,42 +172,43 @@ def parse(data: dict, source: str = "sweep", base_dir: Path | None = None) -> Sw
                 _fail(source, f"grid.{key}", f"values must be {check.__name__}, got {v!r}")
         if len(set(map(json.dumps, values))) != len(values):
             _fail(source, f"grid.{key}", "has a value twice")
-    cells = math.prod(len(v) for v in grid.values())
-    if cells > MAX_CELLS:
-        _fail(source, "grid", f"has {cells} cells ({cells * runs} runs): more than "
-                              f"{MAX_CELLS}; split the sweep")
+    return grid
+
+
+def make_cell(settings: dict, base, runs: int, steps: int, seed: int, source: str) -> Cell:
+    """One grid cell's scenario, checked like a scenario file, and its plug-ins, checked
+    against it."""
     from fusion.estimators.base import unsupported
     from fusion.registry import load_estimator, load_planner
+    from swarm.kernel.scenario import ScenarioError, from_dict, with_overrides
 
-    sweep = Sweep(runs, steps, seed, grid, source=source)
-    keys = list(grid)
-    for combo in itertools.product(*(grid[k] for k in keys)):
-        settings = dict(zip(keys, combo))
-        d = (base.to_dict() if base is not None else from_dict({}).to_dict())
-        for k, v in settings.items():
-            if "." in k:
-                section, name = k.split(".", 1)
-                d[section][name] = v
-        try:
-            sc = with_overrides(from_dict(d, source), uavs=settings.get("uavs"), seed=seed,
-                                steps=steps)
-        except ScenarioError as exc:
-            raise UsageError(f"{source}: grid cell {settings}: {exc}") from None
-        estimator = settings.get("estimator", "grid")
-        planner = settings.get("planner", "fim")
-        missing = unsupported(load_estimator(estimator), sc)
-        if missing:
-            _fail(source, "grid.estimator", f"{estimator} cannot estimate an unknown "
-                                            f"{', '.join(missing)} (a cell's [estimator])")
-        p = load_planner(planner)
-        if p.max_uavs is not None and sc.uavs.count > p.max_uavs:
-            _fail(source, "grid.planner", f"{planner} plans for at most {p.max_uavs} UAVs, "
-                                          f"a cell has {sc.uavs.count}")
-        sweep.cells.append(Cell(settings, sc, estimator, planner, runs, seed))
-    version = code_version()
-    for cell in sweep.cells:
-        cell.key = cell_key(cell, version)
-    return sweep
+    d = (base.to_dict() if base is not None else from_dict({}).to_dict())
+    for k, v in settings.items():
+        if "." in k:
+            section, name = k.split(".", 1)
+            d[section][name] = v
+    try:
+        sc = with_overrides(from_dict(d, source), uavs=settings.get("uavs"), seed=seed,
+                            steps=steps)
+    except ScenarioError as exc:
+        raise UsageError(f"{source}: grid cell {settings}: {exc}") from None
+    estimator = settings.get("estimator", "grid")
+    planner = settings.get("planner", "fim")
+    e = load_estimator(estimator)
+    missing = unsupported(e, sc)
+    if missing:
+        _fail(source, "grid.estimator", f"{estimator} cannot estimate an unknown "
+                                        f"{', '.join(missing)} (a cell's [estimator])")
+    p = load_planner(planner)
+    if p.max_uavs is not None and sc.uavs.count > p.max_uavs:
+        _fail(source, "grid.planner", f"{planner} plans for at most {p.max_uavs} UAVs, "
+                                      f"a cell has {sc.uavs.count}")
+    try:
+        e.params_of(sc)
+        p.params_of(sc)
+    except UsageError as exc:
+        raise UsageError(f"{source}: grid cell {settings}: {exc}") from None
+    return Cell(settings, sc, estimator, planner, runs, seed)
 
 
 def load_file(path) -> Sweep:

@@ -25,3 +25,15 @@ class CoarseGrid(GridEstimator):
 def spiral(request):
     """A planner as a plain function: keep turning left at the limit."""
     return np.asarray(request.headings, float) + request.limits.max_turn_rad
+
+
+class HalfBuilt(GridEstimator.__mro__[1]):  # fusion.estimators.base.Estimator
+    """An estimator that forgot ``update`` and ``covariance``: refused, not a traceback."""
+
+    @classmethod
+    def from_scenario(cls, scenario, seed):
+        return cls()
+
+    @property
+    def estimate(self):
+        return np.zeros(2)

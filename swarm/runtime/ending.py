@@ -1,0 +1,71 @@
+"""A mission's end (a ``Mission`` part): open fault windows closed, the children finishing
+by themselves, the recorder's last backfill, and every sender's goodbye recorded before the
+summary; and the backfill request the nemesis makes after a heal.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+class MissionEnd:
+    """The ending half of ``swarm.runtime.mission.Mission`` (its launcher, session, watch)."""
+
+    def wind_down(self) -> None:
+        """Mission over: the UAVs and the fusion finish by themselves; then wait until the
+        recorder has every sender's goodbye (nothing still in flight)."""
+        from swarm.runtime.watch import recorder_status
+
+        if self.nemesis is not None:
+            from swarm.runtime.fault_setup import check_schedule_done
+
+            self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
+            check_schedule_done(self.nemesis)
+        from swarm.runtime.launcher import is_router
+
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and any(c.alive for c in self.launcher.children
+                                             if c.name not in ("recorder", "viewer")
+                                             and not is_router(c.name)):
+            time.sleep(0.05)
+        self.final_backfill()
+        self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
+        expected = {"launcher", "fusion"} | {
+            f"uav/{c.name[4:]}" for c in self.launcher.children
+            if c.name.startswith("uav-") and c.proc.poll() == 0}
+        status_key = self.keys.recorder_status
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            st = recorder_status(self.session, status_key)
+            if st is not None and expected <= set(st.get("byes", [])):
+                break
+            time.sleep(0.1)
+
+    def final_backfill(self, timeout: float = 15.0) -> None:
+        """After a run with faults: the recorder records what anyone kept and it missed (a
+        message lost live while it was cut off)."""
+        if self.nemesis is not None:
+            self.request_backfill(timeout)
+
+    def request_backfill(self, timeout: float = 15.0) -> bool:
+        """Ask the recorder to record what anyone kept and it missed, and wait until it has
+        done this very request (its number is the request's sequence number). A request
+        sent the moment a cut-off recorder is back can miss it (its subscriber not yet
+        declared again at the router), so one the idle recorder has not seen is sent again:
+        otherwise what only the fusion kept would be lost with the fusion's exit."""
+        from swarm.runtime.watch import recorder_status
+
+        key = self.keys.recorder_status
+        end = time.monotonic() + timeout
+        ticket, sent = 0, 0.0
+        while time.monotonic() < end:
+            st = recorder_status(self.session, key)  # None: busy (a backfill) or not there
+            if st is not None and ticket and st.get("answered", 0) >= ticket \
+                    and not st.get("queued"):
+                return True
+            if st is not None and not st.get("queued") and time.monotonic() - sent > 1.0:
+                ticket = self.me.seq + 1
+                self.control("backfill", ticket)
+                sent = time.monotonic()
+            self.watch.pump(0.1)  # answers the recorder's query for our own journal
+        return False  # no recorder answers: the loss count will say what is missing
