@@ -14,11 +14,11 @@ import os
 import signal
 import sys
 
-from swarm.commands import (analysis, bench, chaos, check, lab, plugins, recordings, report,
-                            run, services, sim, view)
+from swarm.commands import (analysis, bench, chaos, check, lab, plugins, recordings, reference,
+                            report, run, services, sim, view)
 
 COMMAND_MODULES = (run, sim, services, recordings, report, check, chaos, view, analysis, plugins,
-                   bench, lab)
+                   reference, bench, lab)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.root_parser = parser  # (swarm reference documents the whole command line)
     interrupt_on_signals()
     try:
         code = int(args.func(args) or 0)

@@ -5,7 +5,10 @@ EXIT_WRITE_FAILED = 74  # sysexits' EX_IOERR: a service could not write its outp
 
 
 class SwarmError(Exception):
-    """A failure the user can act on; ``exit_code`` is what the command returns."""
+    """The command did not do what it was asked (a check failed, data was lost, a process it
+    needed died, a run differs from another), named in one line.
+
+    ``exit_code`` is what the command returns."""
 
     exit_code = 1
 

@@ -79,6 +79,9 @@ class Area(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The swarm: how many UAVs, where they start, how they fly (paper eq. 11-12) and the
+    distances they keep."""
+
     count: int = 3
     starts_m: tuple[tuple[float, float], ...] = PAPER_STARTS
     speed_mps: float = 41.667  # 150 km/h
@@ -110,6 +113,8 @@ class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 class Run(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The mission: its seed (the source, the noise, the EKF's guess) and its length."""
+
     seed: int = 0
     steps: int = 60
 
