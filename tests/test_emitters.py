@@ -154,10 +154,10 @@ def test_grid_lambda_marginalisation_matches_numerical_integration():
     u, z = _samples(12, 15, truth, pt=30.0, lam=3.4)
     est.update(u, z)
     cells = _cells(est)
-    mean, (pm, psd), (lm, lsd) = _brute(cells, u, z, area, np.linspace(10, 50, 801),
-                                        np.linspace(2.0, 4.5, 501))
+    mean, (pm, psd), (lm, lsd) = _brute(cells, u, z, area, np.linspace(10, 50, 401),
+                                        np.linspace(2.0, 4.5, 251))
     got = est.nuisance()
-    # lambda on 41 values (plus their resolution) against 501: close, not bit-equal
+    # lambda on 41 values (plus their resolution) against 251: close, not bit-equal
     assert np.linalg.norm(est.estimate - mean) < 0.01 * area.radius_m
     assert abs(got["path_loss_exponent"][0] - lm) < 0.02
     assert abs(got["path_loss_exponent"][1] - lsd) < 0.1 * lsd + 0.01

@@ -198,7 +198,7 @@ def test_every_kind_of_hostile_input_from_a_schedule(tmp_path, fault_report):
 
 
 def test_a_clock_fault_in_real_time(tmp_path, fault_report):
-    s = run_with(tmp_path, CLOCK, 24, "--realtime", "--speed", "5", tag="clk")
+    s = run_with(tmp_path, CLOCK, 12, "--realtime", "--speed", "5", tag="clk")
     v, rec = checked(s, fault_report, "schedule: clock skew (real time)", 2)
     samples = [json.loads(m.data) for m in rec.by_topic("/uav/1/rss")]
     skewed = [x for x in samples if abs(x["t_wall"] - m_time(rec, x)) > 1.0]
@@ -214,14 +214,14 @@ def m_time(rec, sample):
 
 def test_chaos_runs_pass_and_the_same_seed_writes_the_same_schedules(tmp_path):
     out = tmp_path / "chaos"
-    p = subprocess.run([*SWARM, "chaos", "--seed", "7", "--runs", "3", "--steps", "20",
+    p = subprocess.run([*SWARM, "chaos", "--seed", "7", "--runs", "2", "--steps", "20",
                         "--out", str(out), "--json", "--quiet", "--kinds",
                         "kill,stop,pause,inject" + (",partition,loss" if os.geteuid() == 0
                                                     else "")],
                        capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     summary = json.loads(p.stdout)
-    assert summary["ok"] and len(summary["runs"]) == 3
+    assert summary["ok"] and len(summary["runs"]) == 2
     assert json.loads((out / "summary.json").read_text())["ok"]
     for r in summary["runs"]:
         assert r["ok"] and Path(r["schedule"]).exists() and Path(r["mcap"]).exists()

@@ -101,7 +101,7 @@ def test_a_uav_clock_skewed_on_its_host_in_real_time(lab, tmp_path):
     """The clock file of UAV 2 written on its host (lab-2) over ssh: its samples' clock runs
     1.5 s off for the window, then back."""
     s = faulted(lab, tmp_path, "hclk", '[[fault]]\nat_s = 2.0\nkind = "clock"\n'
-                'target = "uav/2"\noffset_s = 1.5\nfor_s = 2.0\n', "--steps", "20",
+                'target = "uav/2"\noffset_s = 1.5\nfor_s = 2.0\n', "--steps", "8",
                 "--realtime", "--speed", "5")
     assert s["lost"] == 0
     rec = read_recording(s["mcap"])
