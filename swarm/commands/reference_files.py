@@ -126,12 +126,15 @@ def scenario_section(scenario_cls=None) -> list[str]:
 def schedule_section() -> list[str]:
     from swarm.runtime.faults import kinds as registry
 
+    from swarm.runtime.faults.schedule import ENTRY_KEYS
+
     out = ["## Fault schedules", "",
            "`swarm run --faults FILE.toml`: one `[[fault]]` table per fault. Every fault has "
-           "`kind` and `target` (or `targets`), starts at `step` (lockstep) or `at_s` (real "
-           "time) and, when its kind has a window, ends at `until_step` or after `for_s` "
-           "seconds. Each kind's own keys:", "",
-           "| kind | key | type, range | required | meaning |", "|---|---|---|---|---|"]
+           "`kind` and `target`, starts at `step` (lockstep) or `at_s` (real time) and, when "
+           "its kind has a window, ends at `until_step` or after `for_s` seconds.", ""]
+    out += declared_table("### [[fault]]", ENTRY_KEYS)
+    out += ["### Each kind's own keys", "",
+            "| kind | key | type, range | required | meaning |", "|---|---|---|---|---|"]
     for kind in registry.load().values():
         if not kind.params:
             out.append(f"| `{kind.name}` | | | | {cell(kind.doc)} (no keys of its own) |")

@@ -196,8 +196,8 @@ class RunFaultHost:
                        if a.startswith("uav/") and a[4:].isdigit())
         self.mission.control("resume", step, members=alive, excused=list(excused))
 
-    def backfill(self) -> None:
-        if self.mission.args.realtime:  # the schedule's clock does not wait
+    def backfill(self, wait: bool = True) -> None:
+        if self.mission.args.realtime or not wait:  # the schedule's clock does not wait
             self.mission.control("backfill", 0)
         else:  # between two steps: done before the fusion goes on
             self.mission.request_backfill()

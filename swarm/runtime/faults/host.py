@@ -43,8 +43,9 @@ class FaultHost(Protocol):
         """Let the fusion go on past the barrier before ``step``, telling it the members it
         must see first and those (``excused``) whose samples it must not wait for."""
 
-    def backfill(self) -> None:
-        """Ask the recorder to record what it missed from everyone's journals."""
+    def backfill(self, wait: bool = True) -> None:
+        """Ask the recorder to record what it missed from everyone's journals (``wait``: in
+        lockstep, until it says it has done so)."""
 
     def uav_ids(self, target: str) -> list[int]:
         """The UAVs a target holds (``uav/J``: J; ``host/NAME``: those on the host)."""

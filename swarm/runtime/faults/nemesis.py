@@ -65,7 +65,7 @@ class Nemesis:
                    for f in ending):
                 # once every window of this step is healed: a paused UAV is running again
                 # and answers for what it kept (a backfill before would miss it)
-                self.host.backfill()
+                self.host.backfill(wait=not self.recorder_faulted())
             for f in self.schedule.faults:
                 if f.step == step and f.index not in self.applied:
                     self.apply(f)
@@ -95,6 +95,10 @@ class Nemesis:
             if time.monotonic() - sent > 1.0:  # the fusion may have been cut off or paused
                 self.host.resume(step, excused=self.silenced())
                 self.awaiting[step] = time.monotonic()
+
+    def recorder_faulted(self) -> bool:
+        """A window still open on the recorder: it cannot answer now (its own heal asks)."""
+        return any("recorder" in (o.targets or o.fault.targets) for o in self.open.values())
 
     def silenced(self) -> list[int]:
         """UAVs under an open fault that keeps them members but silent (the fusion must not
@@ -141,7 +145,7 @@ class Nemesis:
                 step=None if mission_over else f.until_step, index=f.index, entry=f.raw,
                 targets=list(f.targets), action=f.kind, mission_over=mission_over)
         if backfill and not skip and kind.needs_backfill(f):
-            h.backfill()  # what flew by while the recorder could not hear it
+            h.backfill(wait=not self.recorder_faulted())  # what flew by while it was deaf
 
     def heal_all(self, mission_over: bool = False) -> None:
         """Undo every fault still open (the end of the run, Ctrl-C, a failure). A heal that

@@ -23,12 +23,23 @@ from dataclasses import dataclass, field
 
 from swarm.kernel import toml_files
 from swarm.kernel.errors import UsageError
+from swarm.kernel.filekeys import FileKey
 from swarm.runtime.faults import kinds as registry
 from swarm.runtime.faults.kinds.base import is_number, target_class
 
 CORE_TARGETS = ("fusion", "recorder", "router")
 REPLICA_TARGETS = ("fusion/leader", "fusion/standby")  # with --fusion-replicas: who, when
 TIME_FIELDS = ("step", "until_step", "at_s", "for_s")
+ENTRY_KEYS = {  # of every [[fault]] table, besides its kind's own (swarm reference files)
+    "kind": FileKey("string", "the fault kind (its own keys below)"),
+    "target": FileKey("string or list of strings",
+                      "uav/J, a list of them, uav/*, fusion, recorder, router; over hosts "
+                      "host/NAME; with replicas fusion/leader, fusion/standby, etcd/J"),
+    "step": FileKey("integer", "lockstep: the fault applies before this step", None),
+    "until_step": FileKey("integer", "lockstep: its window ends before this step", None),
+    "at_s": FileKey("number", "real time: seconds after the fusion's t0 it applies", None),
+    "for_s": FileKey("number", "seconds its window lasts (either mode)", None),
+}
 
 
 @dataclass(frozen=True)
@@ -158,7 +169,7 @@ def parse(data: dict, *, uavs: int, steps: int, realtime: bool, source: str = "f
         if kind not in known:
             _fail(source, i, None, "kind", f"{kind!r} is not one of {', '.join(known)}")
         spec = registry.get(kind)
-        allowed = {"kind", "target", *TIME_FIELDS, *(q.name for q in spec.params)}
+        allowed = {*ENTRY_KEYS, *(q.name for q in spec.params)}
         for k in e:
             if k not in allowed:
                 _fail(source, i, kind, k, f"is not a field of a {kind} fault")
