@@ -10,7 +10,8 @@ from swarm.kernel.errors import SwarmError
 
 
 class BusWatch:
-    """Estimates and tokens of one run, through an Inbox (nothing runs in Zenoh callbacks).
+    """Estimates and tokens of one run, through an Inbox (nothing else runs in Zenoh
+    callbacks than the reply to a query for the launcher's journal).
 
     ``check`` is called while waiting, so that a dead child ends a wait at once instead of
     after its timeout (the supervisor's ``check_fatal``).
@@ -34,10 +35,12 @@ class BusWatch:
         if journal is not None:  # what we said, for a recorder that missed it (a backfill)
             from swarm.kernel.bus import JSON
 
+            # answered at once, in Zenoh's thread (a snapshot of the journal): a launcher
+            # blocked waiting for the recorder's backfill must not hold up that very backfill
             self._subs.append(session.declare_queryable(
-                keys.launcher_history, lambda q: self.inbox.put(("query", "", q, False, None))))
-            self.inbox.on_query = lambda q: q.reply(keys.launcher_history,
-                                                    journal_answer(journal), encoding=JSON)
+                keys.launcher_history,
+                lambda q: q.reply(keys.launcher_history, journal_answer(journal),
+                                  encoding=JSON)))
 
     def pump(self, timeout: float) -> None:
         item = self.inbox.get(timeout)
