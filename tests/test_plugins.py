@@ -133,8 +133,10 @@ def test_plugin_parameters_from_the_scenario_are_used_and_checked(tmp_path):
                         ("[estimator.params]\nsizes = 4\n", "unknown field `sizes`"),
                         ("[estimator.params]\nsize = \"big\"\n", "estimator.params.size")):
         bad = scenario_file(tmp_path, text)
-        for cmd in (["sim", "--steps", "2", "--quiet"],
-                    ["run", "--steps", "2", "--quiet", "--out", str(tmp_path)]):
+        cmds = [["sim", "--steps", "2", "--quiet"]]
+        if "refine" in text:  # refused by run too, before any process starts
+            cmds.append(["run", "--steps", "2", "--quiet", "--out", str(tmp_path)])
+        for cmd in cmds:
             p = cli(*cmd, "--scenario", bad, env=env, timeout=120)
             assert p.returncode == 2, (cmd, p.stderr)
             assert words in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

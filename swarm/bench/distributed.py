@@ -29,7 +29,7 @@ def failover_s(mcap: str) -> float | None:
 
 @benchmark("replicas")
 def bench_replicas(quick: bool):
-    steps = 15 if quick else 40
+    steps = 8 if quick else 40
     rows = []
     with tempfile.TemporaryDirectory() as out:
         one = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-rep1")

@@ -1,0 +1,88 @@
+"""``swarm bench --only scale``: the swarm's size against this machine. For N UAV processes
+in lockstep: the first fused step, the mean step time, each UAV process's and the whole
+run's memory (PSS, from ``/proc/PID/smaps_rollup``, sampled while it runs), nothing lost;
+and one plan of the det-FIM planner at that N in process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from swarm.bench.core import Target, benchmark, result, step_time_from_recording
+from swarm.bench.planning import planner_requests
+from swarm.bench.runtime import rss_pss_mb
+
+
+def run_processes(run_id: str) -> dict[int, str]:
+    """{pid: role} of every process of run ``run_id`` on this machine."""
+    out = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            continue
+        text = b" ".join(cmd).decode(errors="replace")
+        if run_id in text and "swarm.cli" in text and len(cmd) > 3:
+            out[int(pid)] = cmd[3].decode(errors="replace")
+    return out
+
+
+def measured_run(n: int, steps: int, out: str) -> dict:
+    """A lockstep run of ``n`` UAVs: its summary, with the largest total PSS seen while it
+    ran (sampled every 0.3 s: the UAVs are up long before the first step) and each UAV's
+    PSS at that moment."""
+    run_id = f"bench-scale-{n}-{os.urandom(2).hex()}"
+    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
+                          "--steps", str(steps), "--out", out, "--run-id",
+                          run_id, "--json", "--quiet", "--no-report"],
+                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    best: dict = {"total": 0.0, "uav": []}
+    while p.poll() is None:
+        procs = run_processes(run_id)
+        pss = {pid: rss_pss_mb(pid)[1] for pid in procs}
+        total = sum(pss.values())
+        if total > best["total"]:
+            best = {"total": total, "uav": [v for pid, v in pss.items() if procs[pid] == "uav"],
+                    "processes": len(procs)}
+        time.sleep(0.3)  # memory, not timing, is measured here
+    summary = json.loads(p.stdout.read() or "{}")
+    if p.returncode != 0 or not summary:
+        raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
+    return {**summary, "pss": best}
+
+
+@benchmark("scale")
+def bench_scale(quick: bool):
+    from fusion.planners.fim_planner import plan_fim
+
+    rows = []
+    with tempfile.TemporaryDirectory() as out:
+        for n in ((10, 100) if quick else (10, 100, 300)):
+            s = measured_run(n, 8, out)
+            uav = s["pss"]["uav"]
+            per_uav = sum(uav) / len(uav) if uav else None
+            rows.append(result(f"scale_first_step_N{n}", s["first_step_s"], "s",
+                               target=Target("<=", 60, " s (N=1000)", on="value")
+                               if n >= 300 else "", lost=s["lost"], complete=s["complete"]))
+            rows.append(result(f"scale_step_time_N{n}", step_time_from_recording(s["mcap"]),
+                               "s/step",
+                               target=Target("<=", 2, " s (N=1000)", on="value")
+                               if n >= 300 else ""))
+            rows.append(result(f"scale_pss_per_uav_N{n}", per_uav, "MB",
+                               target=Target("<=", 12, " MB (N=1000)", on="value"),
+                               total_pss_mb=s["pss"]["total"],
+                               processes=s["pss"].get("processes")))
+            req = planner_requests(n, 1)[0]
+            t = time.perf_counter()
+            plan_fim(req)
+            rows.append(result(f"scale_plan_time_N{n}", (time.perf_counter() - t) * 1e3,
+                               "ms/plan", target=Target("<=", 10, " ms (N=100)", on="value")
+                               if n == 100 else ""))
+    return rows
