@@ -7,7 +7,7 @@ import pytest
 from crafted import rewrite
 from logs.reader import read_pieces, read_recording
 from swarm.kernel.errors import SwarmError
-from swarm.runtime.run_summary import check_promises, whole
+from swarm.runtime.run_summary import check_promises, count_lost_goodbyes, whole
 
 
 def summary(**kw):
@@ -31,6 +31,22 @@ def test_each_broken_promise_is_one_line(kw, failures, text):
     with pytest.raises(SwarmError) as exc:
         check_promises(summary(**kw), failures)
     assert text in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_goodbye_due_and_not_recorded_is_a_lost_message():
+    """Seen at 300 UAVs: 22 exited 0, their goodbyes never reached the recording, and the run
+    said lost 0 (a sender without a goodbye was counted by its highest sequence)."""
+    loss = {"lost": 0, "senders": {
+        "uav/1": {"sent": 7, "recorded": 7, "lost": 0, "declared": True},
+        "uav/2": {"sent": 6, "recorded": 6, "lost": 0, "declared": False}}}
+    out = count_lost_goodbyes(loss, {"uav/1", "uav/2"})
+    assert out["lost"] == 1 and out["senders"]["uav/2"]["lost"] == 1
+    assert out["senders"]["uav/1"]["lost"] == 0  # its goodbye is there
+    with pytest.raises(SwarmError) as exc:
+        check_promises(summary(lost=out["lost"], loss=out["senders"]))
+    assert "uav/2 1 (its goodbye)" in str(exc.value)
+    # a UAV that did not exit cleanly (killed) owes no goodbye
+    assert count_lost_goodbyes({"lost": 0, "senders": {}}, ())["lost"] == 0
 
 
 def test_a_cut_last_piece_is_not_whole_but_a_cut_first_one_continued_is(tmp_path):

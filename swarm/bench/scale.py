@@ -13,7 +13,7 @@ import sys
 import tempfile
 import time
 
-from swarm.bench.core import Target, benchmark, result, step_time_from_recording
+from swarm.bench.core import Target, benchmark, result, step_time_from_recording, timeit
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb
 
@@ -80,9 +80,8 @@ def bench_scale(quick: bool):
                                total_pss_mb=s["pss"]["total"],
                                processes=s["pss"].get("processes")))
             req = planner_requests(n, 1)[0]
-            t = time.perf_counter()
-            plan_fim(req)
-            rows.append(result(f"scale_plan_time_N{n}", (time.perf_counter() - t) * 1e3,
+            took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)
+            rows.append(result(f"scale_plan_time_N{n}", took * 1e3,
                                "ms/plan", target=Target("<=", 10, " ms (N=100)", on="value")
                                if n == 100 else ""))
     return rows

@@ -30,9 +30,11 @@ class MissionEnd:
             time.sleep(0.05)
         self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
-        expected = {"launcher", "fusion"} | {
-            f"uav/{c.name[4:]}" for c in self.launcher.children
-            if c.name.startswith("uav-") and c.proc.poll() == 0}
+        # a UAV that exited 0 published its goodbye as its last word: one not recorded is
+        # a message lost (the summary counts it), not a sender with nothing to declare
+        self.goodbyes_due = {f"uav/{c.name[4:]}" for c in self.launcher.children
+                             if c.name.startswith("uav-") and c.proc.poll() == 0}
+        expected = {"launcher", "fusion"} | self.goodbyes_due
         status_key = self.keys.recorder_status
         end = time.monotonic() + 10.0
         while time.monotonic() < end:

@@ -46,6 +46,7 @@ class Mission(ReplicaSet, MissionEnd):
         self.progress = progress
         self.viewer = viewer
         self.summary = None  # after run(): the summary, when a recording was made
+        self.goodbyes_due: set[str] = set()  # UAVs that exited cleanly (swarm.runtime.ending)
         if args.secure and args.connect:
             raise UsageError("--secure makes its own router and certificates; it cannot "
                              "--connect (give each process a --zenoh-config instead)")

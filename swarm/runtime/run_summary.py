@@ -10,7 +10,22 @@ from pathlib import Path
 from swarm.kernel.errors import SwarmError
 
 
-def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool) -> dict:
+def count_lost_goodbyes(loss: dict, due=()) -> dict:
+    """``loss`` (``logs.analysis.loss_report``) with each goodbye that was due and is not in
+    the recording counted as lost: its sender exited cleanly, so it published one."""
+    for sender in sorted(due):
+        per = loss["senders"].setdefault(sender, {"sent": 0, "recorded": 0, "lost": 0,
+                                                  "declared": False})
+        if not per["declared"]:
+            per["sent"] += 1
+            per["lost"] += 1
+            per["goodbye_lost"] = True
+            loss["lost"] += 1
+    return loss
+
+
+def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool,
+                goodbyes_due=()) -> dict:
     from fusion.metrics import per_step_stats, steps_to_converge
     from logs.analysis import events_of, loss_report, members_of, result_of, trace_of
     from logs.reader import read_pieces
@@ -18,7 +33,7 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
     mcap_path = pieces[0]
     rec = read_pieces(pieces)
     res = result_of(rec)
-    loss = loss_report(rec)
+    loss = count_lost_goodbyes(loss_report(rec), goodbyes_due)
     per = per_step_stats([res]) if res is not None else []
     out = {"uavs": sc.uavs.count, "runs": 1, "steps": sc.run.steps, "seed": sc.run.seed,
            "estimator": args.estimator, "planner": args.planner, "per_step": per,
@@ -50,8 +65,8 @@ def check_promises(summary: dict, failures=()) -> None:
     """Exit 0 promises "complete" and "lost 0": a run that cannot keep them fails, with
     one line that says what was lost."""
     if summary["lost"]:
-        who = ", ".join(f"{k} {v['lost']}" for k, v in sorted(summary["loss"].items())
-                        if v.get("lost"))
+        who = ", ".join(f"{k} {v['lost']}" + (" (its goodbye)" if v.get("goodbye_lost") else "")
+                        for k, v in sorted(summary["loss"].items()) if v.get("lost"))
         raise SwarmError(f"data lost: {summary['lost']} message(s) sent are not in the "
                          f"recording ({who}); see {summary['mcap']}")
     if not summary["complete"]:
@@ -66,7 +81,7 @@ def summarize(mission) -> dict:
     wall = time.perf_counter() - mission.t_start
     pieces = [p for p in mission.pieces or [mission.mcap_path] if p.exists()]
     summary = run_summary(pieces, mission.sc, mission.args, wall, mission.first_step_s,
-                          mission.interrupted)
+                          mission.interrupted, mission.goodbyes_due)
     if not mission.args.no_report:
         from logs.run_report import report_recording
 
