@@ -39,10 +39,12 @@ def measured_run(n: int, steps: int, out: str) -> dict:
     ran (sampled every 0.3 s: the UAVs are up long before the first step) and each UAV's
     PSS at that moment."""
     run_id = f"bench-scale-{n}-{os.urandom(2).hex()}"
-    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
-                          "--steps", str(steps), "--out", out, "--run-id",
-                          run_id, "--json", "--quiet", "--no-report"],
-                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
+    with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
+        p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
+                              "--steps", str(steps), "--out", out, "--run-id",
+                              run_id, "--json", "--quiet", "--no-report"],
+                             stdout=sink, stderr=subprocess.DEVNULL)
     best: dict = {"total": 0.0, "uav": []}
     while p.poll() is None:
         procs = run_processes(run_id)
@@ -52,10 +54,11 @@ def measured_run(n: int, steps: int, out: str) -> dict:
             best = {"total": total, "uav": [v for pid, v in pss.items() if procs[pid] == "uav"],
                     "processes": len(procs)}
         time.sleep(0.3)  # memory, not timing, is measured here
-    summary = json.loads(p.stdout.read() or "{}")
-    if p.returncode != 0 or not summary:
+    with open(result_path) as fh:
+        summary = json.loads(fh.read() or "{}")
+    if not summary:  # (a run that lost data still has one: its row says what was lost)
         raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
-    return {**summary, "pss": best}
+    return {**summary, "pss": best, "exit": p.returncode}
 
 
 @benchmark("scale")
@@ -70,7 +73,8 @@ def bench_scale(quick: bool):
             per_uav = sum(uav) / len(uav) if uav else None
             rows.append(result(f"scale_first_step_N{n}", s["first_step_s"], "s",
                                target=Target("<=", 60, " s (N=1000)", on="value")
-                               if n >= 300 else "", lost=s["lost"], complete=s["complete"]))
+                               if n >= 300 else "", lost=s["lost"], complete=s["complete"],
+                               exit=s["exit"]))
             rows.append(result(f"scale_step_time_N{n}", step_time_from_recording(s["mcap"]),
                                "s/step",
                                target=Target("<=", 2, " s (N=1000)", on="value")
