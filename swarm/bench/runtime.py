@@ -160,6 +160,23 @@ def rss_pss_mb(pid: int) -> tuple[float, float]:
     return rss, pss
 
 
+def run_processes(run_id: str) -> dict[int, str]:
+    """{pid: role} of every process of run ``run_id`` on this machine (the role: the word
+    after ``swarm.cli``, "?" where there is none)."""
+    out = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            continue
+        text = b" ".join(cmd).decode(errors="replace")
+        if run_id in text and "swarm.cli" in text:
+            out[int(pid)] = cmd[3].decode(errors="replace") if len(cmd) > 3 else "?"
+    return out
+
+
 @benchmark("memory")
 def bench_memory(quick: bool):
     """Memory of every process of a paced 10-UAV run, sampled mid-run."""
@@ -176,18 +193,8 @@ def bench_memory(quick: bool):
                              stderr=subprocess.DEVNULL)
         time.sleep(5.0)
         roles: dict[str, list[tuple[float, float]]] = {}
-        for pid in os.listdir("/proc"):
-            if not pid.isdigit():
-                continue
-            try:
-                cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
-            except OSError:
-                continue
-            text = b" ".join(cmd).decode(errors="replace")
-            if run_id not in text or "swarm.cli" not in text:
-                continue
-            role = cmd[3].decode() if len(cmd) > 3 else "?"
-            roles.setdefault(role, []).append(rss_pss_mb(int(pid)))
+        for pid, role in run_processes(run_id).items():
+            roles.setdefault(role, []).append(rss_pss_mb(pid))
         p.wait(120)
     for role, vals in sorted(roles.items()):
         rss = max(v[0] for v in vals)

@@ -15,23 +15,7 @@ import time
 
 from swarm.bench.core import Target, benchmark, result, step_time_from_recording, timeit
 from swarm.bench.planning import planner_requests
-from swarm.bench.runtime import rss_pss_mb
-
-
-def run_processes(run_id: str) -> dict[int, str]:
-    """{pid: role} of every process of run ``run_id`` on this machine."""
-    out = {}
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
-        except OSError:
-            continue
-        text = b" ".join(cmd).decode(errors="replace")
-        if run_id in text and "swarm.cli" in text and len(cmd) > 3:
-            out[int(pid)] = cmd[3].decode(errors="replace")
-    return out
+from swarm.bench.runtime import rss_pss_mb, run_processes
 
 
 def measured_run(n: int, steps: int, out: str) -> dict:
