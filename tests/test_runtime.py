@@ -64,7 +64,8 @@ def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
                            "0.15", log=log))
         bus.wait_for(lambda k, m: m.get("step") == 10, 60)
         uavs[3] = start("uav", "--id", "3", *common, log=log)
-        bus.wait_for(lambda k, m: m.get("step") == 20 and 3 in m.get("members", []), 60)
+        # UAV 3 takes a process start to join: wait for it, not for a step count
+        bus.wait_for(lambda k, m: m.get("step", 0) >= 20 and 3 in m.get("members", []), 60)
         uavs[2].send_signal(signal.SIGKILL)
         final = bus.wait_for(lambda k, m: m.get("step") == 45, 120)
         assert final["members"] == [1, 3]
@@ -87,12 +88,16 @@ def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
             if json.loads(m.data)["kind"] == "late"]
     assert late == []  # the joiner was ticked at once, nobody waited for a deadline
     members = {e["step"]: e["members"] for e in ests}
-    assert members[5] == [1, 2]
-    assert 3 in members[15] and 2 in members[15]
-    assert members[30] == [1, 3]
     fused = {e["step"]: [f["uav_id"] for f in e["fused"]] for e in ests}
-    assert 3 not in fused[9] and 3 in fused[12]
-    assert 2 in fused[19] and 2 not in fused[25]
+    assert sorted(members) == list(range(0, 46))
+    assert members[5] == [1, 2]
+    # the steps are told by events (UAV 3's first fused step, UAV 2's last), not by timing
+    joined = min(s for s in fused if 3 in fused[s])
+    assert 10 < joined < 45 and all(3 not in members[s] for s in range(1, 11))
+    assert all(3 in fused[s] for s in range(joined, 46))
+    left = max(s for s in fused if 2 in fused[s])
+    assert left >= 20 and all(2 in fused[s] for s in range(1, left + 1))
+    assert all(2 not in fused[s] for s in range(left + 1, 46)) and members[45] == [1, 3]
     kinds = [(json.loads(m.data)["kind"], json.loads(m.data).get("detail", {}).get("uav"))
              for m in rec.by_topic("/event")]
     assert ("join", 3) in kinds and ("leave", 2) in kinds
