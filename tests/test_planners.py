@@ -115,3 +115,58 @@ def test_planner_scales_to_100_uavs():
     assert np.all(np.abs(wrap_angle(h - req.headings)) <= LIM.max_turn_rad + 1e-12)
     obj = FimObjective(req)
     assert obj.det(h) >= obj.det(req.headings)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(64, 400), st.floats(500.0, 60000.0), st.floats(50.0, 3000.0),
+       st.floats(1000.0, 80000.0), st.integers(0, 2**32 - 1))
+def test_close_pairs_finds_every_pair_near_a_limit_in_order(n, span, inner, outer, seed):
+    """The k-d tree's pairs: a superset of those closer than inner or farther than outer,
+    each once, i < j, in the row-major order of the dense scan (so sums keep their order)."""
+    from fusion.planners.ascent import close_pairs
+
+    pts = np.random.default_rng(seed).uniform(0.0, span, (n, 2))
+    iu, ju = close_pairs(pts, inner, outer)
+    flat = iu * n + ju
+    assert np.all(iu < ju) and np.all(np.diff(flat) > 0)
+    a, b = np.triu_indices(n, 1)
+    d = np.linalg.norm(pts[a] - pts[b], axis=-1)
+    need = (a * n + b)[(d < inner) | (d > outer)]
+    assert np.isin(need, flat).all()
+
+
+def lattice_request(n: int):
+    """A mid-mission-like request for N UAVs on docs/scenarios/swarm-1000.toml's layout."""
+    from swarm.bench.planning import scale_scenario
+    from swarm.kernel.scenario import start_position
+
+    sc = scale_scenario(n)
+    pos = np.array([start_position(sc, j) for j in range(1, n + 1)])
+    lim = Limits(sc.uavs.step_m, math.radians(sc.uavs.max_turn_deg), sc.uavs.r_min_m,
+                 sc.uavs.r_max_m)
+    head = np.random.default_rng(5).uniform(-np.pi, np.pi, n)
+    P = np.diag([800.0 ** 2, 500.0 ** 2])
+    return PlanRequest(pos, head, np.array([9000.0, 12000.0]), np.linalg.inv(P), 3.0, 10.0,
+                       3.0, lim, seed=1, step=7, ids=tuple(range(1, n + 1)))
+
+
+def test_planner_at_1000_uavs_keeps_every_limit_and_prunes_pairs_exactly(monkeypatch):
+    """N = 1000 in process: every UAV flies v T, turns at most max_turn, every pair stays
+    within [r_min, r_max]; and the pruned pairs change nothing: the dense scan of all
+    499 500 pairs plans the very same headings."""
+    import fusion.planners.ascent as ascent
+
+    req = lattice_request(1000)
+    h = plan_fim(req)
+    assert np.all(np.abs(wrap_angle(h - req.headings)) <= req.limits.max_turn_rad + 1e-12)
+    w = next_positions(req.positions, h, req.limits.step_m)
+    assert np.allclose(np.linalg.norm(w - req.positions, axis=1), req.limits.step_m)
+    assert total_violation(w, req.limits) == 0.0
+    from fusion.planners.constraints import request_violation
+
+    # better than flying on (least margin intrusion first, then det), as the ascent promises
+    v, v0 = request_violation(req, h), request_violation(req, req.headings)
+    obj = FimObjective(req)
+    assert v < v0 or (v <= v0 and obj.det(h) > obj.det(req.headings))
+    monkeypatch.setattr(ascent, "close_pairs", lambda p, inner, outer: np.triu_indices(len(p), 1))
+    assert np.array_equal(plan_fim(req), h)

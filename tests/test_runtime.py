@@ -139,9 +139,10 @@ def test_no_orphans_after_normal_exit(tmp_path):
     assert json.loads(out)["lost"] == 0
 
 
-def test_no_orphans_after_sigint_and_valid_mcap(tmp_path):
+@pytest.mark.parametrize("uav_start", ["exec", "fork"])
+def test_no_orphans_after_sigint_and_valid_mcap(tmp_path, uav_start):
     run_id = rid("sigint")
-    p = _launch(tmp_path, run_id, 100000)
+    p = _launch(tmp_path, run_id, 100000, ["--uav-start", uav_start])
     try:
         _wait_for_step(tmp_path, run_id)
         p.send_signal(signal.SIGINT)
@@ -156,9 +157,11 @@ def test_no_orphans_after_sigint_and_valid_mcap(tmp_path):
     assert rec.complete and len(rec.by_topic("/rss")) > 0
 
 
-def test_no_orphans_after_launcher_sigkill(tmp_path):
+@pytest.mark.parametrize("uav_start", ["exec", "fork"])
+def test_no_orphans_after_launcher_sigkill(tmp_path, uav_start):
+    """Forked UAVs die with the zygote, which dies with the launcher (PR_SET_PDEATHSIG)."""
     run_id = rid("lkill")
-    p = _launch(tmp_path, run_id, 100000)
+    p = _launch(tmp_path, run_id, 100000, ["--uav-start", uav_start])
     try:
         _wait_for_step(tmp_path, run_id)
         p.send_signal(signal.SIGKILL)

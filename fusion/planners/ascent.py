@@ -69,6 +69,25 @@ def parallel_ascent(req: PlanRequest, obj: FimObjective, cands, headings,
     return ParallelAscent(req, obj, cands, headings).run(rounds)
 
 
+def close_pairs(points, inner: float, outer: float):
+    """The pairs (i < j, in row-major order) of ``points`` (n, 2) that may be closer than
+    ``inner`` or farther than ``outer``: a superset, filtered exactly by the caller.
+
+    Distance limits are local: a k-d tree finds the close pairs in O(n log n) instead of
+    all n^2 / 2; far pairs only exist when the swarm spans more than ``outer``, and then every
+    pair is taken (the swarm's bounding box decides).
+    """
+    n = len(points)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if n < 64 or float(np.hypot(*(hi - lo))) > outer - 1.0:
+        return np.triu_indices(n, 1)
+    from scipy.spatial import cKDTree  # (the planner's only use of scipy: not at import)
+
+    pairs = cKDTree(points).query_pairs(inner + 1.0, output_type="ndarray")
+    flat = np.unique(pairs.min(axis=1) * n + pairs.max(axis=1))
+    return flat // n, flat % n
+
+
 class ParallelAscent:
     """The state of one ``parallel_ascent``: every UAV's candidates (waypoints ``P``, their
     information terms ``T``), the pairs near a distance limit, the incumbent choice."""
@@ -94,13 +113,13 @@ class ParallelAscent:
         """A pair's distance over all candidate choices stays within its incumbents' distance
         +- both UAVs' largest candidate displacement: pairs that cannot reach a limit (or its
         margin) are left out. Narrow refinement windows leave very few."""
-        lim, n = self.lim, self.n
+        lim = self.lim
         inc = P[:, 0, :]
-        d_inc = np.linalg.norm(inc[:, None, :] - inc[None, :, :], axis=-1)
         disp = np.max(np.linalg.norm(P - inc[:, None, :], axis=-1), axis=1)
         margin = safety_margin(lim)
-        iu, ju = np.triu_indices(n, 1)
-        dn = d_inc[iu, ju]
+        iu, ju = close_pairs(inc, lim.r_min_m + margin + 2.0 * float(np.max(disp)),
+                             lim.r_max_m - margin - 2.0 * float(np.max(disp)))
+        dn = np.linalg.norm(inc[iu] - inc[ju], axis=-1)
         reach = disp[iu] + disp[ju] + 1e-6
         near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
         return iu[near], ju[near]

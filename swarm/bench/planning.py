@@ -28,14 +28,25 @@ class RequestRecorder(FimPlanner):
 
 def planner_requests(n: int, count: int, seed: int = 0):
     """Planning problems as they occur mid-mission: the requests of a real ``sim`` run of N
-    UAVs on the paper scenario (steps 6 to 6 + count), captured at the planner."""
-    from swarm.kernel.scenario import Scenario, with_overrides
+    UAVs (steps 6 to 6 + count), captured at the planner: on the paper scenario, or past 100
+    UAVs on ``scale_scenario``."""
+    from swarm.kernel.scenario import with_overrides
     from swarm.sim.mission import run_mission
 
     RequestRecorder.captured = []
-    run_mission(with_overrides(Scenario(), uavs=n, steps=6 + count, seed=seed), "grid",
+    run_mission(with_overrides(scale_scenario(n), uavs=n, steps=6 + count, seed=seed), "grid",
                 f"{__name__}:RequestRecorder", keep_positions=False)
     return RequestRecorder.captured[:count]
+
+
+def scale_scenario(n: int):
+    """The paper's scenario up to 100 UAVs; past that the one of docs/scenarios/swarm-1000.toml
+    (a square lattice, and an r_max the swarm fits in: see the file)."""
+    from swarm.kernel.scenario import Scenario, from_dict
+
+    if n <= 100:
+        return Scenario()
+    return from_dict({"uavs": {"count": n, "lattice_columns": 32, "r_max_m": 60000.0}})
 
 
 @benchmark("planner")

@@ -162,17 +162,23 @@ def rss_pss_mb(pid: int) -> tuple[float, float]:
 
 def run_processes(run_id: str) -> dict[int, str]:
     """{pid: role} of every process of run ``run_id`` on this machine (the role: the word
-    after ``swarm.cli``, "?" where there is none)."""
+    after ``swarm.cli``, "?" where there is none; a UAV forked from the zygote carries the
+    zygote's command line and is told by its name, "uav-J")."""
     out = {}
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
             continue
         try:
             cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+            comm = open(f"/proc/{pid}/comm").read().strip()
         except OSError:
             continue
         text = b" ".join(cmd).decode(errors="replace")
-        if run_id in text and "swarm.cli" in text:
+        if run_id not in text:
+            continue
+        if "swarm.runtime.zygote" in text:
+            out[int(pid)] = "uav" if comm.startswith("uav-") else "zygote"
+        elif "swarm.cli" in text:
             out[int(pid)] = cmd[3].decode(errors="replace") if len(cmd) > 3 else "?"
     return out
 

@@ -1,7 +1,9 @@
 """``swarm bench --only scale``: the swarm's size against this machine. For N UAV processes
 in lockstep: the first fused step, the mean step time, each UAV process's and the whole
 run's memory (PSS, from ``/proc/PID/smaps_rollup``, sampled while it runs), nothing lost;
-and one plan of the det-FIM planner at that N in process.
+and one plan of the det-FIM planner at that N in process. N = 10 and 100 (quick), then 300
+and 1000 on docs/scenarios/swarm-1000.toml's layout; the UAVs forked from the zygote past 50
+(``--uav-start auto``), and N = 100 also exec'd, for the memory it saves.
 """
 
 from __future__ import annotations
@@ -18,16 +20,23 @@ from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 
 
-def measured_run(n: int, steps: int, out: str) -> dict:
+def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     """A lockstep run of ``n`` UAVs: its summary, with the largest total PSS seen while it
     ran (sampled every 0.3 s: the UAVs are up long before the first step) and each UAV's
     PSS at that moment."""
+    from swarm.bench.planning import scale_scenario
+    from swarm.kernel.scenario import to_toml
+
     run_id = f"bench-scale-{n}-{os.urandom(2).hex()}"
+    scenario = os.path.join(out, f"{run_id}.scenario.toml")
+    with open(scenario, "w") as fh:
+        fh.write(to_toml(scale_scenario(n)))
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
     with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
         p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
-                              "--steps", str(steps), "--out", out, "--run-id",
-                              run_id, "--json", "--quiet", "--no-report"],
+                              "--steps", str(steps), "--out", out, "--run-id", run_id,
+                              "--scenario", scenario, "--uav-start", uav_start, "--json",
+                              "--quiet", "--no-report"],
                              stdout=sink, stderr=subprocess.DEVNULL)
     best: dict = {"total": 0.0, "uav": []}
     while p.poll() is None:
@@ -47,29 +56,37 @@ def measured_run(n: int, steps: int, out: str) -> dict:
 
 @benchmark("scale")
 def bench_scale(quick: bool):
-    from fusion.planners.fim_planner import plan_fim
-
     rows = []
     with tempfile.TemporaryDirectory() as out:
-        for n in ((10, 100) if quick else (10, 100, 300)):
-            s = measured_run(n, 8, out)
-            uav = s["pss"]["uav"]
-            per_uav = sum(uav) / len(uav) if uav else None
-            rows.append(result(f"scale_first_step_N{n}", s["first_step_s"], "s",
-                               target=Target("<=", 60, " s (N=1000)", on="value")
-                               if n >= 300 else "", lost=s["lost"], complete=s["complete"],
-                               exit=s["exit"]))
-            rows.append(result(f"scale_step_time_N{n}", step_time_from_recording(s["mcap"]),
-                               "s/step",
-                               target=Target("<=", 2, " s (N=1000)", on="value")
-                               if n >= 300 else ""))
-            rows.append(result(f"scale_pss_per_uav_N{n}", per_uav, "MB",
-                               target=Target("<=", 12, " MB (N=1000)", on="value"),
-                               total_pss_mb=s["pss"]["total"],
-                               processes=s["pss"].get("processes")))
-            req = planner_requests(n, 1)[0]
-            took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)
-            rows.append(result(f"scale_plan_time_N{n}", took * 1e3,
-                               "ms/plan", target=Target("<=", 10, " ms (N=100)", on="value")
-                               if n == 100 else ""))
+        for n, how in ((10, "auto"), (100, "exec"), (100, "auto")) + (
+                () if quick else ((300, "auto"), (1000, "auto"))):
+            rows += scale_rows(n, how, out)
+    return rows
+
+
+def scale_rows(n: int, how: str, out: str) -> list:
+    from fusion.planners.fim_planner import plan_fim
+
+    s = measured_run(n, 8 if n < 1000 else 20, out, how)
+    start = "fork" if how == "fork" or (how == "auto" and n > 50) else "exec"
+    tag = f"N{n}" + ("_exec" if start == "exec" and n > 50 else "")
+    uav = s["pss"]["uav"]
+    per_uav = sum(uav) / len(uav) if uav else None
+    big = n >= 300
+    rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
+                   target=Target("<=", 60, " s (N=1000)", on="value") if big else "",
+                   lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
+            result(f"scale_step_time_{tag}", step_time_from_recording(s["mcap"]), "s/step",
+                   target=Target("<=", 2, " s (N=1000)", on="value") if big else ""),
+            result(f"scale_pss_per_uav_{tag}", per_uav, "MB",
+                   target=Target("<=", 12, " MB (N=1000)", on="value") if start == "fork"
+                   else "(exec: each UAV a fresh interpreter)",
+                   total_pss_mb=s["pss"]["total"], processes=s["pss"].get("processes"))]
+    if start == "fork" or n <= 50:
+        req = planner_requests(n, 1)[0]
+        took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)
+        rows.append(result(f"scale_plan_time_N{n}", took * 1e3, "ms/plan",
+                           target=Target("<=", 10, " ms (N=100)", on="value") if n == 100
+                           else Target("<=", 150, " ms (N=1000)", on="value") if n == 1000
+                           else ""))
     return rows

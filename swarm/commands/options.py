@@ -146,6 +146,7 @@ BASE_BYTES = 150e6
 PLANNER_BYTES_PER_PAIR = 2.6e3
 RESULT_BYTES_PER_RUN_STEP = 120
 UAV_PROCESS_BYTES = 30e6
+FORKED_UAV_BYTES = 12e6  # forked from a zygote: its pages shared (swarm bench --only scale)
 
 
 def available_memory() -> float:
@@ -159,7 +160,7 @@ def available_memory() -> float:
     return math.inf
 
 
-def check_resources(scenario, runs: int = 1, uav_processes: bool = False,
+def check_resources(scenario, runs: int = 1, uav_processes: str = "",
                     workers: int | None = None) -> None:
     """Refuse up front (exit 2) a job this machine cannot hold, instead of swapping for an
     hour or being killed half-way: memory for the planner and the results, a process per
@@ -176,9 +177,10 @@ def check_resources(scenario, runs: int = 1, uav_processes: bool = False,
     need = (BASE_BYTES + PLANNER_BYTES_PER_PAIR * n * n
             + RESULT_BYTES_PER_RUN_STEP * runs * scenario.run.steps)
     what = f"{n} UAVs" + (f", {runs} runs of {scenario.run.steps} steps" if runs > 1 else "")
-    if uav_processes:
-        need += UAV_PROCESS_BYTES * n
-        what += " as processes"
+    if uav_processes:  # "exec" or "fork": how each UAV process starts
+        forked = uav_processes == "fork"
+        need += (FORKED_UAV_BYTES if forked else UAV_PROCESS_BYTES) * n
+        what += " as forked processes" if forked else " as processes"
     have = available_memory()
     if need > 0.8 * have:
         raise UsageError(f"{what} need about {need / 1e9:.1f} GB of memory; this machine has "

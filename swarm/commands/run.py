@@ -12,6 +12,8 @@ from swarm.commands.options import (add_fusion_loop, add_mission, add_output, ad
                                     int_at_least, load_scenario, nonneg_int, positive_float)
 from swarm.kernel.errors import SwarmError
 
+FORK_PAST = 50  # --uav-start auto forks UAVs from a zygote for swarms larger than this
+
 
 def cmd_run(args) -> int:
     from swarm.commands.progress import progress_bar
@@ -26,8 +28,10 @@ def cmd_run(args) -> int:
         args.cluster = cluster_of(args)
     sc = load_scenario(args)
     check_plugins(args, sc)
+    args.fork_uavs = args.uav_start == "fork" or (args.uav_start == "auto"
+                                                  and sc.uavs.count > FORK_PAST)
     if not args.hosts:  # (over a cluster the UAV processes run on its hosts)
-        check_resources(sc, uav_processes=True)
+        check_resources(sc, uav_processes="fork" if args.fork_uavs else "exec")
     mission = mission_type(args, sc, progress=progress_bar, viewer=viewer_for(args))
     code = mission.run()
     summary = mission.summary
@@ -89,9 +93,14 @@ def print_run_summary(s: dict, stream) -> None:
     kinds = {}
     for e in s["events"]:
         kinds[e["kind"]] = kinds.get(e["kind"], 0) + 1
+    first = s["first_step_s"]
+    members = s["members"]
+    if len(members) > 20:  # (a thousand ids say less than their count and range)
+        members = f"{len(members)} UAVs, {members[0]}..{members[-1]}"
     c.print(escape(f"recording {s['mcap']}: {s['messages']} messages, lost {s['lost']}, "
-                   f"{'complete' if s['complete'] else 'NOT complete'}; members {s['members']}; "
-                   f"events {kinds}; first step after {s['first_step_s'] or float('nan'):.2f} s"))
+                   f"{'complete' if s['complete'] else 'NOT complete'}; members {members}; "
+                   f"events {kinds}; " + (f"first step after {first:.2f} s" if first is not None
+                                          else "no step fused")))
     for p in s.get("report", []):
         c.print(escape(f"wrote {p}"))
     if s.get("interrupted"):
@@ -111,6 +120,10 @@ def add_parsers(sub) -> None:
     add_fusion_loop(p)
     p.add_argument("--secure", action="store_true",
                    help="TLS on every link, a certificate per process, access control")
+    p.add_argument("--uav-start", choices=("auto", "fork", "exec"), default="auto",
+                   help="how UAV processes start: exec (a fresh interpreter each, ~22 MB "
+                        "PSS), fork (from one zygote that imported everything once, sharing "
+                        f"its pages), auto (fork past {FORK_PAST} UAVs; default)")
     p.add_argument("--restarts", type=nonneg_int, default=3, metavar="R",
                    help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")

@@ -65,6 +65,10 @@ def make_config(mode: str = "client", connect=(), listen=(), config_file: str | 
     else:
         conf = zenoh.Config()
         conf.insert_json5("scouting/multicast/enabled", "false")
+        # Zenoh's shared memory gives each session a counter from one machine-wide segment:
+        # past ~353 sessions a router refuses the next ("No available SHM counters", seen
+        # at 354 of 1000 UAVs). Our messages are small (SHM starts at 3 KB): none needed.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     try:
         conf.insert_json5("mode", json.dumps(mode))
         if connect:

@@ -4,9 +4,10 @@ A scenario is loaded from TOML (every key optional), then command-line overrides
 Validation is strict: an unknown key, a wrong type or an impossible value raises
 ``ScenarioError`` with one line naming the field, which the CLI turns into exit code 2.
 
-Rule for more UAVs than the paper's three: UAV 4, 5, ... start on a 10-column square lattice
-whose first point is (3000, 1000) m, spacing ``max(1000 m, r_min + 2 v T + 100 m)`` (outside
-the planners' safety margin, so no pair starts cornered), row by row towards +y.
+Rule for more UAVs than the paper's three: UAV 4, 5, ... start on a square lattice of
+``lattice_columns`` columns (10 unless set) whose first point is (3000, 1000) m, spacing
+``max(1000 m, r_min + 2 v T + 100 m)`` (outside the planners' safety margin, so no pair starts
+cornered), row by row towards +y.
 Every UAV starts heading towards the centre of the search area.
 """
 
@@ -26,7 +27,6 @@ class ScenarioError(ValueError):
 
 PAPER_STARTS = ((2000.0, 3000.0), (1000.0, 4000.0), (1000.0, 2000.0))
 LATTICE_ORIGIN = (3000.0, 1000.0)
-LATTICE_COLUMNS = 10
 
 
 def _require(ok: bool, field: str, what: str) -> None:
@@ -89,9 +89,14 @@ class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     max_turn_deg: float = 40.0  # per step
     r_min_m: float = 100.0
     r_max_m: float = 20000.0
+    # UAVs past the listed starts fill lattice rows this long (a 10-column strip of 1000 UAVs
+    # is 100 km long, beyond any r_max: a swarm that large wants ~32)
+    lattice_columns: int = 10
 
     def __post_init__(self) -> None:
         _require(1 <= self.count <= 10000, "count", "must be between 1 and 10000")
+        _require(1 <= self.lattice_columns <= 1000, "lattice_columns",
+                 "must be between 1 and 1000")
         for p in self.starts_m:
             for v in p:
                 _in_range(v, -POSITION_LIMIT_M, POSITION_LIMIT_M, "starts_m",
@@ -252,8 +257,9 @@ def start_position(scenario: Scenario, uav_id: int) -> tuple[float, float]:
         return tuple(float(v) for v in starts[uav_id - 1])
     i = uav_id - len(starts) - 1
     spacing = max(1000.0, scenario.uavs.r_min_m + 2.0 * scenario.uavs.step_m + 100.0)
-    return (LATTICE_ORIGIN[0] + spacing * (i % LATTICE_COLUMNS),
-            LATTICE_ORIGIN[1] + spacing * (i // LATTICE_COLUMNS))
+    columns = scenario.uavs.lattice_columns
+    return (LATTICE_ORIGIN[0] + spacing * (i % columns),
+            LATTICE_ORIGIN[1] + spacing * (i // columns))
 
 
 def _error_line(exc: msgspec.ValidationError, source: str) -> str:

@@ -80,10 +80,19 @@ class Launcher:
         return args
 
     configs: dict[str, str] | None = None  # --secure: one Zenoh config file per process
+    zygote: object | None = None  # a swarm.runtime.forked.Zygote once started
+
+    def start_zygote(self) -> None:
+        """The process UAVs are forked from (``swarm.runtime.zygote``), a child like others."""
+        from swarm.runtime.forked import Zygote
+
+        env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+        self.zygote = Zygote.start(self.run_id, env, self.log_path)
+        self.children.append(Child("zygote", list(self.zygote.proc.args), self.zygote.proc))
 
     def spawn(self, name: str, *args: str, zenoh_args: bool = True, wrap=None, connect=None,
               env=None, remote=None, pidfile: str | None = None,
-              cwd: str | None = None) -> Child:
+              cwd: str | None = None, fork: bool = False) -> Child:
         """Start ``swarm <args>`` as child ``name``: in its own process group, dying with us.
 
         ``wrap``: an argv prefix (``ip netns exec NS``: the child in a network namespace,
@@ -91,7 +100,8 @@ class Launcher:
         environment variables. ``remote`` (a ``swarm.runtime.remote.Remote``): the child runs
         on that host under ``swarm keep`` (``pidfile`` there), over one ssh session that it
         dies with; its output comes back into the run's log, each line prefixed with the
-        host's name; ``cwd``: the directory it runs in there."""
+        host's name; ``cwd``: the directory it runs in there. ``fork``: forked from the
+        zygote (when one runs and the child needs no wrapper) instead of a new interpreter."""
         tail = list(args)
         if self.configs is not None:
             tail += ["--zenoh-config", self.configs[name]]
@@ -106,6 +116,10 @@ class Launcher:
         argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *tail]
         child = Child(name, argv)
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())}, **(env or {}))
+        if fork and self.zygote is not None and not wrap:
+            child.proc = self.zygote.fork(name, tail, env, self.log_path)
+            self.children.append(child)
+            return child
         log = open(self.log_path, "ab")
         child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                                       env=env, start_new_session=True)
@@ -173,13 +187,19 @@ class Launcher:
                 c.signal(signal.SIGCONT)
         recorders = [c for c in self.children if c.name == "recorder"]
         routers = [c for c in self.children if is_router(c.name)]
-        order = [c for c in self.children if c not in recorders and c not in routers]
+        zygotes = [c for c in self.children if c.name == "zygote"]  # after what it forked:
+        order = [c for c in self.children  # it reports their exit codes
+                 if c not in recorders and c not in routers and c not in zygotes]
         for c in order:
             c.expected_exit = True
             if c.alive:
                 c.signal(signal.SIGTERM)
         for c in order:
             self.stop(c)
+        if self.zygote is not None:
+            self.zygote.close()
+        for c in zygotes:
+            self.stop(c, timeout=15.0)
         for c in recorders + routers:
             self.stop(c, signal.SIGINT, timeout=10.0)
         for c in self.children:

@@ -31,6 +31,9 @@ def keeps_journal(name: str) -> bool:
     return name.startswith(("uav-", "fusion"))
 
 
+UAV_WAVE = 50  # UAVs started at once (see Mission.start_uavs)
+
+
 class Mission(ReplicaSet, MissionEnd):
     """One mission's processes on this machine (or against --connect), from claiming its
     files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
@@ -180,7 +183,8 @@ class Mission(ReplicaSet, MissionEnd):
             from swarm.runtime.fault_setup import clock_file
 
             env[CLOCK_FILE_ENV] = str(clock_file(self.out, self.run_id, int(name[4:])))
-        return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env)
+        fork = name.startswith("uav-") and getattr(self.args, "fork_uavs", False)
+        return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env, fork=fork)
 
     def control(self, action: str, at_step: int, **fields) -> None:
         from swarm.kernel.messages import Control, encode
@@ -298,11 +302,32 @@ class Mission(ReplicaSet, MissionEnd):
         self.pub_truth.put(data)
 
     def start_uavs(self) -> None:
+        """The UAVs in waves of UAV_WAVE, each wave up before the next is started: a router
+        given a thousand handshakes at once fails a third of them (measured: 338 of 1000
+        UAVs "cannot reach a Zenoh router"). A UAV that exits before it is up ends the
+        wait at once, with its error."""
         n = self.sc.uavs.count
-        for j in range(1, n + 1):
-            self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
-        self.watch.wait_alive([f"uav/{j}" for j in range(1, n + 1)], 30.0 + 0.5 * n,
-                              self.log_path)
+        if getattr(self.args, "fork_uavs", False):
+            self.launcher.start_zygote()
+        ids = list(range(1, n + 1))
+        for k in range(0, n, UAV_WAVE):
+            wave = ids[k:k + UAV_WAVE]
+            for j in wave:
+                self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
+            self.watch.check = self.check_starting
+            try:
+                self.watch.wait_alive([f"uav/{j}" for j in wave], 30.0 + 0.5 * len(wave),
+                                      self.log_path)
+            finally:
+                self.watch.check = self.supervisor.check_fatal
+
+    def check_starting(self) -> None:
+        """While UAVs come up: a core child's death, or a UAV's (or the zygote's), ends it."""
+        self.supervisor.check_fatal()
+        for c in self.launcher.died():
+            if c.name.startswith("uav-") or c.name == "zygote":
+                raise SwarmError(f"{c.name} exited with code {c.proc.returncode} before it "
+                                 f"was up: {self.supervisor.child_error(c.name.split('-')[0])}")
 
     def start_fusion(self) -> None:
         if self.replicas > 1:

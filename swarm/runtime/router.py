@@ -24,7 +24,12 @@ def router_config(listen=(), config_file=None):
     """Router mode, listening on ``listen`` (default tcp/0.0.0.0:7447), no multicast scouting."""
     if not listen and not config_file:
         listen = [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
-    return make_config("router", listen=list(listen), config_file=config_file)
+    # a session per UAV: Zenoh's default cap of 1000 sessions is below a 1000-UAV run's count
+    extra = None if config_file else {"transport/unicast/max_sessions": MAX_SESSIONS}
+    return make_config("router", listen=list(listen), config_file=config_file, extra=extra)
+
+
+MAX_SESSIONS = 10100  # the scenario's largest swarm (10 000 UAVs) and the run's services
 
 
 # Zenoh closes a link that lost its peer with SO_LINGER (10 s): the close blocks the thread

@@ -1,0 +1,132 @@
+"""The launcher's side of a zygote (``swarm.runtime.zygote``): UAV processes forked from it,
+each handed back as a ``ForkedProcess`` that the launcher treats as it treats a ``Popen``
+(pid, poll, wait, returncode): the zygote, their parent, reports how each one ended.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+
+from swarm.kernel.errors import SwarmError
+
+
+class ForkedProcess:
+    """A process forked by the zygote: what the launcher needs of a ``Popen``."""
+
+    stdin = None
+
+    def __init__(self, pid: int, zygote: "Zygote") -> None:
+        self.pid, self.zygote = pid, zygote
+        self.args = ["(forked)", str(pid)]
+
+    @property
+    def returncode(self):
+        return self.zygote.exit_code(self.pid)
+
+    def poll(self):
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if not self.zygote.wait_exit(self.pid, timeout):
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return self.returncode
+
+    def send_signal(self, sig) -> None:
+        try:
+            os.kill(self.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def kill(self) -> None:
+        import signal
+
+        self.send_signal(signal.SIGKILL)
+
+
+class Zygote:
+    """A running zygote process: ``fork(argv, env, log)`` returns a ``ForkedProcess``."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.codes: dict[int, int] = {}
+        self.pids: list[int] = []
+        self.changed = threading.Condition()
+        self.lock = threading.Lock()  # one request at a time: answers come back in order
+        self.gone = False
+        threading.Thread(target=self.listen, daemon=True, name="zygote").start()
+
+    @classmethod
+    def start(cls, run_id: str, env: dict, log_path) -> "Zygote":
+        # numpy's BLAS would start a worker thread at import; a UAV's 2 x 2 algebra needs
+        # none, and the zygote must stay single-threaded to fork
+        env = dict(env, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        with open(log_path, "ab") as log:
+            proc = subprocess.Popen([sys.executable, "-m", "swarm.runtime.zygote", "--run-id",
+                                     run_id], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    stderr=log, env=env, start_new_session=True)
+        return cls(proc)
+
+    def listen(self) -> None:
+        for line in self.proc.stdout:
+            msg = json.loads(line)
+            with self.changed:
+                if "exit" in msg:
+                    self.codes[msg["exit"]] = msg["code"]
+                else:
+                    self.pids.append(msg["pid"])
+                self.changed.notify_all()
+        with self.changed:
+            self.gone = True
+            self.changed.notify_all()
+
+    def fork(self, name: str, argv: list[str], env: dict, log_path) -> ForkedProcess:
+        req = json.dumps({"argv": argv, "env": env, "log": str(log_path), "name": name})
+        with self.lock:
+            with self.changed:
+                before = len(self.pids)
+            try:
+                self.proc.stdin.write(req.encode() + b"\n")
+                self.proc.stdin.flush()
+            except (BrokenPipeError, ValueError):
+                raise SwarmError(f"the zygote exited (code {self.proc.poll()}) before "
+                                 f"forking {name}: see the run's log") from None
+            with self.changed:
+                self.changed.wait_for(lambda: len(self.pids) > before or self.gone, 30.0)
+                if len(self.pids) <= before:
+                    raise SwarmError(f"the zygote did not fork {name} (it exited with "
+                                     f"{self.proc.poll()}): see the run's log")
+                return ForkedProcess(self.pids[before], self)
+
+    def exit_code(self, pid: int):
+        """How the child ended; None while it runs. With the zygote gone its children went
+        too (they die with it): one not reported is gone with it (code -9) once /proc says so."""
+        with self.changed:
+            if pid in self.codes:
+                return self.codes[pid]
+            if self.gone and not os.path.exists(f"/proc/{pid}"):
+                self.codes[pid] = -9
+                return -9
+        return None
+
+    def wait_exit(self, pid: int, timeout: float | None) -> bool:
+        import time
+
+        end = None if timeout is None else time.monotonic() + timeout
+        with self.changed:
+            self.changed.wait_for(lambda: pid in self.codes or self.gone, timeout)
+        while self.exit_code(pid) is None:  # (only with the zygote gone: its orphans)
+            if end is not None and time.monotonic() >= end:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def close(self) -> None:
+        """No more forks: the zygote stops its children still running, then ends."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
