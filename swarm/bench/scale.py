@@ -39,19 +39,37 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
                               "--quiet", "--no-report"],
                              stdout=sink, stderr=subprocess.DEVNULL)
     best: dict = {"total": 0.0, "uav": []}
+    cpu: dict[int, tuple[str, float]] = {}  # pid -> (role, CPU seconds so far)
     while p.poll() is None:
+        t = time.monotonic()
         procs = run_processes(run_id)
         pss = {pid: rss_pss_mb(pid)[1] for pid in procs}
+        for pid in procs:  # (the largest reading: one that exits meanwhile reads 0)
+            cpu[pid] = (procs[pid], max(cpu.get(pid, ("", 0.0))[1], cpu_seconds(pid)))
         total = sum(pss.values())
         if total > best["total"]:
             best = {"total": total, "uav": [v for pid, v in pss.items() if procs[pid] == "uav"],
                     "processes": len(procs)}
-        time.sleep(0.3)  # memory, not timing, is measured here
+        # memory, not timing, is measured here; reading a thousand processes' smaps is
+        # work of its own: sampled no more than a third of the time
+        time.sleep(max(0.3, 2.0 * (time.monotonic() - t)))
+    by_role: dict[str, float] = {}
+    for role, seconds in cpu.values():
+        by_role[role] = by_role.get(role, 0.0) + seconds
     with open(result_path) as fh:
         summary = json.loads(fh.read() or "{}")
     if not summary:  # (a run that lost data still has one: its row says what was lost)
         raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
-    return {**summary, "pss": best, "exit": p.returncode}
+    return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role}
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time a process has used so far (/proc/PID/stat), 0 once gone."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 @benchmark("scale")
@@ -81,7 +99,10 @@ def scale_rows(n: int, how: str, out: str) -> list:
             result(f"scale_pss_per_uav_{tag}", per_uav, "MB",
                    target=Target("<=", 12, " MB (N=1000)", on="value") if start == "fork"
                    else "(exec: each UAV a fresh interpreter)",
-                   total_pss_mb=s["pss"]["total"], processes=s["pss"].get("processes"))]
+                   total_pss_mb=s["pss"]["total"], processes=s["pss"].get("processes")),
+            result(f"scale_cpu_s_{tag}", sum(s["cpu_s"].values()), "CPU s",
+                   target="(where the machine's time went, by role)",
+                   **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
     if start == "fork" or n <= 50:
         req = planner_requests(n, 1)[0]
         took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)
