@@ -131,7 +131,8 @@ class ParallelAscent:
 
     def violations(self, choice, moved=None):
         """(n, m) violation of every candidate given the others' ``choice``; ``moved``: the
-        UAVs whose choice changed since the last call (only their pairs' rows change)."""
+        UAVs whose choice changed since the last call (only their pairs' rows change, and
+        only those rows' change is added to the total kept from the last call)."""
         pa, pb, Px, Py, rows, m = self.pa, self.pb, self.Px, self.Py, self.rows, self.m
         if not len(pa):
             return np.zeros(self.C.shape)
@@ -139,16 +140,30 @@ class ParallelAscent:
         if moved is None or not rows:
             ra = rb = slice(None)
             rows["a"], rows["b"] = np.empty((len(pa), m)), np.empty((len(pa), m))
+            self.V = None
         else:
             ra, rb = self.pairs_of("b", moved), self.pairs_of("a", moved)
+            old_a, old_b = rows["a"][ra], rows["b"][rb]
         rows["a"][ra] = selection_violation(np.hypot(Px[pa[ra]] - cx[pb[ra]][:, None],
                                                      Py[pa[ra]] - cy[pb[ra]][:, None]), self.lim)
         rows["b"][rb] = selection_violation(np.hypot(Px[pb[rb]] - cx[pa[rb]][:, None],
                                                      Py[pb[rb]] - cy[pa[rb]][:, None]), self.lim)
-        # bincount is the fast scatter-add: one UAV is in many pairs
-        V = np.bincount(self.flat_a, rows["a"].ravel(), minlength=self.n * m)
-        V += np.bincount(self.flat_b, rows["b"].ravel(), minlength=self.n * m)
-        return V.reshape(self.n, m)
+        size = self.n * m
+        if self.V is None:
+            # bincount is the fast scatter-add: one UAV is in many pairs
+            V = np.bincount(self.flat_a, rows["a"].ravel(), minlength=size)
+            V += np.bincount(self.flat_b, rows["b"].ravel(), minlength=size)
+            self.V = V.reshape(self.n, m)
+        else:
+            fa = (pa[ra][:, None] * m + np.arange(m)).ravel()
+            fb = (pb[rb][:, None] * m + np.arange(m)).ravel()
+            delta = np.zeros(size)
+            if len(fa):
+                delta += np.bincount(fa, (rows["a"][ra] - old_a).ravel(), minlength=size)
+            if len(fb):
+                delta += np.bincount(fb, (rows["b"][rb] - old_b).ravel(), minlength=size)
+            self.V = self.V + delta.reshape(self.n, m)
+        return self.V
 
     def joint(self, choice):
         """(violation, det) of the joint objective for ``choice``."""
@@ -170,8 +185,11 @@ class ParallelAscent:
             sxy = others[:, 1, None] + self.Txy
             scores = (others[:, 0, None] + self.Txx) * (others[:, 2, None] + self.Tyy) - sxy * sxy
             V = self.violations(idx, moved)
-            ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
-            best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
+            if V.any():
+                ok = V <= V.min(axis=1, keepdims=True) + VIOLATION_TOL
+                best = np.argmax(np.where(ok, scores, -np.inf), axis=1)
+            else:  # (no candidate violates anything: the usual case, and the same choice)
+                best = np.argmax(scores, axis=1)
             vb, vi = V[ar, best], V[ar, idx]
             sb, si = scores[ar, best], scores[ar, idx]
             improve = (vb < vi - VIOLATION_TOL) | ((vb <= vi + VIOLATION_TOL) & (sb > si))

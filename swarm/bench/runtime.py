@@ -176,7 +176,7 @@ def run_processes(run_id: str) -> dict[int, str]:
         text = b" ".join(cmd).decode(errors="replace")
         if run_id not in text:
             continue
-        if "swarm.runtime.zygote" in text:
+        if "swarm.commands.zygote" in text:
             out[int(pid)] = "uav" if comm.startswith("uav-") else "zygote"
         elif "swarm.cli" in text:
             out[int(pid)] = cmd[3].decode(errors="replace") if len(cmd) > 3 else "?"

@@ -79,7 +79,45 @@ def bench_scale(quick: bool):
         for n, how in ((10, "auto"), (100, "exec"), (100, "auto")) + (
                 () if quick else ((300, "auto"), (1000, "auto"))):
             rows += scale_rows(n, how, out)
+        if not quick:
+            rows += [montecarlo_row(100, 8, 20, out), montecarlo_row(1000, 2, 10, out)]
     return rows
+
+
+def page_row(n: int, mcap: str, frames):
+    """The viewer's page drawing each step of the N-UAV run (headless Chromium)."""
+    from swarm.bench.page import page_render_times
+
+    got = page_render_times(mcap, frames)
+    if got is None:
+        return result(f"scale_page_update_N{n}", None, "ms", target="unknown: no chromium here")
+    return result(f"scale_page_update_N{n}", got["p95_ms"], "ms (p95)",
+                  target=Target("<=", 50, " ms (N=1000)", on="value") if n == 1000 else "",
+                  median_ms=got["median_ms"], max_ms=got["max_ms"], updates=got["count"])
+
+
+def montecarlo_row(n: int, runs: int, steps: int, out: str):
+    """``swarm sim --runs R`` at N UAVs on both cores: its wall time, and the per-step
+    statistics it gives as at small N."""
+    from swarm.bench.planning import scale_scenario
+    from swarm.kernel.scenario import to_toml
+
+    scenario = os.path.join(out, f"mc-{n}.toml")
+    with open(scenario, "w") as fh:
+        fh.write(to_toml(scale_scenario(n)))
+    t = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "--uavs", str(n), "--runs",
+                        str(runs), "--steps", str(steps), "--scenario", scenario, "--json",
+                        "--quiet"], capture_output=True, text=True)
+    took = time.perf_counter() - t
+    if p.returncode != 0:
+        raise RuntimeError(f"swarm sim --uavs {n} --runs {runs} failed: {p.stderr[-300:]}")
+    res = json.loads(p.stdout)
+    final = res["per_step"][-1]
+    return result(f"scale_montecarlo_N{n}", took, "s", target=f"({runs} runs x {steps} steps, "
+                  f"{os.cpu_count()} workers)", runs=res["runs"], steps=len(res["per_step"]),
+                  s_per_run_step=took / (runs * steps),
+                  final_median_error_m=final["median_error_m"])
 
 
 def scale_rows(n: int, how: str, out: str) -> list:
@@ -103,6 +141,8 @@ def scale_rows(n: int, how: str, out: str) -> list:
             result(f"scale_cpu_s_{tag}", sum(s["cpu_s"].values()), "CPU s",
                    target="(where the machine's time went, by role)",
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
+    if n in (100, 1000) and start == "fork":
+        rows.append(page_row(n, s["mcap"], s["steps"] + 1))
     if start == "fork" or n <= 50:
         req = planner_requests(n, 1)[0]
         took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)

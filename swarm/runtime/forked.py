@@ -1,4 +1,4 @@
-"""The launcher's side of a zygote (``swarm.runtime.zygote``): UAV processes forked from it,
+"""The launcher's side of a zygote (``swarm.commands.zygote``): UAV processes forked from it,
 each handed back as a ``ForkedProcess`` that the launcher treats as it treats a ``Popen``
 (pid, poll, wait, returncode): the zygote, their parent, reports how each one ended.
 """
@@ -65,7 +65,7 @@ class Zygote:
         # none, and the zygote must stay single-threaded to fork
         env = dict(env, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
         with open(log_path, "ab") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "swarm.runtime.zygote", "--run-id",
+            proc = subprocess.Popen([sys.executable, "-m", "swarm.commands.zygote", "--run-id",
                                      run_id], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                     stderr=log, env=env, start_new_session=True)
         return cls(proc)

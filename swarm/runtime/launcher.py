@@ -83,7 +83,7 @@ class Launcher:
     zygote: object | None = None  # a swarm.runtime.forked.Zygote once started
 
     def start_zygote(self) -> None:
-        """The process UAVs are forked from (``swarm.runtime.zygote``), a child like others."""
+        """The process UAVs are forked from (``swarm.commands.zygote``), a child like others."""
         from swarm.runtime.forked import Zygote
 
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})

@@ -22,6 +22,7 @@ from swarm.runtime.ending import MissionEnd
 from swarm.runtime.replicas import ReplicaSet
 from swarm.runtime.run_files import RunFiles
 from swarm.runtime.run_summary import summarize
+from swarm.runtime.uav_start import UavStart
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -31,10 +32,7 @@ def keeps_journal(name: str) -> bool:
     return name.startswith(("uav-", "fusion"))
 
 
-UAV_WAVE = 50  # UAVs started at once (see Mission.start_uavs)
-
-
-class Mission(ReplicaSet, MissionEnd):
+class Mission(ReplicaSet, MissionEnd, UavStart):
     """One mission's processes on this machine (or against --connect), from claiming its
     files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
     ``advance(step, info=)`` (the command layer's progress bar); ``viewer(launcher, run_id,
@@ -300,34 +298,6 @@ class Mission(ReplicaSet, MissionEnd):
                             seed=sc.run.seed, scenario=sc.to_dict()))
         self.journal.append((self.pub_truth, data))
         self.pub_truth.put(data)
-
-    def start_uavs(self) -> None:
-        """The UAVs in waves of UAV_WAVE, each wave up before the next is started: a router
-        given a thousand handshakes at once fails a third of them (measured: 338 of 1000
-        UAVs "cannot reach a Zenoh router"). A UAV that exits before it is up ends the
-        wait at once, with its error."""
-        n = self.sc.uavs.count
-        if getattr(self.args, "fork_uavs", False):
-            self.launcher.start_zygote()
-        ids = list(range(1, n + 1))
-        for k in range(0, n, UAV_WAVE):
-            wave = ids[k:k + UAV_WAVE]
-            for j in wave:
-                self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
-            self.watch.check = self.check_starting
-            try:
-                self.watch.wait_alive([f"uav/{j}" for j in wave], 30.0 + 0.5 * len(wave),
-                                      self.log_path)
-            finally:
-                self.watch.check = self.supervisor.check_fatal
-
-    def check_starting(self) -> None:
-        """While UAVs come up: a core child's death, or a UAV's (or the zygote's), ends it."""
-        self.supervisor.check_fatal()
-        for c in self.launcher.died():
-            if c.name.startswith("uav-") or c.name == "zygote":
-                raise SwarmError(f"{c.name} exited with code {c.proc.returncode} before it "
-                                 f"was up: {self.supervisor.child_error(c.name.split('-')[0])}")
 
     def start_fusion(self) -> None:
         if self.replicas > 1:

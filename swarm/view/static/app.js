@@ -52,7 +52,26 @@ function current() {
   return Math.min(S.cursor, S.frames.length - 1);
 }
 
+// How long each update takes to draw, layout included (read back by swarm bench --only
+// scale in headless Chromium: the page with a thousand UAVs must stay responsive).
+const RENDER_MS = [];
 function render() {
+  const t0 = performance.now();
+  draw();
+  void document.body.offsetHeight;  // (forces the layout the update caused, to be counted)
+  RENDER_MS.push(performance.now() - t0);
+  if (RENDER_MS.length > 200) RENDER_MS.shift();
+}
+
+function renderStats() {
+  const sorted = [...RENDER_MS].sort((a, b) => a - b);
+  const q = (p) => sorted.length ? sorted[Math.min(sorted.length - 1,
+                                                   Math.floor(p * sorted.length))] : null;
+  return { count: sorted.length, median_ms: q(0.5), p95_ms: q(0.95), max_ms: q(1) };
+}
+window.renderStats = renderStats;
+
+function draw() {
   $("run").textContent = S.hello.run || "-";
   $("mode").textContent = S.mode === "recording" ? "recording" : (S.follow ? "live" : "paused");
   $("live").hidden = S.mode === "recording";  // a recording has no newest step to follow
@@ -135,6 +154,24 @@ function drawMap(i) {
   const bar = niceLength(120 / scale);
   g.fillRect(pad, c.height - 14, bar * scale, 3);
   g.fillText(bar >= 1000 ? `${bar / 1000} km` : `${bar} m`, pad, c.height - 18);
+  if (Object.keys(tr).length > MEMBER_ROWS) drawCrowd(g, f, tr, X, Y);
+  else drawEach(g, f, tr, X, Y);
+  const e = ellipse(f.P, 2);  // the estimate and its 2-sigma ellipse, never below 2 px
+  g.strokeStyle = "#111"; g.lineWidth = 2; g.beginPath();
+  g.ellipse(X(f.estimate[0]), Y(f.estimate[1]), Math.max(e.rx * scale, 2),
+            Math.max(e.ry * scale, 2), -e.angle, 0, 2 * Math.PI);
+  g.stroke();
+  g.fillStyle = "#111"; g.beginPath();
+  g.arc(X(f.estimate[0]), Y(f.estimate[1]), 2.5, 0, 2 * Math.PI); g.fill();
+  if (S.hello.truth) {  // the true source
+    const [tx, ty] = [X(S.hello.truth[0]), Y(S.hello.truth[1])];
+    g.strokeStyle = "#d62728"; g.lineWidth = 2; g.beginPath();
+    g.moveTo(tx - 6, ty - 6); g.lineTo(tx + 6, ty + 6); g.moveTo(tx - 6, ty + 6);
+    g.lineTo(tx + 6, ty - 6); g.stroke();
+  }
+}
+
+function drawEach(g, f, tr, X, Y) {  // each UAV: trail, next waypoint, heading, label
   for (const [j, pts] of Object.entries(tr)) {
     const col = COLORS[(j - 1) % COLORS.length];
     g.strokeStyle = col; g.lineWidth = 1.5; g.beginPath();
@@ -153,18 +190,28 @@ function drawMap(i) {
     g.closePath(); g.fill(); g.restore();
     g.fillStyle = "#1f2933"; g.fillText(`UAV ${j}`, px + 8, py - 8);
   }
-  const e = ellipse(f.P, 2);  // the estimate and its 2-sigma ellipse, never below 2 px
-  g.strokeStyle = "#111"; g.lineWidth = 2; g.beginPath();
-  g.ellipse(X(f.estimate[0]), Y(f.estimate[1]), Math.max(e.rx * scale, 2),
-            Math.max(e.ry * scale, 2), -e.angle, 0, 2 * Math.PI);
-  g.stroke();
-  g.fillStyle = "#111"; g.beginPath();
-  g.arc(X(f.estimate[0]), Y(f.estimate[1]), 2.5, 0, 2 * Math.PI); g.fill();
-  if (S.hello.truth) {  // the true source
-    const [tx, ty] = [X(S.hello.truth[0]), Y(S.hello.truth[1])];
-    g.strokeStyle = "#d62728"; g.lineWidth = 2; g.beginPath();
-    g.moveTo(tx - 6, ty - 6); g.lineTo(tx + 6, ty + 6); g.moveTo(tx - 6, ty + 6);
-    g.lineTo(tx + 6, ty - 6); g.stroke();
+}
+
+function drawCrowd(g, f, tr, X, Y) {
+  // Past MEMBER_ROWS UAVs labels and waypoints are clutter, and a stroke per UAV costs:
+  // one path per colour for the trails, one for the headings (small triangles).
+  const byColour = {};
+  for (const j of Object.keys(tr)) (byColour[(j - 1) % COLORS.length] ||= []).push(j);
+  for (const [c, ids] of Object.entries(byColour)) {
+    g.strokeStyle = COLORS[c]; g.fillStyle = COLORS[c]; g.lineWidth = 1; g.beginPath();
+    for (const j of ids)
+      tr[j].forEach((p, k) => k ? g.lineTo(X(p[0]), Y(p[1])) : g.moveTo(X(p[0]), Y(p[1])));
+    g.stroke();
+    g.beginPath();
+    for (const j of ids) {
+      const u = f.uavs[j];
+      if (!u) continue;
+      const px = X(u.position[0]), py = Y(u.position[1]), h = -u.heading;
+      const pt = (r, a) => [px + r * Math.cos(h + a), py + r * Math.sin(h + a)];
+      const [a, b, d] = [pt(6, 0), pt(4, 2.4), pt(4, -2.4)];
+      g.moveTo(...a); g.lineTo(...b); g.lineTo(...d); g.closePath();
+    }
+    g.fill();
   }
 }
 
@@ -174,21 +221,36 @@ function niceLength(m) {
 }
 
 // -- tables and lists ---------------------------------------------------------------------------
+// A table row per UAV, the stale ones first, at most MEMBER_ROWS of them: a thousand rows
+// cost 190 ms an update and nobody reads them (the map shows every UAV).
+const MEMBER_ROWS = 50;
 function drawMembers(i) {
   const f = S.frames[i], tr = trails(i), body = $("members").tBodies[0];
   const now = S.mode === "recording" ? f.t_wall : Date.now() / 1000 + S.clockOffset;
-  body.replaceChildren(...f.members.map((j) => {
-    const u = f.uavs[j], last = f.last_sample[j], row = document.createElement("tr");
-    const age = last ? Math.max(now - last.t, 0) : null;
+  const age = (j) => f.last_sample[j] ? Math.max(now - f.last_sample[j].t, 0) : null;
+  const stale = (j) => age(j) === null || age(j) > 5;
+  let shown = f.members;
+  if (shown.length > MEMBER_ROWS)
+    shown = [...shown.filter(stale), ...shown.filter((j) => !stale(j))].slice(0, MEMBER_ROWS);
+  const rows = shown.map((j) => {
+    const u = f.uavs[j], a = age(j), row = document.createElement("tr");
     row.dataset.uav = j; row.dataset.trail = (tr[j] || []).length;
     row.innerHTML = `<td style="color:${COLORS[(j - 1) % COLORS.length]}">● ${j}</td>` +
       `<td>${u ? u.position.map(v => v.toFixed(0)).join(", ") : "-"}</td>` +
       `<td>${u ? (((u.heading * 180 / Math.PI) % 360 + 360) % 360).toFixed(0) + "°" : "-"}</td>` +
-      `<td class="${age !== null && age > 5 ? "stale" : ""}">` +
-      `${age === null ? "never" : age.toFixed(1) + " s ago"}</td>` +
+      `<td class="${a !== null && a > 5 ? "stale" : ""}">` +
+      `${a === null ? "never" : a.toFixed(1) + " s ago"}</td>` +
       `<td>${(tr[j] || []).length}</td>`;
     return row;
-  }));
+  });
+  if (f.members.length > shown.length) {
+    const more = document.createElement("tr");
+    more.className = "more";
+    more.innerHTML = `<td colspan="5">… and ${f.members.length - shown.length} more ` +
+      `(the stale first, then by id)</td>`;
+    rows.push(more);
+  }
+  body.replaceChildren(...rows);
 }
 
 function drawRejected(f) {
@@ -212,7 +274,7 @@ function drawFaults(f) {
 }
 
 function drawEvents(f) {
-  const shown = S.events.filter(e => e.t <= f.t + 0.5 && e.kind !== "loiter").slice(-200);
+  const shown = S.events.filter(e => e.t <= f.t + 0.5 && e.kind !== "loiter").slice(-80);  // the newest
   $("events").replaceChildren(...shown.reverse().map((e) => {
     const li = document.createElement("li");
     li.className = ["reject", "fault", "leave", "late", "clip"].includes(e.kind) ? "warn" :

@@ -8,7 +8,7 @@ its own session and process group, with its own Zenoh session (opened after the 
 zygote never opens one, and refuses to fork once it has a second thread, since a fork copies
 only the calling thread).
 
-    python -m swarm.runtime.zygote --run-id RUN     (started by the launcher, dies with it)
+    python -m swarm.commands.zygote --run-id RUN     (started by the launcher, dies with it)
 
 Lines of JSON: in on stdin ``{"argv": [...], "env": {...}, "log": PATH, "name": NAME}``
 (fork ``swarm ARGV`` with that environment, its output appended to PATH); out on stdout
