@@ -60,11 +60,13 @@ def _quiet_stdout() -> None:
         pass
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, parser=None) -> int:
+    """``parser``: one already built (the zygote builds it once for all the UAVs it forks:
+    17 ms each, 17 s of CPU for a thousand)."""
     from swarm.kernel.errors import SwarmError
     from swarm.kernel.scenario import ScenarioError
 
-    parser = build_parser()
+    parser = parser or build_parser()
     args = parser.parse_args(argv)
     args.root_parser = parser  # (swarm reference documents the whole command line)
     interrupt_on_signals()

@@ -31,11 +31,18 @@ from swarm.runtime.launcher import PARENT_ENV, as_child
 PRELOAD = ("numpy", "zenoh", "msgspec", "agents.uav", "swarm.cli", "swarm.commands.services")
 
 
+PARSER = None  # the command line's parser, built once before any fork
+
+
 def preload() -> None:
     import importlib
 
+    global PARSER
     for name in PRELOAD:
         importlib.import_module(name)
+    from swarm.cli import build_parser
+
+    PARSER = build_parser()
 
 
 def single_threaded() -> bool:
@@ -75,7 +82,7 @@ def become(req: dict, wake_fds) -> None:
         sys.argv = ["swarm", *req["argv"]]  # with the launcher
         from swarm.cli import main
 
-        code = main(req["argv"])
+        code = main(req["argv"], PARSER)
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except BaseException:

@@ -25,7 +25,7 @@ class MissionEnd:
 
         end = time.monotonic() + 15.0
         while time.monotonic() < end and any(c.alive for c in self.launcher.children
-                                             if c.name not in ("recorder", "viewer")
+                                             if c.name not in ("recorder", "viewer", "zygote")
                                              and not is_router(c.name)):
             time.sleep(0.05)
         self.final_backfill()
