@@ -161,10 +161,14 @@ def rss_pss_mb(pid: int) -> tuple[float, float]:
 
 
 def run_processes(run_id: str) -> dict[int, str]:
-    """{pid: role} of every process of run ``run_id`` on this machine (the role: the word
-    after ``swarm.cli``, "?" where there is none; a UAV forked from the zygote carries the
-    zygote's command line and is told by its name, "uav-J")."""
-    out = {}
+    """{pid: role} of every process of run ``run_id`` on this machine: those with the run
+    id on their command line (the role: the word after ``swarm.cli``; a UAV forked from the
+    zygote carries the zygote's command line and is told by its name, "uav-J"), and the
+    launcher's other children (the router's command line has no run id), found by the
+    launcher's pid in their environment."""
+    from swarm.runtime.launcher import PARENT_ENV
+
+    out, launchers, rest = {}, set(), {}
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
             continue
@@ -174,12 +178,26 @@ def run_processes(run_id: str) -> dict[int, str]:
         except OSError:
             continue
         text = b" ".join(cmd).decode(errors="replace")
+        role = (cmd[3].decode(errors="replace") if len(cmd) > 3 else "?") \
+            if "swarm.cli" in text else None
         if run_id not in text:
+            if role is not None:
+                rest[int(pid)] = role
             continue
         if "swarm.commands.zygote" in text:
             out[int(pid)] = "uav" if comm.startswith("uav-") else "zygote"
-        elif "swarm.cli" in text:
-            out[int(pid)] = cmd[3].decode(errors="replace") if len(cmd) > 3 else "?"
+        elif role is not None:
+            out[int(pid)] = role
+            if role == "run":
+                launchers.add(pid)
+    needles = {f"{PARENT_ENV}={pid}".encode() for pid in launchers}
+    for pid, role in rest.items():
+        try:
+            env = set(open(f"/proc/{pid}/environ", "rb").read().split(b"\0"))
+        except OSError:
+            continue
+        if env & needles:
+            out[pid] = role
     return out
 
 
