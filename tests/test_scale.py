@@ -33,3 +33,15 @@ def test_a_swarm_too_large_for_this_machine_is_refused_naming_the_memory():
         assert p.returncode == 2
         line = p.stderr.strip().splitlines()[-1]
         assert what in line and "GB of memory; this machine has" in line
+
+
+def test_the_bench_measures_the_documented_thousand_uav_scenario():
+    """swarm bench --only scale builds its layout in code; the file users are pointed to is
+    the same scenario."""
+    from pathlib import Path
+
+    from swarm.bench.planning import scale_scenario
+    from swarm.kernel.scenario import load
+
+    doc = Path(__file__).resolve().parent.parent / "docs" / "scenarios" / "swarm-1000.toml"
+    assert load(doc) == scale_scenario(1000)

@@ -117,8 +117,8 @@ class ParallelAscent:
         inc = P[:, 0, :]
         disp = np.max(np.linalg.norm(P - inc[:, None, :], axis=-1), axis=1)
         margin = safety_margin(lim)
-        iu, ju = close_pairs(inc, lim.r_min_m + margin + 2.0 * float(np.max(disp)),
-                             lim.r_max_m - margin - 2.0 * float(np.max(disp)))
+        widest = 2.0 * float(np.max(disp))
+        iu, ju = close_pairs(inc, lim.r_min_m + margin + widest, lim.r_max_m - margin - widest)
         dn = np.linalg.norm(inc[iu] - inc[ju], axis=-1)
         reach = disp[iu] + disp[ju] + 1e-6
         near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)

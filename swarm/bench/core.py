@@ -71,6 +71,19 @@ def result(name, value, unit, baseline=None, ratio=None, target: Target | str = 
     return {k: plain(v) for k, v in row.items()}
 
 
+def stop_process(proc) -> None:
+    """A helper process of a benchmark (a router, a viewer, a browser): SIGTERM, then SIGKILL
+    after 10 s, reaped either way."""
+    import subprocess
+
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10)
+
+
 def timeit(fn, repeat: int) -> float:
     """Median wall time of ``fn()`` over ``repeat`` calls (seconds)."""
     times = []

@@ -14,6 +14,7 @@ import tempfile
 import time
 import urllib.request
 
+from swarm.bench.core import stop_process
 from swarm.kernel.bus import free_port
 
 DRAW_EVERY_STEP = """(() => { RENDER_MS.length = 0;
@@ -41,9 +42,9 @@ def page_render_times(mcap: str, frames: int, timeout: float = 120.0) -> dict | 
             try:
                 return measure(devtools, f"http://127.0.0.1:{http}/", frames, timeout)
             finally:
-                stop(browser)
+                stop_process(browser)
     finally:
-        stop(viewer)
+        stop_process(viewer)
 
 
 def measure(devtools: int, url: str, frames: int, timeout: float) -> dict:
@@ -86,12 +87,3 @@ def until(end: float, probe):
             return got
         time.sleep(0.2)
     raise TimeoutError("the viewer's page did not load its recording in time")
-
-
-def stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(10)

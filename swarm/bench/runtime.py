@@ -34,11 +34,9 @@ class Router:
         return self
 
     def __exit__(self, *exc):
-        self.proc.terminate()
-        try:
-            self.proc.wait(10)
-        except Exception:
-            self.proc.kill()
+        from swarm.bench.core import stop_process
+
+        stop_process(self.proc)
 
 
 def echo_main(endpoint: str, key_in: str, key_out: str) -> int:

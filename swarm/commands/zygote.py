@@ -28,7 +28,7 @@ import time
 
 from swarm.runtime.launcher import PARENT_ENV, as_child
 
-PRELOAD = ("numpy", "zenoh", "msgspec", "agents.uav", "swarm.cli", "swarm.commands.services")
+PRELOAD = ("numpy", "zenoh", "msgspec", "agents.uav", "swarm.commands.services")  # + swarm.cli
 
 
 PARSER = None  # the command line's parser, built once before any fork

@@ -15,9 +15,8 @@ from swarm.kernel.errors import SwarmError
 
 
 class ForkedProcess:
-    """A process forked by the zygote: what the launcher needs of a ``Popen``."""
-
-    stdin = None
+    """A process forked by the zygote: what the launcher needs of a ``Popen`` (it signals
+    a child's process group itself, ``Child.signal``)."""
 
     def __init__(self, pid: int, zygote: "Zygote") -> None:
         self.pid, self.zygote = pid, zygote
@@ -34,17 +33,6 @@ class ForkedProcess:
         if not self.zygote.wait_exit(self.pid, timeout):
             raise subprocess.TimeoutExpired(self.args, timeout)
         return self.returncode
-
-    def send_signal(self, sig) -> None:
-        try:
-            os.kill(self.pid, sig)
-        except ProcessLookupError:
-            pass
-
-    def kill(self) -> None:
-        import signal
-
-        self.send_signal(signal.SIGKILL)
 
 
 class Zygote:
