@@ -23,8 +23,8 @@ import msgspec
 from agents.clock import Clock
 from agents.journal import Journal
 from agents.kinematics import follow, loiter
-from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
-                              reliable_publisher)
+from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
+                              refuse_if_live, reliable_publisher)
 from swarm.kernel.channel import draw_source, measure
 from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
 from swarm.kernel.timemode import RealTime, time_mode
@@ -193,7 +193,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
             _lockstep_loop(agent, inbox, stop)
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
-        leave(token, queryable, *subs)
+        leave(token, queryable, *subs, flushed=flush(session, keys.recorder_flush))
     finally:
         journal.close()
         session.close()

@@ -45,6 +45,7 @@ class FusionEngine:
         self.seed = seed
         self.estimator = make_estimator(estimator, scenario, seed)
         self.planner = make_planner(planner, scenario, seed)
+        self.planner.prepare()
         self.limits = Limits.from_scenario(scenario)
         self.names = scenario.estimator.nuisance  # the channel parameters it estimates
         # Paper eq. 14 recursion, prior information included (I_0 = P0^-1); with unknown

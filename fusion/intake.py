@@ -88,6 +88,7 @@ class Intake:
             self.event("leave", f"uav {uav_id} left at step {self.step}", uav=uav_id)
         elif not deleted and uav_id not in self.members:
             self.members.add(uav_id)
+            self.waypoint_publisher(uav_id)
             self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
             if self._last_estimate is not None and not self._holding:
                 # A joiner ticks on estimates: repeat the last one so it sends its sample for

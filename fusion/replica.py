@@ -243,7 +243,7 @@ def follow(svc, shadow: Shadow, item) -> None:
 
 
 def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
-    from swarm.kernel.bus import leave
+    from swarm.kernel.bus import flush, leave
 
     keys = svc.keys
     svc.term, svc.fence, svc.standby = lead.term, lead.valid, False
@@ -269,7 +269,7 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
                      term=svc.term, step=svc.step)
         return EXIT_FENCED
     finally:
-        leave(token, *queryables, *subs)
+        leave(token, *queryables, *subs, flushed=flush(session, keys.recorder_flush))
         svc.journal.close()
     return stop.exit_code
 

@@ -21,8 +21,8 @@ from fusion.gate import SampleGate
 from fusion.intake import Intake
 from fusion.numerics import fingerprint
 from fusion.recovery import Recovery
-from swarm.kernel.bus import (JSON, Inbox, StopFlag, leave, open_session, refuse_if_live,
-                              reliable_publisher)
+from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
+                              refuse_if_live, reliable_publisher)
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
 from swarm.kernel.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode, flat
@@ -107,7 +107,9 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                             t_wall=time.time(), kind=kind, text=text, detail=detail))
         self.publish(self.pub_event, self.keys.event, data)
 
-    def _waypoint_pub(self, uav_id: int):
+    def waypoint_publisher(self, uav_id: int):
+        """UAV ``uav_id``'s waypoint publisher, declared when it joins: the router's first
+        routes to a thousand new keys, made all at once at step 1, held up step 2 for ~5 s."""
         pub = self._waypoint_pubs.get(uav_id)
         if pub is None:
             pub = self._waypoint_pubs[uav_id] = reliable_publisher(self.session,
@@ -182,8 +184,11 @@ class FusionService(Intake, Recovery, BarrierProtocol):
             self.take_sample(item[1], item[2], pending)
         repeat_at = time.time() + REPEAT_TICK_S
         while not stop and time.time() < end:
-            waited = self.members - self.excused - self.withheld.get(k, set())
-            if self.mode.closes_when_complete and waited <= set(pending):
+            held = self.withheld.get(k, set())
+            # (the counts first: two sets of a thousand for every sample cost 0.1 s a step)
+            if self.mode.closes_when_complete and \
+                    len(pending) >= len(self.members) - len(self.excused) - len(held) and \
+                    self.members - self.excused - held <= set(pending):
                 break  # every member's sample is in (paused or held back: not waited for)
             if self.mode.repeats_ticks and time.time() >= repeat_at and \
                     self._last_estimate is not None:
@@ -230,7 +235,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading,
                                    term=self.term))
-            self.publish(self._waypoint_pub(j), self.keys.waypoint(j), data)
+            self.publish(self.waypoint_publisher(j), self.keys.waypoint(j), data)
         self.publish_estimate(fused, final=final)
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
@@ -255,13 +260,15 @@ class FusionService(Intake, Recovery, BarrierProtocol):
     def report_infeasible(self, k: int, commands: dict) -> None:
         """Say when the planned waypoints break a distance limit: no heading set met them all
         (the planner returned the least-violating one), so a checker knows it was not a bug."""
+        from fusion.planners.ascent import close_pairs
+
         ids = sorted(commands)
         wp = np.array([commands[j].waypoint for j in ids])
-        d = np.linalg.norm(wp[:, None, :] - wp[None, :, :], axis=-1)
         lim = self.engine.limits
-        bad = [(ids[a], ids[b], float(d[a, b])) for a in range(len(ids))
-               for b in range(a + 1, len(ids))
-               if d[a, b] < lim.r_min_m - 1e-6 or d[a, b] > lim.r_max_m + 1e-6]
+        a, b = close_pairs(wp, lim.r_min_m, lim.r_max_m)  # (not all 499 500 pairs of 1000)
+        d = np.linalg.norm(wp[a] - wp[b], axis=-1)
+        out = np.flatnonzero((d < lim.r_min_m - 1e-6) | (d > lim.r_max_m + 1e-6))
+        bad = [(ids[a[e]], ids[b[e]], float(d[e])) for e in out]
         if bad:
             self.event("infeasible", f"step {k}: no heading set keeps every pair within "
                                      f"[{lim.r_min_m:g}, {lim.r_max_m:g}] m for step {k + 1}; "
@@ -320,7 +327,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
             svc.hold_before(1, stop)
             svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
         svc.run_to_end(stop, done)
-        leave(token, *queryables, *subs)
+        leave(token, *queryables, *subs, flushed=flush(session, keys.recorder_flush))
         svc.journal.close()
     finally:
         session.close()

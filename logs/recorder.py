@@ -185,6 +185,7 @@ class BusRecorder:
         self.wanted: list[int] = []  # backfills asked for on control (after a cut or a pause)
         self.status_key = f"{prefix}/recorder/status"
         self.history_key = f"{prefix}/recorder/history"
+        self.flush_key = f"{prefix}/recorder/flush"
 
     # -- in -----------------------------------------------------------------------------------
     def on_sample(self, sample) -> None:
@@ -271,6 +272,9 @@ class BusRecorder:
 
         status_q = self.session.declare_queryable(self.status_key)
         history_q = self.session.declare_queryable(self.history_key)
+        # answered on Zenoh's own thread, behind every message that came before the query
+        flush_q = self.session.declare_queryable(
+            self.flush_key, lambda query: query.reply(self.flush_key, b""))
         try:
             while not stop:
                 with written(path):
@@ -291,8 +295,8 @@ class BusRecorder:
                     query.reply(self.history_key, self.kept.answer(), encoding=JSON)
                     del query
         finally:
-            status_q.undeclare()
-            history_q.undeclare()
+            for q in (status_q, history_q, flush_q):
+                q.undeclare()
 
 
 LIVE, BACKFILL = "live", "backfill"  # where a queued message came from: the bus, or a journal

@@ -170,3 +170,49 @@ def test_planner_at_1000_uavs_keeps_every_limit_and_prunes_pairs_exactly(monkeyp
     assert v < v0 or (v <= v0 and obj.det(h) > obj.det(req.headings))
     monkeypatch.setattr(ascent, "close_pairs", lambda p, inner, outer: np.triu_indices(len(p), 1))
     assert np.array_equal(plan_fim(req), h)
+
+
+def crowded_request(seed: int, n: int):
+    """UAVs packed so that many pairs intrude on the safety margin (the ascent's hard case),
+    headings and the estimate at random."""
+    from fusion.planners.constraints import request_violation
+
+    req = random_request(np.random.default_rng(seed), n, spread=400.0 * math.sqrt(n))
+    assert request_violation(req, req.headings) > 0  # (else the test shows nothing)
+    return req
+
+
+@pytest.mark.parametrize("n", [4, 9, 40, 150])
+def test_compiled_parallel_ascent_ends_where_no_single_uav_can_improve(n):
+    """The compiled ascent's end, checked by numpy's own per-UAV rule (``ascent_choice``
+    over every other UAV, not only the near ones): no UAV would change its candidate."""
+    from fusion.planners.ascent import candidates, parallel_ascent
+    from fusion.planners.constraints import ascent_choice, turn_window
+    from fusion.fim import det_sym
+
+    for seed in range(3):
+        req = crowded_request(seed, n)
+        obj = FimObjective(req)
+        grid = turn_window(req.headings, req.limits.max_turn_rad, 41)
+        h = parallel_ascent(req, obj, grid, np.asarray(req.headings))
+        C, P, T = candidates(req, grid, req.headings)
+        idx = np.array([int(np.flatnonzero(C[j] == h[j])[0]) for j in range(n)])
+        chosen = T[np.arange(n), idx]
+        for j in range(n):
+            base = obj.prior + np.sum(np.delete(chosen, j, axis=0), axis=0)
+            k = ascent_choice(P, idx, j, det_sym(base[None, :] + T[j]), req.limits)
+            assert k == idx[j], (seed, j, k, idx[j])
+
+
+@pytest.mark.parametrize("n", [4, 7, 12])
+def test_compiled_sequential_ascent_equals_numpys(n):
+    """The multi-start reference's compiled ascent takes the very same steps as numpy's."""
+    from fusion.planners.ascent import compiled_sequential_ascent, sequential_ascent
+    from fusion.planners.constraints import turn_window
+
+    for seed in range(4):
+        req = crowded_request(seed, n)
+        obj = FimObjective(req)
+        grid = turn_window(req.headings, req.limits.max_turn_rad, 81)
+        assert np.array_equal(compiled_sequential_ascent(req, obj, grid, req.headings),
+                              sequential_ascent(req, obj, grid, req.headings))

@@ -62,7 +62,8 @@ class Planner(ABC):
     """Base class of a waypoint planner (a plug-in: see ``fusion.registry``).
 
     ``__init__(scenario, seed)`` is called once per mission (``self.params``: its ``Params``
-    as the scenario's ``[planner.params]`` sets them); ``plan(request)`` once per step with
+    as the scenario's ``[planner.params]`` sets them); ``prepare()`` once before a mission's
+    first plan (by default nothing); ``plan(request)`` once per step with
     the UAVs that sent a sample, returning headings (N,) in radians. ``uses_truth`` marks a
     reference planner that is given the true source (never a default: it bounds what a
     planner could do, it is not one a real swarm can run).
@@ -83,6 +84,10 @@ class Planner(ABC):
     def params_of(cls, scenario):
         """This plug-in's ``Params`` as the scenario sets them (exit 2 on a bad one)."""
         return read_params(cls, scenario.planner.params, "planner")
+
+    def prepare(self) -> None:
+        """Called once before a mission's first plan (not when a command only checks that
+        the plug-in loads): compile or load what the first plan would otherwise wait for."""
 
     @abstractmethod
     def plan(self, request: PlanRequest) -> np.ndarray:

@@ -32,6 +32,13 @@ class FimPlanner(Planner):
     Params = FimParams
     batched = True  # (fusion.batch: the known channel, default parameters)
 
+    def prepare(self) -> None:
+        if self.scenario is not None and self.scenario.uavs.count > JOINT_MAX_UAVS:
+            # past three UAVs the ascent is compiled: compile (or load) it before step one
+            from fusion.planners.sweeps import warm_up
+
+            warm_up()
+
     def plan(self, request: PlanRequest):
         p = self.params
         if request.prior_full is not None:

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.planners.ascent import parallel_ascent, sequential_ascent
+from fusion.planners.ascent import (compiled_sequential_ascent, parallel_ascent,
+                                    sequential_ascent)
 from fusion.planners.base import PlanRequest
 from fusion.planners.constraints import VIOLATION_TOL, request_violation, turn_window
 from fusion.planners.joint import JOINT_MAX_UAVS, joint_grid_best, plan_exhaustive
@@ -41,7 +42,7 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
             start = plan_exhaustive(req)
     else:
         start = np.array(req.headings, float)
-    # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (vectorised).
+    # N <= 3: sequential coordinate ascent; more: all UAVs improve at once (compiled).
     ascend = ((lambda c, h0: sequential_ascent(req, obj, c, h0)) if n <= JOINT_MAX_UAVS else
               (lambda c, h0: parallel_ascent(req, obj, c, h0)))
     grid = turn_window(req.headings, phi, grid_count)
@@ -83,8 +84,9 @@ def plan_fim_reference(req: PlanRequest, starts: int = 8, seed: int = 0) -> np.n
     phi = req.limits.max_turn_rad
     rng = np.random.default_rng(seed)
 
-    def ascend(c, h0):
-        return sequential_ascent(req, obj, c, h0)
+    def ascend(c, h0):  # (the same ascent, compiled past three UAVs: minutes at N = 1000)
+        return (sequential_ascent if len(c) <= JOINT_MAX_UAVS else
+                compiled_sequential_ascent)(req, obj, c, h0)
 
     best = plan_fim(req)
     grid = turn_window(req.headings, phi, 81)

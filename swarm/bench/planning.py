@@ -49,6 +49,12 @@ def scale_scenario(n: int):
     return from_dict({"uavs": {"count": n, "lattice_columns": 32, "r_max_m": 60000.0}})
 
 
+# issue #20: log-det within 0.5 % / 1 % of the multi-start reference, 10 / 150 ms a plan
+QUALITY_TARGETS = {100: Target(">=", 0.995, " (N=100)"), 1000: Target(">=", 0.99, " (N=1000)")}
+TIME_TARGETS = {100: Target("<=", 10, " ms (N=100)", on="value"),
+                1000: Target("<=", 150, " ms (N=1000)", on="value")}
+
+
 @benchmark("planner")
 def bench_planner(quick: bool):
     from fusion.planners.fim_planner import plan_fim, plan_fim_reference
@@ -57,7 +63,7 @@ def bench_planner(quick: bool):
 
     rows = []
     count = 3 if quick else 10
-    for n in (1, 3, 10, 30, 100):
+    for n in (1, 3, 10, 30, 100) + (() if quick else (1000,)):
         reqs = planner_requests(n, count)
         t_fim = np.median([timeit(lambda r=r: plan_fim(r), 1 if quick else 3) for r in reqs])
         if n <= 3:
@@ -80,7 +86,7 @@ def bench_planner(quick: bool):
             worst = float(min(ratios))
             rows.append(result(f"planner_fim_vs_multistart_det_N{n}", worst, "ratio (worst)",
                                baseline=1.0, ratio=worst,
-                               target=Target(">=", 0.995, " (N=100)") if n == 100 else "",
+                               target=QUALITY_TARGETS.get(n, ""),
                                median_ratio=float(np.median(ratios)),
                                reference_ms=t_ref * 1e3))
         if n == 3:
@@ -92,8 +98,7 @@ def bench_planner(quick: bool):
                                target="(> 1: the live fusion keeps the single-run ascent)",
                                batch_ms=float(t_b1 * 1e3)))
         rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
-                           target=Target("<=", 10, " ms (N=100)", on="value") if n == 100
-                           else ""))
+                           target=TIME_TARGETS.get(n, "")))
     return rows
 
 

@@ -113,12 +113,25 @@ def open_session(conf, retries: float = 10.0):
             time.sleep(0.2)
 
 
-def leave(*declared, drain_s: float = 0.05) -> None:
-    """A service's way out: let the reliable queue drain, then undeclare tokens, queryables
-    and subscribers (the caller closes the session)."""
-    time.sleep(drain_s)
+def leave(*declared, flushed: bool = False, drain_s: float = 0.05) -> None:
+    """A service's way out: undeclare tokens, queryables and subscribers (the caller closes
+    the session). Unless ``flush`` saw what it published delivered (``flushed``), it first
+    gives the reliable queue ``drain_s`` to drain: a guess, and at a thousand UAVs ending at
+    once not enough (goodbyes were lost)."""
+    if not flushed:
+        time.sleep(drain_s)
     for entity in declared:
         entity.undeclare()
+
+
+def flush(session, key: str, timeout: float = 2.0) -> bool:
+    """Wait until everything ``session`` put before has reached ``key``'s queryable (the
+    recorder's ``recorder/flush``): a query travels behind them on the same links, in order
+    (same priority, reliable), so its answer proves them there. False: no answer in time."""
+    try:
+        return any(reply.ok is not None for reply in session.get(key, timeout=timeout))
+    except zenoh.ZError:  # (a session already closing)
+        return False
 
 
 def reliable_publisher(session, key: str, encoding=JSON):

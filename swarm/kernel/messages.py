@@ -317,6 +317,13 @@ class Keys:
         return f"{self.prefix}/recorder/status"
 
     @property
+    def recorder_flush(self) -> str:
+        """recorder, queryable: an empty answer, given once everything the asking session
+        put before its query has reached the recorder (a service's last word, before it
+        closes its session: ``swarm.kernel.bus.flush``)."""
+        return f"{self.prefix}/recorder/flush"
+
+    @property
     def recorder_history(self) -> str:
         """recorder, queryable: every sample and each step's fused list (for a fusion that
         resumes after a crash that took the UAVs' histories with it)."""

@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import time
 
+EXIT_QUIET_S = 15.0  # children finishing are waited for until none exited for this long
+BYE_QUIET_S = 10.0  # the recorder's goodbyes are waited for until none came for this long
+
 
 class MissionEnd:
     """The ending half of ``swarm.runtime.mission.Mission`` (its launcher, session, watch)."""
@@ -23,10 +26,15 @@ class MissionEnd:
             check_schedule_done(self.nemesis)
         from swarm.runtime.launcher import is_router
 
-        end = time.monotonic() + 15.0
-        while time.monotonic() < end and any(c.alive for c in self.launcher.children
-                                             if c.name not in ("recorder", "viewer", "zygote")
-                                             and not is_router(c.name)):
+        end, left = time.monotonic() + EXIT_QUIET_S, None
+        while time.monotonic() < end:
+            alive = sum(c.alive for c in self.launcher.children
+                        if c.name not in ("recorder", "viewer", "zygote") and not is_router(c.name))
+            if not alive:
+                break
+            if left is not None and alive < left:  # still exiting, one after the other
+                end = time.monotonic() + EXIT_QUIET_S
+            left = alive
             time.sleep(0.05)
         self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
@@ -36,11 +44,14 @@ class MissionEnd:
                              if c.name.startswith("uav-") and c.proc.poll() == 0}
         expected = {"launcher", "fusion"} | self.goodbyes_due
         status_key = self.keys.recorder_status
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end:
+        end, seen = time.monotonic() + BYE_QUIET_S, 0
+        while time.monotonic() < end:  # (a thousand goodbyes take longer than ten seconds)
             st = recorder_status(self.session, status_key)
-            if st is not None and expected <= set(st.get("byes", [])):
+            byes = set(st.get("byes", [])) if st is not None else set()
+            if expected <= byes:
                 break
+            if len(byes & expected) > seen:  # still coming in: wait on while they do
+                seen, end = len(byes & expected), time.monotonic() + BYE_QUIET_S
             time.sleep(0.1)
 
     def final_backfill(self, timeout: float = 15.0) -> None:
