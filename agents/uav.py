@@ -225,10 +225,15 @@ def _previous_life(session, keys: Keys, uav_id: int):
     return pose, seq
 
 
+IDLE_WAKE_S = 1.0  # lockstep: how often a UAV waiting for its tick looks at its stop flag
+
+
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
+    # (every wake-up costs ~0.2 ms of CPU on this machine's VM: at 5 a second, a thousand
+    # waiting UAVs burnt ~0.9 core doing nothing; a stop waits at most IDLE_WAKE_S)
     steps = agent.sc.run.steps
     while not stop:
-        item = inbox.get(0.2)
+        item = inbox.get(IDLE_WAKE_S)
         if item is None:
             continue
         tag, _key, payload, _deleted, _ts = item

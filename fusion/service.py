@@ -108,8 +108,8 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         self.publish(self.pub_event, self.keys.event, data)
 
     def waypoint_publisher(self, uav_id: int):
-        """UAV ``uav_id``'s waypoint publisher, declared when it joins: the router's first
-        routes to a thousand new keys, made all at once at step 1, held up step 2 for ~5 s."""
+        """UAV ``uav_id``'s waypoint publisher, declared when the UAV joins: a thousand
+        declared at once at step 1 held step 2 up by ~5 s (measured at N = 1000)."""
         pub = self._waypoint_pubs.get(uav_id)
         if pub is None:
             pub = self._waypoint_pubs[uav_id] = reliable_publisher(self.session,

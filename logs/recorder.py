@@ -285,13 +285,13 @@ class BusRecorder:
                     self.wanted.clear()
                     self.fill_gaps()
                     self.answered = asked
-                query = status_q.try_recv()
-                if query is not None:
+                # every query waiting, not one a turn: a wave of 50 starting UAVs asks at
+                # once, and one answer per 50 ms turn made the 1000th UAV wait ~50 s
+                while (query := status_q.try_recv()) is not None:
                     query.reply(self.status_key, json.dumps(self.status(path)).encode(),
                                 encoding=JSON)
                     del query
-                query = history_q.try_recv()
-                if query is not None:
+                while (query := history_q.try_recv()) is not None:
                     query.reply(self.history_key, self.kept.answer(), encoding=JSON)
                     del query
         finally:
