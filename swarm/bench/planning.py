@@ -57,6 +57,7 @@ TIME_TARGETS = {100: Target("<=", 10, " ms (N=100)", on="value"),
 
 @benchmark("planner")
 def bench_planner(quick: bool):
+    from fusion.planners.constraints import request_violation
     from fusion.planners.fim_planner import plan_fim, plan_fim_reference
     from fusion.planners.joint import plan_exhaustive
     from fusion.planners.objective import FimObjective
@@ -81,14 +82,21 @@ def bench_planner(quick: bool):
             t = time.perf_counter()
             refs = [plan_fim_reference(r, starts=2 if quick else 4) for r in reqs]
             t_ref = (time.perf_counter() - t) / len(reqs)
-            ratios = [FimObjective(r).det(plan_fim(r)) / FimObjective(r).det(h)
-                      for r, h in zip(reqs, refs)]
+            plans = [plan_fim(r) for r in reqs]
+            ratios = [FimObjective(r).det(h) / FimObjective(r).det(ref)
+                      for r, h, ref in zip(reqs, plans, refs)]
+            # violation comes first: a reference that intrudes less on the safety margin is
+            # better whatever its det (then the det ratio compares unlike plans: said so)
+            excess = [request_violation(r, h) - request_violation(r, ref)
+                      for r, h, ref in zip(reqs, plans, refs)]
             worst = float(min(ratios))
             rows.append(result(f"planner_fim_vs_multistart_det_N{n}", worst, "ratio (worst)",
                                baseline=1.0, ratio=worst,
                                target=QUALITY_TARGETS.get(n, ""),
                                median_ratio=float(np.median(ratios)),
-                               reference_ms=t_ref * 1e3))
+                               reference_ms=t_ref * 1e3,
+                               reference_violates_less=int(sum(e > 1e-6 for e in excess)),
+                               worst_violation_excess_m=float(max(excess))))
         if n == 3:
             # the batched planner with one run vs the single-run one: why both exist
             t_b1 = np.median([timeit(lambda r=r: plan_batch_of_one(r), 1 if quick else 3)
