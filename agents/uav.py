@@ -159,6 +159,7 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
     session = open_session(config)
     keys = Keys(run_id)
     inbox = Inbox()
+    inbox.wake_on_signals()  # (a stop ends the long waits of the lockstep loop at once)
     pubs = {}
     journal = Journal()
     try:
@@ -225,15 +226,16 @@ def _previous_life(session, keys: Keys, uav_id: int):
     return pose, seq
 
 
-IDLE_WAKE_S = 1.0  # lockstep: how often a UAV waiting for its tick looks at its stop flag
+IDLE_WAKE_S = 30.0  # lockstep: a UAV waiting for its tick wakes this often (a stop: at once)
+POLL_S = 0.2  # ... and without a signal wake-up (not the main thread): a stop waits this long
 
 
 def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
     # (every wake-up costs ~0.2 ms of CPU on this machine's VM: at 5 a second, a thousand
-    # waiting UAVs burnt ~0.9 core doing nothing; a stop waits at most IDLE_WAKE_S)
+    # waiting UAVs burnt ~0.9 core doing nothing; a signal wakes the inbox instead)
     steps = agent.sc.run.steps
     while not stop:
-        item = inbox.get(IDLE_WAKE_S)
+        item = inbox.get(IDLE_WAKE_S if inbox.wakes_on_signals else POLL_S)
         if item is None:
             continue
         tag, _key, payload, _deleted, _ts = item

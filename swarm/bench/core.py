@@ -159,6 +159,24 @@ def run_json(*args) -> dict:
     return json.loads(p.stdout)
 
 
+def fusion_step_from_recording(path: str) -> float:
+    """Median over steps of the time from a step's last sample to its estimate, both as the
+    recorder got them: the fusion's own part of a lockstep step (gate, estimator update,
+    plan, publish, and its wait for a CPU)."""
+    from logs.reader import read_recording
+
+    rec = read_recording(path)
+    last: dict[int, int] = {}
+    for m in rec.by_topic("/rss"):
+        k = json.loads(m.data)["step"]
+        last[k] = max(last.get(k, 0), m.log_time)
+    est = {}
+    for m in rec.by_topic("/fusion/estimate"):
+        est.setdefault(json.loads(m.data)["step"], m.log_time)
+    took = [(est[k] - last[k]) / 1e9 for k in last if k in est and k >= 2]
+    return float(np.median(took)) if took else float("nan")
+
+
 def step_time_from_recording(path: str) -> float:
     from logs.reader import read_recording
 

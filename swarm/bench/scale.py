@@ -15,7 +15,8 @@ import sys
 import tempfile
 import time
 
-from swarm.bench.core import Target, benchmark, result, step_time_from_recording, timeit
+from swarm.bench.core import (Target, benchmark, fusion_step_from_recording, result,
+                               step_time_from_recording, timeit)
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 
@@ -134,6 +135,9 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
             result(f"scale_step_time_{tag}", step_time_from_recording(s["mcap"]), "s/step",
                    target=Target("<=", 2, " s (N=1000)", on="value") if big else ""),
+            result(f"scale_fusion_step_{tag}", fusion_step_from_recording(s["mcap"]) * 1e3,
+                   "ms (last sample to estimate, median)",
+                   target=Target("<=", 300, " ms (N=1000)", on="value") if big else ""),
             result(f"scale_pss_per_uav_{tag}", per_uav, "MB",
                    target=Target("<=", 12, " MB (N=1000)", on="value") if start == "fork"
                    else "(exec: each UAV a fresh interpreter)",

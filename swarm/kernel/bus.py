@@ -9,10 +9,12 @@ session keeps the interpreter alive).
 from __future__ import annotations
 
 import json
+import os
 import queue
 import re
 import signal
 import socket
+import threading
 import time
 
 import zenoh
@@ -157,12 +159,16 @@ def refuse_if_live(session, key: str, what: str) -> None:
                          f"{f' and {len(held) - 1} more' if len(held) > 1 else ''})")
 
 
+WAKE = ("wake", "", b"", False, None)  # in an Inbox's queue: a signal came, look at the stop flag
+
+
 class Inbox:
     """A thread-safe queue fed by Zenoh callbacks; the service loop reads it with timeouts."""
 
     def __init__(self):
         self._q: queue.Queue = queue.Queue()
         self.on_query = None  # queries put here are answered by get(), in the caller's thread
+        self.wakes_on_signals = False  # (see wake_on_signals)
 
     def callback(self, tag: str):
         def cb(sample):
@@ -172,13 +178,36 @@ class Inbox:
 
         return cb
 
+    def wake_on_signals(self) -> bool:
+        """Let a signal (a stop: SIGINT, SIGTERM) end a wait in ``get`` at once, so that a
+        service may wait long: each timed wake-up costs CPU (~0.2 ms on this machine's VM;
+        a thousand UAVs waking five times a second took most of a core). Python's signal
+        handling writes to a pipe (``signal.set_wakeup_fd``); a thread blocked on it puts
+        a wake-up in the queue. False (nothing done) outside the main thread."""
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+
+        def watch():
+            while os.read(r, 64):
+                self._q.put(WAKE)
+
+        threading.Thread(target=watch, name="signal-wake", daemon=True).start()
+        self.wakes_on_signals = True
+        return True
+
     def get(self, timeout: float | None):
+        """The next item, or None after ``timeout`` seconds (or sooner, on a signal)."""
         end = None if timeout is None else time.monotonic() + timeout
         while True:
             left = None if end is None else max(0.0, end - time.monotonic())
             try:
                 item = self._q.get(timeout=left)
             except queue.Empty:
+                return None
+            if item is WAKE:
                 return None
             if item[0] == "query" and self.on_query is not None:
                 try:

@@ -98,6 +98,10 @@ class Supervisor:
         for c in self.launcher.died():
             if c.name.startswith("uav-") and c.proc.pid not in self._reported:
                 self._reported.add(c.proc.pid)
+                if c.proc.returncode == 0:
+                    # it saw the final estimate, which this loop may not have pumped yet (a
+                    # thousand UAVs: some exit first): the end of its mission, not a fault
+                    continue
                 self.event("fault", f"{c.name} exited with code {c.proc.returncode}",
                            child=c.name, code=c.proc.returncode)
         return restarted
