@@ -4,6 +4,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 import uuid
 
@@ -233,3 +234,25 @@ def test_realtime_mode_runs_on_wall_clocks(tmp_path):
     for m in rec.by_topic("/rss"):
         by_step.setdefault(json.loads(m.data)["step"], []).append(m.log_time / 1e9)
     assert max(max(v) - min(v) for v in by_step.values()) < period
+
+
+def test_a_signal_ends_an_inbox_wait_at_once():
+    """A UAV waits for its tick without a timer (each timed wake-up costs CPU): SIGTERM
+    ends a 60 s ``Inbox.get`` at once, through Python's signal wakeup fd, and the stop flag
+    is set when it returns."""
+    code = ("import sys, time\n"
+            "from swarm.kernel.bus import Inbox, StopFlag\n"
+            "stop = StopFlag(); inbox = Inbox(); assert inbox.wake_on_signals()\n"
+            "print('ready', flush=True); t = time.monotonic()\n"
+            "item = inbox.get(60.0)\n"
+            "print(item, bool(stop), round(time.monotonic() - t, 1), flush=True)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        p.send_signal(signal.SIGTERM)
+        item, stopped, waited = p.stdout.readline().split()
+        assert item == "None" and stopped == "True" and float(waited) < 30.0
+        assert p.wait(timeout=30) == 0
+    finally:
+        p.kill()
+        p.wait()
