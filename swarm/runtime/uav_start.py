@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from swarm.kernel.errors import SwarmError
 
-UAV_WAVE = 50  # UAVs started at once
+UAV_WAVE = 100  # UAVs started at once
 
 
 class UavStart:
