@@ -31,6 +31,17 @@ def candidate_violation(px, py, qx, qy, r_min, r_max, margin, hard):
 
 
 @njit(cache=True, nogil=True)
+def chosen_information(Txx, Txy, Tyy, prior, idx):
+    """(xx, xy, yy) of the prior plus every UAV's chosen candidate's information term."""
+    sxx, sxy, syy = prior[0], prior[1], prior[2]
+    for i in range(len(idx)):
+        sxx += Txx[i, idx[i]]
+        sxy += Txy[i, idx[i]]
+        syy += Tyy[i, idx[i]]
+    return sxx, sxy, syy
+
+
+@njit(cache=True, nogil=True)
 def sweep_until_still(Px, Py, Txx, Txy, Tyy, prior, start, nbr, idx, r_min, r_max, margin,
                       hard, tol, sweeps):
     """Sweeps of coordinate ascent over candidates (n, m) from the choice ``idx`` (n,),
@@ -41,11 +52,7 @@ def sweep_until_still(Px, Py, Txx, Txy, Tyy, prior, start, nbr, idx, r_min, r_ma
     viol = np.empty(m)
     score = np.empty(m)
     for _ in range(sweeps):
-        sxx, sxy, syy = prior[0], prior[1], prior[2]
-        for i in range(n):
-            sxx += Txx[i, idx[i]]
-            sxy += Txy[i, idx[i]]
-            syy += Tyy[i, idx[i]]
+        sxx, sxy, syy = chosen_information(Txx, Txy, Tyy, prior, idx)
         changed = False
         for j in range(n):
             c = idx[j]
@@ -85,11 +92,7 @@ def joint_objective(Px, Py, Txx, Txy, Tyy, prior, pa, pb, idx, r_min, r_max, mar
         a, b = pa[e], pb[e]
         v += candidate_violation(Px[a, idx[a]], Py[a, idx[a]], Px[b, idx[b]], Py[b, idx[b]],
                                  r_min, r_max, margin, hard)
-    sxx, sxy, syy = prior[0], prior[1], prior[2]
-    for i in range(len(idx)):
-        sxx += Txx[i, idx[i]]
-        sxy += Txy[i, idx[i]]
-        syy += Tyy[i, idx[i]]
+    sxx, sxy, syy = chosen_information(Txx, Txy, Tyy, prior, idx)
     return v, sxx * syy - sxy * sxy
 
 
@@ -109,11 +112,7 @@ def best_responses(Txx, Txy, Tyy, prior, V, idx, tol, hard):
     """Every UAV's best candidate given the others' ``idx``, whether it improves on the
     incumbent, and by how much (violation weighted ``hard``, then det)."""
     n, m = Txx.shape
-    sxx, sxy, syy = prior[0], prior[1], prior[2]
-    for i in range(n):
-        sxx += Txx[i, idx[i]]
-        sxy += Txy[i, idx[i]]
-        syy += Tyy[i, idx[i]]
+    sxx, sxy, syy = chosen_information(Txx, Txy, Tyy, prior, idx)
     best = np.empty(n, np.int64)
     improve = np.zeros(n, np.bool_)
     gain = np.full(n, -np.inf)

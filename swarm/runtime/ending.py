@@ -11,6 +11,20 @@ EXIT_QUIET_S = 15.0  # children finishing are waited for until none exited for t
 BYE_QUIET_S = 10.0  # the recorder's goodbyes are waited for until none came for this long
 
 
+def wait_while_coming(missing, quiet_s: float, pause_s: float) -> None:
+    """Until ``missing()`` (what is still awaited: children alive, goodbyes not recorded) is
+    0, or it has not gone down for ``quiet_s``: a wait on progress, not a fixed time."""
+    end, left = time.monotonic() + quiet_s, None
+    while time.monotonic() < end:
+        now = missing()
+        if not now:
+            return
+        if left is not None and now < left:  # still coming in, one after the other
+            end = time.monotonic() + quiet_s
+        left = now
+        time.sleep(pause_s)
+
+
 class MissionEnd:
     """The ending half of ``swarm.runtime.mission.Mission`` (its launcher, session, watch)."""
 
@@ -26,16 +40,9 @@ class MissionEnd:
             check_schedule_done(self.nemesis)
         from swarm.runtime.launcher import is_router
 
-        end, left = time.monotonic() + EXIT_QUIET_S, None
-        while time.monotonic() < end:
-            alive = sum(c.alive for c in self.launcher.children
-                        if c.name not in ("recorder", "viewer", "zygote") and not is_router(c.name))
-            if not alive:
-                break
-            if left is not None and alive < left:  # still exiting, one after the other
-                end = time.monotonic() + EXIT_QUIET_S
-            left = alive
-            time.sleep(0.05)
+        wait_while_coming(lambda: sum(c.alive for c in self.launcher.children
+                                      if c.name not in ("recorder", "viewer", "zygote")
+                                      and not is_router(c.name)), EXIT_QUIET_S, 0.05)
         self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
         # a UAV that exited 0 published its goodbye as its last word: one not recorded is
@@ -44,15 +51,13 @@ class MissionEnd:
                              if c.name.startswith("uav-") and c.proc.poll() == 0}
         expected = {"launcher", "fusion"} | self.goodbyes_due
         status_key = self.keys.recorder_status
-        end, seen = time.monotonic() + BYE_QUIET_S, 0
-        while time.monotonic() < end:  # (a thousand goodbyes take longer than ten seconds)
+
+        def goodbyes_missing() -> int:
             st = recorder_status(self.session, status_key)
-            byes = set(st.get("byes", [])) if st is not None else set()
-            if expected <= byes:
-                break
-            if len(byes & expected) > seen:  # still coming in: wait on while they do
-                seen, end = len(byes & expected), time.monotonic() + BYE_QUIET_S
-            time.sleep(0.1)
+            return len(expected - set(st.get("byes", []) if st is not None else ()))
+
+        # (a thousand goodbyes take longer than ten seconds)
+        wait_while_coming(goodbyes_missing, BYE_QUIET_S, 0.1)
 
     def final_backfill(self, timeout: float = 15.0) -> None:
         """After a run with faults: the recorder records what anyone kept and it missed (a
