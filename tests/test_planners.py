@@ -123,7 +123,7 @@ def test_planner_scales_to_100_uavs():
 def test_close_pairs_finds_every_pair_near_a_limit_in_order(n, span, inner, outer, seed):
     """The k-d tree's pairs: a superset of those closer than inner or farther than outer,
     each once, i < j, in the row-major order of the dense scan (so sums keep their order)."""
-    from fusion.planners.ascent import close_pairs
+    from fusion.planners.constraints import close_pairs
 
     pts = np.random.default_rng(seed).uniform(0.0, span, (n, 2))
     iu, ju = close_pairs(pts, inner, outer)

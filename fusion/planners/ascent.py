@@ -16,7 +16,7 @@ import numpy as np
 from fusion.fim import det_sym, rank_one_terms
 from fusion.planners.base import PlanRequest, next_positions
 from fusion.planners.constraints import (HARD_WEIGHT, VIOLATION_TOL, ascent_choice,
-                                         safety_margin)
+                                         close_pairs, safety_margin)
 from fusion.planners.objective import FimObjective
 
 
@@ -117,22 +117,3 @@ def near_pairs(P, lim):
     reach = disp[iu] + disp[ju] + 1e-6
     near = (dn - reach < lim.r_min_m + margin) | (dn + reach > lim.r_max_m - margin)
     return iu[near], ju[near]
-
-
-def close_pairs(points, inner: float, outer: float):
-    """The pairs (i < j, in row-major order) of ``points`` (n, 2) that may be closer than
-    ``inner`` or farther than ``outer``: a superset, filtered exactly by the caller.
-
-    Distance limits are local: a k-d tree finds the close pairs in O(n log n) instead of
-    all n^2 / 2; far pairs only exist when the swarm spans more than ``outer``, and then every
-    pair is taken (the swarm's bounding box decides).
-    """
-    n = len(points)
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    if n < 64 or float(np.hypot(*(hi - lo))) > outer - 1.0:
-        return np.triu_indices(n, 1)
-    from scipy.spatial import cKDTree  # (the planner's only use of scipy: not at import)
-
-    pairs = cKDTree(points).query_pairs(inner + 1.0, output_type="ndarray")
-    flat = np.unique(pairs.min(axis=1) * n + pairs.max(axis=1))
-    return flat // n, flat % n

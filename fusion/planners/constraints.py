@@ -60,11 +60,16 @@ def total_violation(waypoints, limits: Limits) -> float:
 
 def margin_violation(positions, headings, limits: Limits):
     """``selection_violation`` summed over the pairs of next waypoints: positions (..., N, 2),
-    headings (..., N) -> (...)."""
+    headings (..., N) -> (...). One swarm of many UAVs: over the pairs ``close_pairs`` finds
+    (the others are inside the margins), not all N^2 / 2."""
     w = next_positions(positions, headings, limits.step_m)
     n = w.shape[-2]
     if n < 2:
         return np.zeros(w.shape[:-2])
+    if w.ndim == 2 and n >= 64:
+        margin = safety_margin(limits)
+        iu, ju = close_pairs(w, limits.r_min_m + margin, limits.r_max_m - margin)
+        return np.sum(selection_violation(np.linalg.norm(w[iu] - w[ju], axis=-1), limits))
     d = np.linalg.norm(w[..., :, None, :] - w[..., None, :, :], axis=-1)
     iu, ju = np.triu_indices(n, 1)
     return np.sum(selection_violation(d[..., iu, ju], limits), axis=-1)
@@ -149,3 +154,22 @@ class CoordinateSelector:
             if not changed:
                 break
         return h
+
+
+def close_pairs(points, inner: float, outer: float):
+    """The pairs (i < j, in row-major order) of ``points`` (n, 2) that may be closer than
+    ``inner`` or farther than ``outer``: a superset, filtered exactly by the caller.
+
+    Distance limits are local: a k-d tree finds the close pairs in O(n log n) instead of
+    all n^2 / 2; far pairs only exist when the swarm spans more than ``outer``, and then every
+    pair is taken (the swarm's bounding box decides).
+    """
+    n = len(points)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if n < 64 or float(np.hypot(*(hi - lo))) > outer - 1.0:
+        return np.triu_indices(n, 1)
+    from scipy.spatial import cKDTree  # (the planner's only use of scipy: not at import)
+
+    pairs = cKDTree(points).query_pairs(inner + 1.0, output_type="ndarray")
+    flat = np.unique(pairs.min(axis=1) * n + pairs.max(axis=1))
+    return flat // n, flat % n

@@ -4,7 +4,8 @@ headings jointly.
 Joint coarse grid start (N <= 3; the full 1-degree joint grid when the distance limits bind),
 coordinate ascent on a 1-degree grid, then a local refinement to 0.001 degree. For N > 3 the
 least-violating set is the one coordinate ascent reaches, not a proven optimum; a few seeded
-extra starts guard against a poor local optimum up to N = 30.
+extra starts guard against a poor local optimum up to N = 30, and past that while the plan
+still intrudes on the safety margin.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from swarm.kernel.channel import STREAM_PLANNER
 
 MULTISTARTS = 3  # extra seeded starts of the coordinate ascent for 3 < N <= MULTISTART_MAX_N
 MULTISTART_MAX_N = 30
+CROWDED_STARTS, CROWDED_GRID = 2, 41  # past that: extra starts only while the margin is intruded
 
 
 def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
@@ -47,11 +49,20 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
               (lambda c, h0: parallel_ascent(req, obj, c, h0)))
     grid = turn_window(req.headings, phi, grid_count)
     h = ascend(grid, start)
+    rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
     if JOINT_MAX_UAVS < n <= MULTISTART_MAX_N:
         # Coordinate ascent can stall in a poor local optimum: a few more seeded starts.
-        rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
         for _ in range(MULTISTARTS):
             h = better_of(req, obj, h, ascend(grid, np.asarray(req.headings)
+                                              + rng.uniform(-phi, phi, n)))
+    elif n > MULTISTART_MAX_N and request_violation(req, h) > VIOLATION_TOL:
+        # A crowded swarm: margin intrusion comes first and its landscape is rugged (local,
+        # pair by pair), so the ascent from the current headings often stops above what a
+        # random start reaches (2 of 10 problems at N = 1000); two more starts on a coarser
+        # grid, at ~25 ms each there (swarm bench --only planner).
+        coarse = turn_window(req.headings, phi, CROWDED_GRID)
+        for _ in range(CROWDED_STARTS):
+            h = better_of(req, obj, h, ascend(coarse, np.asarray(req.headings)
                                               + rng.uniform(-phi, phi, n)))
     return refine_headings(req, ascend, h, 2 * phi / (grid_count - 1), refine)
 

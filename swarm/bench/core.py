@@ -160,21 +160,38 @@ def run_json(*args) -> dict:
 
 
 def fusion_step_from_recording(path: str) -> float:
-    """Median over steps of the time from a step's last sample to its estimate, both as the
-    recorder got them: the fusion's own part of a lockstep step (gate, estimator update,
-    plan, publish, and its wait for a CPU)."""
+    """Median over steps of the time from a step's last sample to its estimate, each by its
+    sender's clock (``t_wall``: the UAV's as it sent the sample, the fusion's as it published
+    the estimate; one machine, one clock): the fusion's own part of a lockstep step (the last
+    sample's way to it, gate, estimator update, plan, the waypoints, and its wait for a CPU).
+    Not the recorder's receive times: those carry the recorder's own lag
+    (``recorder_lag_from_recording``)."""
     from logs.reader import read_recording
 
     rec = read_recording(path)
-    last: dict[int, int] = {}
+    last: dict[int, float] = {}
     for m in rec.by_topic("/rss"):
-        k = json.loads(m.data)["step"]
-        last[k] = max(last.get(k, 0), m.log_time)
+        d = json.loads(m.data)
+        last[d["step"]] = max(last.get(d["step"], 0.0), d["t_wall"])
     est = {}
     for m in rec.by_topic("/fusion/estimate"):
-        est.setdefault(json.loads(m.data)["step"], m.log_time)
-    took = [(est[k] - last[k]) / 1e9 for k in last if k in est and k >= 2]
+        d = json.loads(m.data)
+        est.setdefault(d["step"], d["t_wall"])
+    took = [est[k] - last[k] for k in last if k in est and k >= 2]
     return float(np.median(took)) if took else float("nan")
+
+
+def recorder_lag_from_recording(path: str) -> tuple[float, float]:
+    """(median, p95) of how long after its sender stamped it (``t_wall``) each sample and
+    estimate reached the recorder (``log_time``), in seconds."""
+    from logs.reader import read_recording
+
+    rec = read_recording(path)
+    lag = [m.log_time / 1e9 - json.loads(m.data)["t_wall"]
+           for m in rec.by_topic("/rss") + rec.by_topic("/fusion/estimate")]
+    if not lag:
+        return float("nan"), float("nan")
+    return float(np.median(lag)), float(np.percentile(lag, 95))
 
 
 def step_time_from_recording(path: str) -> float:

@@ -15,8 +15,9 @@ import sys
 import tempfile
 import time
 
-from swarm.bench.core import (Target, benchmark, fusion_step_from_recording, result,
-                               step_time_from_recording, timeit)
+from swarm.bench.core import (Target, benchmark, fusion_step_from_recording,
+                               recorder_lag_from_recording, result, step_time_from_recording,
+                               timeit)
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 
@@ -130,14 +131,18 @@ def scale_rows(n: int, how: str, out: str) -> list:
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
     big = n >= 300
+    lag = recorder_lag_from_recording(s["mcap"])
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
                    target=Target("<=", 60, " s (N=1000)", on="value") if big else "",
                    lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
             result(f"scale_step_time_{tag}", step_time_from_recording(s["mcap"]), "s/step",
                    target=Target("<=", 2, " s (N=1000)", on="value") if big else ""),
             result(f"scale_fusion_step_{tag}", fusion_step_from_recording(s["mcap"]) * 1e3,
-                   "ms (last sample to estimate, median)",
+                   "ms (last sample sent to estimate sent, median)",
                    target=Target("<=", 300, " ms (N=1000)", on="value") if big else ""),
+            result(f"scale_recorder_lag_{tag}", lag[1] * 1e3, "ms (p95, sent to recorded)",
+                   target="(the recorder's receive times trail the senders' by this)",
+                   median_ms=lag[0] * 1e3),
             result(f"scale_pss_per_uav_{tag}", per_uav, "MB",
                    target=Target("<=", 12, " MB (N=1000)", on="value") if start == "fork"
                    else "(exec: each UAV a fresh interpreter)",

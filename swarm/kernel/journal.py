@@ -37,11 +37,15 @@ class LineJournal:
         return out
 
     def append(self, kind: str, data: bytes) -> None:
-        if not self.path:
+        self.append_all([(kind, data)])
+
+    def append_all(self, entries) -> None:
+        """(kind, data) lines in one write and one flush."""
+        if not self.path or not entries:
             return
         if self._fh is None:
             self._fh = open(self.path, "ab")
-        self._fh.write(kind.encode() + b"\t" + data + b"\n")
+        self._fh.write(b"".join(kind.encode() + b"\t" + data + b"\n" for kind, data in entries))
         self._fh.flush()
 
     def close(self) -> None:
