@@ -33,6 +33,12 @@ PRELOAD = ("numpy", "zenoh", "msgspec", "agents.uav", "swarm.commands.services")
 
 PARSER = None  # the command line's parser, built once before any fork
 
+# A forked UAV runs at this niceness: the many (hundreds of UAVs, a few ms of work a step
+# each) yield to the few that every lockstep step waits on (fusion, recorder, router). At
+# N = 1000 on 2 cores (swarm bench --only scale, a run each): the fusion's part of a step
+# 272 -> 233 ms, step time 0.89 -> 0.83 s, first step 56 -> 39 s, CPU used 110 -> 77 s.
+UAV_NICE = 5
+
 
 def preload() -> None:
     import importlib
@@ -69,6 +75,7 @@ def become(req: dict, wake_fds) -> None:
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         set_name(req.get("name", "uav"))
+        os.nice(UAV_NICE)
         null = os.open(os.devnull, os.O_RDONLY)
         log = os.open(req["log"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         os.dup2(null, 0)
