@@ -216,3 +216,34 @@ def test_compiled_sequential_ascent_equals_numpys(n):
         grid = turn_window(req.headings, req.limits.max_turn_rad, 81)
         assert np.array_equal(compiled_sequential_ascent(req, obj, grid, req.headings),
                               sequential_ascent(req, obj, grid, req.headings))
+
+
+class InThisThread:
+    """An executor that runs what it is given at once, in the caller's thread."""
+
+    def submit(self, fn):
+        from concurrent.futures import Future
+
+        done = Future()
+        done.set_result(fn())
+        return done
+
+
+def test_crowded_swarm_extra_starts_beside_the_first_give_the_plan_of_one_after_another(
+        monkeypatch):
+    """Past 30 UAVs, while the margin is intruded, two more seeded starts run on a second
+    thread beside the first ascent: the plan is the very one computed in one thread, the
+    same every time, and it keeps every limit the ascent keeps."""
+    import fusion.planners.fim_planner as fim_planner
+    from fusion.planners.constraints import request_violation
+
+    for seed in range(3):
+        req = crowded_request(seed, 150)
+        beside = plan_fim(req)
+        assert np.array_equal(plan_fim(req), beside)
+        with monkeypatch.context() as m:
+            m.setattr(fim_planner, "second_thread", InThisThread)
+            assert np.array_equal(plan_fim(req), beside)
+        assert np.all(np.abs(wrap_angle(beside - req.headings))
+                      <= req.limits.max_turn_rad + 1e-12)
+        assert request_violation(req, beside) <= request_violation(req, req.headings)

@@ -22,7 +22,7 @@ from swarm.kernel.channel import STREAM_PLANNER
 
 MULTISTARTS = 3  # extra seeded starts of the coordinate ascent for 3 < N <= MULTISTART_MAX_N
 MULTISTART_MAX_N = 30
-CROWDED_STARTS, CROWDED_GRID = 2, 41  # past that: extra starts only while the margin is intruded
+CROWDED_STARTS, CROWDED_GRID = 2, 41  # past it: extra starts while the margin is intruded
 
 
 def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
@@ -48,23 +48,53 @@ def plan_fim(req: PlanRequest, grid_count: int = 81, refine: int = 3) -> np.ndar
     ascend = ((lambda c, h0: sequential_ascent(req, obj, c, h0)) if n <= JOINT_MAX_UAVS else
               (lambda c, h0: parallel_ascent(req, obj, c, h0)))
     grid = turn_window(req.headings, phi, grid_count)
-    h = ascend(grid, start)
     rng = np.random.default_rng([req.seed, STREAM_PLANNER, req.step, 1])
+    if n > MULTISTART_MAX_N:
+        h = crowded_ascent(req, obj, ascend, grid, start, rng)
+    else:
+        h = ascend(grid, start)
     if JOINT_MAX_UAVS < n <= MULTISTART_MAX_N:
         # Coordinate ascent can stall in a poor local optimum: a few more seeded starts.
         for _ in range(MULTISTARTS):
             h = better_of(req, obj, h, ascend(grid, np.asarray(req.headings)
                                               + rng.uniform(-phi, phi, n)))
-    elif n > MULTISTART_MAX_N and request_violation(req, h) > VIOLATION_TOL:
-        # A crowded swarm: margin intrusion comes first and its landscape is rugged (local,
-        # pair by pair), so the ascent from the current headings often stops above what a
-        # random start reaches (2 of 10 problems at N = 1000); two more starts on a coarser
-        # grid, at ~25 ms each there (swarm bench --only planner).
-        coarse = turn_window(req.headings, phi, CROWDED_GRID)
-        for _ in range(CROWDED_STARTS):
-            h = better_of(req, obj, h, ascend(coarse, np.asarray(req.headings)
-                                              + rng.uniform(-phi, phi, n)))
     return refine_headings(req, ascend, h, 2 * phi / (grid_count - 1), refine)
+
+
+def crowded_ascent(req: PlanRequest, obj: FimObjective, ascend, grid, start, rng):
+    """The ascent from ``start`` and, while its plan intrudes on the safety margin, the
+    better of it and two more seeded starts on a coarser grid.
+
+    Margin intrusion comes first and its landscape is rugged (pair by pair, local): the
+    ascent from the current headings often stops above what a random start reaches (2 of 10
+    problems captured at N = 1000), while the det alone is smooth. The extra starts run on a
+    second thread beside the first ascent (the compiled ascent releases the GIL), whether
+    they are needed or not, and count only when they are: the same plan as one after the
+    other (their starts are drawn first), in the time of the longest."""
+    phi = req.limits.max_turn_rad
+    starts = [np.asarray(req.headings) + rng.uniform(-phi, phi, len(start))
+              for _ in range(CROWDED_STARTS)]
+    coarse = turn_window(req.headings, phi, CROWDED_GRID)
+    others = second_thread().submit(lambda: [ascend(coarse, s) for s in starts])
+    h = ascend(grid, start)
+    others = others.result()
+    if request_violation(req, h) > VIOLATION_TOL:
+        for other in others:
+            h = better_of(req, obj, h, other)
+    return h
+
+
+_SECOND = []  # the planner's one worker thread, once a plan needed it
+
+
+def second_thread():
+    """A one-thread executor, made on first use: never in a process that only imported the
+    planner (the zygote, which forks UAVs only while it has one thread)."""
+    if not _SECOND:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _SECOND.append(ThreadPoolExecutor(1, thread_name_prefix="planner"))
+    return _SECOND[0]
 
 
 def refine_headings(req: PlanRequest, ascend, h, width: float, rounds: int) -> np.ndarray:
