@@ -280,8 +280,7 @@ def _await_command(agent: UavAgent, inbox: Inbox, stop: StopFlag, step: int,
             agent.on_waypoint(item[2])
         elif item is not None:
             later.append(item)
-    for item in later:  # not ours to drop: back in the queue, in order
-        inbox.put(item)
+    inbox.put_back(later)  # not ours to drop: back, ahead of what came since, in order
 
 
 def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, mode: RealTime) -> None:

@@ -120,6 +120,20 @@ def test_rerun_counterfactual_side_by_side(recorded_run):
     assert len(res["per_step"]) == STEPS and "rerun_error_m" in res["per_step"][0]
 
 
+def wait_token(endpoint: str, key: str, timeout: float = 30.0) -> None:
+    """Until a liveliness token matching ``key`` is held."""
+    from swarm.kernel.bus import live_tokens, make_config, open_session
+
+    session = open_session(make_config("client", connect=[endpoint]))  # (waits for a router)
+    try:
+        end = time.monotonic() + timeout
+        while not live_tokens(session, key):
+            assert time.monotonic() < end, f"no {key} token in {timeout} s"
+            time.sleep(0.1)
+    finally:
+        session.close()
+
+
 def test_replay_re_recorded_gives_the_same_payloads(recorded_run, tmp_path):
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -127,12 +141,12 @@ def test_replay_re_recorded_gives_the_same_payloads(recorded_run, tmp_path):
     out = tmp_path / "again.mcap"
     rec_proc = None
     try:
-        time.sleep(0.5)
         rec_proc = start("record", "--connect", ep, "--output", str(out), "--no-foxglove")
-        time.sleep(1.0)
+        wait_token(ep, "swarm/alive/recorder/*")  # (declared once it subscribes)
         p = _cli("replay", recorded_run["mcap"], "--max", "--connect", ep, "--json")
         assert p.returncode == 0, p.stderr
-        time.sleep(1.0)
+        # the replay closes once the recorder answered its flush, behind every message
+        assert json.loads(p.stdout)["recorders_flushed"]
         rec_proc.send_signal(signal.SIGINT)
         rec_proc.wait(20)
     finally:

@@ -256,3 +256,22 @@ def test_a_signal_ends_an_inbox_wait_at_once():
     finally:
         p.kill()
         p.wait()
+
+
+def test_items_put_back_come_first_in_their_order():
+    """A UAV that waits for its waypoint sets aside what comes before it (the estimates of a
+    backlog, after a pause) and puts it back: it must come out ahead of what arrived since, in
+    its order, or the UAV skips ticks depending on when they arrived (seen under load)."""
+    from swarm.kernel.bus import Inbox
+
+    inbox = Inbox()
+    for tick in ("est 9", "est 10", "wp 9", "est 11"):
+        inbox.put((tick.split()[0], tick, b"", False, None))
+    later = []
+    while (item := inbox.get(0)) is not None and item[1] != "wp 9":
+        later.append(item)
+    assert item[1] == "wp 9" and [x[1] for x in later] == ["est 9", "est 10"]
+    inbox.put(("est", "est 12", b"", False, None))
+    inbox.put_back(later)
+    assert [inbox.get(0)[1] for _ in range(4)] == ["est 9", "est 10", "est 11", "est 12"]
+    assert inbox.get(0) is None

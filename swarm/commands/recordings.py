@@ -63,7 +63,7 @@ def cmd_info(args) -> int:
 def cmd_replay(args) -> int:
     from logs.reader import read_recording
     from logs.replay import replay, select
-    from swarm.kernel.bus import StopFlag, config_from_args, open_session
+    from swarm.kernel.bus import StopFlag, config_from_args, flush, open_session
     from swarm.kernel.messages import check_run_id
 
     if args.run_id is not None:
@@ -90,6 +90,8 @@ def cmd_replay(args) -> int:
             viewer = replay_viewer(args, rec, stream)
         time.sleep(args.warmup)  # let subscriptions reach us before the first message
         res = replay(session, sel.messages, args.rate, args.max, args.loop, args.run_id, stop)
+        # a recorder listening gets every message before we close (any run's, or none's)
+        res["recorders_flushed"] = flush(session, "swarm/**/recorder/flush")
     finally:
         session.close()
         if viewer is not None:

@@ -8,6 +8,7 @@ session keeps the interpreter alive).
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import queue
@@ -127,11 +128,12 @@ def leave(*declared, flushed: bool = False, drain_s: float = 0.05) -> None:
 
 
 def flush(session, key: str, timeout: float = 2.0) -> bool:
-    """Wait until everything ``session`` put before has reached ``key``'s queryable (the
-    recorder's ``recorder/flush``): a query travels behind them on the same links, in order
-    (same priority, reliable), so its answer proves them there. False: no answer in time."""
+    """Wait until everything ``session`` put before has reached ``key``'s queryables (the
+    recorders' ``recorder/flush``; a wildcard reaches each): a query travels behind them on
+    the same links, in order (same priority, reliable), so an answer proves them there; every
+    answer is waited for. False: none in time (or nobody answers)."""
     try:
-        return any(reply.ok is not None for reply in session.get(key, timeout=timeout))
+        return any([reply.ok is not None for reply in session.get(key, timeout=timeout)])
     except zenoh.ZError:  # (a session already closing)
         return False
 
@@ -167,6 +169,7 @@ class Inbox:
 
     def __init__(self):
         self._q: queue.Queue = queue.Queue()
+        self._front: collections.deque = collections.deque()  # (put_back: the reader's own)
         self.on_query = None  # queries put here are answered by get(), in the caller's thread
         self.wakes_on_signals = False  # (see wake_on_signals)
 
@@ -200,6 +203,8 @@ class Inbox:
 
     def get(self, timeout: float | None):
         """The next item, or None after ``timeout`` seconds (or sooner, on a signal)."""
+        if self._front:
+            return self._front.popleft()
         end = None if timeout is None else time.monotonic() + timeout
         while True:
             left = None if end is None else max(0.0, end - time.monotonic())
@@ -219,6 +224,12 @@ class Inbox:
 
     def put(self, item) -> None:
         self._q.put(item)
+
+    def put_back(self, items) -> None:
+        """Items the reader took out of turn, got again before anything else, in their order
+        (putting them at the back let newer ones overtake them: a UAV back from a pause then
+        skipped ticks, or not, as the arrivals fell). The reading thread's only."""
+        self._front.extendleft(reversed(list(items)))
 
 
 class StopFlag:
