@@ -28,16 +28,22 @@ import time
 
 from swarm.runtime.launcher import PARENT_ENV, as_child
 
-PRELOAD = ("numpy", "zenoh", "msgspec", "agents.uav", "swarm.commands.services")  # + swarm.cli
+# (numpy.random and the TOML reader were imported again by every forked UAV: ~23 ms of CPU
+# and ~4 MB of its own memory each)
+PRELOAD = ("numpy", "numpy.random", "zenoh", "msgspec", "agents.uav", "swarm.commands.services",
+           "swarm.kernel.scenario", "swarm.kernel.toml_files")  # + swarm.cli
 
 
 PARSER = None  # the command line's parser, built once before any fork
 
 # A forked UAV runs at this niceness: the many (hundreds of UAVs, a few ms of work a step
-# each) yield to the few that every lockstep step waits on (fusion, recorder, router). At
-# N = 1000 on 2 cores (swarm bench --only scale, a run each): the fusion's part of a step
-# 272 -> 233 ms, step time 0.89 -> 0.83 s, first step 56 -> 39 s, CPU used 110 -> 77 s.
-UAV_NICE = 5
+# each) yield to the few that every step waits on (fusion, recorder, router) and to the
+# zygote and launcher forking the next wave. Nice only weighs one process against another:
+# at 5, a wave of 100 starting UAVs still outweighed the zygote 30 to 1 and each fork took
+# 25-60 ms. At N = 1000 on 2 cores (swarm bench --only scale, a run each): nice 5 took the
+# fusion's part of a step 272 -> 233 ms and the first step 56 -> 39 s; nice 19, with the
+# preloads above, the first step 41 -> 21 s.
+UAV_NICE = 19
 
 
 def preload() -> None:
