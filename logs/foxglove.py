@@ -124,6 +124,7 @@ class SceneDeriver:
     def scene(self, est: dict, t_ns: int) -> bytes:
         up = self._SceneUpdate()
         P = np.asarray(est["P"], float).reshape(2, 2)  # flat rows, or nested (older files)
+        uav_size = marker_size(P, 150.0)  # (once, not per UAV: 1000 eigvalsh a scene at N = 1000)
         for j, trail in sorted(self.trails.items()):
             r, g, b = COLORS[(j - 1) % len(COLORS)]
             e = up.entities.add()
@@ -133,7 +134,7 @@ class SceneDeriver:
             s = e.spheres.add()
             s.pose.position.x, s.pose.position.y = trail[-1]
             s.pose.orientation.w = 1.0
-            s.size.x = s.size.y = s.size.z = marker_size(P, 150.0)
+            s.size.x = s.size.y = s.size.z = uav_size
             s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, MARKER_ALPHA
             ln = e.lines.add()
             ln.type = LinePrimitive.LINE_STRIP

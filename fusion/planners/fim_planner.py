@@ -70,7 +70,7 @@ def crowded_ascent(req: PlanRequest, obj: FimObjective, ascend, grid, start, rng
     problems captured at N = 1000), while the det alone is smooth. The extra starts run on a
     second thread beside the first ascent (the compiled ascent releases the GIL), whether
     they are needed or not, and count only when they are: the same plan as one after the
-    other (their starts are drawn first), in the time of the longest."""
+    other (their starts are drawn first), in about the time of the longer thread."""
     phi = req.limits.max_turn_rad
     starts = [np.asarray(req.headings) + rng.uniform(-phi, phi, len(start))
               for _ in range(CROWDED_STARTS)]
