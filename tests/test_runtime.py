@@ -120,6 +120,26 @@ def _launch(tmp_path, run_id, steps, extra=()):
                             stderr=subprocess.PIPE, text=True)
 
 
+def niceness_by_name(run_id: str) -> dict[str, int]:
+    """The niceness of each process of a run, by its name: a forked UAV's ``comm`` (uav-J),
+    else its role on the command line (``uav-J`` for an exec'd UAV too)."""
+    out = {}
+    for pid in processes_with(run_id):
+        try:
+            stat = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+            comm = open(f"/proc/{pid}/comm").read().strip()
+            argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            continue  # (gone meanwhile)
+        words = [a.decode(errors="replace") for a in argv]
+        if not comm.startswith("uav-") and "uav" in words and "--id" in words:
+            comm = f"uav-{words[words.index('--id') + 1]}"
+        elif not comm.startswith("uav-"):
+            comm = f"{pid}:{' '.join(words[2:4])}"
+        out[comm] = int(stat[16])
+    return out
+
+
 def _wait_for_step(tmp_path, run_id, timeout=60.0):
     """Wait until the recording on disk has fused estimates (the run is under way)."""
     path = tmp_path / f"{run_id}.mcap"
@@ -146,12 +166,17 @@ def test_no_orphans_after_sigint_and_valid_mcap(tmp_path, uav_start):
     p = _launch(tmp_path, run_id, 100000, ["--uav-start", uav_start])
     try:
         _wait_for_step(tmp_path, run_id)
+        nice = niceness_by_name(run_id)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
     finally:
         left = reap(p, run_id)
     assert left == []
     assert p.returncode == 130
+    # forked UAVs yield to the processes every step waits on; exec'd ones are left alone
+    uavs = {name: v for name, v in nice.items() if name.startswith("uav-")}
+    assert len(uavs) == 3 and set(uavs.values()) == {19 if uav_start == "fork" else 0}, nice
+    assert set(v for name, v in nice.items() if name not in uavs) == {0}, nice
     summary = json.loads(out)
     assert summary["interrupted"] and summary["complete"]
     rec = read_recording(summary["mcap"])

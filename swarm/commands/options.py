@@ -146,7 +146,7 @@ BASE_BYTES = 150e6
 PLANNER_BYTES_PER_PAIR = 2.6e3
 RESULT_BYTES_PER_RUN_STEP = 120
 UAV_PROCESS_BYTES = 30e6
-FORKED_UAV_BYTES = 12e6  # forked from a zygote: its pages shared (swarm bench --only scale)
+FORKED_UAV_BYTES = 8e6  # forked from a zygote, pages shared: 6.0-6.4 MB PSS (bench --only scale)
 
 
 def available_memory() -> float:
