@@ -63,6 +63,18 @@ def swarm_json(*args, timeout=300) -> dict:
     return json.loads(p.stdout)
 
 
+def wait_token(session, key: str, timeout: float = 30.0) -> None:
+    """Until a liveliness token matching ``key`` is held: a service that is up (the recorder
+    declares its token once it subscribes), not a guess of how long it takes."""
+    from swarm.kernel.bus import live_tokens
+
+    end = time.monotonic() + timeout
+    while not live_tokens(session, key):
+        if time.monotonic() >= end:
+            raise TimeoutError(f"no {key} token in {timeout} s")
+        time.sleep(0.1)
+
+
 def start(*args, log=None) -> subprocess.Popen:
     return subprocess.Popen([*SWARM, *args], stdin=subprocess.DEVNULL,
                             stdout=log or subprocess.DEVNULL, stderr=log or subprocess.STDOUT)

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 from mcap.reader import make_reader
 
-from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone
+from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone, wait_token
 from logs.info import write_recording
 from logs.reader import read_recording
 from swarm.kernel.bus import free_port
@@ -120,20 +120,6 @@ def test_rerun_counterfactual_side_by_side(recorded_run):
     assert len(res["per_step"]) == STEPS and "rerun_error_m" in res["per_step"][0]
 
 
-def wait_token(endpoint: str, key: str, timeout: float = 30.0) -> None:
-    """Until a liveliness token matching ``key`` is held."""
-    from swarm.kernel.bus import live_tokens, make_config, open_session
-
-    session = open_session(make_config("client", connect=[endpoint]))  # (waits for a router)
-    try:
-        end = time.monotonic() + timeout
-        while not live_tokens(session, key):
-            assert time.monotonic() < end, f"no {key} token in {timeout} s"
-            time.sleep(0.1)
-    finally:
-        session.close()
-
-
 def test_replay_re_recorded_gives_the_same_payloads(recorded_run, tmp_path):
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -142,7 +128,11 @@ def test_replay_re_recorded_gives_the_same_payloads(recorded_run, tmp_path):
     rec_proc = None
     try:
         rec_proc = start("record", "--connect", ep, "--output", str(out), "--no-foxglove")
-        wait_token(ep, "swarm/alive/recorder/*")  # (declared once it subscribes)
+        bus = Bus(ep)
+        try:
+            wait_token(bus.session, "swarm/alive/recorder/*")
+        finally:
+            bus.close()
         p = _cli("replay", recorded_run["mcap"], "--max", "--connect", ep, "--json")
         assert p.returncode == 0, p.stderr
         # the replay closes once the recorder answered its flush, behind every message
@@ -194,7 +184,7 @@ def test_recorder_sigkill_loses_at_most_the_last_second(tmp_path):
         bus.subscribe(f"swarm/{run_id}/**")
         recorder = start("record", "--run-id", run_id, "--connect", ep, "--output", str(path))
         procs.append(recorder)
-        time.sleep(1.0)
+        wait_token(bus.session, f"swarm/{run_id}/alive/recorder/*")
         common = ["--run-id", run_id, "--connect", ep, "--steps", "100000", "--uavs", "2"]
         procs += [start("uav", "--id", str(j), *common) for j in (1, 2)]
         time.sleep(0.5)

@@ -11,7 +11,8 @@ import uuid
 import numpy as np
 import pytest
 
-from helpers import SWARM, Bus, kill_all, processes_with, reap, start, swarm_json, wait_gone
+from helpers import (SWARM, Bus, kill_all, processes_with, reap, start, swarm_json, wait_gone,
+                     wait_token)
 from logs.reader import read_recording
 from swarm.kernel.bus import free_port
 
@@ -58,7 +59,7 @@ def test_uav_joins_at_step_10_and_one_leaves_at_step_20(tmp_path):
         rec_path = tmp_path / "join.mcap"
         procs.append(start("record", "--run-id", run_id, "--connect", ep, "--output",
                            str(rec_path), log=log))
-        time.sleep(1.0)
+        wait_token(bus.session, f"swarm/{run_id}/alive/recorder/*")
         uavs = {j: start("uav", "--id", str(j), *common, log=log) for j in (1, 2)}
         time.sleep(1.0)
         procs.append(start("fusion", *common, "--expect", "2", "--deadline", "3", "--pace",
