@@ -196,6 +196,23 @@ class RunFaultHost:
                        if a.startswith("uav/") and a[4:].isdigit())
         self.mission.control("resume", step, members=alive, excused=list(excused))
 
+    def fusion_back(self, timeout: float) -> None:
+        """A fusion put a message and was killed before it left (in Zenoh's queue): only its
+        journal has it, which its next life answers for, and nobody asked that life before it
+        exited (seen under load: "data lost: 1 message(s) ... (fusion 1)"). So once the
+        supervisor restarted it and its token is back (its queryables declared before it),
+        the recorder is asked to backfill."""
+        sup, watch = self.supervisor, self.mission.watch
+        end = time.monotonic() + timeout
+        while "fusion" in sup.planned:  # not yet reaped and restarted
+            if time.monotonic() > end:
+                return
+            sup.tend()
+            watch.pump(0.05)
+        watch.forget("fusion/")  # (the old life's token: the new one comes later, if at all)
+        if self.wait_token("fusion/", True, max(end - time.monotonic(), 1.0)):
+            self.backfill()
+
     def backfill(self, wait: bool = True) -> None:
         if self.mission.args.realtime or not wait:  # the schedule's clock does not wait
             self.mission.control("backfill", 0)

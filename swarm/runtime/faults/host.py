@@ -43,6 +43,11 @@ class FaultHost(Protocol):
         """Let the fusion go on past the barrier before ``step``, telling it the members it
         must see first and those (``excused``) whose samples it must not wait for."""
 
+    def fusion_back(self, timeout: float) -> None:
+        """Wait until a fusion killed by a fault is restarted and up again, then have the
+        recorder take what that fusion journaled and never got onto the wire."""
+        ...
+
     def backfill(self, wait: bool = True) -> None:
         """Ask the recorder to record what it missed from everyone's journals (``wait``: in
         lockstep, until it says it has done so)."""

@@ -7,6 +7,9 @@ import signal
 from swarm.runtime.faults.kinds.base import TARGET_CLASSES, FaultKind, child_name, uav_id
 
 
+FUSION_BACK_S = 30.0  # a restarted fusion's start: imports, the planner's compile, its resume
+
+
 class SignalKind(FaultKind):
     """A process ended by ``sig``. A UAV stays down until its window ends (then it is
     respawned and rejoins where the fusion last saw it); a core process is the supervisor's
@@ -36,6 +39,8 @@ class SignalKind(FaultKind):
         host.signal_child(child_name(target), self.sig, expected=uav)
         if not uav and not fault.windowed:
             host.supervisor.tend()
+            if target == "fusion":
+                host.fusion_back(FUSION_BACK_S)
         return [(target, False)] if uav else []
 
     def heal(self, host, fault, target):
@@ -50,4 +55,6 @@ class SignalKind(FaultKind):
         else:
             host.supervisor.expect_restart(target)
             host.supervisor.tend()  # back before the step goes on
+            if target == "fusion":
+                host.fusion_back(FUSION_BACK_S)
         return []
