@@ -159,16 +159,22 @@ def run_json(*args) -> dict:
     return json.loads(p.stdout)
 
 
-def fusion_step_from_recording(path: str) -> float:
+def as_recording(source):
+    """``source`` read (a path), or as it is (a recording already read): the scale bench
+    takes three figures from each 1000-UAV recording and reads it once."""
+    from logs.reader import Recording, read_recording
+
+    return source if isinstance(source, Recording) else read_recording(source)
+
+
+def fusion_step_from_recording(path) -> float:
     """Median over steps of the time from a step's last sample to its estimate, each by its
     sender's clock (``t_wall``: the UAV's as it sent the sample, the fusion's as it published
     the estimate; one machine, one clock): the fusion's own part of a lockstep step (the last
     sample's way to it, gate, estimator update, plan, the waypoints, and its wait for a CPU).
     Not the recorder's receive times: those carry the recorder's own lag
     (``recorder_lag_from_recording``)."""
-    from logs.reader import read_recording
-
-    rec = read_recording(path)
+    rec = as_recording(path)
     last: dict[int, float] = {}
     for m in rec.by_topic("/rss"):
         d = json.loads(m.data)
@@ -181,12 +187,10 @@ def fusion_step_from_recording(path: str) -> float:
     return float(np.median(took)) if took else float("nan")
 
 
-def recorder_lag_from_recording(path: str) -> tuple[float, float]:
+def recorder_lag_from_recording(path) -> tuple[float, float]:
     """(median, p95) of how long after its sender stamped it (``t_wall``) each sample and
     estimate reached the recorder (``log_time``), in seconds."""
-    from logs.reader import read_recording
-
-    rec = read_recording(path)
+    rec = as_recording(path)
     lag = [m.log_time / 1e9 - json.loads(m.data)["t_wall"]
            for m in rec.by_topic("/rss") + rec.by_topic("/fusion/estimate")]
     if not lag:
@@ -194,10 +198,8 @@ def recorder_lag_from_recording(path: str) -> tuple[float, float]:
     return float(np.median(lag)), float(np.percentile(lag, 95))
 
 
-def step_time_from_recording(path: str) -> float:
-    from logs.reader import read_recording
-
-    rec = read_recording(path)
+def step_time_from_recording(path) -> float:
+    rec = as_recording(path)
     t = {}
     for m in rec.by_topic("/fusion/estimate"):
         d = json.loads(m.data)

@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 
-from swarm.bench.core import (Target, benchmark, fusion_step_from_recording,
+from swarm.bench.core import (Target, as_recording, benchmark, fusion_step_from_recording,
                                recorder_lag_from_recording, result, step_time_from_recording,
                                timeit)
 from swarm.bench.planning import planner_requests
@@ -131,13 +131,14 @@ def scale_rows(n: int, how: str, out: str) -> list:
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
     big = n >= 300
-    lag = recorder_lag_from_recording(s["mcap"])
+    rec = as_recording(s["mcap"])  # (read once: three figures come from it)
+    lag = recorder_lag_from_recording(rec)
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
                    target=Target("<=", 60, " s (N=1000)", on="value") if big else "",
                    lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
-            result(f"scale_step_time_{tag}", step_time_from_recording(s["mcap"]), "s/step",
+            result(f"scale_step_time_{tag}", step_time_from_recording(rec), "s/step",
                    target=Target("<=", 2, " s (N=1000)", on="value") if big else ""),
-            result(f"scale_fusion_step_{tag}", fusion_step_from_recording(s["mcap"]) * 1e3,
+            result(f"scale_fusion_step_{tag}", fusion_step_from_recording(rec) * 1e3,
                    "ms (last sample sent to estimate sent, median)",
                    target=Target("<=", 300, " ms (N=1000)", on="value") if big else ""),
             result(f"scale_recorder_lag_{tag}", lag[1] * 1e3, "ms (p95, sent to recorded)",
