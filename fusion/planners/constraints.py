@@ -66,7 +66,7 @@ def margin_violation(positions, headings, limits: Limits):
     n = w.shape[-2]
     if n < 2:
         return np.zeros(w.shape[:-2])
-    if w.ndim == 2 and n >= 64:
+    if w.ndim == 2:  # (close_pairs itself takes every pair of a small or wide swarm)
         margin = safety_margin(limits)
         iu, ju = close_pairs(w, limits.r_min_m + margin, limits.r_max_m - margin)
         return np.sum(selection_violation(np.linalg.norm(w[iu] - w[ju], axis=-1), limits))
