@@ -15,9 +15,13 @@ from __future__ import annotations
 import threading
 import time
 
+LEASE_TTL_S = 3.0  # the leader's lease by default: a failover takes about this long
+LEASE_TTL_RANGE_S = (1.0, 30.0)  # etcd grants whole seconds, at least one; past 30 s a lost
+# leader would stall the mission longer than the launcher waits for progress (60 s)
+
 
 class Leadership:
-    def __init__(self, endpoints: str, run_id: str, name: str, ttl: float = 3.0):
+    def __init__(self, endpoints: str, run_id: str, name: str, ttl: float = LEASE_TTL_S):
         """``endpoints``: the etcd members' client URLs, comma-separated (any one that
         answers will do: a member down is tried past)."""
         import etcd3gw

@@ -19,6 +19,7 @@ from fusion.barrier import BarrierProtocol
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import SampleGate
 from fusion.intake import Intake
+from fusion.leadership import LEASE_TTL_S
 from fusion.numerics import fingerprint
 from fusion.recovery import Recovery
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
@@ -289,7 +290,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
          converge_m: float | None = None, pace_s: float = 0.0,
          wait_recorder: float = 0.0, resume: bool = False, barrier_steps=(),
          message_faults=(), etcd: str | None = None, replica: int = 1,
-         lease_ttl: float = 3.0) -> int:
+         lease_ttl: float = LEASE_TTL_S) -> int:
     session = open_session(config)
     try:
         if etcd is None:

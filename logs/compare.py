@@ -31,6 +31,30 @@ def step_history(h: History) -> dict[int, dict]:
     return out
 
 
+def setup_difference(a: History, b: History, rec_a=None, rec_b=None) -> dict | None:
+    """What two runs were given, before any step: a different seed or scenario is named
+    first (their histories then differ from step 1, and for that reason)."""
+    sa, sb = a.scenario(rec_a), b.scenario(rec_b)
+    if sa is None or sb is None:
+        return None
+    if sa.run.seed != sb.run.seed:
+        return {"step": None, "key": "scenario: run.seed", "what": "seed",
+                "a": sa.run.seed, "b": sb.run.seed}
+    da, db = sa.to_dict(), sb.to_dict()
+    for section in sorted(set(da) | set(db)):
+        xa, xb = da.get(section) or {}, db.get(section) or {}
+        if not isinstance(xa, dict) or not isinstance(xb, dict):
+            if xa != xb:
+                return {"step": None, "key": f"scenario: {section}", "what": "scenario",
+                        "a": xa, "b": xb}
+            continue
+        for key in sorted(set(xa) | set(xb)):
+            if xa.get(key) != xb.get(key):
+                return {"step": None, "key": f"scenario: {section}.{key}", "what": "scenario",
+                        "a": xa.get(key), "b": xb.get(key)}
+    return None
+
+
 def first_difference(a: History, b: History) -> dict | None:
     """None when ``a`` and ``b`` decided the same at every step; else the first step and key
     where they differ, with both values."""
@@ -39,12 +63,9 @@ def first_difference(a: History, b: History) -> dict | None:
         if k not in ha or k not in hb:
             return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate",
                     "what": "step missing in " + ("the first" if k not in ha else "the second"),
-                    "a": None, "b": None}
+                    "a": None, "b": None, "missing_in": 0 if k not in ha else 1}
         da, db = ha[k], hb[k]
-        if da["members"] != db["members"]:  # the causes first: who, and what was fused
-            return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": "members",
-                    "a": da["members"], "b": db["members"]}
-        for j in sorted(set(da["fused"]) | set(db["fused"])):
+        for j in sorted(set(da["fused"]) | set(db["fused"])):  # the causes first
             if da["fused"].get(j) != db["fused"].get(j):
                 return {"step": k, "key": f"swarm/{a.run_id}/uav/{j}/rss",
                         "what": f"fused sample of uav {j}", "a": da["fused"].get(j),
@@ -52,14 +73,24 @@ def first_difference(a: History, b: History) -> dict | None:
         if da["estimate"] != db["estimate"]:
             return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": "estimate",
                     "a": da["estimate"], "b": db["estimate"]}
+        # An estimate is the tick of the next step: its members are who measures then (a
+        # fault at the barrier before step k + 1 shows in them), as are its waypoints. A
+        # difference there is step k + 1's, where the schedules first differ.
+        if da["members"] != db["members"]:
+            return {"step": k + 1, "key": f"swarm/{a.run_id}/fusion/estimate",
+                    "what": f"members at the tick of step {k + 1}",
+                    "a": da["members"], "b": db["members"]}
         for j in sorted(set(da["waypoints"]) | set(db["waypoints"])):
             if da["waypoints"].get(j) != db["waypoints"].get(j):
-                return {"step": k, "key": f"swarm/{a.run_id}/uav/{j}/waypoint",
+                return {"step": k + 1, "key": f"swarm/{a.run_id}/uav/{j}/waypoint",
                         "what": f"waypoint of uav {j} for step {k + 1}",
                         "a": da["waypoints"].get(j), "b": db["waypoints"].get(j)}
     return None
 
 
 def describe(d: dict) -> str:
+    if d["step"] is None:  # what the runs were given
+        return (f"not runs of one set-up: {d['key']} differs ({d['a']!r} vs {d['b']!r}); "
+                "a history is the same only for the same seed and scenario")
     return (f"step {d['step']} {d['key']}: {d['what']} differs" +
             (f" ({d['a']} vs {d['b']})" if d["a"] is not None or d["b"] is not None else ""))

@@ -179,6 +179,7 @@ class BusRecorder:
         self.byes: set[str] = set()
         self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
         self.kept = RunMemory()  # what a resuming fusion may ask us for
+        self.held_before: set[str] = set()  # tokens alive at the end of the pieces before us
         self.recorded: set[bytes] = set()  # identities of bus messages recorded
         self.backfills = 0  # backfills done
         self.answered = 0  # the number of the last backfill request done (the launcher waits)
@@ -186,6 +187,7 @@ class BusRecorder:
         self.status_key = f"{prefix}/recorder/status"
         self.history_key = f"{prefix}/recorder/history"
         self.flush_key = f"{prefix}/recorder/flush"
+        self.sync_key = f"{prefix}/recorder/sync"
 
     # -- in -----------------------------------------------------------------------------------
     def on_sample(self, sample) -> None:
@@ -209,6 +211,23 @@ class BusRecorder:
                 if kind_of_key(m.topic) in BACKFILLED:
                     self.recorded.add(identity(m.topic, m.data))
                     self.kept.take(kind_of_key(m.topic), m.data)
+                elif "/alive/" in m.topic:
+                    if b'"alive":true' in m.data.replace(b" ", b""):
+                        self.held_before.add(m.topic)
+                    else:
+                        self.held_before.discard(m.topic)
+
+    def end_gone_tokens(self, timeout: float = 3.0) -> None:
+        """The tokens the pieces before us held that are gone now end here: the recording
+        did not see when (in the gap), but it sees that they ended, so a UAV that died in
+        the gap is not taken for alive ever after."""
+        if not self.held_before:
+            return
+        alive = {str(r.ok.key_expr) for r in
+                 self.session.liveliness().get(f"{self.prefix}/alive/**", timeout=timeout)
+                 if r.ok is not None}
+        for key in sorted(self.held_before - alive):
+            self.q.put((key, json.dumps({"alive": False}).encode(), time.time_ns(), None, LIVE))
 
     def fill_gaps(self) -> None:
         """Queue what everyone kept that we have not recorded."""
@@ -272,6 +291,7 @@ class BusRecorder:
 
         status_q = self.session.declare_queryable(self.status_key)
         history_q = self.session.declare_queryable(self.history_key)
+        sync_q = self.session.declare_queryable(self.sync_key)
         # answered on Zenoh's own thread, behind every message that came before the query
         flush_q = self.session.declare_queryable(
             self.flush_key, lambda query: query.reply(self.flush_key, b""))
@@ -294,8 +314,15 @@ class BusRecorder:
                 while (query := history_q.try_recv()) is not None:
                     query.reply(self.history_key, self.kept.answer(), encoding=JSON)
                     del query
+                while (query := sync_q.try_recv()) is not None:
+                    with written(path):  # what arrived before the query, on disk
+                        self.drain(0)
+                        self.rec.sync()
+                    query.reply(self.sync_key, json.dumps(self.status(path)).encode(),
+                                encoding=JSON)
+                    del query
         finally:
-            for q in (status_q, history_q, flush_q):
+            for q in (status_q, history_q, flush_q, sync_q):
                 q.undeclare()
 
 
@@ -340,6 +367,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
                 session.liveliness().declare_subscriber(f"{prefix}/**", loop.on_alive,
                                                         history=True)]
         loop.read_earlier(continues)
+        loop.end_gone_tokens()
         if backfill and run_id:
             loop.fill_gaps()  # before the token: "up" means "has what the others kept"
         token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")

@@ -15,6 +15,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from swarm.kernel.interpreter import swarm_command
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "docs" / "scenarios"
 PAPER = "the paper (Pt, lambda known)"
@@ -54,7 +55,7 @@ def nuisance_cell(out: dict) -> str:
 
 
 def sim(runs: int, n, planner: str, estimator: str, scenario=None) -> dict:
-    cmd = [sys.executable, "-m", "swarm.cli", "sim", "--runs", str(runs), "--uavs", str(n),
+    cmd = [*swarm_command(), "sim", "--runs", str(runs), "--uavs", str(n),
            "--planner", planner, "--estimator", estimator, "--json", "--quiet"]
     if scenario:
         cmd += ["--scenario", str(SCENARIOS / scenario)]

@@ -193,6 +193,53 @@ def test_a_recorder_fault_makes_token_checks_unknown_not_ok():
     assert v.status == UNKNOWN and v.as_dict()["unknown"]
 
 
+def test_a_recorder_fault_leaves_unknown_only_the_steps_it_was_blind_for():
+    """The window is the fault's own (fault to heal): steps well before and after it are
+    checked, and a UAV that was left out of a member list far from it still fails."""
+    b = fresh()
+    entry = {"step": 3, "kind": "pause", "target": "recorder", "until_step": 4}
+    b.schedule = [entry]
+    for kind, t in (("fault", H.step_time(3) - 10), ("heal", H.step_time(4) + 1)):
+        H.event(b, "launcher", kind, t, index=1, entry=entry, targets=["recorder"],
+                action="pause")
+    v = run_checks(b.view())
+    assert v.result("membership").status == UNKNOWN
+    assert v.result("membership").unseen == [
+        "estimates of steps 3: the recording did not see the tokens then (a fault on the "
+        "recorder or the router, or a gap between pieces)"]
+    b.find(H.is_estimate(6))[0][1].members = [1, 2]  # far from the window: still a violation
+    res = run_checks(b.view()).result("membership")
+    assert res.status == FAILED and res.violations[0].step == 6
+
+
+def test_a_gap_between_pieces_is_unknown_for_its_own_steps_only():
+    """A piece cut at step 2 and the next one's tokens from step 4: steps 3 (in the gap)
+    unknown; what looks wrong within the slack of it unknown too; the rest checked."""
+    gap = (H.step_time(2) + 700_000_000, H.step_time(4) - 100_000_000)
+    v = run_checks(fresh().view(gaps=[gap]))
+    assert v.result("membership").status == UNKNOWN
+    assert "estimates of steps 3:" in v.result("membership").unseen[0]
+    assert v.result("members_only").status == UNKNOWN
+    assert "steps 3:" in v.result("members_only").unseen[0]
+
+
+def test_a_member_whose_every_sample_was_refused_fails_members_heard():
+    """UAV 3 holds its token and is a member, but signs its samples "uav-3" (not its sender
+    name, "uav/3"): every one is refused, none fused. Not OK."""
+    b = fresh()
+    for topic, msg, t in b.find(lambda topic, msg, t: topic.endswith("uav/3/rss")):
+        msg.sender = "uav-3"
+    for _, est, _ in b.find(H.is_estimate()):
+        est.fused = [f for f in est.fused if f.uav_id != 3]
+    v = run_checks(b.view())
+    res = v.result("members_heard")
+    assert res.status == FAILED and res.violations[0].key.endswith("/uav/3/rss")
+    assert "none of its 6 samples was fused; 6 of them not valid on its key: sender " \
+           "'uav-3'" in res.violations[0].text
+    assert v.status == FAILED
+    assert result(fresh(), "members_heard").status == OK
+
+
 def test_a_check_that_raises_is_unknown_and_the_others_still_run(clean, monkeypatch):
     def broken(view, res):
         res.detail = "never seen"

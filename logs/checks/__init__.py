@@ -34,7 +34,7 @@ from logs.checks import refusion
 from logs.checks import leadership
 from logs.checks.base import FAILED, INVARIANTS, OK, UNKNOWN, Result, Verdict, run_checks
 from logs.checks.view import RunView
-from swarm.kernel.errors import RecordingError, SwarmError
+from swarm.kernel.errors import RecordingError, Undecided
 
 MODULES = (recording, schedule, fusion, membership, motion, refusion)
 __all__ = ["FAILED", "INVARIANTS", "OK", "UNKNOWN", "Result", "RunView", "Verdict", "check",
@@ -46,8 +46,8 @@ def check(rec, names=None) -> Verdict:
     """The verdict on a recording (its pieces merged by ``logs.reader.read_pieces``)."""
     view = RunView.of(rec)
     if not view.history.estimates() and not rec.complete:
-        raise SwarmError(f"{rec.path}: {rec.problem}, before any fusion estimate: nothing of "
-                         "the run can be checked")
+        raise Undecided(f"UNKNOWN: {rec.path}: {rec.problem}, before any fusion estimate: "
+                        "nothing of the run can be checked")
     if view.run is None or not view.history.estimates():
         raise RecordingError(f"{rec.path}: not a swarm recording (no fusion estimates of any run)")
     if view.scenario is None:

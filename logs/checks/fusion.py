@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 from logs.checks.base import invariant
 from logs.checks.view import SLACK_S, step_ranges
 
@@ -58,16 +60,23 @@ def members_only(view, res) -> None:
         if view.blind_at(t):
             blind.append(k)
             continue
+        wrong = []
         for ref in view.ests[k].fused:
             checked += 1
             spans = view.token_spans.get(ref.uav_id, [])
             if not any(up <= t + slack and down >= start for up, down in spans):
-                res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq,
-                         f"step {k} fused uav {ref.uav_id}, which held no liveliness token "
-                         "while the step was gathered")
+                wrong.append(ref)
+        if wrong and (view.near_unseen(t) or view.near_unseen(start)):
+            blind.append(k)  # a token change the recording did not see may explain it
+            continue
+        for ref in wrong:
+            res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq,
+                     f"step {k} fused uav {ref.uav_id}, which held no liveliness token "
+                     "while the step was gathered")
     if blind:
         res.cannot_see(f"steps {step_ranges(blind)}: the recording did not see the tokens "
-                       "then (a fault on the recorder or the router, or a cut piece)")
+                       "then (a fault on the recorder or the router, or a gap between "
+                       "pieces)")
     res.detail = f"{checked} fused samples, each from a UAV holding its token"
 
 
@@ -95,3 +104,31 @@ def steps(view, res) -> None:
         top = max(top, est.step)
     res.detail = f"steps 0..{top}, each once"
 
+
+
+@invariant("members_heard")
+def members_heard(view, res) -> None:
+    """A member is heard: a UAV that was a member of two or more steps and published on its
+    RSS key had a sample fused. One whose every sample was refused (a sender name that is
+    not its own, a message its key's schema refuses) is a UAV the swarm flew blind with,
+    however well the rest went."""
+    member_of: dict[int, list[int]] = {}
+    for k, e in view.ests.items():
+        for j in e.members:
+            member_of.setdefault(j, []).append(k)
+    fused = {ref.uav_id for e in view.ests.values() for ref in e.fused}
+    sent = Counter(s.uav_id for s in view.samples.values())
+    refused: dict[int, list] = {}
+    for p in view.history.problems:
+        parts = p.topic.split("/")
+        if len(parts) == 5 and parts[2] == "uav" and parts[4] == "rss" and parts[3].isdigit():
+            refused.setdefault(int(parts[3]), []).append(p)
+    for j, steps in sorted(member_of.items()):
+        bad = refused.get(j, [])
+        if j in fused or len(steps) < 2 or not (sent[j] or bad):
+            continue
+        why = f"; {len(bad)} of them not valid on its key: {bad[0].reason}" if bad else ""
+        res.fail(steps[0], view.key(f"uav/{j}/rss"), bad[0].sequence if bad else None,
+                 f"uav {j} was a member of steps {step_ranges(steps)} but none of its "
+                 f"{sent[j] + len(bad)} samples was fused{why}")
+    res.detail = f"{len(member_of)} members, each with samples fused"

@@ -112,20 +112,25 @@ class RunView:
     @cached_property
     def blind_windows(self) -> list[tuple[float, float]]:
         """Log-time windows in which a fault on the recorder or the router kept the recording
-        from seeing liveliness changes as they happened."""
+        from seeing liveliness changes as they happened: from the fault to its heal. A kill
+        of the recorder is not one: its piece ends there, and the gap to the next piece is
+        measured from the pieces themselves (``gaps``)."""
         out = []
         for slot in self.fault_events.values():
             f = slot.fault
-            if f is None or not set(f.msg.detail.get("targets", [])) & set(BLIND_TARGETS):
+            targets = set(f.msg.detail.get("targets", [])) if f is not None else set()
+            if not targets & set(BLIND_TARGETS):
+                continue
+            if f.msg.detail.get("action") == "kill" and targets <= {"recorder"} and self.gaps:
                 continue
             end = slot.heal.log_time if slot.heal is not None else math.inf
-            out.append((f.log_time, end + 3 * SLACK_S * 1e9))
-        for e in self.history.of_kind("event"):  # a recorder that died: the gap to its piece
+            out.append((f.log_time, end))
+        for e in self.history.of_kind("event"):  # a recorder that died: until it was back
             if e.msg.sender == "launcher" and e.msg.kind == "fault" and \
                     e.msg.detail.get("child") == "recorder":
                 seen = e.msg.detail.get("seen_at")
                 start = seen * 1e9 if isinstance(seen, (int, float)) else e.log_time
-                out.append((start - 2 * SLACK_S * 1e9, e.log_time + 3 * SLACK_S * 1e9))
+                out.append((min(start, e.log_time), e.log_time))
         return out
 
     @property
@@ -134,7 +139,15 @@ class RunView:
         return self.blind_windows + self.gaps
 
     def blind_at(self, t: float) -> bool:
+        """At ``t`` the recording did not see the tokens (an estimate then is unknown)."""
         return any(a <= t <= b for a, b in self.unseen_windows)
+
+    def near_unseen(self, t: float, slack_s: float = SLACK_S) -> bool:
+        """Within ``slack_s`` of a window the recording did not see: a token change in it
+        may reach an estimate at ``t`` (the fusion's member list lags by up to the slack).
+        What looks wrong there is unknown, not a violation; what looks right stays ok."""
+        s = slack_s * 1e9
+        return any(a - s <= t <= b + s for a, b in self.unseen_windows)
 
     @cached_property
     def token_spans(self) -> dict[int, list[list[float]]]:
@@ -170,8 +183,10 @@ class RunView:
 
 def _piece_gaps(pieces) -> list[tuple[float, float]]:
     """For each piece cut before its footer and continued by a next one: from the last
-    record it kept to the next piece's first live liveliness record (what flew by then was
-    backfilled from journals, tokens are not)."""
+    record it kept to the next piece's first liveliness record (what flew by then was
+    backfilled from journals, tokens are not). A next piece's recorder starts by recording
+    every token alive then, and the end of those the pieces before it held that are gone
+    (``logs.recorder``): past the gap, the tokens are seen again."""
     out = []
     for r, nxt in zip(pieces, pieces[1:]):
         if r.footer_seen:
@@ -179,7 +194,7 @@ def _piece_gaps(pieces) -> list[tuple[float, float]]:
         last = max((m.log_time for m in r.messages), default=-math.inf)
         back = min((m.log_time for m in nxt.messages if "/alive/" in m.topic),
                    default=math.inf)
-        out.append((last - SLACK_S * 1e9, back + 3 * SLACK_S * 1e9))
+        out.append((last, back))
     return out
 
 

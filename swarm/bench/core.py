@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from swarm.kernel.interpreter import swarm_command
 
 BENCHMARKS = {}
 
@@ -148,7 +149,7 @@ def swarm_cli(*args, timeout=600, **kw):
     """``swarm ARGS`` in a subprocess, its output captured."""
     import subprocess
 
-    return subprocess.run([sys.executable, "-m", "swarm.cli", *args], capture_output=True,
+    return subprocess.run([*swarm_command(), *args], capture_output=True,
                           text=True, timeout=timeout, **kw)
 
 

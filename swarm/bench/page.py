@@ -9,13 +9,13 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 import urllib.request
 
 from swarm.bench.core import stop_process
 from swarm.kernel.bus import free_port
+from swarm.kernel.interpreter import swarm_command
 
 DRAW_EVERY_STEP = """(() => { RENDER_MS.length = 0;
   for (let k = 0; k < S.frames.length; k++) { S.follow = false; S.cursor = k; render(); }
@@ -29,7 +29,7 @@ def page_render_times(mcap: str, frames: int, timeout: float = 120.0) -> dict | 
     if exe is None:
         return None
     http, devtools = free_port(), free_port()
-    viewer = subprocess.Popen([sys.executable, "-m", "swarm.cli", "view", mcap, "--http",
+    viewer = subprocess.Popen([*swarm_command(), "view", mcap, "--http",
                                f"127.0.0.1:{http}", "--no-foxglove"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

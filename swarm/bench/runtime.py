@@ -14,6 +14,7 @@ import numpy as np
 
 from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording, \
     swarm_cli
+from swarm.kernel.interpreter import python_module, swarm_command
 
 
 class Router:
@@ -27,7 +28,7 @@ class Router:
 
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen",
+        self.proc = subprocess.Popen([*swarm_command(), "router", "--listen",
                                       self.endpoint], stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         wait_port("127.0.0.1", self.port, 15.0, Child("router", [], self.proc))
@@ -71,7 +72,7 @@ def measure_rtt(endpoint: str, count: int = 300) -> float:
 
     tag = os.urandom(4).hex()
     key_in, key_out = f"bench/{tag}/ping", f"bench/{tag}/pong"
-    echo = subprocess.Popen([sys.executable, "-m", "swarm.bench.runtime", "echo", endpoint, key_in,
+    echo = subprocess.Popen([*python_module("swarm.bench.runtime"), "echo", endpoint, key_in,
                              key_out], stdin=subprocess.DEVNULL)
     session = open_session(make_config("client", connect=[endpoint]))
     try:
@@ -209,7 +210,7 @@ def bench_memory(quick: bool):
     rows = []
     with tempfile.TemporaryDirectory() as out:
         run_id = f"bench-mem-{os.urandom(3).hex()}"
-        p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
+        p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
                               "--steps", "60", "--pace", "0.1", "--out", out, "--run-id", run_id,
                               "--quiet", "--no-report"], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
@@ -271,7 +272,7 @@ def flood_recorder(endpoint: str, path: Path, count: int):
     from swarm.runtime.watch import recorder_status
 
     run_id = f"bench-rec-{os.urandom(3).hex()}"
-    rec = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--run-id", run_id,
+    rec = subprocess.Popen([*swarm_command(), "record", "--run-id", run_id,
                             "--connect", endpoint, "--output", str(path), "--no-foxglove"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     session = open_session(make_config("client", connect=[endpoint]))

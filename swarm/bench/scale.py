@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 
@@ -20,6 +19,7 @@ from swarm.bench.core import (Target, as_recording, benchmark, fusion_step_from_
                                timeit)
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
+from swarm.kernel.interpreter import swarm_command
 
 
 def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
@@ -35,7 +35,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
         fh.write(to_toml(scale_scenario(n)))
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
     with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
-        p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", "--uavs", str(n),
+        p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
                               "--steps", str(steps), "--out", out, "--run-id", run_id,
                               "--scenario", scenario, "--uav-start", uav_start, "--json",
                               "--quiet", "--no-report"],
@@ -108,7 +108,7 @@ def montecarlo_row(n: int, runs: int, steps: int, out: str):
     with open(scenario, "w") as fh:
         fh.write(to_toml(scale_scenario(n)))
     t = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "--uavs", str(n), "--runs",
+    p = subprocess.run([*swarm_command(), "sim", "--uavs", str(n), "--runs",
                         str(runs), "--steps", str(steps), "--scenario", scenario, "--json",
                         "--quiet"], capture_output=True, text=True)
     took = time.perf_counter() - t

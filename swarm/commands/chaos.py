@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from swarm.commands.check import check_files, same_history, verdict_exit
 from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
                                     nonneg_int, positive_int)
 from swarm.kernel.errors import Interrupted, SwarmError, UsageError
+from swarm.kernel.interpreter import swarm_command
 
 # -- swarm chaos -------------------------------------------------------------------------------
 
@@ -88,7 +88,7 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     sched = out / "faults.toml"
     sched.write_text(to_toml(entries))
     run_id = f"chaos-{seed}"
-    cmd = [sys.executable, "-m", "swarm.cli", "run", "--faults", str(sched), "--run-id", run_id,
+    cmd = [*swarm_command(), "run", "--faults", str(sched), "--run-id", run_id,
            "--out", str(out), "--json", "--quiet", "--overwrite", *run_options(args, seed)]
     t = time.perf_counter()
     p, stopped = run_bounded(cmd, args.run_timeout)

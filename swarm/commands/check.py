@@ -55,13 +55,33 @@ def print_verdict(v: dict, stream, title: str) -> None:
 
 def same_history(files_a, files_b) -> dict | None:
     """None when two recordings (each its pieces) decided the same at every step; else the
-    first difference (``logs.compare``)."""
+    first difference (``logs.compare``): what the runs were given first (scenario, seed),
+    then step by step. A step one of them lacks because that one was cut is ``unknown``:
+    it cannot be compared, which is not a difference."""
     from logs.analysis import history_of
-    from logs.compare import first_difference
+    from logs.compare import first_difference, setup_difference
     from logs.reader import read_pieces
 
-    return first_difference(history_of(read_pieces(list(files_a))),
-                            history_of(read_pieces(list(files_b))))
+    recs = read_pieces(list(files_a)), read_pieces(list(files_b))
+    hists = history_of(recs[0]), history_of(recs[1])
+    d = setup_difference(*hists, *recs)
+    if d is not None:
+        return d
+    d = first_difference(*hists)
+    which = ("first", "second")
+    if d is not None and d.get("missing_in") is not None and \
+            not recs[d["missing_in"]].complete:
+        cut = recs[d["missing_in"]]
+        d["unknown"] = (f"the {which[d['missing_in']]} recording is not whole "
+                        f"({cut.problem}): step {d['step']} on cannot be compared")
+    if d is None:  # equal as far as read: "same" only when both were read whole
+        cut = next(((i, r) for i, r in enumerate(recs) if not r.complete), None)
+        if cut is not None:
+            last = max(max(h.last_estimate_per_step(), default=0) for h in hists)
+            return {"step": last + 1, "key": "", "what": "", "a": None, "b": None,
+                    "unknown": f"the {which[cut[0]]} recording is not whole "
+                               f"({cut[1].problem}): what it lost cannot be compared"}
+    return d
 
 
 def cmd_check(args) -> int:
@@ -69,11 +89,18 @@ def cmd_check(args) -> int:
         from logs.compare import describe
 
         d = same_history(args.files, args.same_as)
+        unknown = d is not None and d.get("unknown")
         if args.json:
-            print(json.dumps({"same": d is None, "first_difference": d}, default=list))
+            print(json.dumps({"same": d is None, "status": "same" if d is None else
+                              "unknown" if unknown else "different",
+                              "first_difference": None if unknown else d,
+                              "unknown": unknown or None}, default=list))
         print("same history: every step's estimate, members, fused samples and waypoints "
-              "are equal" if d is None else f"DIFFERENT: {describe(d)}", file=human(args))
-        return 0 if d is None else 1
+              "are equal" if d is None else
+              f"UNKNOWN: the same up to step {d['step'] - 1} as far as read; {unknown}"
+              if unknown else
+              f"DIFFERENT: {describe(d)}", file=human(args))
+        return 0 if d is None else EXIT_UNKNOWN if unknown else 1
     v = check_files(args.files)
     if args.json:
         print(json.dumps(v))

@@ -69,8 +69,8 @@ def add_parsers(sub) -> None:
     up.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
                     help="a fusion replica on each of the first K hosts, etcd members on the "
                          "first three (as swarm run --fusion-replicas, over the lab)")
-    up.add_argument("--out", dest="dir", required=True, metavar="DIR",
-                    help="the lab's directory: keys, state, cluster.toml")
+    up.add_argument("--out", dest="dir", default="lab", metavar="DIR",
+                    help="the lab's directory: keys, state, cluster.toml (default: ./lab)")
     up.add_argument("--json", action="store_true")
     up.set_defaults(func=cmd_lab_up)
     for name, func, what in (("status", cmd_lab_status, "what exists and what runs where"),

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import json
 
+from fusion.leadership import LEASE_TTL_RANGE_S, LEASE_TTL_S
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, check_resources,
-                                    int_at_least, load_scenario, nonneg_int, positive_float)
+                                    float_in, int_at_least, load_scenario, nonneg_int)
 from swarm.kernel.errors import SwarmError
 
 FORK_PAST = 50  # --uav-start auto forks UAVs from a zygote for swarms larger than this
@@ -26,6 +27,7 @@ def cmd_run(args) -> int:
 
         mission_type = HostsMission
         args.cluster = cluster_of(args)
+    check_lease(args)
     sc = load_scenario(args)
     check_plugins(args, sc)
     args.fork_uavs = args.uav_start == "fork" or (args.uav_start == "auto"
@@ -47,6 +49,19 @@ def cmd_run(args) -> int:
     if not mission.interrupted:
         check_promises(summary, mission.nemesis.failures if mission.nemesis else ())
     return code
+
+
+def check_lease(args) -> None:
+    """--lease-ttl is the lease of fusion replicas' leader: refused without replicas (it
+    would change nothing), the default otherwise."""
+    from swarm.kernel.errors import UsageError
+
+    if args.lease_ttl is not None and args.fusion_replicas < 2:
+        raise UsageError("--lease-ttl: the leader's lease of fusion replicas; this run has "
+                         "one fusion (give --fusion-replicas 2 or more" +
+                         (", or the fusion role on two or more hosts)" if args.hosts else ")"))
+    if args.lease_ttl is None:
+        args.lease_ttl = LEASE_TTL_S
 
 
 def cluster_of(args):
@@ -101,6 +116,15 @@ def print_run_summary(s: dict, stream) -> None:
                    f"{'complete' if s['complete'] else 'NOT complete'}; members {members}; "
                    f"events {kinds}; " + (f"first step after {first:.2f} s" if first is not None
                                           else "no step fused")))
+    verdict = s.get("check")
+    if verdict is not None:
+        word = {"ok": "ok: every invariant holds", "failed": "FAILED",
+                "unknown": "UNKNOWN: nothing refuted, but not everything could be verified"}
+        c.print(escape(f"check: {word[verdict['status']]}"))
+        for v in verdict["violations"][:5]:
+            c.print(escape(f"  VIOLATION {v['check']} step {v['step']}: {v['text']}"))
+        for u in verdict["unknown"][:5]:
+            c.print(escape(f"  not verified: {u}"))
     for p in s.get("report", []):
         c.print(escape(f"wrote {p}"))
     if s.get("interrupted"):
@@ -128,6 +152,9 @@ def add_parsers(sub) -> None:
                    help="restart a dead fusion up to R times; it resumes where it died")
     p.add_argument("--trace", action="store_true", help="add the per-step trace to --json")
     p.add_argument("--no-report", action="store_true", help="skip the report PNG")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the checker's verdict on the recording (swarm check): the "
+                        "summary then makes no claim beyond complete and lost")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier run with the same id in --out")
     p.add_argument("--faults", metavar="FILE.toml",
@@ -139,8 +166,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--etcd-members", type=int, choices=(1, 3), default=1, metavar="M",
                    help="with replicas: the etcd's members, 1 or 3 (a quorum survives one "
                         "down; faults may target etcd/J)")
-    p.add_argument("--lease-ttl", type=positive_float, default=3.0, metavar="S",
-                   help="with replicas: the leader's lease in etcd (a failover takes ~S s)")
+    p.add_argument("--lease-ttl", type=float_in(*LEASE_TTL_RANGE_S), metavar="S",
+                   help="with replicas: the leader's lease in etcd, %g to %g s (default "
+                        "%g; a failover takes ~S s)" % (*LEASE_TTL_RANGE_S, LEASE_TTL_S))
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="run over several machines: each service on the host the cluster file "
                         "gives it, started over ssh (see README, \"Across machines\")")

@@ -7,9 +7,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from fusion.leadership import LEASE_TTL_RANGE_S, LEASE_TTL_S
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
-                                    add_run_id, add_zenoh, check_plugins, load_scenario,
-                                    nonneg_float, nonneg_int, positive_float, positive_int)
+                                    add_run_id, add_zenoh, check_plugins, float_in,
+                                    load_scenario, nonneg_float, nonneg_int, positive_float,
+                                    positive_int)
 from swarm.kernel.errors import UsageError
 from swarm.kernel.messages import check_run_id
 
@@ -196,8 +198,10 @@ def add_fusion_parser(sub) -> None:
                    help="the etcd a --standby replica campaigns in (default %(default)s)")
     p.add_argument("--replica", type=positive_int, default=1, metavar="R",
                    help="this replica's number (its name in etcd: fusion-R)")
-    p.add_argument("--lease-ttl", type=positive_float, default=3.0, metavar="S",
-                   help="the leader's lease in etcd: a failover takes about this long")
+    p.add_argument("--lease-ttl", type=float_in(*LEASE_TTL_RANGE_S), default=LEASE_TTL_S,
+                   metavar="S", help="the leader's lease in etcd, %g to %g s (default "
+                                     "%%(default)s): a failover takes about this long"
+                                     % LEASE_TTL_RANGE_S)
     p.add_argument("--message-faults", metavar="FILE.toml",
                    help="a fault schedule whose message kinds (drop, duplicate, reorder, "
                         "late) this fusion applies to incoming samples")

@@ -19,6 +19,14 @@ class UsageError(SwarmError):
     exit_code = 2
 
 
+class Undecided(SwarmError):
+    """A verdict that could not be reached: nothing was refuted, but what would decide it
+    could not be seen (a recording cut before anything could be checked or compared): exit
+    3, the checker's "unknown"."""
+
+    exit_code = 3
+
+
 class RecordingError(SwarmError):
     """A recording cannot be read (exit 2: bad input)."""
 

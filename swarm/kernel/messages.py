@@ -324,6 +324,13 @@ class Keys:
         return f"{self.prefix}/recorder/flush"
 
     @property
+    def recorder_sync(self) -> str:
+        """recorder, queryable: answered once everything that reached the recorder before the
+        query is written and on disk (a scheduled fault on the recorder asks first, so that
+        what the recording saw before it is kept, the same every time)."""
+        return f"{self.prefix}/recorder/sync"
+
+    @property
     def recorder_history(self) -> str:
         """recorder, queryable: every sample and each step's fused list (for a fusion that
         resumes after a crash that took the UAVs' histories with it)."""

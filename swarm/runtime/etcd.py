@@ -18,6 +18,7 @@ import urllib.request
 from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.interpreter import python_module
 
 ETCD = "etcd"
 
@@ -62,7 +63,7 @@ class Member:
         exe = check_installed()
         self.data_dir.mkdir(parents=True, exist_ok=True)
         log = open(log_path, "ab")
-        self.proc = subprocess.Popen([sys.executable, "-m", "swarm.runtime.etcd",
+        self.proc = subprocess.Popen([*python_module("swarm.runtime.etcd"),
                                       *self.argv(exe)], stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=log, start_new_session=True)
         log.close()

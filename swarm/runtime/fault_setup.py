@@ -25,6 +25,7 @@ def load_schedule(args, scenario):
                  hosts=tuple(h.name for h in cluster.hosts) if cluster else ())
     if cluster is not None:  # acts on the hosts: checked by swarm.runtime.hosts_mission
         check_replica_targets({t for f in sched.faults for t in f.targets}, args)
+        check_etcd_quorum(sched, args)
         return sched
     machine = sorted(k for k in sched.kinds if registry.get(k).cluster_only)
     if machine:
@@ -47,6 +48,7 @@ def load_schedule(args, scenario):
         if why is not None:
             raise UsageError(f"fault kind {kind} {why}; the run is refused, not run without it")
     check_replica_targets(targets, args)
+    check_etcd_quorum(sched, args)
     if "router" in targets and args.connect:
         raise UsageError("a fault on the router needs the run's own router (without --connect)")
     if "inject" in sched.kinds and args.secure:
@@ -71,6 +73,29 @@ def check_replica_targets(targets: set[str], args) -> None:
     if replicas > 1 and "fusion" in targets:
         raise UsageError("with --fusion-replicas, a fault names fusion/leader or "
                          "fusion/standby (who that is is asked of etcd when it applies)")
+
+
+def check_etcd_quorum(sched, args) -> None:
+    """Faults that take most of the etcd's members down for good leave no quorum ever
+    again: once the leader's lease runs out, no fusion may publish and the mission stalls.
+    Refused, naming the fault (give it a window, or more members)."""
+    from swarm.runtime.faults import kinds as registry
+
+    members = getattr(args, "etcd_members", 1) or 1
+    gone = []
+    for f in sched.faults:
+        if f.windowed or not registry.get(f.kind).restarts:
+            continue  # a window brings them back; a kind that does not take processes down
+        gone += [(f, t) for t in f.targets if t.startswith("etcd/") and t not in
+                 {g for _, g in gone}]
+        if len(gone) > members // 2:
+            f, t = gone[-1]
+            raise UsageError(
+                f"fault {f.index} ({f.kind}): {t} down for good leaves "
+                f"{members - len(gone)} of {members} etcd member(s): no quorum again, so "
+                "after the leader's lease no fusion may publish and the mission stalls "
+                "(give it until_step or for_s" + (", or --etcd-members 3)" if members == 1
+                                                  else ")"))
 
 
 class RunFaultHost:
@@ -221,6 +246,13 @@ class RunFaultHost:
 
     def uav_ids(self, target: str) -> list[int]:
         return [int(target[4:])] if target.startswith("uav/") else []
+
+    def sync_recorder(self, timeout: float = 10.0) -> bool:
+        """Have the recorder write what it has so far to disk (its answer says it did)."""
+        from swarm.runtime.watch import recorder_status
+
+        return recorder_status(self.mission.session, self.mission.keys.recorder_sync,
+                               timeout) is not None
 
 
 def prepare(mission) -> None:

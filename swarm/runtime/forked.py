@@ -8,10 +8,10 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import threading
 
 from swarm.kernel.errors import SwarmError
+from swarm.kernel.interpreter import python_module
 
 
 class ForkedProcess:
@@ -53,7 +53,7 @@ class Zygote:
         # none, and the zygote must stay single-threaded to fork
         env = dict(env, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
         with open(log_path, "ab") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "swarm.commands.zygote", "--run-id",
+            proc = subprocess.Popen([*python_module("swarm.commands.zygote"), "--run-id",
                                      run_id], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                     stderr=log, env=env, start_new_session=True)
         return cls(proc)

@@ -92,11 +92,16 @@ def remove_chain(run_id: str) -> str:
             f"done; iptables -F {c}; iptables -X {c}")
 
 
+def remove_run_dir(run_dir: str) -> str:
+    """The host's directory of a run removed, and the run's folder above it once empty (hosts
+    that share a file system, as a lab's namespaces do, each have their own below it)."""
+    parent = shlex.quote(run_dir.rsplit("/", 1)[0])
+    return f"rm -rf {shlex.quote(run_dir)}; rmdir {parent} 2>/dev/null; true"
+
+
 def cleanup(run_id: str, run_dir: str, remove_files: bool) -> str:
     """What is left of the run on the host: its processes, its rules, and (``remove_files``:
     once the recording was copied back) its directory."""
-    parent = shlex.quote(run_dir.rsplit("/", 1)[0])
-    rm = (f"; rm -rf {shlex.quote(run_dir)}; rmdir {parent} 2>/dev/null; true"
-          if remove_files else "")
+    rm = f"; {remove_run_dir(run_dir)}" if remove_files else ""
     return f"({kill_all(run_dir)}); ({remove_chain(run_id)}){rm}"
 

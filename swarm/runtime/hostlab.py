@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import signal
-import sys
 import time
 import zlib
 from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.interpreter import swarm_command
 from swarm.runtime.faults.netns import free_block, sh
 
 SSHD = "/usr/sbin/sshd"
@@ -141,14 +142,23 @@ class HostLab:
             sh("ip", "netns", "exec", ns, *cmd)
         Path("/run/sshd").mkdir(exist_ok=True)  # sshd's privilege-separation directory
         pidfile = self.dir / f"sshd-{i}.pid"
-        sh("ip", "netns", "exec", ns, SSHD, "-f", "/dev/null", "-o", f"ListenAddress={address}",
-           "-o", f"HostKey={self.dir / 'host_ed25519'}", "-o",
-           f"AuthorizedKeysFile={self.dir / 'authorized_keys'}", "-o",
-           "PermitRootLogin=prohibit-password", "-o", "StrictModes=no", "-o",
-           f"PidFile={pidfile}", "-o", "MaxStartups=100", "-o", "MaxSessions=100")
+        sshd = [SSHD, "-f", "/dev/null", "-o", f"ListenAddress={address}",
+                "-o", f"HostKey={self.dir / 'host_ed25519'}", "-o",
+                f"AuthorizedKeysFile={self.dir / 'authorized_keys'}", "-o",
+                "PermitRootLogin=prohibit-password", "-o", "StrictModes=no", "-o",
+                f"PidFile={pidfile}", "-o", "MaxStartups=100", "-o", "MaxSessions=100",
+                "-o", "PermitUserRC=no", "-o", "PermitUserEnvironment=no"]
+        sh("ip", "netns", "exec", ns, *without_startup_files(sshd, self.empty_rc()))
         self.state["sshd"].append(str(pidfile))
         self.state["hosts"].append({"name": name, "namespace": ns, "address": address})
         self.save()
+
+    def empty_rc(self) -> Path:
+        """The empty file a lab host's shells read instead of the operator's start-up files."""
+        path = self.dir / "empty-rc"
+        path.write_bytes(b"")
+        path.chmod(0o644)
+        return path
 
     def wait_ssh(self, h: dict, timeout: float = 20.0) -> None:
         import socket
@@ -176,7 +186,7 @@ class HostLab:
         (self.dir / "known_hosts").write_text(
             "".join(f"{h['address']} {' '.join(hostkey)}\n" for h in self.state["hosts"]))
         hosts = self.state["hosts"]
-        swarm = swarm or f"{sys.executable} -m swarm.cli"
+        swarm = swarm or shlex.join(swarm_command())
         lines = ["# written by swarm lab: hosts are network namespaces of this machine",
                  "[ssh]", f"options = {literal(self.ssh_options())}", f"swarm = {literal(swarm)}",
                  f"workdir = {literal('/tmp/swarm-' + self.name)}", ""]
@@ -227,13 +237,37 @@ class HostLab:
                 Path(f"/sys/class/net/{bridge}").exists():
             left.append(f"bridge {bridge}")
         for name in ("id_ed25519", "id_ed25519.pub", "host_ed25519", "host_ed25519.pub",
-                     "authorized_keys", "known_hosts", "cluster.toml", *[
+                     "authorized_keys", "known_hosts", "cluster.toml", "empty-rc", *[
                          Path(p).name for p in self.state.get("sshd", [])]):
             (self.dir / name).unlink(missing_ok=True)
         shutil.rmtree(f"/tmp/swarm-{self.name}", ignore_errors=True)
         if not left:
             self.state_path.unlink(missing_ok=True)
         return left
+
+
+# The shell start-up files of the user sshd logs in (root): a command over ssh runs in that
+# user's shell, and Debian's bash reads ~/.bashrc for it. A lab host is a namespace of this
+# machine: what those files do (pyenv's rehash takes a lock file in the shared home; conda
+# and nvm write state there too) would be shared with the real machine and every other host,
+# and a crashed host that killed one half-way left every later command waiting on the lock.
+STARTUP_FILES = (".bashrc", ".bash_profile", ".bash_login", ".profile", ".zshenv", ".zprofile",
+                 ".zshrc", ".zlogin", ".kshrc", ".mkshrc", ".cshrc", ".tcshrc",
+                 ".config/fish/config.fish")
+
+
+def without_startup_files(argv: list[str], empty: Path, home: str | None = None) -> list[str]:
+    """``argv`` in a mount namespace of its own in which each shell start-up file of the
+    user's ``home`` (root's: ``~root``) reads as ``empty``: sshd and every session it starts
+    run without them, while the real machine keeps its own."""
+    import pwd
+
+    home = home or pwd.getpwnam("root").pw_dir
+    masks = "".join(f"[ -e {shlex.quote(f)} ] && {{ mount --bind {shlex.quote(str(empty))} "
+                    f"{shlex.quote(f)} || exit 1; }}; "
+                    for f in (f"{home}/{name}" for name in STARTUP_FILES))
+    return ["unshare", "--mount", "--propagation", "private", "sh", "-c",
+            f"{masks}exec {shlex.join(argv)}"]
 
 
 def describe(pid: int) -> str:

@@ -23,7 +23,7 @@ from swarm.runtime import host_commands
 from swarm.runtime.cluster_faults import MACHINE_KINDS
 from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
-from swarm.runtime.remote import UNREACHABLE, HostError, Remote
+from swarm.runtime.remote import HostError, Remote
 
 HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
               "clock", "inject", "drop", "duplicate", "reorder", "late")
@@ -118,49 +118,35 @@ class HostsMission(Mission):
 
     def check_hosts(self) -> None:
         """Every host reachable, with the swarm command, at this version, and without a run
-        of this id: refused (exit 2) naming the host and the cause, nothing started."""
+        of this id: refused (exit 2) naming the host and the cause (and, for a host that does
+        not answer, the step it hung in), nothing started; all within one deadline
+        (``swarm.runtime.preflight``). Then what runs whose controller died left on the
+        hosts is brought back and removed, and said."""
         from swarm import __version__
+        from swarm.runtime import preflight
 
-        want = f"swarm {__version__}"
-        overwrite = self.args.overwrite
         delayed = {t[5:] for f in (self.schedule.faults if self.schedule else ())
                    if f.kind == "delay" for t in f.targets}
+        found: dict[str, preflight.HostCheck] = {}
 
         def check(r: Remote) -> None:
-            run_dir = self.dirs[r.name]
-            d = shlex.quote(run_dir)
-            p = r.run(r.swarm_argv("--version"), check=False, timeout=30)
-            if p.returncode == UNREACHABLE and not r.local:
-                raise UsageError(f"host {r.name}: {r.why(p)}")
-            if p.returncode == 127:
-                raise UsageError(f"host {r.name}: has no {shlex.join(r.swarm)} command (install "
-                                 "the project there, or set [ssh] swarm in the cluster file)")
-            got = p.stdout.decode(errors="replace").strip()
-            if p.returncode != 0:
-                raise UsageError(f"host {r.name}: {shlex.join(r.swarm_argv('--version'))} "
-                                 f"failed: {r.why(p)}")
-            if got != want:
-                raise UsageError(f"host {r.name}: runs {got!r}, this is {want}: install the "
-                                 "same version on every host")
-            q = r.shell(f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo in-use; else "
-                        f"rm -rf {d} && mkdir -p {d}/pids {d}/journals {d}/clock && echo ok; fi",
-                        check=False)
-            if q.stdout.decode().strip() == "in-use":
-                raise UsageError(f"host {r.name}: run id {self.run_id!r} is in use there "
-                                 f"({run_dir} exists; another --run-id, or --overwrite)")
-            if q.returncode != 0:
-                raise UsageError(f"host {r.name}: cannot make {run_dir}: {r.why(q)}")
+            found[r.name] = preflight.check_host(
+                r, shlex.join(r.swarm), f"swarm {__version__}", self.dirs[r.name],
+                self.cluster.workdir, self.args.overwrite,
+                "etcd" in self.cluster.host(r.name).roles,
+                host_commands.NETEM_PROBE if r.name in delayed else None,
+                timeout=preflight.PREFLIGHT_S)
             self.claimed.add(r.name)
-            if "etcd" in self.cluster.host(r.name).roles and \
-                    r.shell("command -v etcd", check=False).returncode != 0:
-                raise UsageError(f"host {r.name}: has no etcd, which its etcd role needs "
-                                 "(Debian package etcd-server)")
-            if r.name in delayed and r.shell(host_commands.NETEM_PROBE,
-                                             check=False).returncode != 0:
-                raise UsageError(f"host {r.name}: a delay fault needs the netem qdisc (kernel "
-                                 "module sch_netem, Debian package iproute2), and root there")
 
         self.on_hosts(check)
+        for name, f in sorted(found.items()):
+            for directory in f.stale:
+                try:
+                    said = preflight.salvage(self.remotes[name], directory, self.out)
+                except (HostError, UsageError) as exc:
+                    said = [f"could not clean {directory}: {exc}"]
+                for line in said:
+                    print(f"host {name}: {line}", file=self.human, flush=True)
 
     def on_hosts(self, action) -> list:
         """``action(remote)`` on every host at once; the first failure is raised."""

@@ -22,6 +22,8 @@ import sys
 import threading
 from pathlib import Path
 
+from swarm.kernel.interpreter import swarm_command
+
 GRACE_S = 10.0
 SIGNALS = {"KILL", "STOP", "CONT", "INT", "TERM", "HUP"}
 
@@ -32,7 +34,7 @@ def keep(args: list[str], pidfile: str | None, cwd: str | None = None) -> int:
     if cwd:
         os.chdir(cwd)  # the run's directory on this host: the service's paths are relative
     env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
-    child = subprocess.Popen([sys.executable, "-m", "swarm.cli", *args],
+    child = subprocess.Popen([*swarm_command(), *args],
                              stdin=subprocess.DEVNULL, env=env, start_new_session=True)
     pid_path = Path(pidfile) if pidfile else None
     if pid_path is not None:

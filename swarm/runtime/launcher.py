@@ -15,12 +15,12 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm.kernel.errors import SwarmError
+from swarm.kernel.interpreter import swarm_command
 
 PARENT_ENV = "SWARM_PARENT_PID"  # set for the children of a launcher
 
@@ -113,7 +113,7 @@ class Launcher:
             return self._spawn_remote(name, tail, remote, env or {},
                                       [*(["--pidfile", pidfile] if pidfile else []),
                                        *(["--cwd", cwd] if cwd else [])])
-        argv = [*(wrap or []), sys.executable, "-m", "swarm.cli", *tail]
+        argv = [*(wrap or []), *swarm_command(), *tail]
         child = Child(name, argv)
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())}, **(env or {}))
         if fork and self.zygote is not None and not wrap:

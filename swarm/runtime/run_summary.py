@@ -25,13 +25,13 @@ def count_lost_goodbyes(loss: dict, due=()) -> dict:
 
 
 def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interrupted: bool,
-                goodbyes_due=()) -> dict:
+                goodbyes_due=(), rec=None) -> dict:
     from fusion.metrics import per_step_stats, steps_to_converge
     from logs.analysis import events_of, loss_report, members_of, result_of, trace_of
     from logs.reader import read_pieces
 
     mcap_path = pieces[0]
-    rec = read_pieces(pieces)
+    rec = rec if rec is not None else read_pieces(pieces)
     res = result_of(rec)
     loss = count_lost_goodbyes(loss_report(rec), goodbyes_due)
     per = per_step_stats([res]) if res is not None else []
@@ -51,7 +51,24 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
         out["truth"] = [float(v) for v in res.truth]
     if getattr(args, "trace", False):
         out["trace"] = trace_of(rec)
+    if not getattr(args, "no_check", False):
+        out["check"] = checked(rec)
     return out
+
+
+def checked(rec) -> dict:
+    """The checker's verdict on the run's recording (``logs.checks``, what ``swarm check``
+    says of it), so that the run's word and the checker's are one: status, what it refutes,
+    what it could not see."""
+    from logs.checks import check
+
+    try:
+        v = check(rec).as_dict()
+    except SwarmError as exc:  # nothing of the run could be checked
+        return {"status": "unknown", "violations": [], "unknown": [str(exc)], "warnings": []}
+    return {"status": v["status"], "violations": v["violations"][:20],
+            "violation_count": len(v["violations"]), "unknown": v["unknown"],
+            "warnings": v["warnings"]}
 
 
 def whole(rec) -> bool:
@@ -73,23 +90,29 @@ def check_promises(summary: dict, failures=()) -> None:
         raise SwarmError(f"recording not complete: {summary['recording_problem']}")
     if failures:
         raise SwarmError(f"a fault was not healed: {failures[0]}")
+    verdict = summary.get("check")
+    if verdict is not None and verdict["status"] == "failed":
+        v = verdict["violations"][0]
+        raise SwarmError(f"the checker refutes the run: {v['check']} step {v['step']}: "
+                         f"{v['text']} ({verdict['violation_count']} violation(s); swarm check "
+                         f"{summary['mcap']} names them)")
 
 
 def summarize(mission) -> dict:
     """The summary of a finished ``Mission`` from its recording (every piece), and its report
     (a report that could not be written is ``report_error``: the run does not exit 0)."""
     wall = time.perf_counter() - mission.t_start
+    from logs.reader import read_pieces
+
     pieces = [p for p in mission.pieces or [mission.mcap_path] if p.exists()]
+    # every piece: a recorder killed early leaves most of the run in later ones
+    rec = read_pieces(pieces)
     summary = run_summary(pieces, mission.sc, mission.args, wall, mission.first_step_s,
-                          mission.interrupted, mission.goodbyes_due)
+                          mission.interrupted, mission.goodbyes_due, rec=rec)
     if not mission.args.no_report:
         from logs.run_report import report_recording
 
         try:
-            from logs.reader import read_pieces
-
-            # every piece: a recorder killed early leaves most of the run in later ones
-            rec = read_pieces(pieces)
             rec.path = mission.mcap_path
             summary["report"] = [str(p) for p in report_recording(rec, mission.out,
                                                                    json_mode=True)]

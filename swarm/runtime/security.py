@@ -106,11 +106,11 @@ def acl(run_id: str, uav_ids: list[int]) -> dict:
                 *_receives([f"{p}/**"]), *watch_alive, _sends([f"{p}/truth", f"{p}/event"]),
                 _token(f"{p}/alive/recorder/*"),
                 *_asks(f"{p}/uav/*/history"),  # --backfill
-                *_serves(f"{p}/recorder/status"))
+                *_serves(f"{p}/recorder/status"), *_serves(f"{p}/recorder/sync"))
     block.grant("launcher",
                 _sends([f"{p}/truth", f"{p}/event"]),
                 *_receives([f"{p}/fusion/estimate"]), *watch_alive,
-                *_asks(f"{p}/recorder/status"))
+                *_asks(f"{p}/recorder/status"), *_asks(f"{p}/recorder/sync"))
     return {"enabled": True, "default_permission": DEFAULT_PERMISSION, "rules": block.rules,
             "subjects": block.subjects, "policies": block.policies}
 

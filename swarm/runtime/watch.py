@@ -97,10 +97,10 @@ class BusWatch:
             s.undeclare()
 
 
-def recorder_status(session, key: str) -> dict | None:
+def recorder_status(session, key: str, timeout: float = 1.0) -> dict | None:
     """What the recorder answering on ``key`` has recorded so far (None: no answer)."""
     try:
-        for reply in session.get(key, timeout=1.0):
+        for reply in session.get(key, timeout=timeout):
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
     except Exception:  # no recorder, or a garbled answer: the caller waits or gives up

@@ -252,3 +252,53 @@ def test_a_viewer_beside_the_run_does_not_hold_its_end(tmp_path):
     assert p.returncode == 0, p.stderr[-1500:]
     assert json.loads(p.stdout)["wall_s"] < 12  # the old wind-down alone waited 15 s
     assert wait_gone(run_id) == []
+
+
+def test_the_runs_word_is_the_checkers_unknown_only_where_the_recorder_was_down(tmp_path):
+    """The recorder killed at step 4 until 9 while every UAV is paused 5-9: lost 0, complete,
+    exit 0; and the run's summary carries the checker's verdict, the very one `swarm check`
+    gives on the pieces: unknown for the estimates published while no recorder ran (3-7),
+    everything else verified."""
+    sched = schedule(tmp_path, '[[fault]]\nstep = 4\nkind = "kill"\ntarget = "recorder"\n'
+                               'until_step = 9\n\n[[fault]]\nstep = 5\nkind = "pause"\n'
+                               'target = "uav/*"\nuntil_step = 9\n')
+    p, s = run(tmp_path, sched, 16, "--no-report", tag="agree")
+    assert p.returncode == 0, p.stderr[-1500:]
+    assert s["lost"] == 0 and s["complete"] and len(s["pieces"]) == 2
+    assert s["check"]["status"] == "unknown" and s["check"]["violations"] == []
+    blind = ("steps 3-7: the recording did not see the tokens then (a fault on the recorder "
+             "or the router, or a gap between pieces)")
+    assert s["check"]["unknown"] == [f"members_only: {blind}",
+                                     f"membership: estimates of {blind}"]
+    c = cli("check", *s["pieces"], "--json")
+    assert c.returncode == 3 and json.loads(c.stdout)["unknown"] == s["check"]["unknown"]
+    assert "not verified: members_only: steps 3-7" in p.stderr.replace("\n", " ")
+
+
+def test_same_as_names_another_seed_first_and_a_cut_copy_is_unknown(tmp_path):
+    """Two runs of different seeds are not compared step by step: the set-up differs and
+    is said first. A copy cut before its end equals the original as far as read: unknown
+    (exit 3), never "same"; a file cut before any estimate: check exits 3 too."""
+    runs = {}
+    for seed in ("1", "2"):
+        run_id = f"t-seed{seed}-{uuid.uuid4().hex[:6]}"
+        p = cli("run", "--steps", "4", "--seed", seed, "--out", str(tmp_path), "--run-id",
+                run_id, "--quiet", "--no-report", "--no-check")
+        assert p.returncode == 0, p.stderr[-1500:]
+        runs[seed] = tmp_path / f"{run_id}.mcap"
+    d = cli("check", str(runs["1"]), "--same-as", str(runs["2"]), "--json")
+    out = json.loads(d.stdout)
+    assert d.returncode == 1 and out["first_difference"]["what"] == "seed"
+    assert "DIFFERENT: not runs of one set-up: scenario: run.seed differs (1 vs 2)" in d.stderr
+    data = runs["1"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) - 40])  # the footer and some of the summary lost
+    d = cli("check", str(runs["1"]), "--same-as", str(cut), "--json")
+    assert d.returncode == 3 and json.loads(d.stdout)["status"] == "unknown", d.stderr
+    assert "UNKNOWN: the same up to step 4 as far as read; the second recording is not whole" \
+        in d.stderr
+    head = tmp_path / "head.mcap"
+    head.write_bytes(data[:600])
+    c = cli("check", str(head))
+    assert c.returncode == 3 and "nothing of the run can be checked" in c.stderr
+    assert len(c.stderr.strip().splitlines()) == 1

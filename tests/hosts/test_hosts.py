@@ -138,7 +138,19 @@ def test_ctrl_c_and_a_killed_controller_leave_nothing_on_any_host(lab, tmp_path)
     while time.monotonic() < end and [x for x in leftovers(lab, run_id) if "exists" not in x]:
         time.sleep(0.5)
     assert [x for x in leftovers(lab, run_id) if "exists" not in x] == []
-    subprocess.run(["rm", "-rf", f"/tmp/swarm-{lab.name}/{run_id}"], check=True)
+    # its files stay (they may hold the only copy of its recording): the next run from this
+    # machine finds the dead controller's directories, copies the pieces back, removes them
+    assert leftovers(lab, run_id) == [f"/tmp/swarm-{lab.name}/{run_id} exists"]
+    out = tmp_path / "next"
+    p = subprocess.run([*cmd[:7], str(out), cmd[8], rid("hnext"), *cmd[10:12], "--steps",
+                        "3"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert f"host lab-1: copied {run_id}.mcap to {out / (run_id + '.mcap')}" in p.stdout
+    for host in ("lab-1", "lab-2", "lab-3"):
+        assert (f"host {host}: removed /tmp/swarm-{lab.name}/{run_id}/{host} (left by run "
+                f"'{run_id}', whose controller died)") in p.stdout, p.stdout
+    assert leftovers(lab, run_id) == []
+    assert read_recording(out / f"{run_id}.mcap").messages  # what it recorded, kept
 
 
 def _wait_for_step(lab, run_id: str, step: int = 3) -> None:

@@ -112,3 +112,56 @@ def test_a_lab_with_replicas_places_them_and_three_etcd_members(tmp_path):
     assert [h.name for h in c.etcd_hosts] == ["lab-1", "lab-2", "lab-3"]
     assert c.uav_ids == [1, 2, 3, 4, 5] and c.host_of("recorder").name == "lab-1"
     assert "etcd" not in str(HostLab(tmp_path / "one", 3).default_roles())
+
+
+def test_lab_hosts_run_commands_without_the_operators_startup_files(tmp_path):
+    """`swarm lab up` with no --out makes ./lab; a command over ssh on a lab host runs in a
+    shell that read none of root's start-up files (on this machine ~/.bashrc runs pyenv,
+    whose lock, left by a host crash, once hung every later command), while the real
+    machine's files stay as they are."""
+    import hashlib
+    import pwd
+    from pathlib import Path
+
+    home = Path(pwd.getpwnam("root").pw_dir)
+    before = {f: hashlib.sha256(f.read_bytes()).hexdigest() for f in home.glob(".*rc")
+              if f.is_file()}
+    p = subprocess.run([*SWARM, "lab", "up", "--hosts", "1"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    d = tmp_path / "lab"
+    try:
+        assert p.returncode == 0, p.stderr
+        cluster = tomllib.loads((d / "cluster.toml").read_text())
+        probe = ("for f in ~/.bashrc ~/.profile ~/.bash_profile; do [ -e $f ] && "
+                 "printf '%s %s\\n' $f $(wc -c < $f); done; echo PYENV_ROOT=$PYENV_ROOT")
+        q = subprocess.run(["ssh", "-o", "BatchMode=yes", *cluster["ssh"]["options"],
+                            cluster["host"][0]["ssh"], probe], capture_output=True,
+                           text=True, timeout=30)
+        assert q.returncode == 0, q.stderr
+        lines = q.stdout.splitlines()
+        assert lines[-1] == "PYENV_ROOT=", q.stdout  # what root's ~/.bashrc exports
+        assert all(line.endswith(" 0") for line in lines[:-1]), q.stdout
+        assert f"{home}/.bashrc 0" in lines or not (home / ".bashrc").exists()
+    finally:
+        assert lab_cmd("down", str(d)).returncode == 0
+    after = {f: hashlib.sha256(f.read_bytes()).hexdigest() for f in home.glob(".*rc")
+             if f.is_file()}
+    assert after == before
+
+
+def test_startup_files_are_masked_only_inside_the_namespace(tmp_path):
+    """What the lab's sshd runs in: a mount namespace of its own in which each start-up file
+    of the home reads empty; outside it, the files are unchanged."""
+    from swarm.runtime.hostlab import without_startup_files
+
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / ".bashrc").write_text("echo SOURCED\n")
+    (home / ".profile").write_text("sleep 600\n")
+    empty = tmp_path / "empty"
+    empty.write_bytes(b"")
+    argv = without_startup_files(["sh", "-c", f"cat {home}/.bashrc {home}/.profile; echo end"],
+                                 empty, home=str(home))
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0 and p.stdout == "end\n", (p.stdout, p.stderr)
+    assert (home / ".bashrc").read_text() == "echo SOURCED\n"  # untouched out here

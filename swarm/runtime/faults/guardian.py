@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 
+from swarm.kernel.interpreter import python_module
 from swarm.runtime.launcher import PARENT_ENV
 
 
@@ -72,7 +73,7 @@ def start(prefix: str, commands=()):
     import json
 
     r, w = os.pipe()
-    subprocess.Popen([sys.executable, "-m", "swarm.runtime.faults.guardian", str(os.getpid()),
+    subprocess.Popen([*python_module("swarm.runtime.faults.guardian"), str(os.getpid()),
                       prefix, json.dumps([list(a) for a in commands])], stdin=r, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                      start_new_session=True, close_fds=True)
     os.close(r)

@@ -52,6 +52,10 @@ class FaultHost(Protocol):
         """Ask the recorder to record what it missed from everyone's journals (``wait``: in
         lockstep, until it says it has done so)."""
 
+    def sync_recorder(self, timeout: float = 10.0) -> bool:
+        """Have the recorder write everything it received so far to disk; False when it did
+        not answer in time."""
+
     def uav_ids(self, target: str) -> list[int]:
         """The UAVs a target holds (``uav/J``: J; ``host/NAME``: those on the host)."""
 

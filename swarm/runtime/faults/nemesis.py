@@ -120,6 +120,11 @@ class Nemesis:
         h.event("fault", f"fault {f.index}: {f.describe()}{where}", step=f.step,
                 index=f.index, entry=f.raw, targets=list(f.targets), action=f.kind,
                 lane=kind.lane, color=kind.color, resolved=o.targets)
+        if not self.realtime and "recorder" in o.targets:
+            # between two steps: what the recorder saw up to this fault (the fault's own
+            # event included) is on disk before the fault lands, so a killed recorder's
+            # piece ends here every time, not at its last timed flush
+            h.sync_recorder()
         waits = [w for t in o.targets for w in kind.apply(h, f, t, o)]
         self._wait(waits)
 
