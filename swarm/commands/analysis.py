@@ -20,19 +20,55 @@ def cmd_export(args) -> int:
     if tables.history.run_id is None or not tables.history.entries:
         raise RecordingError(f"{args.files[0]}: not a swarm recording (no message of a "
                              "swarm/<run>/... key): nothing to export")
+    if args.format == "rosbag2":
+        return export_bag(args, tables)
     written = tables.export(Path(args.out), args.format, overwrite=args.overwrite)
     stream = human(args)
     counts = {p.stem: len(getattr(tables, p.stem)) for p in written}
     for p in written:
         print(f"wrote {p} ({counts[p.stem]} rows)", file=stream)
+    note_if_cut(args, rec, stream)
+    if args.json:
+        print(json.dumps({"tables": {p.stem: str(p) for p in written}, "rows": counts,
+                          "complete": rec.complete}))
+    return 0
+
+
+def note_if_cut(args, rec, stream) -> None:
+    """A cut or damaged recording is exported as far as it was read, and says so."""
     if not rec.complete:
         from logs.info import describe, state_line
 
         print(f"note: {args.files[0]}: {state_line(describe(rec))}; exported what was read",
               file=stream)
+
+
+def export_bag(args, tables) -> int:
+    """``--format rosbag2``: the run as one ROS 2 bag (logs/rosbag2.py) in --out."""
+    from collections import Counter
+
+    from logs.rosbag2 import write_bag
+    from swarm import __version__
+
+    rec, h = tables.recording, tables.history
+    custom = {"swarm.sources": " ".join(Path(f).name for f in args.files),
+              "swarm.version": __version__}
+    bag = write_bag(h, Path(args.out), overwrite=args.overwrite, custom=custom)
+    stream = human(args)
+    print(f"wrote {bag.path} ({bag.messages} messages on {len(bag.topics)} topics)",
+          file=stream)
+    for topic, n in sorted(bag.topics.items()):
+        print(f"  {topic}  {bag.types[topic]}  {n}", file=stream)
+    left = Counter(e.kind for e in h.entries if e.kind in ("control", "alive"))
+    if left or h.problems:
+        parts = [f"{n} {k}" for k, n in sorted(left.items())]
+        parts += [f"{len(h.problems)} problems"] if h.problems else []
+        print(f"not in the bag (no ROS type; --format parquet has them): {', '.join(parts)}",
+              file=stream)
+    note_if_cut(args, rec, stream)
     if args.json:
-        print(json.dumps({"tables": {p.stem: str(p) for p in written}, "rows": counts,
-                          "complete": rec.complete}))
+        print(json.dumps({"bag": str(bag.path), "topics": bag.topics,
+                          "messages": bag.messages, "complete": rec.complete}))
     return 0
 
 
@@ -239,11 +275,14 @@ def print_table(sweep, stream) -> None:
 
 
 def add_parsers(sub) -> None:
-    p = sub.add_parser("export", help="a recording as tables (parquet or csv), one per kind")
+    p = sub.add_parser("export", help="a recording as tables (parquet or csv, one per kind) or "
+                                      "as a ROS 2 bag (rosbag2)")
     p.add_argument("files", nargs="+", metavar="FILE.mcap", help="a recording, or its pieces")
-    p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
+    p.add_argument("--format", choices=("parquet", "csv", "rosbag2"), default="parquet",
+                   help="rosbag2: a ROS 2 bag (MCAP storage, CDR) in the folder DIR")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--overwrite", action="store_true", help="replace existing tables in DIR")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing tables in DIR (rosbag2: the bag DIR)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=cmd_export)
 
