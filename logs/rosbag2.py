@@ -337,6 +337,11 @@ def put_in_place(new: Path, out: Path) -> None:
         old = out.parent / f".{out.name}.{os.getpid()}.old"
         shutil.rmtree(old, ignore_errors=True)
         out.rename(old)
-    new.rename(out)
+    try:
+        new.rename(out)
+    except OSError:
+        if old is not None:
+            old.rename(out)  # the bag that was there stays
+        raise
     if old is not None:
         shutil.rmtree(old)

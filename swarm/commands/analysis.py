@@ -61,7 +61,8 @@ def export_bag(args, tables) -> int:
         print(f"  {topic}  {bag.types[topic]}  {n}", file=stream)
     left = Counter(e.kind for e in h.entries if e.kind in ("control", "alive"))
     if left or h.problems:
-        parts = [f"{n} {k}" for k, n in sorted(left.items())]
+        names = {"control": "controls", "alive": "liveliness changes"}
+        parts = [f"{n} {names[k]}" for k, n in sorted(left.items())]
         parts += [f"{len(h.problems)} problems"] if h.problems else []
         print(f"not in the bag (no ROS type; --format parquet has them): {', '.join(parts)}",
               file=stream)
