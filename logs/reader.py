@@ -89,6 +89,13 @@ class Recording:
         return self.footer_seen and not self.damaged
 
     @property
+    def whole_run(self) -> bool:
+        """Nothing of the run is unreadable and its last piece was finished: a piece cut by
+        its recorder's death is continued by the next one (what it lost shows as lost)."""
+        last = self.pieces[-1] if self.pieces else self
+        return not self.damaged and last.footer_seen
+
+    @property
     def problem(self) -> str | None:
         """Why the file is not complete, in one line (None when it is)."""
         parts = [str(d) for d in self.damaged]

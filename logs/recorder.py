@@ -17,131 +17,12 @@ import json
 import os
 import queue
 import time
-from collections import Counter
-from contextlib import contextmanager
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
-
-from swarm import __version__
-from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError, UsageError
 from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
-from swarm.kernel.messages import KINDS, json_schema, kind_of_key, read_stamp, schema_name
-
-
-class WriteFailed(SwarmError):
-    """The recording could not be written (disk full, read-only, I/O error)."""
-
-    exit_code = EXIT_WRITE_FAILED
-
-    def __init__(self, path, exc: OSError):
-        super().__init__(f"writing {path}: {exc.strerror or exc}")
-
-LIVELINESS_SCHEMA = {"$schema": "http://json-schema.org/draft-07/schema#",
-                     "title": "swarm.Liveliness", "type": "object",
-                     "properties": {"alive": {"type": "boolean"}}, "required": ["alive"]}
-
-
-class McapRecorder:
-    """An MCAP writer with lazily registered channels. Lifecycle: start, add..., finish."""
-
-    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
-                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20,
-                 overwrite: bool = False):
-        self.path = Path(path)
-        self.overwrite = overwrite
-        self.metadata = metadata or {}
-        self.flush_interval_s = flush_interval_s
-        self.chunk_size = chunk_size
-        self.counts: Counter = Counter()
-        self.messages = 0
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._seq: Counter = Counter()
-        self._last_flush = time.monotonic()
-        self._file = None
-        self._writer: Writer | None = None
-        # derived-channel producers: (topic, payload, t) -> [(topic, schema, encoding, data)]
-        self.extra = []
-
-    def start(self) -> "McapRecorder":
-        """Create the file (never over an existing one unless ``overwrite``) and write the
-        header, schemas and metadata."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self._file = open(self.path, "wb" if self.overwrite else "xb")
-        except FileExistsError:
-            raise UsageError(f"{self.path} exists: refusing to overwrite a recording "
-                             "(--overwrite replaces it)") from None
-        self._writer = Writer(self._file, chunk_size=self.chunk_size,
-                              compression=CompressionType.ZSTD, enable_data_crcs=True)
-        self._writer.start(profile="", library=f"swarm {__version__}")
-        for kind in KINDS:
-            self._schemas[schema_name(kind)] = self._writer.register_schema(
-                name=schema_name(kind), encoding="jsonschema", data=json_schema(kind))
-        self._schemas[LIVELINESS_SCHEMA["title"]] = self._writer.register_schema(
-            name=LIVELINESS_SCHEMA["title"], encoding="jsonschema",
-            data=json.dumps(LIVELINESS_SCHEMA).encode())
-        for name, data in self.metadata.items():
-            self._writer.add_metadata(name, data)
-        self.sync()
-        return self
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        if name not in self._schemas:
-            self._schemas[name] = self._writer.register_schema(name=name, encoding=encoding,
-                                                               data=data)
-        return self._schemas[name]
-
-    def _channel(self, topic: str, schema: str | None = None, encoding: str = "json") -> int:
-        cid = self._channels.get(topic)
-        if cid is None:
-            if schema is None:
-                kind = kind_of_key(topic)
-                if kind is not None:
-                    schema = schema_name(kind)
-                elif "/alive/" in topic:
-                    schema = LIVELINESS_SCHEMA["title"]
-            sid = self._schemas.get(schema, 0) if schema else 0
-            cid = self._writer.register_channel(topic=topic, message_encoding=encoding,
-                                                schema_id=sid)
-            self._channels[topic] = cid
-        return cid
-
-    def add(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None,
-            schema: str | None = None, encoding: str = "json") -> None:
-        cid = self._channel(topic, schema, encoding)
-        self._seq[topic] += 1
-        self._writer.add_message(channel_id=cid, log_time=log_time_ns, data=payload,
-                                 publish_time=publish_time_ns or log_time_ns,
-                                 sequence=self._seq[topic])
-        self.counts[topic] += 1
-        self.messages += 1
-        for derive in self.extra:
-            for d_topic, d_schema, d_enc, d_data in derive(topic, payload, log_time_ns):
-                self.add(d_topic, d_data, log_time_ns, schema=d_schema, encoding=d_enc)
-
-    def maybe_flush(self) -> None:
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
-            self.sync()
-
-    def sync(self) -> None:
-        """Close the open chunk and push it to disk: what is written survives a crash."""
-        self._writer.flush()
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._last_flush = time.monotonic()
-
-    def finish(self) -> None:
-        """Write the summary and footer; the file is closed even when that fails."""
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            try:
-                writer.finish()
-                self._file.flush()
-                os.fsync(self._file.fileno())
-            finally:
-                self._file.close()
+from logs.mcap_writer import McapRecorder, written
+from swarm import __version__
+from swarm.kernel.messages import kind_of_key, read_stamp
 
 
 def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
@@ -180,6 +61,7 @@ class BusRecorder:
         self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
         self.kept = RunMemory()  # what a resuming fusion may ask us for
         self.held_before: set[str] = set()  # tokens alive at the end of the pieces before us
+        self.seen_alive: set[str] = set()  # tokens our liveliness subscriber says are alive
         self.recorded: set[bytes] = set()  # identities of bus messages recorded
         self.backfills = 0  # backfills done
         self.answered = 0  # the number of the last backfill request done (the launcher waits)
@@ -198,6 +80,7 @@ class BusRecorder:
         import zenoh
 
         alive = sample.kind != zenoh.SampleKind.DELETE
+        (self.seen_alive.add if alive else self.seen_alive.discard)(str(sample.key_expr))
         self.q.put((str(sample.key_expr), json.dumps({"alive": alive}).encode(),
                     time.time_ns(), None, LIVE))
 
@@ -223,9 +106,11 @@ class BusRecorder:
         the gap is not taken for alive ever after."""
         if not self.held_before:
             return
+        # what the router answers now, and what our subscriber's history already said: a
+        # token in either is alive (a first query of a new session may come back short)
         alive = {str(r.ok.key_expr) for r in
                  self.session.liveliness().get(f"{self.prefix}/alive/**", timeout=timeout)
-                 if r.ok is not None}
+                 if r.ok is not None} | set(self.seen_alive)
         for key in sorted(self.held_before - alive):
             self.q.put((key, json.dumps({"alive": False}).encode(), time.time_ns(), None, LIVE))
 
@@ -329,15 +214,6 @@ class BusRecorder:
 LIVE, BACKFILL = "live", "backfill"  # where a queued message came from: the bus, or a journal
 
 
-@contextmanager
-def written(path):
-    """An OSError while writing (disk full, read-only, I/O error) ends the recording: named."""
-    try:
-        yield
-    except OSError as exc:
-        raise WriteFailed(path, exc) from None
-
-
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
          truth_scenario=None, backfill: bool = False, overwrite: bool = False,
          continues=()) -> int:
@@ -364,12 +240,14 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     loop = BusRecorder(session, rec, prefix, run_id)
     try:
         subs = [session.declare_subscriber(f"{prefix}/**", loop.on_sample),
-                session.liveliness().declare_subscriber(f"{prefix}/**", loop.on_alive,
-                                                        history=True)]
+                # the tokens' own keys (what --secure's access control lets it watch)
+                session.liveliness().declare_subscriber(
+                    f"{prefix}/alive/**" if run_id else "swarm/*/alive/**", loop.on_alive,
+                    history=True)]
         loop.read_earlier(continues)
-        loop.end_gone_tokens()
         if backfill and run_id:
             loop.fill_gaps()  # before the token: "up" means "has what the others kept"
+        loop.end_gone_tokens()  # (after the backfill's queries: the history has come in)
         token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")

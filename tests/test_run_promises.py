@@ -7,7 +7,7 @@ import pytest
 from crafted import rewrite
 from logs.reader import read_pieces, read_recording
 from swarm.kernel.errors import SwarmError
-from swarm.runtime.run_summary import check_promises, count_lost_goodbyes, whole
+from swarm.runtime.run_summary import check_promises, count_lost_goodbyes
 
 
 def summary(**kw):
@@ -59,8 +59,8 @@ def test_a_cut_last_piece_is_not_whole_but_a_cut_first_one_continued_is(tmp_path
     data = first.read_bytes()
     cut = tmp_path / "t-whole.2.mcap"
     cut.write_bytes(data[:len(data) * 2 // 3])
-    assert whole(read_pieces([first]))
-    assert not whole(read_recording(cut))  # a single piece, cut: not whole
+    assert read_pieces([first]).whole_run
+    assert not read_recording(cut).whole_run  # a single piece, cut: not whole
     late = tmp_path / "t-whole.3.mcap"
     late.write_bytes(data)  # a finished piece beside the cut one: the run is whole
-    assert whole(read_pieces([cut, late]))
+    assert read_pieces([cut, late]).whole_run

@@ -22,19 +22,15 @@ def _wrap(a: float) -> float:
 
 @invariant("speed_turn")
 def speed_turn(view, res) -> None:
-    """Between consecutive samples of each UAV, distance and turn within the limits. On a
-    key that the schedule forged samples on, a sample no estimate fused is taken for a
-    forgery (by content it cannot be told apart: that is what --secure is for) and left out."""
+    """Between consecutive samples of each UAV of the swarm (``_own_samples``), distance
+    and turn within the limits."""
     u = view.scenario.uavs
     step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
-    fused = {(r.uav_id, r.seq) for e in view.ests.values() for r in e.fused}
+    own, left_out = _own_samples(view)
     by_uav: dict[int, dict[int, object]] = defaultdict(dict)
-    left_out = pairs = 0
-    for s in view.samples.values():
-        if s.uav_id in view.injected_uavs and (s.uav_id, s.seq) not in fused:
-            left_out += 1
-            continue
-        by_uav[s.uav_id].setdefault(s.step, s)
+    for (j, k), s in own.items():
+        by_uav[j][k] = s
+    pairs = 0
     for j, per_step in by_uav.items():
         steps = sorted(per_step)
         for a, b in zip(steps, steps[1:]):
@@ -50,14 +46,29 @@ def speed_turn(view, res) -> None:
                 res.fail(b, key, s1.seq, f"uav {j} turned {math.degrees(turn):.2f} deg from "
                          f"step {a} to {b}, more than {math.degrees(max_turn) * n:.1f}")
     res.detail = f"{pairs} consecutive sample pairs" + (
-        f" ({left_out} unfused samples on forged keys left out)" if left_out else "")
+        f" ({left_out} samples of no UAV of the swarm, or unfused on forged keys, left out)"
+        if left_out else "")
 
 
-def _sample_of_step(view) -> dict[tuple[int, int], object]:
-    out = {}
+def _own_samples(view) -> tuple[dict[tuple[int, int], object], int]:
+    """(uav, step) -> the sample that is the UAV's at that step, and how many were left out.
+    Of a step's samples on a UAV's key the one an estimate fused is its own; on a key the
+    schedule forged samples on, an unfused one is taken for a forgery (by content it cannot
+    be told apart: that is what --secure is for); an id that is not one of the swarm's UAVs
+    (never a member, beyond its count) flies no path of the swarm."""
+    fused = {(r.uav_id, r.seq) for e in view.ests.values() for r in e.fused}
+    swarm = set(range(1, view.scenario.uavs.count + 1)) | {
+        j for e in view.ests.values() for j in e.members}
+    out, left_out = {}, 0
     for s in view.samples.values():
-        out.setdefault((s.uav_id, s.step), s)
-    return out
+        mine = (s.uav_id, s.seq) in fused
+        if s.uav_id not in swarm or (s.uav_id in view.injected_uavs and not mine):
+            left_out += 1
+        elif mine:
+            out[(s.uav_id, s.step)] = s  # the UAV's own, beside anything else on its key
+        else:
+            out.setdefault((s.uav_id, s.step), s)
+    return out, left_out
 
 
 def _feasible(prev, wp, step_m: float, max_turn: float) -> bool:
@@ -84,7 +95,7 @@ def _claims(view, res) -> set[tuple[int, int]]:
     recording contradicts is a violation, not an exemption."""
     u = view.scenario.uavs
     step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
-    at, wps = _sample_of_step(view), view.history.waypoints()
+    at, wps = _own_samples(view)[0], view.history.waypoints()
     out = set()
     for e in view.history.of_kind("event"):
         ev = e.msg
@@ -116,8 +127,8 @@ def _unplanned(view, res) -> set[tuple[int, int]]:
     or its first sample (a start, a restart, a rejoin after a gap)."""
     out = _claims(view, res)
     steps_of = defaultdict(set)
-    for s in view.samples.values():
-        steps_of[s.uav_id].add(s.step)
+    for j, k in _own_samples(view)[0]:
+        steps_of[j].add(k)
     for j, steps in steps_of.items():
         out |= {(j, k) for k in steps if k - 1 not in steps}
     return out

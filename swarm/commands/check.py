@@ -70,12 +70,12 @@ def same_history(files_a, files_b) -> dict | None:
     d = first_difference(*hists)
     which = ("first", "second")
     if d is not None and d.get("missing_in") is not None and \
-            not recs[d["missing_in"]].complete:
+            not recs[d["missing_in"]].whole_run:
         cut = recs[d["missing_in"]]
         d["unknown"] = (f"the {which[d['missing_in']]} recording is not whole "
                         f"({cut.problem}): step {d['step']} on cannot be compared")
     if d is None:  # equal as far as read: "same" only when both were read whole
-        cut = next(((i, r) for i, r in enumerate(recs) if not r.complete), None)
+        cut = next(((i, r) for i, r in enumerate(recs) if not r.whole_run), None)
         if cut is not None:
             last = max(max(h.last_estimate_per_step(), default=0) for h in hists)
             return {"step": last + 1, "key": "", "what": "", "a": None, "b": None,

@@ -161,6 +161,9 @@ def add_router_parser(sub) -> None:
     p.add_argument("--lease-s", type=positive_float, metavar="S",
                    help="a link silent for S s is closed (Zenoh's default: 10; a cluster's "
                         "routers use 3, so that a partition shows within seconds)")
+    p.add_argument("--log-denials", action="store_true",
+                   help="log each message the access control refuses and each TLS link it "
+                        "refuses, one line each (swarm run --secure counts them)")
     p.set_defaults(func=cmd_router)
 
 

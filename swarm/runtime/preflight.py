@@ -31,9 +31,9 @@ STEPS = {  # marker -> what the host was doing when it stopped answering
           "(~/.bashrc, ~/.profile: pyenv, conda or nvm) are a likely cause; try `ssh HOST "
           "true`",
     "shell": "running `{swarm} --version` (the swarm command, or its Python's start)",
-    "version": "claiming the run directory {dir}",
-    "dir": "looking for etcd and netem",
-    "tools": "listing run directories left by earlier runs",
+    "version": "looking for etcd and netem",
+    "tools": "claiming the run directory {dir}",
+    "dir": "listing run directories left by earlier runs",
 }
 
 
@@ -89,22 +89,23 @@ def script(swarm: list[str], want: str, run_dir: str, workdir: str, host: str,
     lines = [f"echo {MARK} shell",
              f"V=$({shlex.join(swarm)} --version 2>&1); rc=$?",
              f'echo "{MARK} version $rc $V" | head -n 1',
-             f'[ $rc = 0 ] && [ "$V" = {q(want)} ] || exit 0',
-             f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo '{MARK} dir in-use'; exit 0; fi",
-             f"E=$(rm -rf {d} 2>&1 && mkdir -p {d}/pids {d}/journals {d}/clock 2>&1 && "
-             f"printf '%s\\n' {q(owner_line())} > {d}/owner 2>&1) || "
-             f'{{ echo "{MARK} dir failed $E" | head -n 1; exit 0; }}',
-             f"echo {MARK} dir ok"]
-    tools = []
-    if etcd:
-        tools.append(f"command -v etcd >/dev/null 2>&1 || echo '{MARK} missing etcd'")
+             f'[ $rc = 0 ] && [ "$V" = {q(want)} ] || exit 0']
+    if etcd:  # (what is missing refuses the run before anything is claimed)
+        lines.append(f"command -v etcd >/dev/null 2>&1 || {{ echo '{MARK} missing etcd'; "
+                     "exit 0; }")
     if netem_probe:
-        tools.append(f"{netem_probe} || echo '{MARK} missing netem'")
-    lines += tools + [f"echo {MARK} tools",
-                      f"for o in {q(workdir.rstrip('/'))}/*/{q(host)}/owner; do "
-                      f'[ -f "$o" ] && [ "$o" != {d}/owner ] && '
-                      f'echo "{MARK} owner ${{o%/owner}} $(head -n 1 "$o")"; done',
-                      f"echo {MARK} done"]
+        lines.append(f"{netem_probe} || {{ echo '{MARK} missing netem'; exit 0; }}")
+    lines += [f"echo {MARK} tools",
+              f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo '{MARK} dir in-use'; "
+              "exit 0; fi",
+              f"E=$(rm -rf {d} 2>&1 && mkdir -p {d}/pids {d}/journals {d}/clock 2>&1 && "
+              f"printf '%s\\n' {q(owner_line())} > {d}/owner 2>&1) || "
+              f'{{ echo "{MARK} dir failed $E" | head -n 1; exit 0; }}',
+              f"echo {MARK} dir ok",
+              f"for o in {q(workdir.rstrip('/'))}/*/{q(host)}/owner; do "
+              f'[ -f "$o" ] && [ "$o" != {d}/owner ] && '
+              f'echo "{MARK} owner ${{o%/owner}} $(head -n 1 "$o")"; done',
+              f"echo {MARK} done"]
     return "\n".join(lines) + "\n"
 
 
@@ -146,13 +147,6 @@ def check_host(remote, swarm_display: str, want: str, run_dir: str, workdir: str
     if found.version != want:
         raise UsageError(f"host {remote.name}: runs {found.version!r}, this is {want}: install "
                          "the same version on every host")
-    state = seen.get("dir", "")
-    if state == "in-use":
-        raise UsageError(f"host {remote.name}: run id {Path(run_dir).parent.name!r} is in use "
-                         f"there ({run_dir} exists; another --run-id, or --overwrite)")
-    if state != "ok":
-        raise SwarmError(f"host {remote.name}: cannot make {run_dir}: "
-                         f"{state.partition(' ')[2] or remote.why(p)}")
     missing = {rest for m, rest in markers(out) if m == "missing"}
     if "etcd" in missing:
         raise UsageError(f"host {remote.name}: has no etcd, which its etcd role needs (Debian "
@@ -160,6 +154,13 @@ def check_host(remote, swarm_display: str, want: str, run_dir: str, workdir: str
     if "netem" in missing:
         raise UsageError(f"host {remote.name}: a delay fault needs the netem qdisc (kernel "
                          "module sch_netem, Debian package iproute2), and root there")
+    state = seen.get("dir", "")
+    if state == "in-use":
+        raise UsageError(f"host {remote.name}: run id {Path(run_dir).parent.name!r} is in use "
+                         f"there ({run_dir} exists; another --run-id, or --overwrite)")
+    if state != "ok":
+        raise SwarmError(f"host {remote.name}: cannot make {run_dir}: "
+                         f"{state.partition(' ')[2] or remote.why(p)}")
     for m, rest in markers(out):
         if m == "owner":
             directory, _, line = rest.partition(" ")

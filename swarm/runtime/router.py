@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 
 from swarm.kernel.bus import DEFAULT_PORT, StopFlag, make_config, open_session
@@ -18,6 +19,49 @@ def main(config, stop: StopFlag, ready=None) -> int:
     finally:
         session.close()
     return stop.exit_code
+
+
+# Zenoh's access control names what it refuses only at trace level, beside every message it
+# lets through, and a refused TLS handshake at warn level: a secure router logs at those
+# levels and keeps, of them, one line per refusal (what the run's summary counts).
+DENIAL_LOG = "zenoh::net::routing::interceptor::access_control=trace,zenoh_link_tls=warn"
+DENIED = re.compile(rb"CertCommonName\(([^)]*)\).* is unauthorized to (\w+) \((\w+)\) on (\S+)")
+DENIED_PREFIX = "swarm router: denied"
+REFUSED_PREFIX = "swarm router: refused a link"
+
+
+def log_denials() -> None:
+    """From now on this process's stderr (Zenoh's log, ours) goes through a filter thread
+    that drops the access control's "authorized" lines and turns each refusal into one
+    line: ``swarm router: denied uav-1 put (ingress) on swarm/R/uav/2/rss`` or ``swarm router:
+    refused a link: <why>``. Set before the session opens (Zenoh reads RUST_LOG then)."""
+    import threading
+
+    rust = os.environ.get("RUST_LOG")
+    os.environ["RUST_LOG"] = f"{rust},{DENIAL_LOG}" if rust else f"error,{DENIAL_LOG}"
+    read_end, write_end = os.pipe()
+    real = os.dup(2)
+    os.dup2(write_end, 2)
+    os.close(write_end)
+
+    def pump() -> None:
+        with os.fdopen(read_end, "rb") as src, os.fdopen(real, "wb", buffering=0) as dst:
+            for line in src:
+                if b" is authorized to " in line:
+                    continue
+                m = DENIED.search(line)
+                if m:
+                    who, action, flow, key = (g.decode(errors="replace") for g in m.groups())
+                    line = f"{DENIED_PREFIX} {who} {action.lower()} ({flow}) on {key}\n".encode()
+                elif b"zenoh_link_tls" in line and (b"WARN" in line or b"ERROR" in line):
+                    why = ANSI.sub(b"", line).split(b"zenoh_link_tls::unicast:", 1)[-1]
+                    line = f"{REFUSED_PREFIX}: {why.decode(errors='replace').strip()}\n".encode()
+                dst.write(line)
+
+    threading.Thread(target=pump, daemon=True, name="denials").start()
+
+
+ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 
 
 def router_config(listen=(), config_file=None):
@@ -41,6 +85,8 @@ RUNTIME = "(rx: (worker_threads: 8))"
 
 def run_from_args(args) -> int:
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
+    if getattr(args, "log_denials", False):
+        log_denials()
     stop = StopFlag()
     conf = router_config(args.listen, args.zenoh_config)
     import json

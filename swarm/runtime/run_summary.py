@@ -44,7 +44,7 @@ def run_summary(pieces: list[Path], sc, args, wall: float, first_step_s, interru
            "wall_s": wall, "first_step_s": first_step_s, "mcap": str(mcap_path),
            "messages": len(rec.messages), "lost": loss["lost"], "loss": loss["senders"],
            "members": members_of(rec), "events": events_of(rec),
-           "complete": whole(rec), "recording_problem": rec.problem,
+           "complete": rec.whole_run, "recording_problem": rec.problem,
            "pieces": [str(p) for p in pieces],
            "interrupted": interrupted, "mode": "realtime" if args.realtime else "lockstep"}
     if res is not None:
@@ -69,13 +69,6 @@ def checked(rec) -> dict:
     return {"status": v["status"], "violations": v["violations"][:20],
             "violation_count": len(v["violations"]), "unknown": v["unknown"],
             "warnings": v["warnings"]}
-
-
-def whole(rec) -> bool:
-    """Nothing of the recording is unreadable and its last piece was finished (a piece cut
-    by its recorder's death is continued by the next one; what it lost shows as lost)."""
-    last = rec.pieces[-1] if rec.pieces else rec
-    return not rec.damaged and last.footer_seen
 
 
 def check_promises(summary: dict, failures=()) -> None:

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from helpers import SWARM, swarm_json
+from helpers import SWARM, swarm_json, wait_gone
 from hosts.leftover import leftovers
 from hosts.runs import check, events, faulted, rid, run, schedule
 from logs.reader import read_recording
@@ -134,9 +134,9 @@ def test_ctrl_c_and_a_killed_controller_leave_nothing_on_any_host(lab, tmp_path)
     _wait_for_step(lab, run_id)
     p.kill()
     p.wait(30)
-    end = time.monotonic() + 60
-    while time.monotonic() < end and [x for x in leftovers(lab, run_id) if "exists" not in x]:
-        time.sleep(0.5)
+    # done once the guardian (and every ssh of the run) here has exited: its cleanup over
+    # ssh is the last thing that touches the hosts
+    assert wait_gone(run_id, 90) == []
     assert [x for x in leftovers(lab, run_id) if "exists" not in x] == []
     # its files stay (they may hold the only copy of its recording): the next run from this
     # machine finds the dead controller's directories, copies the pieces back, removes them
