@@ -21,15 +21,19 @@ LEASE_TTL_RANGE_S = (1.0, 30.0)  # etcd grants whole seconds, at least one; past
 
 
 class Leadership:
-    def __init__(self, endpoints: str, run_id: str, name: str, ttl: float = LEASE_TTL_S):
+    def __init__(self, endpoints: str, run_id: str, name: str, ttl: float = LEASE_TTL_S,
+                 tls: tuple[str, str, str] | None = None):
         """``endpoints``: the etcd members' client URLs, comma-separated (any one that
-        answers will do: a member down is tried past)."""
+        answers will do: a member down is tried past); ``tls``: (CA, certificate, key) for
+        https members that ask for a client certificate."""
         import etcd3gw
 
         self.clients = []
         for url in filter(None, endpoints.split(",")):
+            scheme = "https" if url.startswith("https://") else "http"
             host, port = url.rsplit("//", 1)[-1].rsplit(":", 1)
-            self.clients.append(etcd3gw.client(host=host, port=int(port),
+            self.clients.append(etcd3gw.client(host=host, port=int(port), protocol=scheme,
+                                               session=_session(tls),
                                                timeout=max(0.5, ttl / 4)))
         self.key = f"/swarm/{run_id}/fusion/leader"
         self.done_key = f"/swarm/{run_id}/fusion/done"  # the mission's last step was led
@@ -130,3 +134,18 @@ class Leadership:
     def _refresh(lease, client) -> int:
         lease.client = client  # the same lease id, through whichever member answers
         return lease.refresh()
+
+
+def _session(tls):
+    """The HTTP session of one etcd client: ``tls`` (CA, certificate, key) verified and shown
+    whatever the environment says (requests lets REQUESTS_CA_BUNDLE, set on many machines,
+    override a session's own CA; and a proxy variable must not route loopback or a lab's
+    addresses)."""
+    import requests
+
+    s = requests.Session()
+    s.trust_env = False
+    if tls:
+        ca, cert, key = tls
+        s.verify, s.cert = ca, (cert, key)
+    return s

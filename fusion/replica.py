@@ -164,7 +164,7 @@ def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
 
 
 def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expect: int,
-                resume: bool) -> int:
+                resume: bool, etcd_tls=None) -> int:
     """One replica's life: shadow until elected, lead until done or fenced."""
     from fusion.leadership import Leadership
     from fusion.numerics import fingerprint
@@ -173,7 +173,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     keys = svc.keys
     pub_event = reliable_publisher(session, keys.event)
     shadow = Shadow(svc, replica, pub_event.put)
-    lead = Leadership(etcd, svc.run, f"fusion-{replica}", ttl)
+    lead = Leadership(etcd, svc.run, f"fusion-{replica}", ttl, tls=etcd_tls)
     subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
             session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                     svc.inbox.callback("alive"), history=True),

@@ -290,7 +290,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
          converge_m: float | None = None, pace_s: float = 0.0,
          wait_recorder: float = 0.0, resume: bool = False, barrier_steps=(),
          message_faults=(), etcd: str | None = None, replica: int = 1,
-         lease_ttl: float = LEASE_TTL_S) -> int:
+         lease_ttl: float = LEASE_TTL_S, etcd_tls=None) -> int:
     session = open_session(config)
     try:
         if etcd is None:
@@ -306,7 +306,7 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
             from fusion.replica import run_replica
 
             return run_replica(session, svc, stop, etcd=etcd, replica=replica, ttl=lease_ttl,
-                               expect=expect, resume=resume)
+                               expect=expect, resume=resume, etcd_tls=etcd_tls)
         keys = svc.keys
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",

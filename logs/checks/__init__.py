@@ -52,4 +52,11 @@ def check(rec, names=None) -> Verdict:
         raise RecordingError(f"{rec.path}: not a swarm recording (no fusion estimates of any run)")
     if view.scenario is None:
         raise RecordingError(f"{rec.path}: no scenario recorded: the limits cannot be checked")
-    return run_checks(view, names)
+    verdict = run_checks(view, names)
+    verdict.security = SECURITY.get(rec.metadata.get("swarm.run", {}).get("security"),
+                                    "not recorded (a recording of an earlier version)")
+    return verdict
+
+
+SECURITY = {"open": "open: plain TCP, no certificates, no access control",
+            "tls-acl": "tls-acl: TLS on every link, a certificate per process, access control"}

@@ -83,6 +83,7 @@ def invariant(name: str, *, warning: bool = False):
 @dataclass
 class Verdict:
     results: list[Result] = field(default_factory=list)
+    security: str = "not recorded"  # what the run's bus was (the recording's metadata)
 
     @property
     def status(self) -> str:
@@ -105,7 +106,7 @@ class Verdict:
         return next((r for r in self.results if r.name == name), None)
 
     def as_dict(self) -> dict:
-        return {"status": self.status, "ok": self.ok,
+        return {"status": self.status, "ok": self.ok, "security": self.security,
                 "checks": [r.as_dict() for r in self.results],
                 "violations": [v.as_dict() for v in self.violations],
                 "unknown": [f"{r.name}: {u}" for r in self.results if not r.warning

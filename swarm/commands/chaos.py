@@ -89,7 +89,8 @@ def run_one(args, kinds, seed: int, out: Path) -> dict:
     sched.write_text(to_toml(entries))
     run_id = f"chaos-{seed}"
     cmd = [*swarm_command(), "run", "--faults", str(sched), "--run-id", run_id,
-           "--out", str(out), "--json", "--quiet", "--overwrite", *run_options(args, seed)]
+           "--out", str(out), "--json", "--quiet", "--overwrite", "--no-check",
+           *run_options(args, seed)]  # (the checker's verdict is taken below, once)
     t = time.perf_counter()
     p, stopped = run_bounded(cmd, args.run_timeout)
     row = {"seed": seed, "schedule": str(sched), "faults": len(entries),
@@ -143,6 +144,8 @@ def run_options(args, seed: int) -> list[str]:
         opts += ["--realtime", "--speed", str(args.speed)]
     if args.hosts:
         opts += ["--hosts", str(args.hosts)]
+    if args.secure:
+        opts.append("--secure")
     if args.fusion_replicas > 1:
         opts += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
                  str(args.etcd_members), "--lease-ttl", "2"]
@@ -156,6 +159,7 @@ def reproduce_line(args, kinds, seed: int) -> str:
          f"--deadline {args.deadline}"]
         + (["--realtime", f"--speed {args.speed}"] if args.realtime else [])
         + ([f"--hosts {args.hosts}"] if args.hosts else [])
+        + (["--secure"] if args.secure else [])
         + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members {args.etcd_members}"]
            if args.fusion_replicas > 1 else []))
 
@@ -386,6 +390,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="runs over a cluster (swarm run --hosts): host crashes, partition "
                         "shapes (isolated, halves, bridge), host pauses, UAV kills")
+    p.add_argument("--secure", action="store_true",
+                   help="every run with --secure (TLS, a certificate per process, access "
+                        "control; over --hosts too)")
     p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
                    help="runs with K fusion replicas (swarm run --fusion-replicas): the fusion "
                         "is hit as fusion/leader or fusion/standby")

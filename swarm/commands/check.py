@@ -39,6 +39,7 @@ def print_verdict(v: dict, stream, title: str) -> None:
             word = "WARNING"
         t.add_row(ch["name"], word, escape(ch["detail"]))
     c.print(t)
+    c.print(escape(f"security: {v.get('security', 'not recorded')}"))
     for x in v["violations"][:50]:
         c.print(escape(f"VIOLATION {x['check']} step {x['step']} {x['key']} seq {x['seq']}: "
                        f"{x['text']}"))

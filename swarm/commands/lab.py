@@ -15,7 +15,7 @@ def cmd_lab_up(args) -> int:
     from swarm.runtime.hostlab import HostLab
 
     lab = HostLab(args.dir, args.hosts)
-    cluster = lab.up(uavs=args.uavs, replicas=args.fusion_replicas)
+    cluster = lab.up(uavs=args.uavs, replicas=args.fusion_replicas, secure=args.secure)
     hosts = lab.status()
     if args.json:
         print(json.dumps({"cluster": str(cluster), "hosts": hosts}))
@@ -71,6 +71,9 @@ def add_parsers(sub) -> None:
                          "first three (as swarm run --fusion-replicas, over the lab)")
     up.add_argument("--out", dest="dir", default="lab", metavar="DIR",
                     help="the lab's directory: keys, state, cluster.toml (default: ./lab)")
+    up.add_argument("--secure", action="store_true",
+                    help="a cluster file whose runs are secure ([bus] secure: TLS, a "
+                         "certificate per process, access control, etcd over TLS)")
     up.add_argument("--json", action="store_true")
     up.set_defaults(func=cmd_lab_up)
     for name, func, what in (("status", cmd_lab_status, "what exists and what runs where"),

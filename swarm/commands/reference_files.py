@@ -155,7 +155,7 @@ def declared_table(title: str, keys: dict) -> list[str]:
 
 
 def files_page(scenario_cls=None) -> str:
-    from swarm.runtime.cluster import HOST_KEYS, SSH_KEYS
+    from swarm.runtime.cluster import BUS_KEYS, HOST_KEYS, SSH_KEYS
     from swarm.sim.sweep import PLAIN_KEYS, SWEEP_KEYS
 
     out = ["# File keys", "",
@@ -163,9 +163,10 @@ def files_page(scenario_cls=None) -> str:
            "(generated from the structs and declarations that validate them).", ""]
     out += scenario_section(scenario_cls)
     out += schedule_section()
-    out += ["## Cluster files", "", "`swarm run --hosts CLUSTER.toml`: an optional `[ssh]` "
-            "table and one `[[host]]` table per machine.", ""]
+    out += ["## Cluster files", "", "`swarm run --hosts CLUSTER.toml`: optional `[ssh]` and "
+            "`[bus]` tables and one `[[host]]` table per machine.", ""]
     out += declared_table("### [ssh]", SSH_KEYS)
+    out += declared_table("### [bus]", BUS_KEYS)
     out += declared_table("### [[host]]", HOST_KEYS)
     out += ["## Sweep files", "", "`swarm sweep FILE.toml`: `[sweep]` sets the runs, `[grid]` "
             "lists values per key; every combination is a cell.", ""]

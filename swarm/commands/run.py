@@ -82,6 +82,10 @@ def cluster_of(args):
         raise UsageError(f"--etcd-members {args.etcd_members}: the cluster file {args.hosts} "
                          f"places {members} (one per host with the etcd role)")
     args.fusion_replicas, args.etcd_members = fusions, members or 1
+    if args.secure or cluster.secure:  # the flag, or the cluster file's [bus] secure
+        from dataclasses import replace
+
+        cluster, args.secure = replace(cluster, secure=True, names={}), True
     return cluster
 
 
@@ -116,6 +120,13 @@ def print_run_summary(s: dict, stream) -> None:
                    f"{'complete' if s['complete'] else 'NOT complete'}; members {members}; "
                    f"events {kinds}; " + (f"first step after {first:.2f} s" if first is not None
                                           else "no step fused")))
+    sec = s.get("security") or {}
+    if sec.get("mode") == "tls-acl":
+        who = ", ".join(f"{k} {v}" for k, v in sorted(sec.get("denied_by", {}).items()))
+        c.print(escape(f"security: TLS, a certificate per process, access control; the "
+                       f"routers denied {sec.get('denied')} message(s)" +
+                       (f" ({who})" if who else "") +
+                       f" and refused {sec.get('refused_links')} link(s)"))
     verdict = s.get("check")
     if verdict is not None:
         word = {"ok": "ok: every invariant holds", "failed": "FAILED",

@@ -64,7 +64,18 @@ def cmd_fusion(args) -> int:
                 barrier_steps=args.barrier_steps,
                 message_faults=message_fault_entries(args.message_faults),
                 etcd=args.etcd if args.standby else None, replica=args.replica,
-                lease_ttl=args.lease_ttl)
+                lease_ttl=args.lease_ttl, etcd_tls=etcd_tls(args))
+
+
+def etcd_tls(args):
+    """--etcd-ca/--etcd-cert/--etcd-key: all three or none (an https etcd that asks for a
+    client certificate)."""
+    given = [args.etcd_ca, args.etcd_cert, args.etcd_key]
+    if not any(given):
+        return None
+    if not all(given):
+        raise UsageError("--etcd-ca, --etcd-cert and --etcd-key go together (TLS to etcd)")
+    return tuple(given)
 
 
 def message_fault_entries(path) -> list[dict]:
@@ -92,7 +103,8 @@ def cmd_record(args) -> int:
         f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
     # a piece that continues earlier ones says which it is, so a checker knows one is missing
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner,
-                                           "piece": len(args.continues or ()) + 1})
+                                           "piece": len(args.continues or ()) + 1,
+                                           "security": args.security})
     if args.faults:
         meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
     return main(config_from_args(args), out, run_id, meta, stop,
@@ -199,6 +211,10 @@ def add_fusion_parser(sub) -> None:
                    help="one of several replicas: a hot standby until etcd (--etcd) elects it")
     p.add_argument("--etcd", default="http://127.0.0.1:2379", metavar="URL",
                    help="the etcd a --standby replica campaigns in (default %(default)s)")
+    for flag, what in (("--etcd-ca", "the CA that signed etcd's certificates"),
+                       ("--etcd-cert", "this replica's client certificate for etcd"),
+                       ("--etcd-key", "its private key")):
+        p.add_argument(flag, metavar="FILE", help=f"TLS to etcd: {what}")
     p.add_argument("--replica", type=positive_int, default=1, metavar="R",
                    help="this replica's number (its name in etcd: fusion-R)")
     p.add_argument("--lease-ttl", type=float_in(*LEASE_TTL_RANGE_S), default=LEASE_TTL_S,
@@ -227,6 +243,9 @@ def add_inject_parser(sub) -> None:
     p.set_defaults(func=cmd_inject)
 
 
+SECURITY_MODES = ("open", "tls-acl")
+
+
 def add_record_parser(sub) -> None:
     p = sub.add_parser("record", help="record the bus to MCAP")
     add_mission(p)
@@ -235,6 +254,10 @@ def add_record_parser(sub) -> None:
     add_run_id(p)
     p.add_argument("--output", metavar="FILE.mcap",
                    help="the file (default: OUT/<run>-<time>.mcap)")
+    p.add_argument("--security", choices=SECURITY_MODES, default="open",
+                   help="what the run's bus is, written into the recording (swarm check says "
+                        "it): open, or tls-acl (--secure: TLS, a certificate per process, "
+                        "access control)")
     p.add_argument("--no-foxglove", action="store_true", help="no derived Foxglove channels")
     p.add_argument("--backfill", action="store_true",
                    help="also record every UAV's sample history (a recorder replacing a dead one)")

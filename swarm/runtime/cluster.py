@@ -9,6 +9,9 @@ swarm = "swarm"                      # the command that runs the project on a ho
 workdir = "/tmp/swarm"               # where a host keeps a run's files (scenario, recording)
 port = 7447                          # the port of every host's router (etcd: port+1, +2)
 
+[bus]                                # optional
+secure = true                        # TLS, a certificate per process, access control
+
 [[host]]
 name = "a"                           # [a-z][a-z0-9-]*, unique
 ssh = "root@198.18.5.1"              # the ssh destination; "local": this machine, no ssh
@@ -42,6 +45,10 @@ SSH_KEYS = {  # [ssh]: what every ssh call gets
                                  "(scenario, recording)", "/tmp/swarm"),
     "port": FileKey("integer", "every host's router port (etcd: port + 1, + 2)", 7447,
                     lo=1, hi=65533),
+}
+BUS_KEYS = {  # [bus]: the links between the run's processes
+    "secure": FileKey("boolean", "TLS on every link, a certificate per process, access "
+                                 "control (as --secure)", False),
 }
 HOST_KEYS = {  # [[host]], one table per machine
     "name": FileKey("string", "[a-z][a-z0-9-]*, at most 31 characters, unique"),
@@ -87,6 +94,7 @@ class Cluster:
     workdir: str = "/tmp/swarm"
     port: int = 7447
     source: str = "cluster"
+    secure: bool = False  # TLS links, certificates, access control ([bus] secure)
     names: dict = field(default_factory=dict, compare=False)  # name -> Host
 
     def __post_init__(self):
@@ -126,7 +134,7 @@ class Cluster:
         return self.port + 1, self.port + 2
 
     def endpoint(self, h: Host) -> str:
-        return f"tcp/{h.address}:{self.port}"
+        return f"{'tls' if self.secure else 'tcp'}/{h.address}:{self.port}"
 
     def connect_for(self, h: Host) -> list[str]:
         """A service's endpoints on host ``h``: its own router first, then the others (it
@@ -192,10 +200,19 @@ def _host(e, i: int, source: str) -> Host:
 def parse(data: dict, source: str = "cluster") -> Cluster:
     if not isinstance(data, dict):
         raise UsageError(f"{source}: not a cluster file")
-    extra = set(data) - {"ssh", "host"}
+    extra = set(data) - {"ssh", "bus", "host"}
     if extra:
         raise UsageError(f"{source}: unknown key {sorted(extra)[0]!r} (a cluster file has "
-                         "[ssh] and [[host]] tables)")
+                         "[ssh], [bus] and [[host]] tables)")
+    bus = data.get("bus", {})
+    if not isinstance(bus, dict):
+        _fail(source, "bus", "must be a table")
+    if set(bus) - set(BUS_KEYS):
+        _fail(source, "bus", f"unknown key {sorted(set(bus) - set(BUS_KEYS))[0]!r} (it has "
+                             f"{', '.join(sorted(BUS_KEYS))})")
+    secure = bus.get("secure", BUS_KEYS["secure"].default)
+    if not isinstance(secure, bool):
+        _fail(source, "bus: secure", f"must be true or false, got {secure!r}")
     ssh = data.get("ssh", {})
     if not isinstance(ssh, dict):
         _fail(source, "ssh", "must be a table")
@@ -218,7 +235,8 @@ def parse(data: dict, source: str = "cluster") -> Cluster:
         raise UsageError(f"{source}: no [[host]] table: a cluster needs at least one host")
     hosts = [_host(e, i, source) for i, e in enumerate(entries, 1)]
     _check_whole(hosts, source)
-    return Cluster(tuple(hosts), options, tuple(shlex.split(swarm)), workdir, port, source)
+    return Cluster(tuple(hosts), options, tuple(shlex.split(swarm)), workdir, port, source,
+                   secure)
 
 
 def _check_whole(hosts: list[Host], source: str) -> None:

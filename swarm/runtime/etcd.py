@@ -32,15 +32,21 @@ def check_installed() -> str:
 
 
 class Member:
+    """``tls``: (CA, certificate, key) as the member reads them: TLS on its client and peer
+    links, and a client certificate of the run's CA asked of everyone (``--secure``);
+    ``client_tls``: the same of the process here that checks its health."""
+
     def __init__(self, data_dir, name: str = "e1", host: str = "127.0.0.1",
-                 ports: tuple[int, int] | None = None):
+                 ports: tuple[int, int] | None = None, tls=None, client_tls=None):
         from swarm.kernel.bus import free_port
 
         self.data_dir = Path(data_dir)  # (on a cluster host: a path there)
         self.name = name
+        self.tls, self.client_tls = tls, client_tls
+        self.scheme = "https" if tls else "http"
         self.client_port, self.peer_port = ports or (free_port(), free_port())
-        self.url = f"http://{host}:{self.client_port}"
-        self.peer_url = f"http://{host}:{self.peer_port}"
+        self.url = f"{self.scheme}://{host}:{self.client_port}"
+        self.peer_url = f"{self.scheme}://{host}:{self.peer_port}"
         self.proc = None
         self.initial_cluster = f"{name}={self.peer_url}"
         self.token = self.data_dir.parent.name[:60]  # the same for every member of a cluster
@@ -50,12 +56,19 @@ class Member:
         return [exe, *self.args()]
 
     def args(self) -> list[str]:
-        listen = ",".join([self.url, *(f"http://{a}:{self.client_port}" for a in self.also_on)])
+        listen = ",".join([self.url, *(f"{self.scheme}://{a}:{self.client_port}"
+                                       for a in self.also_on)])
+        tls = []
+        if self.tls:
+            ca, cert, key = self.tls
+            tls = ["--cert-file", cert, "--key-file", key, "--trusted-ca-file", ca,
+                   "--client-cert-auth", "--peer-cert-file", cert, "--peer-key-file", key,
+                   "--peer-trusted-ca-file", ca, "--peer-client-cert-auth"]
         return ["--name", self.name, "--data-dir", str(self.data_dir),
                 "--listen-client-urls", listen, "--advertise-client-urls", self.url,
                 "--listen-peer-urls", self.peer_url, "--initial-advertise-peer-urls",
                 self.peer_url, "--initial-cluster", self.initial_cluster,
-                "--initial-cluster-token", self.token,
+                "--initial-cluster-token", self.token, *tls,
                 "--log-level", "warn"]
 
     def spawn(self, log_path: Path) -> subprocess.Popen:
@@ -80,13 +93,25 @@ class Member:
                 raise SwarmError(f"etcd exited with {self.proc.returncode} before it served; "
                                  f"see {log_path}")
             try:
-                with urllib.request.urlopen(f"{self.url}/health", timeout=1) as r:
+                with urllib.request.urlopen(f"{self.url}/health", timeout=1,
+                                            context=self.ssl_context()) as r:
                     if b'"true"' in r.read():
                         return self
             except OSError:
                 pass
             time.sleep(0.1)
         raise SwarmError(f"etcd does not answer at {self.url} after {timeout:g} s")
+
+    def ssl_context(self):
+        """What this process shows a TLS member (None: plain HTTP)."""
+        if not self.client_tls:
+            return None
+        import ssl
+
+        ca, cert, key = self.client_tls
+        ctx = ssl.create_default_context(cafile=ca)
+        ctx.load_cert_chain(cert, key)
+        return ctx
 
     def stop(self, remove: bool = True) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -125,7 +150,7 @@ class Cluster:
 
     def url_at(self, address: str) -> str:
         """Every member's client URL at ``address`` (one of its ``also_on``)."""
-        return ",".join(f"http://{address}:{m.client_port}" for m in self.members)
+        return ",".join(f"{m.scheme}://{address}:{m.client_port}" for m in self.members)
 
     @property
     def client_ports(self) -> list[int]:

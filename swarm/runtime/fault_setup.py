@@ -51,9 +51,6 @@ def load_schedule(args, scenario):
     check_etcd_quorum(sched, args)
     if "router" in targets and args.connect:
         raise UsageError("a fault on the router needs the run's own router (without --connect)")
-    if "inject" in sched.kinds and args.secure:
-        raise UsageError("inject faults do not work with --secure: access control refuses the "
-                         "injector's forgeries before they reach anyone")
     return sched
 
 

@@ -100,8 +100,10 @@ def remove_run_dir(run_dir: str) -> str:
 
 
 def cleanup(run_id: str, run_dir: str, remove_files: bool) -> str:
-    """What is left of the run on the host: its processes, its rules, and (``remove_files``:
-    once the recording was copied back) its directory."""
+    """What is left of the run on the host: its processes, its rules, its key material
+    (--secure: never left behind), and (``remove_files``: once the recording was copied
+    back) its directory."""
     rm = f"; {remove_run_dir(run_dir)}" if remove_files else ""
-    return f"({kill_all(run_dir)}); ({remove_chain(run_id)}){rm}"
+    certs = shlex.quote(f"{run_dir}/certs")
+    return f"({kill_all(run_dir)}); ({remove_chain(run_id)}); rm -rf {certs}{rm}"
 

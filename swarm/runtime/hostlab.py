@@ -60,7 +60,7 @@ class HostLab:
 
     # -- up ---------------------------------------------------------------------------------
     def up(self, roles: list[list[str]] | None = None, swarm: str | None = None,
-           uavs: int | None = None, replicas: int = 1) -> Path:
+           uavs: int | None = None, replicas: int = 1, secure: bool = False) -> Path:
         """Make the hosts and write ``cluster.toml`` (``roles``: each host's roles; default:
         ``default_roles``). A failure half-way removes what was made."""
         self.check_can()
@@ -68,7 +68,7 @@ class HostLab:
             raise UsageError(f"--fusion-replicas {replicas}: a lab of {self.count} host(s) "
                              "runs at most one replica per host")
         try:
-            return self._up(roles or self.default_roles(uavs, replicas), swarm)
+            return self._up(roles or self.default_roles(uavs, replicas), swarm, secure)
         except BaseException:
             self.down()
             raise
@@ -103,7 +103,7 @@ class HostLab:
             roles[(j - 1) % n].append(f"uav/{j}")
         return roles
 
-    def _up(self, roles, swarm) -> Path:
+    def _up(self, roles, swarm, secure: bool = False) -> Path:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.save()
         self.keys()
@@ -120,7 +120,7 @@ class HostLab:
             self.host(i, str(addresses[9 + i]), bridge)
         for h in self.state["hosts"]:
             self.wait_ssh(h)
-        return self.write_cluster(roles, swarm)
+        return self.write_cluster(roles, swarm, secure=secure)
 
     def keys(self) -> None:
         for key in ("id_ed25519", "host_ed25519"):
@@ -178,7 +178,8 @@ class HostLab:
                 f"UserKnownHostsFile={self.dir / 'known_hosts'}", "-o",
                 "StrictHostKeyChecking=yes"]
 
-    def write_cluster(self, roles, swarm=None, name: str = "cluster.toml") -> Path:
+    def write_cluster(self, roles, swarm=None, name: str = "cluster.toml",
+                      secure: bool = False) -> Path:
         """The cluster file ``name`` in the lab's directory: each host with ``roles``."""
         from swarm.kernel.toml_files import literal
 
@@ -189,7 +190,8 @@ class HostLab:
         swarm = swarm or shlex.join(swarm_command())
         lines = ["# written by swarm lab: hosts are network namespaces of this machine",
                  "[ssh]", f"options = {literal(self.ssh_options())}", f"swarm = {literal(swarm)}",
-                 f"workdir = {literal('/tmp/swarm-' + self.name)}", ""]
+                 f"workdir = {literal('/tmp/swarm-' + self.name)}", "",
+                 *(["[bus]", "secure = true", ""] if secure else [])]
         for h, r in zip(hosts, roles):
             lines += ["[[host]]", f"name = {literal(h['name'])}",
                       f"ssh = {literal('root@' + h['address'])}",

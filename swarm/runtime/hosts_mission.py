@@ -35,10 +35,10 @@ ROUTER_LEASE_S = 3.0  # a silent link between hosts is closed after this (Zenoh'
 class HostsMission(Mission):
     def __init__(self, args, scenario, progress, viewer=None):
         self.cluster = args.cluster
-        if args.connect or args.secure:
-            raise UsageError("--hosts starts its own routers: it takes neither --connect nor "
-                             "--secure")
+        if args.connect:
+            raise UsageError("--hosts starts its own routers: it takes no --connect")
         super().__init__(args, scenario, progress, viewer)
+        self.credentials = None  # --secure: swarm.runtime.cluster_security
         c = self.cluster
         self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
         self.dirs = {h.name: c.run_dir(self.run_id, h.name) for h in c.hosts}
@@ -112,9 +112,24 @@ class HostsMission(Mission):
         files = {self.remote_paths[str(self.scen_path)]: self.scen_path.read_bytes()}
         if self.args.faults:
             files[self.remote_paths[str(self.args.faults)]] = Path(self.args.faults).read_bytes()
+        self.start_guardian()  # (from here a dead controller's hosts are cleaned)
         self.on_hosts(lambda r: [r.put(data, f"{self.dirs[r.name]}/{name}")
                                  for name, data in files.items()])
-        self.start_guardian()
+        if self.args.secure:
+            self.make_credentials()
+
+    def make_credentials(self) -> None:
+        """--secure: the run's certificates made here, each host sent its own over ssh, and
+        every process started with its own configuration."""
+        from swarm.runtime.cluster_security import ClusterCredentials
+
+        self.credentials = ClusterCredentials(
+            self.cluster, self.run_id, self.dirs, self.out / "certs" / self.run_id,
+            self.replicas, injector=self.schedule is not None and
+            "inject" in self.schedule.kinds).make()
+        self.on_hosts(self.credentials.ship)
+        self.launcher.configs = self.credentials.configs
+        self.own_config = self.credentials.configs["launcher"]
 
     def check_hosts(self) -> None:
         """Every host reachable, with the swarm command, at this version, and without a run
@@ -194,7 +209,7 @@ class HostsMission(Mission):
         c = self.cluster
         others = [c.endpoint(r) for r in c.routers if r is not h]
         self.spawn(f"router@{h.name}", "router", "--listen", c.endpoint(h), "--lease-s",
-                   str(ROUTER_LEASE_S),
+                   str(ROUTER_LEASE_S), *(["--log-denials"] if self.args.secure else []),
                    *[a for ep in others for a in ("--connect", ep)])
 
     def wait_router(self, h) -> None:
@@ -207,13 +222,28 @@ class HostsMission(Mission):
     def etcd_cluster(self):
         """A member on every host with the etcd role, at its address (its data in the run
         directory there): etcd/J is the J-th."""
+        from dataclasses import astuple
+
         from swarm.runtime.etcd import Cluster, Member
 
-        c = self.cluster
-        return Cluster(None, members=[Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address,
-                                             c.etcd_ports)
-                                      for j, h in enumerate(c.etcd_hosts, 1)],
-                       token=self.run_id[:60])
+        c, creds = self.cluster, self.credentials
+        return Cluster(None, members=[
+            Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address, c.etcd_ports,
+                   tls=astuple(creds.etcd_member_tls(j)) if creds else None,
+                   client_tls=self.etcd_tls_here())
+            for j, h in enumerate(c.etcd_hosts, 1)], token=self.run_id[:60])
+
+    def etcd_client_args(self, r: int) -> list[str]:
+        if self.credentials is None:
+            return []
+        tls = self.credentials.etcd_client_tls(f"fusion-{r}", self.placement(f"fusion-{r}"))
+        return ["--etcd-ca", tls.ca, "--etcd-cert", tls.cert, "--etcd-key", tls.key]
+
+    def etcd_tls_here(self):
+        from dataclasses import astuple
+
+        return None if self.credentials is None else astuple(
+            self.credentials.etcd_client_tls("launcher"))
 
     def spawn_etcd_member(self, j: int, m) -> None:
         """On its host, under the keeper like every service (``swarm etcd``)."""
@@ -236,6 +266,8 @@ class HostsMission(Mission):
             except (HostError, UsageError) as exc:
                 failed.append(str(exc))
         self.clean_hosts(remove_files=not failed)
+        if self.credentials is not None:
+            self.credentials.remove_local()
         if failed:
             raise SwarmError(f"recording not copied back: {failed[0]} (it stays on host "
                              f"{self.recorder_host.name} in {self.dirs[remote.name]})")

@@ -103,8 +103,9 @@ class Launcher:
         host's name; ``cwd``: the directory it runs in there. ``fork``: forked from the
         zygote (when one runs and the child needs no wrapper) instead of a new interpreter."""
         tail = list(args)
-        if self.configs is not None:
-            tail += ["--zenoh-config", self.configs[name]]
+        config = self.config_of(name)
+        if config is not None:
+            tail += ["--zenoh-config", config]
         elif connect is not None:
             tail += [a for ep in connect for a in ("--connect", ep)]
         elif zenoh_args:
@@ -126,6 +127,17 @@ class Launcher:
         log.close()
         self.children.append(child)
         return child
+
+    def config_of(self, name: str) -> str | None:
+        """--secure: child ``name``'s own Zenoh configuration (its certificate); None when
+        the run has none, or the child holds no session (an etcd member). A child of a
+        secure run without one is refused: it would join the bus without a certificate."""
+        if self.configs is None or name.startswith("etcd-"):
+            return None
+        identity = "injector" if name.startswith("injector-") else name
+        if identity not in self.configs:
+            raise SwarmError(f"--secure: no certificate was made for {name}")
+        return self.configs[identity]
 
     def _spawn_remote(self, name, tail, remote, env, keep_args) -> Child:
         import threading

@@ -75,6 +75,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
 
             self.schedule = load_schedule(args, self.sc)
         self.replicas = getattr(args, "fusion_replicas", 1) or 1
+        if args.secure and self.replicas > 1 and not getattr(args, "cluster", None):
+            raise UsageError("--secure with --fusion-replicas: over --hosts (on one machine, a "
+                             "lab: sudo swarm lab up --fusion-replicas 2 --secure)")
         self.etcd = None  # with replicas: the run's etcd member (swarm.runtime.etcd)
         self.truth = None
         self.first_step_s = None
@@ -155,7 +158,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
             from swarm.runtime.security import write_configs
 
             configs = write_configs(self.out / "certs" / self.run_id, self.run_id,
-                                    list(range(1, self.sc.uavs.count + 1)), self.endpoints[0])
+                                    list(range(1, self.sc.uavs.count + 1)), self.endpoints[0],
+                                    injector=self.schedule is not None and
+                                    "inject" in self.schedule.kinds)
             configs.pop("_pki")
             self.launcher.configs = configs
             self.own_config = configs["launcher"]
@@ -215,7 +220,8 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.port = int(port)
         listen = [ep] + [f"tcp/{a}:{port}" for a in (self.lab.listen_addresses()
                                                      if self.lab is not None else [])]
-        router = (self.launcher.spawn("router", "router") if self.args.secure else
+        router = (self.launcher.spawn("router", "router", "--log-denials") if self.args.secure
+                  else
                   self.launcher.spawn("router", "router",
                                       *[a for e in listen for a in ("--listen", e)],
                                       zenoh_args=False))
@@ -265,6 +271,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         earlier = [x for p in self.pieces for x in ("--continues", str(p))]
         self.spawn("recorder", "record", *self.common, "--output", str(path),
                    "--estimator", a.estimator, "--planner", a.planner,
+                   "--security", "tls-acl" if a.secure else "open",
                    *(["--backfill", *earlier] if backfill else []),
                    *(["--faults", str(a.faults)] if a.faults else []))
         self.pieces.append(path)

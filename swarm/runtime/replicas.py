@@ -56,7 +56,15 @@ class ReplicaSet:
         return self.spawn(f"fusion-{r}", "fusion", *self.fusion_args, "--expect",
                           str(self.sc.uavs.count), "--standby", "--etcd", self.etcd_url(r),
                           "--replica", str(r), "--lease-ttl", str(self.args.lease_ttl),
-                          *(["--resume"] if resume else []))
+                          *self.etcd_client_args(r), *(["--resume"] if resume else []))
+
+    def etcd_client_args(self, r: int) -> list[str]:
+        """Replica ``r``'s TLS files for etcd, as flags (none: plain HTTP)."""
+        return []
+
+    def etcd_tls_here(self):
+        """(CA, certificate, key) this controller shows etcd (None: plain HTTP)."""
+        return None
 
     def etcd_url(self, r: int) -> str:
         """Where replica ``r`` reaches etcd (in its namespace: over its own link)."""
@@ -69,7 +77,8 @@ class ReplicaSet:
         one that does not ("standby"), as etcd says."""
         from fusion.leadership import Leadership
 
-        who = Leadership(self.etcd.url, self.run_id, "launcher").leader()
+        who = Leadership(self.etcd.url, self.run_id, "launcher",
+                         tls=self.etcd_tls_here()).leader()
         leader = who[0] if who else ""
         if role == "leader":
             return leader

@@ -22,18 +22,21 @@ def main(config, stop: StopFlag, ready=None) -> int:
 
 
 # Zenoh's access control names what it refuses only at trace level, beside every message it
-# lets through, and a refused TLS handshake at warn level: a secure router logs at those
-# levels and keeps, of them, one line per refusal (what the run's summary counts).
+# lets through, and a refused TLS handshake at warn level (its log goes to stdout): a secure
+# router logs at those levels and keeps, of them, one line per refusal (what the run's summary
+# counts).
 DENIAL_LOG = "zenoh::net::routing::interceptor::access_control=trace,zenoh_link_tls=warn"
-DENIED = re.compile(rb"CertCommonName\(([^)]*)\).* is unauthorized to (\w+) \((\w+)\) on (\S+)")
+DENIAL = re.compile(rb"(?:(\w{16,}) on \S*CertCommonName\(([^)]*)\)\S*|Using cached result: "
+                    rb"(\w{16,})) is (un)?authorized to ([\w /]+?) \((\w+)\) on (\S+)")
 DENIED_PREFIX = "swarm router: denied"
 REFUSED_PREFIX = "swarm router: refused a link"
+TLS_REFUSAL = re.compile(rb"zenoh_link_tls::unicast\S*: (.*)")
 
 
 def log_denials() -> None:
-    """From now on this process's stderr (Zenoh's log, ours) goes through a filter thread
-    that drops the access control's "authorized" lines and turns each refusal into one
-    line: ``swarm router: denied uav-1 put (ingress) on swarm/R/uav/2/rss`` or ``swarm router:
+    """From now on this process's output (Zenoh's log, ours) goes through a filter thread
+    that drops what the access control let through and turns each refusal into one line:
+    ``swarm router: denied uav-1 put (ingress) on swarm/R/uav/2/rss`` or ``swarm router:
     refused a link: <why>``. Set before the session opens (Zenoh reads RUST_LOG then)."""
     import threading
 
@@ -41,24 +44,57 @@ def log_denials() -> None:
     os.environ["RUST_LOG"] = f"{rust},{DENIAL_LOG}" if rust else f"error,{DENIAL_LOG}"
     read_end, write_end = os.pipe()
     real = os.dup(2)
-    os.dup2(write_end, 2)
+    for fd in (1, 2):
+        os.dup2(write_end, fd)
     os.close(write_end)
+    names: dict = {}  # session id -> its certificate's common name; "sweeps": see below
 
     def pump() -> None:
         with os.fdopen(read_end, "rb") as src, os.fdopen(real, "wb", buffering=0) as dst:
             for line in src:
-                if b" is authorized to " in line:
-                    continue
-                m = DENIED.search(line)
-                if m:
-                    who, action, flow, key = (g.decode(errors="replace") for g in m.groups())
-                    line = f"{DENIED_PREFIX} {who} {action.lower()} ({flow}) on {key}\n".encode()
-                elif b"zenoh_link_tls" in line and (b"WARN" in line or b"ERROR" in line):
-                    why = ANSI.sub(b"", line).split(b"zenoh_link_tls::unicast:", 1)[-1]
-                    line = f"{REFUSED_PREFIX}: {why.decode(errors='replace').strip()}\n".encode()
-                dst.write(line)
+                out = denial_line(ANSI.sub(b"", line), names)
+                if out is not None:
+                    dst.write(out)
 
     threading.Thread(target=pump, daemon=True, name="denials").start()
+
+
+SWEEP = re.compile(rb"ACL \((\w+)\): caching permissions for `([^`]*)`")
+ACTIONS = 9  # the message kinds a sweep rules on, one line each
+
+
+def denial_line(line: bytes, names: dict) -> bytes | None:
+    """What a line of the router's output becomes: itself, its one-line refusal, or nothing
+    (the access control's own line about a message it let through, or one of the lines with
+    which it works out, for a key just declared, what every kind of message on it would get:
+    rulings, not refusals)."""
+    sweeps = names.setdefault(b"sweeps", {})  # (flow, key) -> lines of its sweep still due
+    w = SWEEP.search(line)
+    if w:
+        sweeps[(w.group(1).lower(), w.group(2))] = ACTIONS
+        return None
+    m = DENIAL.search(line)
+    if m:
+        zid, cn, cached, un, action, flow, key = m.groups()
+        if cn is not None:
+            names[zid] = cn.decode(errors="replace")
+        due = sweeps.get((flow.lower(), key), 0)
+        if cached is None and due:
+            sweeps[(flow.lower(), key)] = due - 1
+            return None
+        if not un:
+            return None
+        who = names.get(zid or cached, "?")
+        what = action.decode().strip().lower().replace(" ", "-")
+        return f"{DENIED_PREFIX} {who} {what} ({flow.decode()}) on {key.decode()}\n".encode()
+    if b"zenoh::net::routing::interceptor::access_control" in line:
+        return None  # its other trace lines (a policy's set-up)
+    t = TLS_REFUSAL.search(line)
+    if t and (b"WARN" in line or b"ERROR" in line):
+        return f"{REFUSED_PREFIX}: {t.group(1).decode(errors='replace').strip()}\n".encode()
+    if b"Skipping name verification" in line:
+        return None  # (the routers' mesh: each checks the other's certificate, not its name)
+    return line
 
 
 ANSI = re.compile(rb"\x1b\[[0-9;]*m")

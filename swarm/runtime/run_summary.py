@@ -102,6 +102,7 @@ def summarize(mission) -> dict:
     rec = read_pieces(pieces)
     summary = run_summary(pieces, mission.sc, mission.args, wall, mission.first_step_s,
                           mission.interrupted, mission.goodbyes_due, rec=rec)
+    summary["security"] = security_of(mission.args, mission.log_path)
     if not mission.args.no_report:
         from logs.run_report import report_recording
 
@@ -112,3 +113,27 @@ def summarize(mission) -> dict:
         except (OSError, SwarmError) as exc:  # said, and the exit code is not 0
             summary["report_error"] = str(exc)
     return summary
+
+
+def security_of(args, log_path: Path) -> dict:
+    """What the bus was, and (--secure) what its routers refused, from their own lines in
+    the run's log (``swarm router --log-denials``: one line per refusal)."""
+    from collections import Counter
+
+    from swarm.runtime.router import DENIED_PREFIX, REFUSED_PREFIX
+
+    if not getattr(args, "secure", False):
+        return {"mode": "open"}
+    by, links = Counter(), 0
+    try:
+        text = Path(log_path).read_text(errors="replace")
+    except OSError:
+        return {"mode": "tls-acl", "denied": None, "refused_links": None}
+    for line in text.splitlines():
+        if DENIED_PREFIX in line:
+            who = line.split(DENIED_PREFIX, 1)[1].split()
+            by[who[0] if who else "?"] += 1
+        elif REFUSED_PREFIX in line:
+            links += 1
+    return {"mode": "tls-acl", "denied": sum(by.values()), "denied_by": dict(by),
+            "refused_links": links}

@@ -240,7 +240,9 @@ def zenoh_config(pki: dict, name: str, *, router: bool, listen=(), connect=(),
     (and connects to the other routers) and applies ``access``."""
     conf = {"mode": "router" if router else "client",
             "scouting": {"multicast": {"enabled": False}},
-            "transport": {"link": {"tls": tls_block(pki, name, listen=router)}}}
+            "transport": {"link": {"tls": tls_block(pki, name, listen=router)},
+                          # (as every session of the tool: swarm.kernel.bus.make_config)
+                          "shared_memory": {"enabled": False}}}
     if lease_ms is not None:
         conf["transport"]["link"]["tx"] = {"lease": lease_ms}
     if listen:
