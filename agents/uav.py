@@ -135,6 +135,12 @@ class UavAgent:
         self.last_fusion_seq = max(self.last_fusion_seq, est.seq)
         return est
 
+    def finish(self) -> None:
+        """The mission is over (a body in another program is told so here)."""
+
+    def close(self) -> None:
+        """Whatever way the UAV ends: nothing of it may outlive it (a program: killed)."""
+
     def advance_to(self, step: int) -> None:
         """Fly to the pose of ``step``: the command for that step if there is one, else loiter."""
         u = self.sc.uavs
@@ -154,14 +160,22 @@ class UavAgent:
         self.command = None
 
 
-def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: bool = False,
-         speed: float = 1.0, start=None, heading=None) -> int:
+def main(config, spec, stop: StopFlag) -> int:
+    """UAV ``spec.uav_id`` of run ``spec.run_id`` (a ``swarm.kernel.specs.UavSpec``), on the
+    bus ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program
+    in another language does the flying and the measuring (``agents.stdio_uav``)."""
+    from swarm.kernel.scenario import from_dict
+
+    scenario = from_dict(spec.scenario, "spec")
+    run_id, uav_id = spec.run_id, spec.uav_id
+    start, heading = spec.start, spec.heading
     session = open_session(config)
     keys = Keys(run_id)
     inbox = Inbox()
     inbox.wake_on_signals()  # (a stop ends the long waits of the lockstep loop at once)
     pubs = {}
-    journal = Journal()
+    journal = Journal(spec.journal)  # (None: $SWARM_JOURNAL, if set)
+    agent = None
     try:
         refuse_if_live(session, keys.alive("uav", uav_id), f"uav {uav_id} of run {run_id}")
         pubs["rss"] = reliable_publisher(session, keys.rss(uav_id))
@@ -175,7 +189,15 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         pose, last_seq = _previous_life(session, keys, uav_id)
         if start is None and pose is not None:  # a restarted UAV rejoins where it was
             start, heading = pose
-        agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
+        if spec.exec:
+            from agents.stdio_uav import StdioUav
+
+            agent = StdioUav(scenario, run_id, uav_id, publish, start=start, heading=heading,
+                             argv=spec.exec)
+        else:
+            agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
+        if spec.clock_file:
+            agent.clock = Clock(spec.clock_file)
         agent.samples, agent.events = journal.earlier()  # what our earlier lives published
         mine = [m.seq for m in (*agent.samples, *agent.events)]
         agent.me.seq = max([last_seq, *mine])  # (uav, seq) stays unique across restarts
@@ -187,15 +209,18 @@ def main(config, scenario, run_id: str, uav_id: int, stop: StopFlag, realtime: b
         token = session.liveliness().declare_token(keys.alive("uav", uav_id))
         agent.event("join", f"uav {uav_id} up at ({agent.pos[0]:.1f}, {agent.pos[1]:.1f})",
                     position=list(agent.pos))
-        mode = time_mode(realtime, scenario.uavs.period_s, speed)
+        mode = time_mode(spec.time.realtime, scenario.uavs.period_s, spec.time.speed)
         if mode.realtime:  # the wall clock ticks
             _realtime_loop(agent, inbox, stop, mode)
         else:  # the fusion's estimates tick
             _lockstep_loop(agent, inbox, stop)
+        agent.finish()
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
         leave(token, queryable, *subs, flushed=flush(session, keys.recorder_flush))
     finally:
+        if agent is not None:
+            agent.close()
         journal.close()
         session.close()
     return stop.exit_code

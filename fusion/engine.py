@@ -10,7 +10,7 @@ and P^-1 as prior information, and returns each UAV's waypoint for step k + 1.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,6 +29,7 @@ class Sample:
     position: tuple[float, float]
     heading: float
     rss_db: float
+    seq: int = field(default=0, compare=False)  # its sender's sequence number (the bus's)
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,7 @@ from __future__ import annotations
 import threading
 import time
 
-LEASE_TTL_S = 3.0  # the leader's lease by default: a failover takes about this long
-LEASE_TTL_RANGE_S = (1.0, 30.0)  # etcd grants whole seconds, at least one; past 30 s a lost
-# leader would stall the mission longer than the launcher waits for progress (60 s)
+from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S
 
 
 class Leadership:

@@ -118,7 +118,7 @@ class Recovery:
                 self.poses[s["uav_id"]] = {"position": s["position"], "heading": s["heading"],
                                            "step": k}
             self._last_batch = [Sample(s["uav_id"], tuple(s["position"]), s["heading"],
-                                       s["rss_db"]) for s in batch]
+                                       s["rss_db"], s["seq"]) for s in batch]
             self._last_fused = [FusedRef(s["uav_id"], s["seq"]) for s in batch]
             self.engine.update(k, self._last_batch)
         return gaps

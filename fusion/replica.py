@@ -102,7 +102,8 @@ class Shadow:
                     svc._last_estimate = est
                 return  # else behind still (the UAVs had not seen it yet): the next one
             batch.append(s)
-        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db) for s in batch]
+        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
+                   for s in batch]
         svc.step = est.step
         for s in batch:
             svc.gate.accept(s)

@@ -19,7 +19,6 @@ from fusion.barrier import BarrierProtocol
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import SampleGate
 from fusion.intake import Intake
-from fusion.leadership import LEASE_TTL_S
 from fusion.numerics import fingerprint
 from fusion.recovery import Recovery
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
@@ -38,13 +37,18 @@ class FusionService(Intake, Recovery, BarrierProtocol):
 
     def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
                  deadline_s: float, mode: Lockstep, converge_m: float | None,
-                 barrier_steps=(), barrier_timeout_s: float = 120.0, message_faults=()):
+                 barrier_steps=(), barrier_timeout_s: float = 120.0, message_faults=(),
+                 engine=None, journal: str | None = None):
+        """``engine``: what estimates and plans (default: the built-in ``FusionEngine`` of
+        ``estimator`` and ``planner``; a program in another language: ``StdioEngine``)."""
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
         self.run = run_id
         self.me = Sender(run_id, "fusion")
-        self.engine = FusionEngine(scenario, estimator, planner, scenario.run.seed)
+        self.engine = engine or FusionEngine(scenario, estimator, planner, scenario.run.seed)
+        if engine is not None:
+            engine.members_of = lambda: sorted(self.members)
         self.gate = SampleGate(run_id, scenario.uavs.step_m)
         self.inbox = Inbox()
         self.members: set[int] = set()
@@ -77,7 +81,8 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
             else None
         self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
-        self.journal = LineJournal()  # ... and on disk ($SWARM_JOURNAL), for its next life
+        self.journal = LineJournal(journal)  # ... and on disk (or $SWARM_JOURNAL), for its
+        # next life
         # replicas (fusion.replica): the leader's term on every order, the check that its
         # lease still holds before each publish, and a standby's silence
         self.term = 0
@@ -212,7 +217,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         """Fuse, plan, publish. Returns True when the mission is over."""
         self.step += 1
         k = self.step
-        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db)
+        samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
                    for s in sorted(pending.values(), key=lambda s: s.uav_id)]
         missing = sorted(self.members - set(pending))
         if missing:
@@ -220,6 +225,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                        uavs=missing)
         self.engine.update(k, samples)
         fused = [FusedRef(s.uav_id, pending[s.uav_id].seq) for s in samples]
+        fused = getattr(self.engine, "fused_refs", None) or fused  # a program says its own
         return self.publish_step(samples, fused, stop)
 
     def publish_step(self, samples: list, fused: list, stop=None) -> bool:
@@ -285,28 +291,41 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                        pairs=[[a, b, dist] for a, b, dist in bad[:50]])
 
 
-def main(config, scenario, run_id: str, estimator: str, planner: str, stop: StopFlag,
-         expect: int = 0, deadline_s: float = 10.0, realtime: bool = False, speed: float = 1.0,
-         converge_m: float | None = None, pace_s: float = 0.0,
-         wait_recorder: float = 0.0, resume: bool = False, barrier_steps=(),
-         message_faults=(), etcd: str | None = None, replica: int = 1,
-         lease_ttl: float = LEASE_TTL_S, etcd_tls=None) -> int:
+def main(config, spec, stop: StopFlag) -> int:
+    """The fusion of run ``spec.run_id`` (a ``swarm.kernel.specs.FusionSpec``) on the bus
+    ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program in
+    another language estimates and plans (``fusion.stdio_engine``); with ``spec.replica``, one
+    replica of several, elected through etcd (``fusion.replica``)."""
+    from swarm.kernel.scenario import from_dict
+
+    scenario = from_dict(spec.scenario, "spec")
+    run_id, estimator, planner = spec.run_id, spec.estimator, spec.planner
     session = open_session(config)
+    engine = None
     try:
-        if etcd is None:
+        if spec.replica is None:
             refuse_if_live(session, Keys(run_id).alive("fusion", "*"),
                            f"a fusion of run {run_id}")
-        mode = time_mode(realtime, scenario.uavs.period_s, speed, pace_s)
-        svc = FusionService(session, scenario, run_id, estimator, planner, deadline_s, mode,
-                            converge_m, barrier_steps=barrier_steps,
-                            message_faults=message_faults)
-        if resume:
+        t = spec.time
+        mode = time_mode(t.realtime, scenario.uavs.period_s, t.speed, t.pace_s)
+        if spec.exec:
+            from fusion.stdio_engine import StdioEngine
+
+            engine = StdioEngine(scenario, run_id, spec.exec)
+            estimator = planner = engine.estimator_name
+        svc = FusionService(session, scenario, run_id, estimator, planner, spec.deadline_s,
+                            mode, spec.converge_m, barrier_steps=spec.barrier_steps,
+                            message_faults=spec.message_faults, engine=engine,
+                            journal=spec.journal)
+        if spec.resume:
             svc.take_journal()
-        if etcd is not None:  # one replica of several: elected through etcd
+        if spec.replica is not None:  # one replica of several: elected through etcd
             from fusion.replica import run_replica
 
-            return run_replica(session, svc, stop, etcd=etcd, replica=replica, ttl=lease_ttl,
-                               expect=expect, resume=resume, etcd_tls=etcd_tls)
+            r = spec.replica
+            return run_replica(session, svc, stop, etcd=r.etcd, replica=r.replica,
+                               ttl=r.lease_ttl_s, expect=spec.expect, resume=spec.resume,
+                               etcd_tls=r.etcd_tls)
         keys = svc.keys
         subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
                 session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
@@ -314,13 +333,13 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                                                         history=True)]
         if svc.barriers:
             subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
-        if wait_recorder > 0:
-            _wait_token(session, f"{keys.prefix}/alive/recorder/*", wait_recorder, stop)
-        if resume:  # collect the tokens that are there, whatever their number
-            svc.wait_for_members(expect or 10**9, timeout=1.0)
+        if spec.wait_recorder_s > 0:
+            _wait_token(session, f"{keys.prefix}/alive/recorder/*", spec.wait_recorder_s, stop)
+        if spec.resume:  # collect the tokens that are there, whatever their number
+            svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
         else:
-            svc.wait_for_members(expect, timeout=60.0)
-        resumed = svc.resume() if resume else None
+            svc.wait_for_members(spec.expect, timeout=60.0)
+        resumed = svc.resume() if spec.resume else None
         queryables = svc.declare_queryables(session)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
         svc.t0 = time.time() + mode.start_delay_s
@@ -328,7 +347,8 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
                            f"{mode.label}"
                            + (f", resumed at step {svc.step}" if resumed else ""),
                   members=sorted(svc.members), resumed=bool(resumed),
-                  numerics=fingerprint())  # (what "bit for bit" is measured against)
+                  numerics=fingerprint(),  # (what "bit for bit" is measured against)
+                  program=list(spec.exec or []))  # (a fusion in another language: its own)
         done = False
         if resumed:
             done = svc.republish_tick(stop)
@@ -336,9 +356,13 @@ def main(config, scenario, run_id: str, estimator: str, planner: str, stop: Stop
             svc.hold_before(1, stop)
             svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
         svc.run_to_end(stop, done)
+        if engine is not None:
+            engine.finish(svc.step)
         leave(token, *queryables, *subs, flushed=flush(session, keys.recorder_flush))
         svc.journal.close()
     finally:
+        if engine is not None:
+            engine.close()
         session.close()
     return stop.exit_code
 

@@ -331,3 +331,11 @@ def test_standby_state_fails_on_a_standby_that_diverged():
             step_of=3)
     r = result(b, "standby_state")
     assert r.status == FAILED and r.violations[0].step == 3
+
+
+def test_the_package_page_names_every_invariant():
+    """The list in ``logs.checks``' docstring is the registry's (it drifted once)."""
+    import logs.checks
+
+    doc = logs.checks.__doc__
+    assert [n for n in checks_base.INVARIANTS if f"``{n}``" not in doc] == []

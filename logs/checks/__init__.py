@@ -7,15 +7,24 @@ loiter, a clipped command, an infeasible plan), the claim is checked against the
 first. Each invariant returns ok, failed or unknown (``logs.checks.base``); a violation names
 the check, the step, the key and the sequence number it is about.
 
-Invariants, in the order they run (their modules):
+Invariants, in the order they run (their modules). These hold for any UAV and any fusion,
+ours or a program of another language (the stdio protocol, a native node):
 - ``recording``, ``complete``, ``waypoints_recorded`` (recording.py): the file read whole
   (a cut last piece: unknown past the cut; a damaged chunk or a missing piece: failed), the
   mission to its last step, every waypoint the fusion gave on file;
 - ``schedule`` (schedule.py): every scheduled fault injected, every window healed;
-- ``acknowledged_recorded``, ``fused_once``, ``members_only``, ``steps`` (fusion.py);
+- ``acknowledged_recorded``, ``fused_once``, ``members_only``, ``steps``, ``members_heard``
+  (fusion.py): each sample fused at most once, only from members, one estimate per step, a
+  live member heard;
 - ``membership`` (membership.py): members follow the recorded liveliness;
-- ``speed_turn``, ``distance`` (motion.py): the flown paths within the limits;
-- ``refusion``, ``nees`` (refusion.py): bit-for-bit re-fusion; NEES (a warning).
+- ``speed_turn``, ``distance``, ``flew_waypoint`` (motion.py): the flown paths within the
+  limits, a feasible waypoint flown;
+- ``rss_plausible`` (sensing.py): every sample, and each UAV's mean, within 6 sigma of the
+  channel model;
+- ``single_leader``, ``failover`` (leadership.py): one leader per term, a failover led on.
+These hold only for the built-in fusion, and say "not applicable" of a foreign one:
+- ``refusion`` (refusion.py): bit-for-bit re-fusion; ``standby_state`` (leadership.py): a
+  standby's state equal to the leader's; ``nees`` (refusion.py): consistency (a warning).
 
 To add one: a function ``name(view, res)`` in one of these modules (or a new one imported
 below), decorated with ``@invariant("name")``; it reads ``view`` (``logs.checks.view``) and
@@ -30,16 +39,16 @@ from logs.checks import schedule
 from logs.checks import fusion
 from logs.checks import membership
 from logs.checks import motion
+from logs.checks import sensing
 from logs.checks import refusion
 from logs.checks import leadership
 from logs.checks.base import FAILED, INVARIANTS, OK, UNKNOWN, Result, Verdict, run_checks
 from logs.checks.view import RunView
 from swarm.kernel.errors import RecordingError, Undecided
 
-MODULES = (recording, schedule, fusion, membership, motion, refusion)
 __all__ = ["FAILED", "INVARIANTS", "OK", "UNKNOWN", "Result", "RunView", "Verdict", "check",
            "run_checks", "fusion", "leadership", "membership", "motion", "recording",
-           "refusion", "schedule"]
+           "refusion", "schedule", "sensing"]
 
 
 def check(rec, names=None) -> Verdict:

@@ -22,11 +22,11 @@ def _wrap(a: float) -> float:
 
 @invariant("speed_turn")
 def speed_turn(view, res) -> None:
-    """Between consecutive samples of each UAV of the swarm (``_own_samples``), distance
+    """Between consecutive samples of each UAV of the swarm (``own_samples``), distance
     and turn within the limits."""
     u = view.scenario.uavs
     step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
-    own, left_out = _own_samples(view)
+    own, left_out = own_samples(view)
     by_uav: dict[int, dict[int, object]] = defaultdict(dict)
     for (j, k), s in own.items():
         by_uav[j][k] = s
@@ -50,7 +50,7 @@ def speed_turn(view, res) -> None:
         if left_out else "")
 
 
-def _own_samples(view) -> tuple[dict[tuple[int, int], object], int]:
+def own_samples(view) -> tuple[dict[tuple[int, int], object], int]:
     """(uav, step) -> the sample that is the UAV's at that step, and how many were left out.
     Of a step's samples on a UAV's key the one an estimate fused is its own; on a key the
     schedule forged samples on, an unfused one is taken for a forgery (by content it cannot
@@ -95,7 +95,7 @@ def _claims(view, res) -> set[tuple[int, int]]:
     recording contradicts is a violation, not an exemption."""
     u = view.scenario.uavs
     step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
-    at, wps = _own_samples(view)[0], view.history.waypoints()
+    at, wps = own_samples(view)[0], view.history.waypoints()
     out = set()
     for e in view.history.of_kind("event"):
         ev = e.msg
@@ -127,7 +127,7 @@ def _unplanned(view, res) -> set[tuple[int, int]]:
     or its first sample (a start, a restart, a rejoin after a gap)."""
     out = _claims(view, res)
     steps_of = defaultdict(set)
-    for j, k in _own_samples(view)[0]:
+    for j, k in own_samples(view)[0]:
         steps_of[j].add(k)
     for j, steps in steps_of.items():
         out |= {(j, k) for k in steps if k - 1 not in steps}
@@ -182,3 +182,43 @@ def distance(view, res) -> None:
                              f"uavs {i} and {j} are {d:.1f} m apart at step {k}, outside "
                              f"[{u.r_min_m:g}, {u.r_max_m:g}] m")
     res.detail = f"{checked} pairs of planned positions"
+
+
+@invariant("flew_waypoint")
+def flew_waypoint(view, res) -> None:
+    """A UAV flew the feasible waypoint it was given: its sample of step k is where the
+    waypoint for k put it, when that waypoint was feasible from its pose of step k - 1 (a
+    loiter or clip claim the recording bears out, a (re)join, a step without a sample are
+    exempt: ``_unplanned``). With several waypoints for one step (a resumed fusion, a new
+    leader), the UAV may fly any of those of the highest term."""
+    u = view.scenario.uavs
+    step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
+    own, _ = own_samples(view)
+    given: dict[tuple[int, int], list] = defaultdict(list)
+    for e in view.history.of_kind("waypoint"):
+        given[(e.msg.step, e.msg.uav_id)].append(e.msg)
+    exempt = _unplanned(view, _Quiet())
+    checked = 0
+    for (j, k), mine in sorted(own.items()):
+        prev, wps = own.get((j, k - 1)), given.get((k, j))
+        if prev is None or not wps or (j, k) in exempt:
+            continue
+        top = max(w.term for w in wps)
+        feasible = [w for w in wps if w.term == top and _feasible(prev, w, step_m, max_turn)]
+        if not feasible:
+            continue
+        checked += 1
+        off = min(math.dist(w.waypoint, mine.position) for w in feasible)
+        if off > POSITION_TOL_M:
+            res.fail(k, view.key(f"uav/{j}/rss"), mine.seq,
+                     f"uav {j} was given a feasible waypoint for step {k} and measured "
+                     f"{off:.1f} m from it")
+    res.detail = f"{checked} feasible waypoints, each flown"
+
+
+class _Quiet:
+    """A result that keeps nothing: ``distance`` reports false claims, this check does not
+    report them twice."""
+
+    def fail(self, *args) -> None:
+        pass

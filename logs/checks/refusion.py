@@ -15,6 +15,12 @@ def refusion(view, res) -> None:
     names it)."""
     from logs.rerun import rerun_history
 
+    program = foreign_fusion(view)
+    if program:
+        res.detail = (f"not applicable: the fusion is a program of another language "
+                      f"({program}); its estimates are its own (the invariants of any fusion "
+                      "still hold)")
+        return
     try:
         out = rerun_history(view.history, view.scenario, view.path)
     except RecordingError as exc:
@@ -38,6 +44,15 @@ def refusion(view, res) -> None:
     if c["waypoints_not_recorded"]:
         res.cannot_see(f"{c['waypoints_not_recorded']} planned waypoints are not in the "
                        "recording, so they could not be compared")
+
+
+def foreign_fusion(view) -> str | None:
+    """The command line of the fusion, when it was a program of another language."""
+    for e in view.history.events():
+        if e.sender == "fusion" and e.kind == "start" and isinstance(e.detail, dict) and \
+                e.detail.get("program"):
+            return " ".join(map(str, e.detail["program"]))
+    return None
 
 
 def same_numerics(view) -> bool:

@@ -4,6 +4,7 @@ for real with ``swarm run`` and checked (``swarm check``), with ``--replay-check
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 import subprocess
 import time
@@ -146,6 +147,10 @@ def run_options(args, seed: int) -> list[str]:
         opts += ["--hosts", str(args.hosts)]
     if args.secure:
         opts.append("--secure")
+    for cmd in args.uav_exec or ():
+        opts += ["--uav-exec", cmd]
+    if args.fusion_exec:
+        opts += ["--fusion-exec", args.fusion_exec]
     if args.fusion_replicas > 1:
         opts += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
                  str(args.etcd_members), "--lease-ttl", "2"]
@@ -160,6 +165,8 @@ def reproduce_line(args, kinds, seed: int) -> str:
         + (["--realtime", f"--speed {args.speed}"] if args.realtime else [])
         + ([f"--hosts {args.hosts}"] if args.hosts else [])
         + (["--secure"] if args.secure else [])
+        + [f"--uav-exec {shlex.quote(c)}" for c in args.uav_exec or ()]
+        + ([f"--fusion-exec {shlex.quote(args.fusion_exec)}"] if args.fusion_exec else [])
         + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members {args.etcd_members}"]
            if args.fusion_replicas > 1 else []))
 
@@ -393,6 +400,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--secure", action="store_true",
                    help="every run with --secure (TLS, a certificate per process, access "
                         "control; over --hosts too)")
+    from swarm.commands.run import add_programs
+
+    add_programs(p)
     p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
                    help="runs with K fusion replicas (swarm run --fusion-replicas): the fusion "
                         "is hit as fusion/leader or fusion/standby")

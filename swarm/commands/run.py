@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 
-from fusion.leadership import LEASE_TTL_RANGE_S, LEASE_TTL_S
+from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, check_resources,
                                     float_in, int_at_least, load_scenario, nonneg_int)
@@ -99,6 +99,16 @@ def viewer_for(args):
     return lambda launcher, run_id, say: start_viewer(launcher, run_id, args, say)
 
 
+def add_programs(p) -> None:
+    """--uav-exec / --fusion-exec: other people's UAV or fusion, in any language."""
+    p.add_argument("--uav-exec", action="append", metavar="[J:]CMD",
+                   help="run CMD (split like a shell command line) for every UAV, or for UAV "
+                        "J only (repeatable): a program speaking the stdio protocol v1 "
+                        "(docs/design/protocol.md); 'native:CMD' joins the bus itself")
+    p.add_argument("--fusion-exec", metavar="CMD",
+                   help="run CMD as the fusion (stdio protocol v1, or 'native:CMD')")
+
+
 def print_run_summary(s: dict, stream) -> None:
     from rich.markup import escape
 
@@ -180,6 +190,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--lease-ttl", type=float_in(*LEASE_TTL_RANGE_S), metavar="S",
                    help="with replicas: the leader's lease in etcd, %g to %g s (default "
                         "%g; a failover takes ~S s)" % (*LEASE_TTL_RANGE_S, LEASE_TTL_S))
+    add_programs(p)
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="run over several machines: each service on the host the cluster file "
                         "gives it, started over ssh (see README, \"Across machines\")")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from fusion.leadership import LEASE_TTL_RANGE_S, LEASE_TTL_S
+from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, float_in,
                                     load_scenario, nonneg_float, nonneg_int, positive_float,
@@ -39,32 +39,106 @@ def cmd_router(args) -> int:
 
 def cmd_uav(args) -> int:
     from agents.uav import main
-    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.kernel.bus import StopFlag
     from swarm.runtime.launcher import as_child
 
     as_child()
+    spec = uav_spec(args)
+    return main(bus_config(spec.bus), spec, StopFlag())
+
+
+def uav_spec(args):
+    """The UAV's spec: its file (--spec, or $SWARM_SPEC), or the one its flags make."""
+    import shlex
+
+    from swarm.kernel.specs import Time, UavSpec
+
+    given = spec_file(args)
+    if given:
+        from swarm.kernel.specs import read_spec
+
+        return with_bus(read_spec(given, "uav"), args)
+    if args.id is None:
+        raise UsageError("swarm uav: give --id J (or --spec FILE)")
     sc = load_scenario(args)
-    start = tuple(args.start) if args.start else None
-    return main(config_from_args(args), sc, check_run_id(args.run_id), args.id, StopFlag(),
-                realtime=args.realtime, speed=args.speed, start=start)
+    return UavSpec(run_id=check_run_id(args.run_id), uav_id=args.id, scenario=sc.to_dict(),
+                   bus=bus_of(args), time=Time(realtime=args.realtime, speed=args.speed),
+                   start=tuple(args.start) if args.start else None,
+                   exec=shlex.split(args.exec) if args.exec else None)
+
+
+def with_bus(spec, args):
+    """The spec, with the bus its command line gives (the launcher's endpoints, a network
+    namespace's link, --secure's configuration), which wins over the file's."""
+    if args.connect or args.listen or args.zenoh_config:
+        spec.bus = bus_of(args)
+    return spec
+
+
+def spec_file(args) -> str | None:
+    import os
+
+    from swarm.kernel.specs import SPEC_ENV
+
+    return args.spec or os.environ.get(SPEC_ENV) or None
+
+
+def bus_of(args):
+    from swarm.kernel.specs import Bus
+
+    return Bus(connect=list(args.connect or []), listen=list(args.listen or []),
+               zenoh_config=args.zenoh_config)
+
+
+def bus_config(bus, mode: str = "client"):
+    from swarm.kernel.bus import make_config
+
+    return make_config(mode, connect=bus.connect, listen=bus.listen,
+                       config_file=bus.zenoh_config)
 
 
 def cmd_fusion(args) -> int:
     from fusion.service import main
-    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.kernel.bus import StopFlag
     from swarm.runtime.launcher import as_child
 
     as_child()
+    spec = fusion_spec(args)
+    return main(bus_config(spec.bus), spec, StopFlag())
+
+
+def fusion_spec(args):
+    """The fusion's spec: its file (--spec, or $SWARM_SPEC), or the one its flags make."""
+    import shlex
+
+    from swarm.kernel.specs import FusionSpec, Replica, Time, read_spec
+
+    given = spec_file(args)
+    if given:
+        spec = read_spec(given, "fusion")
+        from swarm.kernel.scenario import from_dict
+
+        check_plugins_named(spec.estimator, spec.planner, from_dict(spec.scenario, given))
+        return with_bus(spec, args)
     sc = load_scenario(args)
     check_plugins(args, sc)
-    return main(config_from_args(args), sc, check_run_id(args.run_id), args.estimator,
-                args.planner, StopFlag(), expect=args.expect, deadline_s=args.deadline,
-                realtime=args.realtime, speed=args.speed, converge_m=args.converge_m,
-                pace_s=args.pace, wait_recorder=args.wait_recorder, resume=args.resume,
-                barrier_steps=args.barrier_steps,
-                message_faults=message_fault_entries(args.message_faults),
-                etcd=args.etcd if args.standby else None, replica=args.replica,
-                lease_ttl=args.lease_ttl, etcd_tls=etcd_tls(args))
+    return FusionSpec(
+        run_id=check_run_id(args.run_id), scenario=sc.to_dict(), estimator=args.estimator,
+        planner=args.planner, bus=bus_of(args),
+        time=Time(realtime=args.realtime, speed=args.speed, pace_s=args.pace),
+        expect=args.expect, deadline_s=args.deadline, converge_m=args.converge_m,
+        wait_recorder_s=args.wait_recorder, resume=args.resume,
+        barrier_steps=list(args.barrier_steps),
+        message_faults=message_fault_entries(args.message_faults),
+        replica=Replica(etcd=args.etcd, replica=args.replica, lease_ttl_s=args.lease_ttl,
+                        etcd_tls=etcd_tls(args)) if args.standby else None,
+        exec=shlex.split(args.exec) if args.exec else None)
+
+
+def check_plugins_named(estimator: str, planner: str, scenario) -> None:
+    import argparse
+
+    check_plugins(argparse.Namespace(estimator=estimator, planner=planner), scenario)
 
 
 def etcd_tls(args):
@@ -130,7 +204,7 @@ def cmd_keep(args) -> int:
     service = args.service[1:] if args.service[:1] == ["--"] else args.service
     if not service:
         raise UsageError("keep: give the service to run after --, e.g. swarm keep -- router")
-    return keep(service, args.pidfile, args.cwd)
+    return keep(service, args.pidfile, args.cwd, program=args.program)
 
 
 def cmd_etcd(args) -> int:
@@ -153,6 +227,9 @@ def add_keep_parser(sub) -> None:
                                     "controller's ssh session (swarm run --hosts starts it)")
     p.add_argument("--pidfile", metavar="FILE", help="write '<keeper pid> <service group>'")
     p.add_argument("--cwd", metavar="DIR", help="run the service in this directory")
+    p.add_argument("--program", action="store_true",
+                   help="what follows -- is a whole command line (a node of another "
+                        "language), not swarm's arguments")
     p.add_argument("service", nargs=argparse.REMAINDER, help="-- then the service's arguments")
     p.set_defaults(func=cmd_keep)
 
@@ -179,9 +256,20 @@ def add_router_parser(sub) -> None:
     p.set_defaults(func=cmd_router)
 
 
+def add_spec(p, role: str) -> None:
+    p.add_argument("--spec", metavar="FILE.json",
+                   help=f"the {role}'s spec (swarm.kernel.specs; what swarm run writes): "
+                        "everything it needs, instead of the flags below (also $SWARM_SPEC)")
+    p.add_argument("--exec", metavar="CMD",
+                   help=f"a {role} program in any language, speaking the stdio protocol v1 "
+                        "on its stdin/stdout (docs/design/protocol.md); this process is its "
+                        "adapter on the bus")
+
+
 def add_uav_parser(sub) -> None:
     p = sub.add_parser("uav", help="one UAV agent process")
-    p.add_argument("--id", type=positive_int, required=True, metavar="J", help="UAV id (>= 1)")
+    add_spec(p, "UAV")
+    p.add_argument("--id", type=positive_int, metavar="J", help="UAV id (>= 1)")
     p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"),
                    help="start position in metres (default: the scenario's rule)")
     add_mission(p)
@@ -193,6 +281,7 @@ def add_uav_parser(sub) -> None:
 
 def add_fusion_parser(sub) -> None:
     p = sub.add_parser("fusion", help="the fusion service (estimator + planner)")
+    add_spec(p, "fusion")
     add_mission(p)
     add_zenoh(p)
     add_run_id(p, default="demo")

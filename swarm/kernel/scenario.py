@@ -192,6 +192,22 @@ class TruthChannel(msgspec.Struct, forbid_unknown_fields=True, frozen=True, omit
     pl0_db: float | None = None
 
 
+class Programs(msgspec.Struct, forbid_unknown_fields=True, frozen=True, omit_defaults=True):
+    """``[exec]``: UAVs or the fusion as programs of another language, as ``swarm run
+    --uav-exec`` / ``--fusion-exec`` (which win): the stdio protocol v1, or, for a command
+    starting ``native:``, a program that joins the bus itself (its spec in $SWARM_SPEC)."""
+
+    uav: str | None = None  # every UAV (but those of by_id)
+    fusion: str | None = None
+    by_id: dict[str, str] = msgspec.field(default_factory=dict)  # [exec.by_id] 3 = "CMD"
+
+    def entries(self) -> dict[str, str]:
+        """As ``swarm.runtime.run_specs.parse_programs`` takes them: uav, fusion, uav/J."""
+        out = {k: v for k, v in (("uav", self.uav), ("fusion", self.fusion)) if v}
+        out.update({f"uav/{j}": v for j, v in self.by_id.items()})
+        return out
+
+
 class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     channel: Channel = msgspec.field(default_factory=Channel)
     area: Area = msgspec.field(default_factory=Area)
@@ -200,6 +216,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     estimator: EstimatorModel = msgspec.field(default_factory=EstimatorModel)
     planner: PlannerModel = msgspec.field(default_factory=PlannerModel)
     truth: TruthChannel = msgspec.field(default_factory=TruthChannel)
+    exec: Programs = msgspec.field(default_factory=Programs)
 
     def __post_init__(self) -> None:
         try:

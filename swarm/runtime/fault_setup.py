@@ -165,7 +165,7 @@ class RunFaultHost:
 
     def respawn_uav(self, j: int) -> None:
         """The same UAV again (it rejoins where the fusion last saw it)."""
-        self.mission.spawn(f"uav-{j}", "uav", "--id", str(j), *self.mission.common, *self.mission.mode)
+        self.mission.spawn(f"uav-{j}", *self.mission.specs.uav(j))
 
     def restart_router(self) -> None:
         """The router again, and back only when we and the recorder are reconnected (what we

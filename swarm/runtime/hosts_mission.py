@@ -233,11 +233,13 @@ class HostsMission(Mission):
                    client_tls=self.etcd_tls_here())
             for j, h in enumerate(c.etcd_hosts, 1)], token=self.run_id[:60])
 
-    def etcd_client_args(self, r: int) -> list[str]:
+    def etcd_client_tls(self, r: int):
+        from dataclasses import astuple
+
         if self.credentials is None:
-            return []
-        tls = self.credentials.etcd_client_tls(f"fusion-{r}", self.placement(f"fusion-{r}"))
-        return ["--etcd-ca", tls.ca, "--etcd-cert", tls.cert, "--etcd-key", tls.key]
+            return None
+        return astuple(self.credentials.etcd_client_tls(f"fusion-{r}",
+                                                        self.placement(f"fusion-{r}")))
 
     def etcd_tls_here(self):
         from dataclasses import astuple

@@ -28,13 +28,16 @@ GRACE_S = 10.0
 SIGNALS = {"KILL", "STOP", "CONT", "INT", "TERM", "HUP"}
 
 
-def keep(args: list[str], pidfile: str | None, cwd: str | None = None) -> int:
+def keep(args: list[str], pidfile: str | None, cwd: str | None = None,
+         program: bool = False) -> int:
+    """``program``: ``args`` is a whole command line (a node that joins the bus itself), not
+    the arguments of ``swarm``."""
     from swarm.runtime.launcher import PARENT_ENV
 
     if cwd:
         os.chdir(cwd)  # the run's directory on this host: the service's paths are relative
     env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
-    child = subprocess.Popen([*swarm_command(), *args],
+    child = subprocess.Popen([*(() if program else swarm_command()), *args],
                              stdin=subprocess.DEVNULL, env=env, start_new_session=True)
     pid_path = Path(pidfile) if pidfile else None
     if pid_path is not None:

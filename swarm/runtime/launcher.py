@@ -92,7 +92,8 @@ class Launcher:
 
     def spawn(self, name: str, *args: str, zenoh_args: bool = True, wrap=None, connect=None,
               env=None, remote=None, pidfile: str | None = None,
-              cwd: str | None = None, fork: bool = False) -> Child:
+              cwd: str | None = None, fork: bool = False,
+              program: list[str] | None = None) -> Child:
         """Start ``swarm <args>`` as child ``name``: in its own process group, dying with us.
 
         ``wrap``: an argv prefix (``ip netns exec NS``: the child in a network namespace,
@@ -101,7 +102,11 @@ class Launcher:
         on that host under ``swarm keep`` (``pidfile`` there), over one ssh session that it
         dies with; its output comes back into the run's log, each line prefixed with the
         host's name; ``cwd``: the directory it runs in there. ``fork``: forked from the
-        zygote (when one runs and the child needs no wrapper) instead of a new interpreter."""
+        zygote (when one runs and the child needs no wrapper) instead of a new interpreter.
+        ``program``: not ``swarm`` but this command line (a node that joins the bus itself:
+        its spec in its environment says how)."""
+        if program is not None:
+            return self._spawn_program(name, program, wrap, env, remote, pidfile, cwd)
         tail = list(args)
         config = self.config_of(name)
         if config is not None:
@@ -138,6 +143,22 @@ class Launcher:
         if identity not in self.configs:
             raise SwarmError(f"--secure: no certificate was made for {name}")
         return self.configs[identity]
+
+    def _spawn_program(self, name, program, wrap, env, remote, pidfile, cwd) -> Child:
+        if remote is not None:
+            return self._spawn_remote(name, list(program), remote, env or {},
+                                      [*(["--pidfile", pidfile] if pidfile else []),
+                                       *(["--cwd", cwd] if cwd else []), "--program"])
+        argv = [*(wrap or []), *program]
+        child = Child(name, argv)
+        log = open(self.log_path, "ab")
+        child.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
+                                      env=dict(os.environ, **{PARENT_ENV: str(os.getpid())},
+                                               **(env or {})),
+                                      start_new_session=True)
+        log.close()
+        self.children.append(child)
+        return child
 
     def _spawn_remote(self, name, tail, remote, env, keep_args) -> Child:
         import threading

@@ -58,6 +58,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.scen_path = self.files.scen_path
         self.log_path = self.files.log_path
         self.journal_dir = self.out / f".{self.run_id}.journals"
+        self.spec_dir = self.out / f".{self.run_id}.specs"
         self.keys = Keys(self.run_id)
         self.me = Sender(self.run_id, "launcher")
         self.human = sys.stderr if args.json else sys.stdout
@@ -94,6 +95,16 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
                                  ",".join(map(str, self.schedule.barrier_steps))]
         if self.schedule is not None and self.schedule.in_fusion:
             self.fusion_args += ["--message-faults", str(args.faults)]
+        from swarm.runtime.run_specs import parse_programs
+
+        # --uav-exec / --fusion-exec (and the scenario's [exec]): programs of other languages
+        self.programs = parse_programs(getattr(args, "uav_exec", None) or (),
+                                       getattr(args, "fusion_exec", None),
+                                       scenario.exec.entries(), scenario.uavs.count)
+        if self.programs.fusion and self.replicas > 1:
+            raise UsageError("--fusion-exec with --fusion-replicas: a program of another "
+                             "language runs as the one fusion (replicas are the built-in's)")
+        self.specs = None  # swarm.runtime.run_specs.RunSpecs, once the run's files exist
 
     # -- the sequence ---------------------------------------------------------------------------
     def run(self) -> int:
@@ -149,6 +160,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.scen_path.write_text(to_toml(self.sc))
         self.log_path.write_text("")
         self.journal_dir.mkdir(exist_ok=True)
+        self.specs = self.make_specs(self.write_local_spec)
         if not args.connect:
             scheme = "tls" if args.secure else "tcp"
             self.endpoints = [f"{scheme}/127.0.0.1:{free_port()}"]
@@ -166,6 +178,29 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
             self.own_config = configs["launcher"]
         if self.supervisor is not None:  # connected first (--connect): it supervises these
             self.supervisor.launcher = self.launcher
+
+    def make_specs(self, write):
+        """The role specs of this run's UAVs and fusion, written by ``write``."""
+        from swarm.runtime.run_specs import RunSpecs
+
+        entries = []
+        if self.schedule is not None and self.schedule.in_fusion:
+            from swarm.kernel import toml_files
+
+            path = self.args.faults
+            entries = list(toml_files.parse(toml_files.read_text(path, "fault schedule",
+                                                                 UsageError),
+                                            str(path), UsageError).get("fault", []))
+        barriers = tuple(self.schedule.barrier_steps) if (
+            self.schedule is not None and not self.args.realtime) else ()
+        return RunSpecs(self.run_id, self.sc, self.args, write, self.programs, barriers,
+                        entries)
+
+    def write_local_spec(self, name: str, data: bytes) -> str:
+        from swarm.kernel.files import write_atomic
+
+        self.spec_dir.mkdir(exist_ok=True)
+        return str(write_atomic(self.spec_dir / f"{name}.json", data))
 
     def spawn(self, name: str, *args: str):
         """A child of the run: in its own network namespace when the schedule has network
@@ -187,7 +222,24 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
 
             env[CLOCK_FILE_ENV] = str(clock_file(self.out, self.run_id, int(name[4:])))
         fork = name.startswith("uav-") and getattr(self.args, "fork_uavs", False)
+        if self.specs is not None and self.specs.native(name):
+            return self.spawn_native(name, args, wrap, connect, env)
         return self.launcher.spawn(name, *args, wrap=wrap, connect=connect, env=env, fork=fork)
+
+    def spawn_native(self, name: str, args, wrap, connect, env):
+        """A program that joins the bus itself: started bare, its spec in $SWARM_SPEC (the
+        one ``args`` names), with the endpoints the launcher would have given it."""
+        from swarm.kernel.specs import SPEC_ENV, Bus, encode_spec, read_spec
+
+        path = args[list(args).index("--spec") + 1]
+        spec = read_spec(path, name.split("-")[0])
+        spec.bus = Bus(connect=list(connect or self.endpoints),
+                       zenoh_config=self.launcher.config_of(name))
+        spec.journal = env.get("SWARM_JOURNAL")
+        spec.clock_file = env.get("SWARM_CLOCK_FILE")
+        self.specs.write(name, encode_spec(spec))
+        return self.launcher.spawn(name, program=self.specs.native_argv(name), wrap=wrap,
+                                   env={**env, SPEC_ENV: path})
 
     def control(self, action: str, at_step: int, **fields) -> None:
         from swarm.kernel.messages import Control, encode
@@ -310,10 +362,10 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         if self.replicas > 1:
             self.start_replicas()
             return
-        self.spawn("fusion", "fusion", *self.fusion_args, "--expect", str(self.sc.uavs.count))
+        self.spawn("fusion", *self.specs.fusion(expect=self.sc.uavs.count))
 
     def restart_fusion(self) -> None:
-        self.spawn("fusion", "fusion", *self.fusion_args, "--resume")
+        self.spawn("fusion", *self.specs.fusion(resume=True))
 
     def follow_mission(self) -> None:
         """Until the final estimate: supervise, show progress, fail on a stalled mission."""
@@ -375,6 +427,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         if self.etcd is not None:
             self.etcd.stop()
         shutil.rmtree(self.journal_dir, ignore_errors=True)
+        shutil.rmtree(self.spec_dir, ignore_errors=True)
         if self.schedule is not None:
             from swarm.runtime.fault_setup import clock_dir
 

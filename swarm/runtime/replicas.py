@@ -53,14 +53,16 @@ class ReplicaSet:
         self.launcher.children.append(Child(f"etcd-{j}", [], m.proc))
 
     def spawn_replica(self, r: int, resume: bool = False):
-        return self.spawn(f"fusion-{r}", "fusion", *self.fusion_args, "--expect",
-                          str(self.sc.uavs.count), "--standby", "--etcd", self.etcd_url(r),
-                          "--replica", str(r), "--lease-ttl", str(self.args.lease_ttl),
-                          *self.etcd_client_args(r), *(["--resume"] if resume else []))
+        from swarm.kernel.specs import Replica
 
-    def etcd_client_args(self, r: int) -> list[str]:
-        """Replica ``r``'s TLS files for etcd, as flags (none: plain HTTP)."""
-        return []
+        replica = Replica(etcd=self.etcd_url(r), replica=r, lease_ttl_s=self.args.lease_ttl,
+                          etcd_tls=self.etcd_client_tls(r))
+        return self.spawn(f"fusion-{r}", *self.specs.fusion(
+            f"fusion-{r}", expect=self.sc.uavs.count, resume=resume, replica=replica))
+
+    def etcd_client_tls(self, r: int):
+        """Replica ``r``'s TLS files for etcd (None: plain HTTP)."""
+        return None
 
     def etcd_tls_here(self):
         """(CA, certificate, key) this controller shows etcd (None: plain HTTP)."""

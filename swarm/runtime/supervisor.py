@@ -16,6 +16,7 @@ and not restarted until released.
 from __future__ import annotations
 
 from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError
+from swarm.kernel.stdio import EXIT_PROTOCOL
 
 CORE = ("router", "recorder", "fusion")
 
@@ -59,16 +60,26 @@ class Supervisor:
         self.planned.add(name)
 
     def check_fatal(self) -> None:
-        """Raise if a core child died and nobody will restart it (used while waiting)."""
+        """Raise if a core child died and nobody will restart it (used while waiting), or a
+        program of another language broke the stdio protocol (its adapter exits so)."""
+        self.check_protocol()
         for c in self.launcher.died():
             if c.name in CORE and c.name not in self.held:
                 command = "record" if c.name == "recorder" else c.name
                 raise SwarmError(f"{c.name} died (exit code {c.proc.returncode}): "
                                  f"{self.child_error(command)}")
 
+    def check_protocol(self) -> None:
+        """A program that broke the stdio protocol ends the run, named (not restarted: it
+        would break it again)."""
+        for c in self.launcher.died():
+            if c.proc.returncode == EXIT_PROTOCOL:
+                raise SwarmError(f"{c.name}: {self.child_error(c.name.split('-')[0])}")
+
     def tend(self) -> bool:
         """Restart or report whoever died; True when the fusion was restarted."""
         restarted = False
+        self.check_protocol()
         fusion = self.launcher.find_last("fusion")
         if (fusion is not None and "fusion" not in self.held and fusion.proc.poll() is not None
                 and not fusion.expected_exit):

@@ -22,7 +22,7 @@ class UavStart:
         for k in range(0, n, UAV_WAVE):
             wave = ids[k:k + UAV_WAVE]
             for j in wave:
-                self.spawn(f"uav-{j}", "uav", "--id", str(j), *self.common, *self.mode)
+                self.spawn(f"uav-{j}", *self.specs.uav(j))
             self.watch.check = self.check_starting
             try:
                 self.watch.wait_alive([f"uav/{j}" for j in wave], 30.0 + 0.5 * len(wave),

@@ -1,0 +1,126 @@
+"""The role specs of one run's processes (``swarm.kernel.specs``), made once and written where
+each process reads them: the mission's spec folder here, or a host's run directory (a cluster
+run). A service is started as ``swarm uav --spec FILE`` / ``swarm fusion --spec FILE``; how
+it reaches the bus (endpoints, its network namespace's link, --secure's configuration) is
+the launcher's, given on the same command line, and wins over the spec's.
+
+``--uav-exec``, ``--fusion-exec`` (and the scenario's or the cluster file's ``[exec]``) put
+a program of another language in a UAV's or the fusion's place: its spec carries the
+program's command line, and the service is its adapter (the stdio protocol v1).
+"""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass, field
+from typing import Callable
+
+from swarm.kernel.errors import UsageError
+from swarm.kernel.specs import FusionSpec, Replica, Time, UavSpec, encode_spec
+
+NATIVE = "native:"  # a program that joins the bus itself ($SWARM_SPEC): no adapter
+
+
+@dataclass
+class Programs:
+    """Which UAVs and fusion are programs of another language (argv lists), and which speak
+    the native protocol themselves."""
+
+    uav: list[str] | None = None  # every UAV without its own
+    uavs: dict[int, list[str]] = field(default_factory=dict)  # UAV J's own
+    fusion: list[str] | None = None
+    native: set[str] = field(default_factory=set)  # child names started bare
+
+    def of_uav(self, j: int) -> list[str] | None:
+        return self.uavs.get(j, self.uav)
+
+    @property
+    def any(self) -> bool:
+        return bool(self.uav or self.uavs or self.fusion)
+
+
+def parse_programs(uav_exec=(), fusion_exec=None, defaults: dict | None = None,
+                   uavs: int = 0, source: str = "--uav-exec") -> Programs:
+    """``--uav-exec 'CMD'`` (every UAV), ``--uav-exec '3:CMD'`` (UAV 3; repeatable),
+    ``--fusion-exec 'CMD'``; ``defaults`` (the scenario's or cluster file's ``[exec]``:
+    ``uav``, ``fusion``, ``uav/J``) fill in what the flags leave. A command starting
+    ``native:`` joins the bus itself. One line naming the flag for a bad one."""
+    p = Programs()
+    entries = [(k, v, "[exec]") for k, v in (defaults or {}).items()]
+    entries += [("uav", v, source) for v in uav_exec or ()]
+    if fusion_exec:
+        entries.append(("fusion", fusion_exec, "--fusion-exec"))
+    for key, text, where in entries:
+        if key == "uav" and where == source and ":" in text.split()[0] and \
+                text.split(":", 1)[0].isdigit():
+            j, text = text.split(":", 1)
+            key = f"uav/{int(j)}"
+        native = text.strip().startswith(NATIVE)
+        argv = shlex.split(text.strip()[len(NATIVE):] if native else text)
+        if not argv:
+            raise UsageError(f"{where}: {text!r} is no command")
+        if key == "fusion":
+            p.fusion = argv
+            if native:
+                p.native.add("fusion")
+        elif key == "uav":
+            p.uav = argv
+            if native:
+                p.native.add("uav")
+        elif key.startswith("uav/") and key[4:].isdigit():
+            j = int(key[4:])
+            if uavs and not 1 <= j <= uavs:
+                raise UsageError(f"{where}: uav {j}: the run has UAVs 1..{uavs}")
+            p.uavs[j] = argv
+            if native:
+                p.native.add(f"uav-{j}")
+        else:
+            raise UsageError(f"{where}: {key!r} is not uav, uav/J or fusion")
+    return p
+
+
+@dataclass
+class RunSpecs:
+    """Makes and writes the specs of a mission's UAVs and fusion. ``write(name, data)``
+    puts a spec where its process will read it and returns that path."""
+
+    run_id: str
+    scenario: object
+    args: object  # the run's options (time mode, fusion loop, estimator and planner)
+    write: Callable[[str, bytes], str]
+    programs: Programs = field(default_factory=Programs)
+    barrier_steps: tuple[int, ...] = ()
+    message_faults: list = field(default_factory=list)
+
+    def time(self) -> Time:
+        a = self.args
+        return Time(realtime=bool(a.realtime), speed=float(a.speed), pace_s=float(a.pace))
+
+    def uav(self, j: int) -> list[str]:
+        """The command line (after ``swarm``) of UAV ``j``."""
+        spec = UavSpec(run_id=self.run_id, uav_id=j, scenario=self.scenario.to_dict(),
+                       time=self.time(), exec=self.programs.of_uav(j))
+        return ["uav", "--spec", self.write(f"uav-{j}", encode_spec(spec))]
+
+    def fusion(self, name: str = "fusion", *, expect: int = 0, resume: bool = False,
+               replica: Replica | None = None) -> list[str]:
+        a = self.args
+        spec = FusionSpec(run_id=self.run_id, scenario=self.scenario.to_dict(),
+                          estimator=a.estimator, planner=a.planner, time=self.time(),
+                          expect=expect, deadline_s=float(a.deadline), converge_m=a.converge_m,
+                          resume=resume, barrier_steps=list(self.barrier_steps),
+                          message_faults=list(self.message_faults), replica=replica,
+                          exec=self.programs.fusion)
+        return ["fusion", "--spec", self.write(name, encode_spec(spec))]
+
+    def native(self, name: str) -> bool:
+        """Whether child ``name`` is a program that joins the bus itself."""
+        kind = name.split("-")[0]
+        return name in self.programs.native or (kind == "uav" and "uav" in
+                                                self.programs.native and
+                                                int(name[4:]) not in self.programs.uavs)
+
+    def native_argv(self, name: str) -> list[str]:
+        if name.startswith("uav-"):
+            return self.programs.of_uav(int(name[4:]))
+        return self.programs.fusion
