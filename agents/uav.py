@@ -187,8 +187,8 @@ def main(config, spec, stop: StopFlag) -> int:
             pubs[kind].put(data)
 
         pose, last_seq = _previous_life(session, keys, uav_id)
-        if start is None and pose is not None:  # a restarted UAV rejoins where it was
-            start, heading = pose
+        if pose is not None:  # a restarted UAV rejoins where the fusion last saw it (the
+            start, heading = pose  # spec's start is a fresh UAV's)
         if spec.exec:
             from agents.stdio_uav import StdioUav
 

@@ -216,8 +216,26 @@ def cmd_etcd(args) -> int:
 
 def add_parsers(sub) -> None:
     for add in (add_keep_parser, add_etcd_parser, add_router_parser, add_uav_parser,
-                add_fusion_parser, add_inject_parser, add_record_parser):
+                add_fusion_parser, add_inject_parser, add_record_parser, add_spec_parser):
         add(sub)
+
+
+def cmd_spec(args) -> int:
+    import json
+
+    from swarm.kernel.specs import json_schema
+
+    print(json.dumps(json_schema(args.role), indent=1))
+    return 0
+
+
+def add_spec_parser(sub) -> None:
+    from swarm.kernel.specs import SPECS
+
+    p = sub.add_parser("spec", help="the JSON Schema of a role's spec (what a node of another "
+                                    "language is handed in $SWARM_SPEC)")
+    p.add_argument("--schema", dest="role", choices=sorted(SPECS), required=True)
+    p.set_defaults(func=cmd_spec)
 
 
 def add_keep_parser(sub) -> None:

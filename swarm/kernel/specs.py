@@ -50,6 +50,7 @@ class UavSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     time: Time = msgspec.field(default_factory=Time)
     start: tuple[float, float] | None = None  # default: the scenario's start of this id
     heading: float | None = None  # radians, counter-clockwise from +x (default: to the centre)
+    source: tuple[float, float] | None = None  # the truth it measures (default: the seed's)
     journal: str | None = None  # where it keeps what it published (a restart reads it)
     clock_file: str | None = None  # a clock fault's offset (real time)
     exec: list[str] | None = None  # a program in another language (the stdio protocol)

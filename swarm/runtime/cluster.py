@@ -12,6 +12,9 @@ port = 7447                          # the port of every host's router (etcd: po
 [bus]                                # optional
 secure = true                        # TLS, a certificate per process, access control
 
+[exec]                               # optional: other people's programs (the stdio protocol)
+uav = "node /opt/mine/uav.js"        # every UAV ("uav/3" = ...: one of them), or fusion = ...
+
 [[host]]
 name = "a"                           # [a-z][a-z0-9-]*, unique
 ssh = "root@198.18.5.1"              # the ssh destination; "local": this machine, no ssh
@@ -95,6 +98,7 @@ class Cluster:
     port: int = 7447
     source: str = "cluster"
     secure: bool = False  # TLS links, certificates, access control ([bus] secure)
+    programs: dict = field(default_factory=dict, compare=False)  # [exec]: uav, fusion, uav/J
     names: dict = field(default_factory=dict, compare=False)  # name -> Host
 
     def __post_init__(self):
@@ -200,10 +204,16 @@ def _host(e, i: int, source: str) -> Host:
 def parse(data: dict, source: str = "cluster") -> Cluster:
     if not isinstance(data, dict):
         raise UsageError(f"{source}: not a cluster file")
-    extra = set(data) - {"ssh", "bus", "host"}
+    extra = set(data) - {"ssh", "bus", "exec", "host"}
     if extra:
         raise UsageError(f"{source}: unknown key {sorted(extra)[0]!r} (a cluster file has "
-                         "[ssh], [bus] and [[host]] tables)")
+                         "[ssh], [bus], [exec] and [[host]] tables)")
+    programs = data.get("exec", {})
+    if not isinstance(programs, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) and (
+                k in ("uav", "fusion") or (k.startswith("uav/") and k[4:].isdigit()))
+            for k, v in programs.items()):
+        _fail(source, "exec", "must map uav, fusion or \"uav/J\" to a command line")
     bus = data.get("bus", {})
     if not isinstance(bus, dict):
         _fail(source, "bus", "must be a table")
@@ -236,7 +246,7 @@ def parse(data: dict, source: str = "cluster") -> Cluster:
     hosts = [_host(e, i, source) for i, e in enumerate(entries, 1)]
     _check_whole(hosts, source)
     return Cluster(tuple(hosts), options, tuple(shlex.split(swarm)), workdir, port, source,
-                   secure)
+                   secure, dict(programs))
 
 
 def _check_whole(hosts: list[Host], source: str) -> None:

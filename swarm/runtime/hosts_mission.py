@@ -39,6 +39,13 @@ class HostsMission(Mission):
             raise UsageError("--hosts starts its own routers: it takes no --connect")
         super().__init__(args, scenario, progress, viewer)
         self.credentials = None  # --secure: swarm.runtime.cluster_security
+        if self.cluster.programs:  # the cluster file's [exec], under the flags
+            from swarm.runtime.run_specs import parse_programs
+
+            self.programs = parse_programs(getattr(args, "uav_exec", None) or (),
+                                           getattr(args, "fusion_exec", None),
+                                           {**scenario.exec.entries(), **self.cluster.programs},
+                                           scenario.uavs.count)
         c = self.cluster
         self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
         self.dirs = {h.name: c.run_dir(self.run_id, h.name) for h in c.hosts}
@@ -113,10 +120,18 @@ class HostsMission(Mission):
         if self.args.faults:
             files[self.remote_paths[str(self.args.faults)]] = Path(self.args.faults).read_bytes()
         self.start_guardian()  # (from here a dead controller's hosts are cleaned)
+        self.specs = self.make_specs(self.write_remote_spec)
         self.on_hosts(lambda r: [r.put(data, f"{self.dirs[r.name]}/{name}")
                                  for name, data in files.items()])
         if self.args.secure:
             self.make_credentials()
+
+    def write_remote_spec(self, name: str, data: bytes) -> str:
+        """A spec into the run's directory of the host that runs ``name`` (the service runs
+        there: the path it is given is relative)."""
+        h = self.placement(name)
+        self.remotes[h.name].put(data, f"{self.dirs[h.name]}/specs/{name}.json")
+        return f"specs/{name}.json"
 
     def make_credentials(self) -> None:
         """--secure: the run's certificates made here, each host sent its own over ssh, and

@@ -98,7 +98,7 @@ def script(swarm: list[str], want: str, run_dir: str, workdir: str, host: str,
     lines += [f"echo {MARK} tools",
               f"if [ -e {d} ] && [ {int(overwrite)} = 0 ]; then echo '{MARK} dir in-use'; "
               "exit 0; fi",
-              f"E=$(rm -rf {d} 2>&1 && mkdir -p {d}/pids {d}/journals {d}/clock 2>&1 && "
+              f"E=$(rm -rf {d} 2>&1 && mkdir -p {d}/pids {d}/journals {d}/clock {d}/specs 2>&1 && "
               f"printf '%s\\n' {q(owner_line())} > {d}/owner 2>&1) || "
               f'{{ echo "{MARK} dir failed $E" | head -n 1; exit 0; }}',
               f"echo {MARK} dir ok",

@@ -98,8 +98,15 @@ class RunSpecs:
 
     def uav(self, j: int) -> list[str]:
         """The command line (after ``swarm``) of UAV ``j``."""
-        spec = UavSpec(run_id=self.run_id, uav_id=j, scenario=self.scenario.to_dict(),
-                       time=self.time(), exec=self.programs.of_uav(j))
+        from swarm.kernel.channel import draw_source
+        from swarm.kernel.scenario import start_position
+
+        sc = self.scenario
+        start = start_position(sc, j)
+        spec = UavSpec(run_id=self.run_id, uav_id=j, scenario=sc.to_dict(), time=self.time(),
+                       start=start, heading=sc.start_heading(start),
+                       source=tuple(float(v) for v in draw_source(sc.run.seed, sc.area)),
+                       exec=self.programs.of_uav(j))
         return ["uav", "--spec", self.write(f"uav-{j}", encode_spec(spec))]
 
     def fusion(self, name: str = "fusion", *, expect: int = 0, resume: bool = False,
