@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 from agents.kinematics import follow
-from agents.uav import UavAgent
+from agents.agent import UavAgent
 from swarm.kernel.messages import RssSample
 from swarm.kernel.stdio import PROTOCOL, ProtocolViolation, StdioProgram, integer, number, point
 

@@ -18,146 +18,15 @@ from __future__ import annotations
 import math
 import time
 
-import msgspec
-
+from agents.agent import UavAgent
 from agents.clock import Clock
 from agents.journal import Journal
-from agents.kinematics import follow, loiter
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
                               refuse_if_live, reliable_publisher)
-from swarm.kernel.channel import draw_source, measure
-from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
+from swarm.kernel.messages import Keys, encode
 from swarm.kernel.timemode import RealTime, time_mode
 
-
-class UavAgent:
-    """The UAV's state machine, free of I/O except through ``publish``."""
-
-    def __init__(self, scenario, run_id: str, uav_id: int, publish, start=None, heading=None):
-        self.sc = scenario
-        self.run = run_id
-        self.id = uav_id
-        self.publish = publish  # publish(kind, message)
-        self.keys = Keys(run_id)
-        self.me = Sender(run_id, f"uav/{uav_id}")
-        self.truth = draw_source(scenario.run.seed, scenario.area)
-        self.sensor_ch = scenario.sensor_channel  # [truth] on [channel]: what it measures with
-        pos = start if start is not None else scenario.start_positions().get(uav_id)
-        if pos is None:
-            from swarm.kernel.scenario import start_position
-
-            pos = start_position(scenario, uav_id)
-        self.pos = (float(pos[0]), float(pos[1]))
-        self.heading = float(heading) if heading is not None else scenario.start_heading(self.pos)
-        self.command: Waypoint | None = None
-        self.clock = Clock()
-        self.step = 0  # last step measured
-        self.rejected = 0
-        # What a restarted fusion needs to resume exactly: our samples, and which were fused.
-        self.samples: list[RssSample] = []
-        self.events: list[Event] = []
-        self.fused: dict[int, int] = {}  # step -> seq of our sample fused at that step
-        self.last_fusion_seq = 0
-        self.term = 0  # the highest leader term seen: orders of an older one are fenced off
-        self.flown_term = 0  # the term of the waypoint flown to the pose now
-
-    # -- outgoing ---------------------------------------------------------------------------
-    def event(self, kind: str, text: str, **detail) -> None:
-        ev = Event(run=self.run, sender=self.me.sender, step=self.step, seq=self.me.next(),
-                   t_wall=time.time(), kind=kind, text=text, detail=detail)
-        self.events.append(ev)  # kept, like the samples, for a recorder that missed them
-        self.publish("event", ev)
-
-    def measure_and_publish(self, step: int) -> None:
-        self.step = step
-        z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
-        sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
-                           t_wall=self.clock.now(), uav_id=self.id, position=self.pos,
-                           heading=self.heading, rss_db=z, term=self.flown_term)
-        self.samples.append(sample)
-        self.publish("rss", sample)
-
-    def history(self) -> bytes:
-        """Reply to ``uav/J/history``: our samples and which steps fused them."""
-        return msgspec.json.encode({"uav_id": self.id, "samples": self.samples,
-                                    "events": [encode(e).decode() for e in self.events],
-                                    "fused": {str(k): v for k, v in self.fused.items()},
-                                    "last_fusion_seq": self.last_fusion_seq,
-                                    "pose": [*self.pos, self.heading]})
-
-    # -- incoming ---------------------------------------------------------------------------
-    def reject(self, kind: str, text: str) -> None:
-        """Count a rejected input; report it (the first 50, then every 100th)."""
-        self.rejected += 1
-        if self.rejected <= 50 or self.rejected % 100 == 0:
-            self.event("reject", f"uav {self.id}: {text}"[:300], reason=kind,
-                       count=self.rejected)
-
-    def on_waypoint(self, payload: bytes) -> None:
-        try:
-            wp = decode(payload, Waypoint)
-        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.reject("malformed", f"malformed waypoint: {exc}")
-            return
-        if wp.uav_id != self.id or wp.run != self.run or wp.sender != "fusion" or not (
-                math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
-            self.reject("invalid", f"waypoint rejected (sender {wp.sender!r}, uav {wp.uav_id})")
-            return
-        if wp.term < self.term:
-            self.reject("fenced", f"waypoint of term {wp.term} after term {self.term}: an "
-                                  "old leader's order, not applied")
-            return
-        self.term = wp.term
-        if wp.step <= self.step:
-            return  # for a step already flown: a resumed fusion's copy of what it sent before
-        if self.command is not None and self.command.step == wp.step and \
-                self.command.term > wp.term:
-            return
-        self.command = wp
-
-    def on_estimate(self, payload: bytes):
-        """The fusion's estimate (our tick), or None for anything that is not one."""
-        try:
-            est = decode(payload, Estimate)
-        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.reject("malformed", f"malformed estimate: {exc}")
-            return None
-        if est.sender != "fusion" or est.run != self.run:
-            self.reject("invalid", f"estimate from {est.sender!r} of run {est.run!r}")
-            return None
-        if est.term < self.term:
-            self.reject("fenced", f"estimate of term {est.term} after term {self.term}")
-            return None
-        self.term = est.term
-        for ref in est.fused:
-            if ref.uav_id == self.id:
-                self.fused[est.step] = ref.seq
-        self.last_fusion_seq = max(self.last_fusion_seq, est.seq)
-        return est
-
-    def finish(self) -> None:
-        """The mission is over (a body in another program is told so here)."""
-
-    def close(self) -> None:
-        """Whatever way the UAV ends: nothing of it may outlive it (a program: killed)."""
-
-    def advance_to(self, step: int) -> None:
-        """Fly to the pose of ``step``: the command for that step if there is one, else loiter."""
-        u = self.sc.uavs
-        step_m, turn = u.step_m, math.radians(u.max_turn_deg)
-        cmd = self.command
-        if cmd is not None and cmd.step == step:
-            self.flown_term = cmd.term
-            self.pos, self.heading, problem = follow(self.pos, self.heading, cmd.waypoint,
-                                                     cmd.heading, step_m, turn)
-            if problem:
-                self.event("clip", f"uav {self.id}: command for step {step} clipped: {problem}",
-                           reason=problem, for_step=step)
-        else:
-            self.pos, self.heading = loiter(self.pos, self.heading, step_m, turn)
-            self.event("loiter", f"uav {self.id}: no command for step {step}, loitering",
-                       for_step=step)
-        self.command = None
+__all__ = ["UavAgent", "main"]  # (the agent lives in agents.agent; tests import it here)
 
 
 def main(config, spec, stop: StopFlag) -> int:
@@ -168,7 +37,6 @@ def main(config, spec, stop: StopFlag) -> int:
 
     scenario = from_dict(spec.scenario, "spec")
     run_id, uav_id = spec.run_id, spec.uav_id
-    start, heading = spec.start, spec.heading
     session = open_session(config)
     keys = Keys(run_id)
     inbox = Inbox()
@@ -186,21 +54,7 @@ def main(config, spec, stop: StopFlag) -> int:
             journal.append(kind, data)  # first: what is on the bus is on file
             pubs[kind].put(data)
 
-        pose, last_seq = _previous_life(session, keys, uav_id)
-        if pose is not None:  # a restarted UAV rejoins where the fusion last saw it (the
-            start, heading = pose  # spec's start is a fresh UAV's)
-        if spec.exec:
-            from agents.stdio_uav import StdioUav
-
-            agent = StdioUav(scenario, run_id, uav_id, publish, start=start, heading=heading,
-                             argv=spec.exec)
-        else:
-            agent = UavAgent(scenario, run_id, uav_id, publish, start=start, heading=heading)
-        if spec.clock_file:
-            agent.clock = Clock(spec.clock_file)
-        agent.samples, agent.events = journal.earlier()  # what our earlier lives published
-        mine = [m.seq for m in (*agent.samples, *agent.events)]
-        agent.me.seq = max([last_seq, *mine])  # (uav, seq) stays unique across restarts
+        agent = _agent(spec, scenario, publish, journal, _previous_life(session, keys, uav_id))
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
                 session.declare_subscriber(keys.estimate, inbox.callback("est"))]
         queryable = session.declare_queryable(keys.history(uav_id),
@@ -224,6 +78,29 @@ def main(config, spec, stop: StopFlag) -> int:
         journal.close()
         session.close()
     return stop.exit_code
+
+
+def _agent(spec, scenario, publish, journal, previous) -> UavAgent:
+    """The UAV as its spec says (a program of another language: its adapter), where its
+    previous life was (a restart rejoins where the fusion last saw it; the spec's start is a
+    fresh UAV's), continuing that life's sequence numbers and journal."""
+    (pose, last_seq), start, heading = previous, spec.start, spec.heading
+    if pose is not None:
+        start, heading = pose
+    if spec.exec:
+        from agents.stdio_uav import StdioUav
+
+        agent = StdioUav(scenario, spec.run_id, spec.uav_id, publish, start=start,
+                         heading=heading, argv=spec.exec)
+    else:
+        agent = UavAgent(scenario, spec.run_id, spec.uav_id, publish, start=start,
+                         heading=heading)
+    if spec.clock_file:
+        agent.clock = Clock(spec.clock_file)
+    agent.samples, agent.events = journal.earlier()  # what our earlier lives published
+    mine = [m.seq for m in (*agent.samples, *agent.events)]
+    agent.me.seq = max([last_seq, *mine])  # (uav, seq) stays unique across restarts
+    return agent
 
 
 def _previous_life(session, keys: Keys, uav_id: int):

@@ -308,10 +308,8 @@ def main(config, spec, stop: StopFlag) -> int:
                            f"a fusion of run {run_id}")
         t = spec.time
         mode = time_mode(t.realtime, scenario.uavs.period_s, t.speed, t.pace_s)
-        if spec.exec:
-            from fusion.stdio_engine import StdioEngine
-
-            engine = StdioEngine(scenario, run_id, spec.exec)
+        engine = _foreign_engine(spec, scenario)
+        if engine is not None:
             estimator = planner = engine.estimator_name
         svc = FusionService(session, scenario, run_id, estimator, planner, spec.deadline_s,
                             mode, spec.converge_m, barrier_steps=spec.barrier_steps,
@@ -333,22 +331,10 @@ def main(config, spec, stop: StopFlag) -> int:
                                                         history=True)]
         if svc.barriers:
             subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
-        if spec.wait_recorder_s > 0:
-            _wait_token(session, f"{keys.prefix}/alive/recorder/*", spec.wait_recorder_s, stop)
-        if spec.resume:  # collect the tokens that are there, whatever their number
-            svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
-        else:
-            svc.wait_for_members(spec.expect, timeout=60.0)
-        resumed = svc.resume() if spec.resume else None
+        resumed = _gather_members(svc, spec, session, stop)
         queryables = svc.declare_queryables(session)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
-        svc.t0 = time.time() + mode.start_delay_s
-        svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
-                           f"{mode.label}"
-                           + (f", resumed at step {svc.step}" if resumed else ""),
-                  members=sorted(svc.members), resumed=bool(resumed),
-                  numerics=fingerprint(),  # (what "bit for bit" is measured against)
-                  program=list(spec.exec or []))  # (a fusion in another language: its own)
+        _say_start(svc, spec, mode, estimator, planner, resumed)
         done = False
         if resumed:
             done = svc.republish_tick(stop)
@@ -365,6 +351,36 @@ def main(config, spec, stop: StopFlag) -> int:
             engine.close()
         session.close()
     return stop.exit_code
+
+
+def _foreign_engine(spec, scenario):
+    """A program of another language behind the stdio protocol (None: the built-in)."""
+    if not spec.exec:
+        return None
+    from fusion.stdio_engine import StdioEngine
+
+    return StdioEngine(scenario, spec.run_id, spec.exec)
+
+
+def _gather_members(svc, spec, session, stop):
+    """Before step 1: the recorder (if asked), the members; a resumed fusion's state."""
+    keys = svc.keys
+    if spec.wait_recorder_s > 0:
+        _wait_token(session, f"{keys.prefix}/alive/recorder/*", spec.wait_recorder_s, stop)
+    if spec.resume:  # collect the tokens that are there, whatever their number
+        svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
+    else:
+        svc.wait_for_members(spec.expect, timeout=60.0)
+    return svc.resume() if spec.resume else None
+
+
+def _say_start(svc, spec, mode, estimator: str, planner: str, resumed) -> None:
+    svc.t0 = time.time() + mode.start_delay_s
+    svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
+                       f"{mode.label}" + (f", resumed at step {svc.step}" if resumed else ""),
+              members=sorted(svc.members), resumed=bool(resumed),
+              numerics=fingerprint(),  # (what "bit for bit" is measured against)
+              program=list(spec.exec or []))  # (a fusion in another language: its own)
 
 
 def _wait_token(session, key: str, timeout: float, stop) -> bool:

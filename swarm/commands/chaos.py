@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import shlex
 import shutil
-import subprocess
 import time
 from pathlib import Path
 
+from swarm.commands.bounded import run_bounded
 from swarm.commands.check import check_files, same_history, verdict_exit
 from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
                                     nonneg_int, positive_int)
@@ -236,37 +236,6 @@ def replay_check(args, cmd: list[str], row: dict, entries: list[dict], out: Path
         row["violations"].append({"check": "replay", "step": d["step"], "key": d["key"],
                                   "seq": None, "text": f"run again, the history differs: "
                                                        f"{describe(d)}"[:400]})
-
-
-def run_bounded(cmd: list[str], timeout: float):
-    """Run ``cmd`` in its own process group. Past ``timeout``, or when we are interrupted,
-    it is stopped as Ctrl-C stops a run (SIGINT: it heals, finishes its recording and says
-    its verdict), then killed. Returns (result, "timeout" | "interrupted" | None)."""
-    import os
-    import signal
-
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    why = None
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        why = "timeout"
-    except KeyboardInterrupt:
-        why = "interrupted"
-    if why is not None:
-        out, err = "", ""
-        for sig, wait in ((signal.SIGINT, 60), (signal.SIGKILL, 10)):
-            try:
-                os.killpg(proc.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                out, err = proc.communicate(timeout=wait)
-                break
-            except (subprocess.TimeoutExpired, KeyboardInterrupt):
-                continue  # a second Ctrl-C, or deaf: the next signal
-    return subprocess.CompletedProcess(cmd, proc.returncode, out, err), why
 
 
 def cmd_chaos(args) -> int:

@@ -88,7 +88,7 @@ def requirements(role: str) -> list[tuple]:
 
 def run_case(role: str, program: list[str], case: Case, out: Path) -> dict:
     """One case: a real run with the program in place, then its verdict."""
-    from swarm.commands.chaos import run_bounded
+    from swarm.commands.bounded import run_bounded
     from swarm.kernel.interpreter import swarm_command
 
     run_id = f"conform-{role}-{case.name}-{uuid.uuid4().hex[:4]}"

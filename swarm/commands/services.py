@@ -57,7 +57,10 @@ def uav_spec(args):
     if given:
         from swarm.kernel.specs import read_spec
 
-        return with_bus(read_spec(given, "uav"), args)
+        spec = read_spec(given, "uav")
+        if args.id is not None and args.id != spec.uav_id:
+            raise UsageError(f"--id {args.id}: the spec {given} is UAV {spec.uav_id}'s")
+        return with_bus(spec, args)
     if args.id is None:
         raise UsageError("swarm uav: give --id J (or --spec FILE)")
     sc = load_scenario(args)

@@ -31,7 +31,7 @@ from swarm.runtime.launcher import PARENT_ENV, as_child
 # (numpy.random and the TOML reader were imported again by every forked UAV: ~23 ms of CPU
 # and ~4 MB of its own memory each)
 PRELOAD = ("numpy", "numpy.random", "zenoh", "msgspec", "agents.uav", "swarm.commands.services",
-           "swarm.kernel.scenario", "swarm.kernel.toml_files")  # + swarm.cli
+           "swarm.kernel.scenario", "swarm.kernel.toml_files", "swarm.kernel.specs")  # + swarm.cli
 
 
 PARSER = None  # the command line's parser, built once before any fork

@@ -43,6 +43,7 @@ class MissionEnd:
         wait_while_coming(lambda: sum(c.alive for c in self.launcher.children
                                       if c.name not in ("recorder", "viewer", "zygote")
                                       and not is_router(c.name)), EXIT_QUIET_S, 0.05)
+        self.supervisor.check_protocol()  # (a program that broke it on its way out too)
         self.final_backfill()
         self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
         # a UAV that exited 0 published its goodbye as its last word: one not recorded is

@@ -23,6 +23,7 @@ from swarm.runtime import host_commands
 from swarm.runtime.cluster_faults import MACHINE_KINDS
 from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
+from swarm.runtime.run_specs import programs_of
 from swarm.runtime.remote import HostError, Remote
 
 HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
@@ -40,12 +41,7 @@ class HostsMission(Mission):
         super().__init__(args, scenario, progress, viewer)
         self.credentials = None  # --secure: swarm.runtime.cluster_security
         if self.cluster.programs:  # the cluster file's [exec], under the flags
-            from swarm.runtime.run_specs import parse_programs
-
-            self.programs = parse_programs(getattr(args, "uav_exec", None) or (),
-                                           getattr(args, "fusion_exec", None),
-                                           {**scenario.exec.entries(), **self.cluster.programs},
-                                           scenario.uavs.count)
+            self.programs = programs_of(args, scenario, self.replicas, self.cluster.programs)
         c = self.cluster
         self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
         self.dirs = {h.name: c.run_dir(self.run_id, h.name) for h in c.hosts}
@@ -56,7 +52,6 @@ class HostsMission(Mission):
             self.remote_paths[str(args.faults)] = "faults.toml"
             self.check_schedule()
         self.common = self.remote_args(self.common)
-        self.fusion_args = self.remote_args(self.fusion_args)
         self.claimed: set[str] = set()  # hosts whose run directory is ours to clean
 
     def check_schedule(self) -> None:

@@ -17,14 +17,25 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.kernel.messages import check_run_id
-from swarm.kernel.timemode import time_mode
 from swarm.runtime.ending import MissionEnd
 from swarm.runtime.replicas import ReplicaSet
 from swarm.runtime.run_files import RunFiles
+from swarm.runtime.run_specs import programs_of
 from swarm.runtime.run_summary import summarize
 from swarm.runtime.uav_start import UavStart
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def check_options(args) -> None:
+    """What a local run cannot be asked: refused before anything is made (exit 2)."""
+    if args.secure and args.connect:
+        raise UsageError("--secure makes its own router and certificates; it cannot "
+                         "--connect (give each process a --zenoh-config instead)")
+    if args.secure and (getattr(args, "fusion_replicas", 1) or 1) > 1 and \
+            not getattr(args, "cluster", None):
+        raise UsageError("--secure with --fusion-replicas: over --hosts (on one machine, a "
+                         "lab: sudo swarm lab up --fusion-replicas 2 --secure)")
 
 
 def keeps_journal(name: str) -> bool:
@@ -48,9 +59,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.viewer = viewer
         self.summary = None  # after run(): the summary, when a recording was made
         self.goodbyes_due: set[str] = set()  # UAVs that exited cleanly (swarm.runtime.ending)
-        if args.secure and args.connect:
-            raise UsageError("--secure makes its own router and certificates; it cannot "
-                             "--connect (give each process a --zenoh-config instead)")
+        check_options(args)
         self.run_id = check_run_id(args.run_id or new_run_id())
         self.files = RunFiles(Path(args.out), self.run_id)
         self.out = self.files.out
@@ -76,34 +85,12 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
 
             self.schedule = load_schedule(args, self.sc)
         self.replicas = getattr(args, "fusion_replicas", 1) or 1
-        if args.secure and self.replicas > 1 and not getattr(args, "cluster", None):
-            raise UsageError("--secure with --fusion-replicas: over --hosts (on one machine, a "
-                             "lab: sudo swarm lab up --fusion-replicas 2 --secure)")
         self.etcd = None  # with replicas: the run's etcd member (swarm.runtime.etcd)
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
-        self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]
-        # the children's time mode, as options (swarm.kernel.timemode)
-        self.mode = time_mode(args.realtime, scenario.uavs.period_s, args.speed).args()
-        self.fusion_args = [*self.common, "--estimator", args.estimator, "--planner",
-                            args.planner, "--deadline", str(args.deadline), "--pace",
-                            str(args.pace), *self.mode,
-                            *(["--converge-m", str(args.converge_m)] if args.converge_m else [])]
-        if self.schedule is not None and self.schedule.barrier_steps and not args.realtime:
-            self.fusion_args += ["--barrier-steps",
-                                 ",".join(map(str, self.schedule.barrier_steps))]
-        if self.schedule is not None and self.schedule.in_fusion:
-            self.fusion_args += ["--message-faults", str(args.faults)]
-        from swarm.runtime.run_specs import parse_programs
-
-        # --uav-exec / --fusion-exec (and the scenario's [exec]): programs of other languages
-        self.programs = parse_programs(getattr(args, "uav_exec", None) or (),
-                                       getattr(args, "fusion_exec", None),
-                                       scenario.exec.entries(), scenario.uavs.count)
-        if self.programs.fusion and self.replicas > 1:
-            raise UsageError("--fusion-exec with --fusion-replicas: a program of another "
-                             "language runs as the one fusion (replicas are the built-in's)")
+        self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]  # recorder
+        self.programs = programs_of(args, scenario, self.replicas)
         self.specs = None  # swarm.runtime.run_specs.RunSpecs, once the run's files exist
 
     # -- the sequence ---------------------------------------------------------------------------
@@ -181,20 +168,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
 
     def make_specs(self, write):
         """The role specs of this run's UAVs and fusion, written by ``write``."""
-        from swarm.runtime.run_specs import RunSpecs
+        from swarm.runtime.run_specs import specs_for
 
-        entries = []
-        if self.schedule is not None and self.schedule.in_fusion:
-            from swarm.kernel import toml_files
-
-            path = self.args.faults
-            entries = list(toml_files.parse(toml_files.read_text(path, "fault schedule",
-                                                                 UsageError),
-                                            str(path), UsageError).get("fault", []))
-        barriers = tuple(self.schedule.barrier_steps) if (
-            self.schedule is not None and not self.args.realtime) else ()
-        return RunSpecs(self.run_id, self.sc, self.args, write, self.programs, barriers,
-                        entries)
+        return specs_for(self.run_id, self.sc, self.args, write, self.programs, self.schedule)
 
     def write_local_spec(self, name: str, data: bytes) -> str:
         from swarm.kernel.files import write_atomic
@@ -228,26 +204,16 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
 
     def spawn_native(self, name: str, args, wrap, connect, env):
         """A program that joins the bus itself: started bare, its spec in $SWARM_SPEC (the
-        one ``args`` names), with the endpoints the launcher would have given it."""
-        from swarm.kernel.specs import SPEC_ENV, Bus, encode_spec, read_spec
+        one ``args`` names, with the endpoints the launcher would have given it)."""
+        from swarm.kernel.specs import SPEC_ENV
 
-        path = args[list(args).index("--spec") + 1]
-        spec = read_spec(path, name.split("-")[0])
-        spec.bus = Bus(connect=list(connect or self.endpoints),
-                       zenoh_config=self.launcher.config_of(name))
-        spec.journal = env.get("SWARM_JOURNAL")
-        spec.clock_file = env.get("SWARM_CLOCK_FILE")
-        self.specs.write(name, encode_spec(spec))
+        path = self.specs.native_spec(name, args, list(connect or self.endpoints),
+                                      self.launcher.config_of(name), env)
         return self.launcher.spawn(name, program=self.specs.native_argv(name), wrap=wrap,
                                    env={**env, SPEC_ENV: path})
 
     def control(self, action: str, at_step: int, **fields) -> None:
-        from swarm.kernel.messages import Control, encode
-
-        data = encode(Control(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
-                              t_wall=time.time(), action=action, at_step=at_step, **fields))
-        self.journal.append((self.pub_control, data))
-        self.pub_control.put(data)
+        self.voice.control(action, at_step, **fields)
 
     def announce(self) -> None:
         a, sc = self.args, self.sc
@@ -283,8 +249,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         """Our own session, the supervisor and the bus watch. On someone else's router, a run
         id that is already live there is refused (its tokens, estimates and recorder would be
         taken for ours)."""
-        from swarm.kernel.bus import make_config, open_session, refuse_if_live, reliable_publisher
+        from swarm.kernel.bus import make_config, open_session, refuse_if_live
         from swarm.runtime.supervisor import Supervisor
+        from swarm.runtime.voice import LauncherVoice
         from swarm.runtime.watch import BusWatch
 
         args = self.args
@@ -300,23 +267,18 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
                                      restart_recorder=self.restart_recorder, event=self.event,
                                      restarts=args.restarts, log_path=self.log_path)
+        self.voice = LauncherVoice(self.session, self.keys, self.step_now)
+        self.journal, self.me = self.voice.journal, self.voice.me  # (what ending counts)
         self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal,
                               journal=self.journal)
-        self.pub_truth = reliable_publisher(self.session, self.keys.truth)
-        self.pub_event = reliable_publisher(self.session, self.keys.event)
-        self.pub_control = reliable_publisher(self.session, self.keys.control)
+
+    def step_now(self) -> int:
+        est = self.watch.last_estimate if self.watch is not None else None
+        return int(est.get("step", 0)) if est else 0
 
     def event(self, kind: str, text: str, step: int | None = None, **detail) -> None:
         """A launcher event, at ``step`` (default: the last step the fusion published)."""
-        from swarm.kernel.messages import Event, encode
-
-        if step is None:
-            est = self.watch.last_estimate if self.watch is not None else None
-            step = int(est.get("step", 0)) if est else 0
-        data = encode(Event(run=self.run_id, sender="launcher", step=step, seq=self.me.next(),
-                            t_wall=time.time(), kind=kind, text=text, detail=detail))
-        self.journal.append((self.pub_event, data))  # republished into a new recorder piece
-        self.pub_event.put(data)
+        self.voice.event(kind, text, step, **detail)
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         a = self.args
@@ -335,9 +297,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
                             backfill=True)
         self.watch.forget("recorder/")
         self.watch.wait_prefix("recorder/", 30.0, self.log_path)
-        # what we said before goes into the new piece too (the old one lost its last second)
-        for pub, data in list(self.journal):
-            pub.put(data)
+        self.voice.say_again()  # into the new piece too (the old one lost its last second)
         # said once the new recorder listens, so that the recording has it
         self.event("fault", f"recorder died (exit code {dead.proc.returncode}); recording "
                             f"goes on in piece {len(self.pieces)}",
@@ -347,16 +307,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         """The ground truth, once, kept in the journal: every new recorder piece gets the
         same message again from it (the fusion never reads it)."""
         from swarm.kernel.channel import draw_source
-        from swarm.kernel.messages import Truth, encode
 
-        sc = self.sc
-        self.truth = draw_source(sc.run.seed, sc.area)
-        data = encode(Truth(run=self.run_id, sender="launcher", step=0, seq=self.me.next(),
-                            t_wall=time.time(),
-                            source=(float(self.truth[0]), float(self.truth[1])),
-                            seed=sc.run.seed, scenario=sc.to_dict()))
-        self.journal.append((self.pub_truth, data))
-        self.pub_truth.put(data)
+        self.truth = draw_source(self.sc.run.seed, self.sc.area)
+        self.voice.truth(self.truth, self.sc)
 
     def start_fusion(self) -> None:
         if self.replicas > 1:

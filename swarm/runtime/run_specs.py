@@ -107,7 +107,8 @@ class RunSpecs:
                        start=start, heading=sc.start_heading(start),
                        source=tuple(float(v) for v in draw_source(sc.run.seed, sc.area)),
                        exec=self.programs.of_uav(j))
-        return ["uav", "--spec", self.write(f"uav-{j}", encode_spec(spec))]
+        # (the id on the command line too: what ps, swarm lab status and people read)
+        return ["uav", "--id", str(j), "--spec", self.write(f"uav-{j}", encode_spec(spec))]
 
     def fusion(self, name: str = "fusion", *, expect: int = 0, resume: bool = False,
                replica: Replica | None = None) -> list[str]:
@@ -131,3 +132,45 @@ class RunSpecs:
         if name.startswith("uav-"):
             return self.programs.of_uav(int(name[4:]))
         return self.programs.fusion
+
+    def native_spec(self, name: str, args, connect: list[str], zenoh_config, env) -> str:
+        """The spec ``args`` names, rewritten for a node that joins the bus itself: the
+        endpoints (or --secure's config), its journal and clock file; its path."""
+        from swarm.kernel.specs import Bus, read_spec
+
+        path = args[list(args).index("--spec") + 1]
+        spec = read_spec(path, name.split("-")[0])
+        spec.bus = Bus(connect=connect, zenoh_config=zenoh_config)
+        spec.journal = env.get("SWARM_JOURNAL")
+        if hasattr(spec, "clock_file"):
+            spec.clock_file = env.get("SWARM_CLOCK_FILE")
+        return self.write(name, encode_spec(spec))
+
+
+def specs_for(run_id: str, scenario, args, write, programs: Programs, schedule) -> RunSpecs:
+    """A mission's specs: its schedule's barriers (lockstep) and message faults in the
+    fusion's."""
+    entries = []
+    if schedule is not None and schedule.in_fusion:
+        from swarm.kernel import toml_files
+
+        path = args.faults
+        entries = list(toml_files.parse(toml_files.read_text(path, "fault schedule",
+                                                             UsageError),
+                                        str(path), UsageError).get("fault", []))
+    barriers = tuple(schedule.barrier_steps) if (
+        schedule is not None and not args.realtime) else ()
+    return RunSpecs(run_id, scenario, args, write, programs, barriers, entries)
+
+
+def programs_of(args, scenario, replicas: int, more: dict | None = None):
+    """--uav-exec / --fusion-exec (over the scenario's [exec], and ``more``: a cluster
+    file's): the UAVs and fusion that are programs of other languages."""
+    programs = parse_programs(getattr(args, "uav_exec", None) or (),
+                              getattr(args, "fusion_exec", None),
+                              {**scenario.exec.entries(), **(more or {})},
+                              scenario.uavs.count)
+    if programs.fusion and replicas > 1:
+        raise UsageError("--fusion-exec with --fusion-replicas: a program of another "
+                         "language runs as the one fusion (replicas are the built-in's)")
+    return programs
