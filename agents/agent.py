@@ -58,9 +58,18 @@ class UavAgent:
         self.events.append(ev)  # kept, like the samples, for a recorder that missed them
         self.publish("event", ev)
 
+    def measure(self, step: int) -> float:
+        """The sensor's reading here at ``step`` (noise a pure function of seed, id, step)."""
+        return measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
+
+    def continue_from(self, last_seq: int, earlier: list) -> None:
+        """A new life goes on after every sequence number an earlier one used (from the
+        fusion, the recorder, its journal): (uav, seq) names one message over the run."""
+        self.me.seq = max([last_seq, *(m.seq for m in earlier)])
+
     def measure_and_publish(self, step: int) -> None:
         self.step = step
-        z = measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
+        z = self.measure(step)
         sample = RssSample(run=self.run, sender=self.me.sender, step=step, seq=self.me.next(),
                            t_wall=self.clock.now(), uav_id=self.id, position=self.pos,
                            heading=self.heading, rss_db=z, term=self.flown_term)

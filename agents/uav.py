@@ -93,13 +93,17 @@ def _agent(spec, scenario, publish, journal, previous) -> UavAgent:
         agent = StdioUav(scenario, spec.run_id, spec.uav_id, publish, start=start,
                          heading=heading, argv=spec.exec)
     else:
-        agent = UavAgent(scenario, spec.run_id, spec.uav_id, publish, start=start,
-                         heading=heading)
+        kind = UavAgent
+        if spec.mutant:  # a planted bug (swarm mutants): a testing aid, never by default
+            from agents.mutants import MUTANTS
+
+            kind = MUTANTS[spec.mutant]
+        agent = kind(scenario, spec.run_id, spec.uav_id, publish, start=start,
+                     heading=heading)
     if spec.clock_file:
         agent.clock = Clock(spec.clock_file)
     agent.samples, agent.events = journal.earlier()  # what our earlier lives published
-    mine = [m.seq for m in (*agent.samples, *agent.events)]
-    agent.me.seq = max([last_seq, *mine])  # (uav, seq) stays unique across restarts
+    agent.continue_from(last_seq, [*agent.samples, *agent.events])
     return agent
 
 

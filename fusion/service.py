@@ -233,7 +233,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         and this step's estimate (the UAVs' tick). True when the mission is over."""
         k = self.step
         self._last_batch, self._last_fused = samples, fused
-        commands = self.engine.plan(k, samples) if k < self.steps else {}
+        commands = self.planned(k, samples) if k < self.steps else {}
         if len(commands) > 1:
             self.report_infeasible(k, commands)
         converged = (self.converge_m is not None and
@@ -255,6 +255,10 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
         return final
+
+    def planned(self, k: int, samples: list) -> dict:
+        """The commands for step ``k + 1`` (the engine's plan)."""
+        return self.engine.plan(k, samples)
 
     def declare_queryables(self, session) -> list:
         """What the fusion answers (poses, estimate, its history), handled on its loop."""
@@ -291,11 +295,13 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                        pairs=[[a, b, dist] for a, b, dist in bad[:50]])
 
 
-def main(config, spec, stop: StopFlag) -> int:
+def main(config, spec, stop: StopFlag, service=None) -> int:
     """The fusion of run ``spec.run_id`` (a ``swarm.kernel.specs.FusionSpec``) on the bus
     ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program in
     another language estimates and plans (``fusion.stdio_engine``); with ``spec.replica``, one
-    replica of several, elected through etcd (``fusion.replica``)."""
+    replica of several, elected through etcd (``fusion.replica``). ``service``: the class of
+    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid)."""
+    service = service or FusionService
     from swarm.kernel.scenario import from_dict
 
     scenario = from_dict(spec.scenario, "spec")
@@ -311,10 +317,9 @@ def main(config, spec, stop: StopFlag) -> int:
         engine = _foreign_engine(spec, scenario)
         if engine is not None:
             estimator = planner = engine.estimator_name
-        svc = FusionService(session, scenario, run_id, estimator, planner, spec.deadline_s,
-                            mode, spec.converge_m, barrier_steps=spec.barrier_steps,
-                            message_faults=spec.message_faults, engine=engine,
-                            journal=spec.journal)
+        svc = service(session, scenario, run_id, estimator, planner, spec.deadline_s, mode,
+                      spec.converge_m, barrier_steps=spec.barrier_steps,
+                      message_faults=spec.message_faults, engine=engine, journal=spec.journal)
         if spec.resume:
             svc.take_journal()
         if spec.replica is not None:  # one replica of several: elected through etcd

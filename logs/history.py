@@ -170,8 +170,14 @@ class History:
         return out
 
     def waypoints(self) -> dict[tuple[int, int], Waypoint]:
-        """Waypoints by (step, uav id)."""
-        return {(e.msg.step, e.msg.uav_id): e.msg for e in self.of_kind("waypoint")}
+        """Waypoints by (step, uav id): of several for one, the one of the highest term (the
+        leader's, whose orders a UAV follows), the last recorded of those."""
+        out: dict[tuple[int, int], Waypoint] = {}
+        for e in self.of_kind("waypoint"):
+            key = (e.msg.step, e.msg.uav_id)
+            if key not in out or e.msg.term >= out[key].term:
+                out[key] = e.msg
+        return out
 
     def truth(self) -> Truth | None:
         t = self.of_kind("truth")

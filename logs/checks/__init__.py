@@ -13,12 +13,12 @@ ours or a program of another language (the stdio protocol, a native node):
   (a cut last piece: unknown past the cut; a damaged chunk or a missing piece: failed), the
   mission to its last step, every waypoint the fusion gave on file;
 - ``schedule`` (schedule.py): every scheduled fault injected, every window healed;
-- ``acknowledged_recorded``, ``fused_once``, ``members_only``, ``steps``, ``members_heard``
-  (fusion.py): each sample fused at most once, only from members, one estimate per step, a
-  live member heard;
+- ``acknowledged_recorded``, ``fused_once``, ``members_only``, ``steps``, ``members_heard``,
+  ``nothing_after_end`` (fusion.py): each sample fused at most once, only from members, one
+  estimate per step, a live member heard, nothing past the mission's last step;
 - ``membership`` (membership.py): members follow the recorded liveliness;
-- ``speed_turn``, ``distance``, ``flew_waypoint`` (motion.py): the flown paths within the
-  limits, a feasible waypoint flown;
+- ``speed_turn``, ``distance``, ``flew_waypoint``, ``commanded_feasible`` (motion.py): the
+  flown paths within the limits, a feasible waypoint flown, every command flyable;
 - ``rss_plausible`` (sensing.py): every sample, and each UAV's mean, within 6 sigma of the
   channel model;
 - ``single_leader``, ``failover`` (leadership.py): one leader per term, a failover led on.

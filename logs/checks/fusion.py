@@ -132,3 +132,20 @@ def members_heard(view, res) -> None:
                  f"uav {j} was a member of steps {step_ranges(steps)} but none of its "
                  f"{sent[j] + len(bad)} samples was fused{why}")
     res.detail = f"{len(member_of)} members, each with samples fused"
+
+
+@invariant("nothing_after_end")
+def nothing_after_end(view, res) -> None:
+    """Nothing of the mission after its end: no sample, waypoint or estimate for a step past
+    the mission's last (the final estimate's ``mission_steps``)."""
+    last = max((e.msg.mission_steps for e in view.history.estimates()
+                if e.msg.mission_steps and e.msg.step == e.msg.mission_steps), default=None)
+    if last is None:
+        res.detail = "no final estimate: nothing to hold anything against"
+        return
+    late = [(e.msg.step, e) for e in view.history.entries
+            if e.kind in ("rss", "waypoint", "estimate") and e.msg.step > last]
+    for step, e in late[:50]:
+        res.fail(step, e.topic, e.msg.seq, f"{e.kind} for step {step} from {e.msg.sender}, "
+                                           f"after the mission's last step {last}")
+    res.detail = f"nothing past step {last}"

@@ -222,3 +222,30 @@ class _Quiet:
 
     def fail(self, *args) -> None:
         pass
+
+
+@invariant("commanded_feasible")
+def commanded_feasible(view, res) -> None:
+    """The fusion commands only what a UAV can fly: the waypoint it gives UAV j for step
+    k + 1 is one step (speed x period) from j's fused sample of step k, along a heading
+    within the turn limit of j's heading there. (A UAV clips an infeasible command and flies
+    within its limits anyway: this holds the planner to them.)"""
+    u = view.scenario.uavs
+    step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
+    checked = 0
+    for k, e in view.ests.items():
+        for ref in e.fused:
+            s = view.samples.get((ref.uav_id, ref.seq))
+            wp = view.history.waypoints().get((k + 1, ref.uav_id)) if s is not None else None
+            if wp is None:
+                continue
+            checked += 1
+            if not _feasible(s, wp, step_m, max_turn):
+                turn = abs(_wrap(wp.heading - s.heading))
+                reach = math.dist(s.position, wp.waypoint)
+                res.fail(k + 1, view.key(f"uav/{ref.uav_id}/waypoint"), wp.seq,
+                         f"the waypoint for uav {ref.uav_id} at step {k + 1} cannot be flown "
+                         f"from its step-{k} pose: {reach:.1f} m away (a step is "
+                         f"{step_m:.1f} m), a {math.degrees(turn):.1f} deg turn (at most "
+                         f"{u.max_turn_deg:g})")
+    res.detail = f"{checked} commanded waypoints, each flyable"

@@ -151,6 +151,8 @@ def run_options(args, seed: int) -> list[str]:
         opts += ["--uav-exec", cmd]
     if args.fusion_exec:
         opts += ["--fusion-exec", args.fusion_exec]
+    if args.mutant:
+        opts += ["--mutant", args.mutant]
     if args.fusion_replicas > 1:
         opts += ["--fusion-replicas", str(args.fusion_replicas), "--etcd-members",
                  str(args.etcd_members), "--lease-ttl", "2"]
@@ -167,6 +169,7 @@ def reproduce_line(args, kinds, seed: int) -> str:
         + (["--secure"] if args.secure else [])
         + [f"--uav-exec {shlex.quote(c)}" for c in args.uav_exec or ()]
         + ([f"--fusion-exec {shlex.quote(args.fusion_exec)}"] if args.fusion_exec else [])
+        + ([f"--mutant {args.mutant}"] if args.mutant else [])
         + ([f"--fusion-replicas {args.fusion_replicas} --etcd-members {args.etcd_members}"]
            if args.fusion_replicas > 1 else []))
 

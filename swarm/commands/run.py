@@ -107,6 +107,9 @@ def add_programs(p) -> None:
                         "(docs/design/protocol.md); 'native:CMD' joins the bus itself")
     p.add_argument("--fusion-exec", metavar="CMD",
                    help="run CMD as the fusion (stdio protocol v1, or 'native:CMD')")
+    p.add_argument("--mutant", metavar="NAME",
+                   help="TESTING AID: a planted bug in the built-in UAVs or fusion (swarm "
+                        "mutants lists them), to see the checker catch it")
 
 
 def print_run_summary(s: dict, stream) -> None:

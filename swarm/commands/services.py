@@ -107,7 +107,14 @@ def cmd_fusion(args) -> int:
 
     as_child()
     spec = fusion_spec(args)
-    return main(bus_config(spec.bus), spec, StopFlag())
+    service = None
+    if spec.mutant:  # a planted bug (swarm mutants): a testing aid, never by default
+        from fusion.mutants import MUTANTS
+
+        if spec.mutant not in MUTANTS:
+            raise UsageError(f"mutant {spec.mutant!r}: not a fusion mutant")
+        service = MUTANTS[spec.mutant]
+    return main(bus_config(spec.bus), spec, StopFlag(), service)
 
 
 def fusion_spec(args):
@@ -181,7 +188,8 @@ def cmd_record(args) -> int:
     # a piece that continues earlier ones says which it is, so a checker knows one is missing
     meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner,
                                            "piece": len(args.continues or ()) + 1,
-                                           "security": args.security})
+                                           "security": args.security,
+                                           "options": args.run_options or "{}"})
     if args.faults:
         meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
     return main(config_from_args(args), out, run_id, meta, stop,
@@ -364,6 +372,9 @@ def add_record_parser(sub) -> None:
     add_run_id(p)
     p.add_argument("--output", metavar="FILE.mcap",
                    help="the file (default: OUT/<run>-<time>.mcap)")
+    p.add_argument("--run-options", metavar="JSON",
+                   help="what the run was asked beyond its scenario and schedule (swarm run "
+                        "gives it: kept in the recording, so that the run can be made again)")
     p.add_argument("--security", choices=SECURITY_MODES, default="open",
                    help="what the run's bus is, written into the recording (swarm check says "
                         "it): open, or tls-acl (--secure: TLS, a certificate per process, "

@@ -54,6 +54,7 @@ class UavSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     journal: str | None = None  # where it keeps what it published (a restart reads it)
     clock_file: str | None = None  # a clock fault's offset (real time)
     exec: list[str] | None = None  # a program in another language (the stdio protocol)
+    mutant: str | None = None  # a planted bug of the built-in (swarm mutants: a testing aid)
 
 
 class Replica(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -85,6 +86,7 @@ class FusionSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     replica: Replica | None = None
     journal: str | None = None
     exec: list[str] | None = None  # a program in another language (the stdio protocol)
+    mutant: str | None = None  # a planted bug of the built-in (swarm mutants: a testing aid)
 
 
 class RecorderSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):

@@ -9,33 +9,24 @@ of a dead fusion or recorder) is ``swarm.runtime.supervisor.Supervisor``, the fa
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import sys
 import time
 from pathlib import Path
 
-from swarm.kernel.errors import SwarmError, UsageError
+from swarm.kernel.errors import SwarmError
 from swarm.kernel.messages import check_run_id
 from swarm.runtime.ending import MissionEnd
 from swarm.runtime.replicas import ReplicaSet
 from swarm.runtime.run_files import RunFiles
+from swarm.runtime.run_options import check_options, run_options
 from swarm.runtime.run_specs import programs_of
 from swarm.runtime.run_summary import summarize
 from swarm.runtime.uav_start import UavStart
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def check_options(args) -> None:
-    """What a local run cannot be asked: refused before anything is made (exit 2)."""
-    if args.secure and args.connect:
-        raise UsageError("--secure makes its own router and certificates; it cannot "
-                         "--connect (give each process a --zenoh-config instead)")
-    if args.secure and (getattr(args, "fusion_replicas", 1) or 1) > 1 and \
-            not getattr(args, "cluster", None):
-        raise UsageError("--secure with --fusion-replicas: over --hosts (on one machine, a "
-                         "lab: sudo swarm lab up --fusion-replicas 2 --secure)")
 
 
 def keeps_journal(name: str) -> bool:
@@ -286,6 +277,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.spawn("recorder", "record", *self.common, "--output", str(path),
                    "--estimator", a.estimator, "--planner", a.planner,
                    "--security", "tls-acl" if a.secure else "open",
+                   "--run-options", json.dumps(run_options(a)),
                    *(["--backfill", *earlier] if backfill else []),
                    *(["--faults", str(a.faults)] if a.faults else []))
         self.pieces.append(path)

@@ -91,6 +91,8 @@ class RunSpecs:
     programs: Programs = field(default_factory=Programs)
     barrier_steps: tuple[int, ...] = ()
     message_faults: list = field(default_factory=list)
+    uav_mutant: str | None = None  # a planted bug (swarm mutants: a testing aid)
+    fusion_mutant: str | None = None
 
     def time(self) -> Time:
         a = self.args
@@ -106,7 +108,7 @@ class RunSpecs:
         spec = UavSpec(run_id=self.run_id, uav_id=j, scenario=sc.to_dict(), time=self.time(),
                        start=start, heading=sc.start_heading(start),
                        source=tuple(float(v) for v in draw_source(sc.run.seed, sc.area)),
-                       exec=self.programs.of_uav(j))
+                       exec=self.programs.of_uav(j), mutant=self.uav_mutant)
         # (the id on the command line too: what ps, swarm lab status and people read)
         return ["uav", "--id", str(j), "--spec", self.write(f"uav-{j}", encode_spec(spec))]
 
@@ -118,7 +120,7 @@ class RunSpecs:
                           expect=expect, deadline_s=float(a.deadline), converge_m=a.converge_m,
                           resume=resume, barrier_steps=list(self.barrier_steps),
                           message_faults=list(self.message_faults), replica=replica,
-                          exec=self.programs.fusion)
+                          exec=self.programs.fusion, mutant=self.fusion_mutant)
         return ["fusion", "--spec", self.write(name, encode_spec(spec))]
 
     def native(self, name: str) -> bool:
@@ -160,7 +162,23 @@ def specs_for(run_id: str, scenario, args, write, programs: Programs, schedule) 
                                         str(path), UsageError).get("fault", []))
     barriers = tuple(schedule.barrier_steps) if (
         schedule is not None and not args.realtime) else ()
-    return RunSpecs(run_id, scenario, args, write, programs, barriers, entries)
+    mutant = getattr(args, "mutant", None)
+    role = mutant_role(mutant) if mutant else None
+    return RunSpecs(run_id, scenario, args, write, programs, barriers, entries,
+                    uav_mutant=mutant if role == "uav" else None,
+                    fusion_mutant=mutant if role == "fusion" else None)
+
+
+def mutant_role(name: str) -> str:
+    """Whether a planted bug is the UAV's or the fusion's (one line for an unknown one)."""
+    from agents.mutants import MUTANTS as UAV
+    from fusion.mutants import MUTANTS as FUSION
+
+    if name in UAV:
+        return "uav"
+    if name in FUSION:
+        return "fusion"
+    raise UsageError(f"--mutant {name}: no such mutant ({', '.join(sorted({*UAV, *FUSION}))})")
 
 
 def programs_of(args, scenario, replicas: int, more: dict | None = None):
