@@ -29,14 +29,19 @@ class AfterEnd(UavAgent):
 
 
 class StaleTerm(UavAgent):
-    """Flies any waypoint, whatever its term (a deposed leader's orders too)."""
+    """Obeys the first order it gets for a step, whatever its term (no fence: an order of a
+    deposed leader, or a forged old one, is flown)."""
 
     def on_waypoint(self, payload: bytes) -> None:
-        kept, self.term = self.term, -(10 ** 9)
+        from swarm.kernel.messages import Waypoint, decode
+
         try:
-            super().on_waypoint(payload)
-        finally:
-            self.term = max(kept, self.term)
+            wp = decode(payload, Waypoint)
+        except Exception:  # (as the built-in: a malformed order is refused)
+            return super().on_waypoint(payload)
+        if wp.uav_id == self.id and wp.step > self.step and (
+                self.command is None or self.command.step != wp.step):
+            self.command = wp
 
 
 class IgnoresWaypoints(UavAgent):

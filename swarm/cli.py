@@ -14,11 +14,11 @@ import os
 import signal
 import sys
 
-from swarm.commands import (analysis, bench, chaos, check, conform, lab, plugins, recordings,
-                            reference, report, run, services, sim, view)
+from swarm.commands import (analysis, bench, chaos, check, conform, lab, mutants, plugins,
+                            recordings, reference, report, run, services, sim, view)
 
-COMMAND_MODULES = (run, sim, services, recordings, report, check, chaos, conform, view, analysis,
-                   plugins, reference, bench, lab)
+COMMAND_MODULES = (run, sim, services, recordings, report, check, chaos, conform, mutants, view,
+                   analysis, plugins, reference, bench, lab)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -198,7 +198,7 @@ def flew_waypoint(view, res) -> None:
     for e in view.history.of_kind("waypoint"):
         given[(e.msg.step, e.msg.uav_id)].append(e.msg)
     exempt = _unplanned(view, _Quiet())
-    checked = 0
+    checked = _started_where_told(view, own, res)
     for (j, k), mine in sorted(own.items()):
         prev, wps = own.get((j, k - 1)), given.get((k, j))
         if prev is None or not wps or (j, k) in exempt:
@@ -214,6 +214,32 @@ def flew_waypoint(view, res) -> None:
                      f"uav {j} was given a feasible waypoint for step {k} and measured "
                      f"{off:.1f} m from it")
     res.detail = f"{checked} feasible waypoints, each flown"
+
+
+def _started_where_told(view, own: dict, res) -> int:
+    """Step 1 is measured at the start pose, without flying: the scenario's start of that
+    UAV, or the position its first join event says (a UAV started elsewhere on purpose)."""
+    from swarm.kernel.scenario import start_position
+
+    said = {}
+    for e in view.history.of_kind("event"):
+        ev = e.msg
+        pos = ev.detail.get("position") if isinstance(ev.detail, dict) else None
+        if ev.kind == "join" and ev.sender.startswith("uav/") and ev.sender[4:].isdigit() \
+                and isinstance(pos, list) and len(pos) == 2:
+            said.setdefault(int(ev.sender[4:]), tuple(pos))
+    checked = 0
+    for (j, k), mine in sorted(own.items()):
+        if k != 1:
+            continue
+        checked += 1
+        start = said.get(j) or start_position(view.scenario, j)
+        off = math.dist(start, mine.position)
+        if off > POSITION_TOL_M:
+            res.fail(1, view.key(f"uav/{j}/rss"), mine.seq,
+                     f"uav {j} measured step 1 {off:.1f} m from its start pose (step 1 is "
+                     "measured where the UAV starts)")
+    return checked
 
 
 class _Quiet:

@@ -76,6 +76,11 @@ def nees(view, res) -> None:
     """The run's mean NEES within the chi-square band of a consistent filter (a warning)."""
     from fusion.metrics import nees as nees_of
 
+    program = foreign_fusion(view)
+    if program:
+        res.detail = (f"not applicable: the fusion is a program of another language "
+                      f"({program}): whether its covariance is honest is its own business")
+        return
     truth = view.history.truth()
     if truth is None or not view.ests:
         res.cannot_see("no truth recorded")

@@ -36,13 +36,15 @@ class Case:
 def cases(role: str) -> list[Case]:
     t = f"uav/{TARGET}" if role == "uav" else "fusion"
     msg = f"uav/{TARGET}"  # message faults act on a UAV's samples as the fusion gets them
+    # the fusion drives the steps: its windows are in seconds, a UAV's in steps
+    window = "until_step = 6" if role == "uav" else "for_s = 2.0"
     return [
         Case("clean", "a mission without faults"),
-        Case("pause", f"{t} paused for steps 4-6 (SIGSTOP, then SIGCONT)",
-             f'[[fault]]\nkind = "pause"\ntarget = "{t}"\nstep = 4\nuntil_step = 6\n'),
-        Case("kill-restart", f"{t} killed at step 4, started again at 6 (from where the "
-                             "fusion last saw it; a fusion from its journal)",
-             f'[[fault]]\nkind = "kill"\ntarget = "{t}"\nstep = 4\nuntil_step = 6\n'),
+        Case("pause", f"{t} paused from step 4 ({window}; SIGSTOP, then SIGCONT)",
+             f'[[fault]]\nkind = "pause"\ntarget = "{t}"\nstep = 4\n{window}\n'),
+        Case("kill-restart", f"{t} killed at step 4, started again ({window}; from where "
+                             "the fusion last saw it; a fusion from its journal)",
+             f'[[fault]]\nkind = "kill"\ntarget = "{t}"\nstep = 4\n{window}\n'),
         Case("silent-partition", f"{msg}'s link cut silently for steps 4-6 (root)",
              f'[[fault]]\nkind = "partition"\ntarget = "{msg}"\nmode = "silent"\n'
              'step = 4\nuntil_step = 6\n', root=True),

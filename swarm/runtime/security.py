@@ -169,8 +169,9 @@ def acl(roles: BusRoles) -> dict:
     block.grant("viewer", *_receives([f"{p}/**"]), *watch_alive,
                 *_asks(f"{p}/fusion/estimate"), *_asks(f"{p}/recorder/status"))
     if roles.injector:
-        block.grant("injector", _sends([f"{p}/uav/*/rss"]), *_receives([f"{p}/uav/*/rss"]),
-                    _token(f"{p}/alive/injector/*"))
+        block.grant("injector", _sends([f"{p}/uav/*/rss", f"{p}/uav/*/waypoint"]),
+                    *_receives([f"{p}/uav/*/rss"]), _token(f"{p}/alive/injector/*"),
+                    *_asks(f"{p}/uav/*/history"))
     for router in roles.routers if len(roles.routers) > 1 else ():
         # the mesh: what a router forwards was checked where it entered the bus
         block.grant(router, _rule("", ALL_MESSAGES, [f"{p}/**"]), add_declarations=False)

@@ -13,6 +13,7 @@ import math
 import time
 
 FORGED_SEQ = 10**7  # forged sequence numbers start here: never one a real UAV reaches
+STALE_WAYPOINT = "stale_waypoint"  # a fusion's order of an older term (not the gate's)
 
 
 def forge(kind: str, template: dict, run_id: str, step: int) -> tuple[str, bytes]:
@@ -61,6 +62,11 @@ def main(config, run_id: str, uav_id: int, kind: str, count: int, stop,
 
     keys = Keys(run_id)
     session = open_session(config)
+    if kind == STALE_WAYPOINT:
+        try:
+            return stale_waypoint(session, keys, uav_id, count, timeout_s)
+        finally:
+            session.close()
     inbox = Inbox()
     pubs = {}
     sent = 0
@@ -100,4 +106,42 @@ def main(config, run_id: str, uav_id: int, kind: str, count: int, stop,
         session.close()
     print(f"swarm inject: sent {sent} {kind} messages modelled on uav {uav_id}",
           file=sys.stderr)
+    return 0
+
+
+def stale_waypoint(session, keys, uav_id: int, count: int, timeout_s: float) -> int:
+    """Between two steps (at the barrier of the step the fault names, before the fusion gives
+    its orders for it): an order for the coming step from an older term than any leader's
+    (-1), straight ahead of the UAV (feasible, and not where the fusion sends it), published
+    before this injector says it is ready, so that the UAV has it before the real one. A UAV
+    that fences orders of old terms refuses it; one that does not flies it."""
+    import math
+    import sys
+
+    from swarm.kernel.bus import reliable_publisher
+    from swarm.kernel.messages import Waypoint, encode
+
+    samples = []
+    for reply in session.get(keys.history(uav_id), timeout=timeout_s):
+        if reply.ok is not None:
+            samples = json.loads(reply.ok.payload.to_bytes()).get("samples", [])
+    samples = sorted(samples, key=lambda s: s["step"])[-2:]
+    if len(samples) < 2 or samples[1]["step"] != samples[0]["step"] + 1:
+        print(f"swarm inject: error: uav {uav_id} has no two consecutive samples to model "
+              "an order on", file=sys.stderr)
+        return 1
+    a, b = samples
+    step_m = math.dist(a["position"], b["position"])  # what it flies in one step
+    h = b["heading"]
+    pub = reliable_publisher(session, keys.waypoint(uav_id))
+    for i in range(count):
+        pub.put(encode(Waypoint(run=keys.run, sender="fusion", step=b["step"] + 1,
+                                seq=FORGED_SEQ + i, t_wall=time.time(), uav_id=uav_id,
+                                waypoint=(b["position"][0] + step_m * math.cos(h),
+                                          b["position"][1] + step_m * math.sin(h)),
+                                heading=h, term=-1)))
+    token = session.liveliness().declare_token(keys.alive("injector", uav_id))
+    time.sleep(0.05)  # (the reliable queue drains before the session closes)
+    token.undeclare()
+    print(f"swarm inject: sent {count} stale-term orders to uav {uav_id}", file=sys.stderr)
     return 0

@@ -4,7 +4,9 @@ from fusion.gate import REJECT_KINDS
 from swarm.runtime.faults.kinds import register
 from swarm.runtime.faults.kinds.base import FaultKind, Param, uav_id
 
-INPUTS = REJECT_KINDS  # one forgery per kind of input the fusion's gate refuses
+# one forgery per kind of input the fusion's gate refuses, and a fusion's order of a stale
+# term (which the UAVs must refuse)
+INPUTS = (*REJECT_KINDS, "stale_waypoint")
 
 
 @register
@@ -29,4 +31,4 @@ class Inject(FaultKind):
         return False
 
     def draw(self, rng, period_s):
-        return {"input": rng.choice(INPUTS), "count": rng.randint(1, 5)}
+        return {"input": rng.choice(REJECT_KINDS), "count": rng.randint(1, 5)}
