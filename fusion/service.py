@@ -19,14 +19,12 @@ from fusion.barrier import BarrierProtocol
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import SampleGate
 from fusion.intake import Intake
-from fusion.numerics import fingerprint
 from fusion.recovery import Recovery
-from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
-                              refuse_if_live, reliable_publisher)
+from swarm.kernel.bus import JSON, Inbox, reliable_publisher
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
 from swarm.kernel.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode, flat
-from swarm.kernel.timemode import Lockstep, time_mode
+from swarm.kernel.timemode import Lockstep
 
 
 REPEAT_TICK_S = 2.0  # lockstep: a step still missing samples after this publishes its tick again
@@ -293,109 +291,3 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                                      f"[{lim.r_min_m:g}, {lim.r_max_m:g}] m for step {k + 1}; "
                                      f"{len(bad)} pair(s) outside", for_step=k + 1,
                        pairs=[[a, b, dist] for a, b, dist in bad[:50]])
-
-
-def main(config, spec, stop: StopFlag, service=None) -> int:
-    """The fusion of run ``spec.run_id`` (a ``swarm.kernel.specs.FusionSpec``) on the bus
-    ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program in
-    another language estimates and plans (``fusion.stdio_engine``); with ``spec.replica``, one
-    replica of several, elected through etcd (``fusion.replica``). ``service``: the class of
-    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid)."""
-    service = service or FusionService
-    from swarm.kernel.scenario import from_dict
-
-    scenario = from_dict(spec.scenario, "spec")
-    run_id, estimator, planner = spec.run_id, spec.estimator, spec.planner
-    session = open_session(config)
-    engine = None
-    try:
-        if spec.replica is None:
-            refuse_if_live(session, Keys(run_id).alive("fusion", "*"),
-                           f"a fusion of run {run_id}")
-        t = spec.time
-        mode = time_mode(t.realtime, scenario.uavs.period_s, t.speed, t.pace_s)
-        engine = _foreign_engine(spec, scenario)
-        if engine is not None:
-            estimator = planner = engine.estimator_name
-        svc = service(session, scenario, run_id, estimator, planner, spec.deadline_s, mode,
-                      spec.converge_m, barrier_steps=spec.barrier_steps,
-                      message_faults=spec.message_faults, engine=engine, journal=spec.journal)
-        if spec.resume:
-            svc.take_journal()
-        if spec.replica is not None:  # one replica of several: elected through etcd
-            from fusion.replica import run_replica
-
-            r = spec.replica
-            return run_replica(session, svc, stop, etcd=r.etcd, replica=r.replica,
-                               ttl=r.lease_ttl_s, expect=spec.expect, resume=spec.resume,
-                               etcd_tls=r.etcd_tls)
-        keys = svc.keys
-        subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
-                session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
-                                                        svc.inbox.callback("alive"),
-                                                        history=True)]
-        if svc.barriers:
-            subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
-        resumed = _gather_members(svc, spec, session, stop)
-        queryables = svc.declare_queryables(session)
-        token = session.liveliness().declare_token(keys.alive("fusion", 0))
-        _say_start(svc, spec, mode, estimator, planner, resumed)
-        done = False
-        if resumed:
-            done = svc.republish_tick(stop)
-        else:
-            svc.hold_before(1, stop)
-            svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
-        svc.run_to_end(stop, done)
-        if engine is not None:
-            engine.finish(svc.step)
-        leave(token, *queryables, *subs, flushed=flush(session, keys.recorder_flush))
-        svc.journal.close()
-    finally:
-        if engine is not None:
-            engine.close()
-        session.close()
-    return stop.exit_code
-
-
-def _foreign_engine(spec, scenario):
-    """A program of another language behind the stdio protocol (None: the built-in)."""
-    if not spec.exec:
-        return None
-    from fusion.stdio_engine import StdioEngine
-
-    return StdioEngine(scenario, spec.run_id, spec.exec)
-
-
-def _gather_members(svc, spec, session, stop):
-    """Before step 1: the recorder (if asked), the members; a resumed fusion's state."""
-    keys = svc.keys
-    if spec.wait_recorder_s > 0:
-        _wait_token(session, f"{keys.prefix}/alive/recorder/*", spec.wait_recorder_s, stop)
-    if spec.resume:  # collect the tokens that are there, whatever their number
-        svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
-    else:
-        svc.wait_for_members(spec.expect, timeout=60.0)
-    return svc.resume() if spec.resume else None
-
-
-def _say_start(svc, spec, mode, estimator: str, planner: str, resumed) -> None:
-    svc.t0 = time.time() + mode.start_delay_s
-    svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
-                       f"{mode.label}" + (f", resumed at step {svc.step}" if resumed else ""),
-              members=sorted(svc.members), resumed=bool(resumed),
-              numerics=fingerprint(),  # (what "bit for bit" is measured against)
-              program=list(spec.exec or []))  # (a fusion in another language: its own)
-
-
-def _wait_token(session, key: str, timeout: float, stop) -> bool:
-    """Wait until some process holds a liveliness token matching ``key``."""
-    end = time.monotonic() + timeout
-    while not stop and time.monotonic() < end:
-        for reply in session.liveliness().get(key, timeout=1.0):
-            if reply.ok is not None:
-                return True
-        time.sleep(0.2)
-    return False
-
-

@@ -101,7 +101,7 @@ def bus_config(bus, mode: str = "client"):
 
 
 def cmd_fusion(args) -> int:
-    from fusion.service import main
+    from fusion.process import main
     from swarm.kernel.bus import StopFlag
     from swarm.runtime.launcher import as_child
 
