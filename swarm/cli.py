@@ -15,10 +15,10 @@ import signal
 import sys
 
 from swarm.commands import (analysis, bench, chaos, check, conform, lab, mutants, plugins,
-                            recordings, reference, report, run, services, sim, view)
+                            recordings, reference, report, run, services, shrink, sim, view)
 
-COMMAND_MODULES = (run, sim, services, recordings, report, check, chaos, conform, mutants, view,
-                   analysis, plugins, reference, bench, lab)
+COMMAND_MODULES = (run, sim, services, recordings, report, check, chaos, conform, mutants,
+                   shrink, view, analysis, plugins, reference, bench, lab)
 
 
 def build_parser() -> argparse.ArgumentParser:

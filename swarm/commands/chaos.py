@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from swarm.commands.bounded import run_bounded
+from swarm.commands.chaos_report import print_chaos_table, print_reproductions
 from swarm.commands.check import check_files, same_history, verdict_exit
 from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
                                     nonneg_int, positive_int)
@@ -259,6 +260,8 @@ def cmd_chaos(args) -> int:
             advance(r + 1, info=f"seed {seed}: {row['status']}")
             if row["interrupted"]:
                 break  # the interrupted run was stopped cleanly and checked: the summary
+    if args.shrink:
+        shrink_failures(rows, stream)
     wall = time.perf_counter() - t0
     status = ("failed" if any(r["status"] == "failed" for r in rows) else
               "unknown" if any(r["status"] == "unknown" for r in rows) else "ok")
@@ -277,6 +280,21 @@ def cmd_chaos(args) -> int:
     if rows and rows[-1]["interrupted"]:
         raise Interrupted()
     return verdict_exit(status)
+
+
+def shrink_failures(rows: list[dict], stream) -> None:
+    """Every failing seed shrunk to the faults it needs (``swarm shrink``), into its row."""
+    from swarm.commands.shrink import shrink
+
+    for row in rows:
+        if row["status"] != "failed" or not row.get("pieces"):
+            continue
+        print(f"seed {row['seed']}: shrinking ...", file=stream, flush=True)
+        try:
+            row["shrunk"] = shrink(row["pieces"], Path(row["pieces"][0]).with_suffix(".shrink"),
+                                   lambda text: print(f"  {text}", file=stream, flush=True))
+        except SwarmError as exc:  # it does not reproduce, or is not the checker's finding
+            row["shrunk"] = {"error": str(exc)}
 
 
 def checked_session(args) -> list[str]:
@@ -309,44 +327,6 @@ def claim_out(out: Path, overwrite: bool) -> Path:
     return out
 
 
-def print_reproductions(rows, stream) -> None:
-    for r in rows:
-        if r["status"] == "failed":
-            v = r["violations"][0]
-            print(f"seed {r['seed']} FAILED ({v['check']}: {v['text'][:160]}); reproduce with: "
-                  f"{r['reproduce']}", file=stream)
-        elif r["status"] == "unknown":
-            print(f"seed {r['seed']} UNKNOWN ({r['unknown'][0][:160]}); reproduce with: "
-                  f"{r['reproduce']}", file=stream)
-
-
-def print_chaos_table(rows, stream) -> None:
-    from rich.table import Table
-
-    from swarm.runtime.faults import kinds as registry
-    from swarm.kernel.terminal import console
-
-    t = Table(title="swarm chaos")
-    replay = any("replay" in r for r in rows)
-    for col in ("run", "seed", "faults", "kinds", "verdict", "lost", "recovery s (max)") + (
-            ("run again",) if replay else ()):
-        t.add_column(col)
-    for i, r in enumerate(rows):
-        rec = r.get("recovery_s") or []
-        t.add_row(str(i), str(r["seed"]), str(r["faults"]), ",".join(
-                      k + ("*" if not registry.get(k).reproducible else "") for k in r["kinds"]),
-                  {"ok": "ok", "failed": f"FAILED ({len(r['violations'])})",
-                   "unknown": f"UNKNOWN ({len(r.get('unknown', []))})"}[r["status"]],
-                  str(r["lost"]), f"{max(rec):.2f}" if rec else "-",
-                  *((r.get("replay", "-"),) if replay else ()))
-    c = console(stream, width=130)
-    c.print(t)
-    if any(not registry.get(k).reproducible for r in rows for k in r["kinds"]):
-        c.print("* a packet-level kind: which packets it hits depends on packet timing, so "
-                "a run again of that seed may differ (drop, duplicate, reorder and late are "
-                "their reproducible counterparts)")
-
-
 def add_parsers(sub) -> None:
     p = sub.add_parser("chaos", help="seeded random fault schedules, each run for real and "
                                      "checked")
@@ -369,6 +349,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--hosts", metavar="CLUSTER.toml",
                    help="runs over a cluster (swarm run --hosts): host crashes, partition "
                         "shapes (isolated, halves, bridge), host pauses, UAV kills")
+    p.add_argument("--shrink", action="store_true",
+                   help="shrink every failing seed to the faults it needs (swarm shrink)")
     p.add_argument("--secure", action="store_true",
                    help="every run with --secure (TLS, a certificate per process, access "
                         "control; over --hosts too)")

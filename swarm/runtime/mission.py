@@ -57,6 +57,11 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
         self.mcap_path = self.files.mcap_path
         self.scen_path = self.files.scen_path
         self.log_path = self.files.log_path
+        if args.faults and Path(args.faults).resolve() == self.scen_path.resolve():
+            from swarm.kernel.errors import UsageError
+
+            raise UsageError(f"--faults {args.faults}: that is where the run writes its "
+                             "scenario: the schedule would be overwritten (another name)")
         self.journal_dir = self.out / f".{self.run_id}.journals"
         self.spec_dir = self.out / f".{self.run_id}.specs"
         self.keys = Keys(self.run_id)
