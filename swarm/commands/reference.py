@@ -118,6 +118,11 @@ def exit_page() -> str:
             codes.append((value, line.split("#", 1)[1].strip()))
     codes.append((EXIT_UNKNOWN, "`swarm check`, `swarm chaos`: nothing was violated, but "
                                 "something could not be checked (the verdict is unknown)"))
+    from swarm.kernel.stdio import EXIT_PROTOCOL
+
+    codes.append((EXIT_PROTOCOL, "`swarm uav`/`swarm fusion` as an adapter: its program of "
+                                 "another language broke the stdio protocol (the run that "
+                                 "started it names the line and exits 1)"))
     codes.append((130, "interrupted (Ctrl-C); SIGTERM and SIGHUP give 128 + the signal "
                        "number; files are finished first"))
     out = ["# Exit statuses", "",
