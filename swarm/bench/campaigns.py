@@ -64,3 +64,38 @@ def bench_chaos(quick: bool):
                            all_passed=bool(summary["ok"]),
                            **({"identical_pairs": identical} if extra else {})))
     return rows
+
+
+@benchmark("mutants")
+def bench_mutants(quick: bool):
+    """The checker's teeth: every planted bug of ``swarm mutants`` caught within 5 seeds
+    (the most seeds any needed), and the six-fault example of the testing guide shrunk to
+    what its bug needs within 20 re-runs (``swarm shrink``)."""
+    import tempfile
+
+    root = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory() as out:
+        only = ["--only", "turn-limit,biased-sensor"] if quick else []
+        p = swarm_cli("mutants", "--seeds", "5", "--json", "--out", out, *only, timeout=3600)
+        report = json.loads(p.stdout) if p.stdout.strip() else {"mutants": [], "score": 0.0}
+        seeds = max([r["seed"] or 99 for r in report["mutants"]] or [99])
+        rows = [result("mutants_caught_within_seeds", seeds, "seeds",
+                       target=Target("<=", 5, " seeds", on="value"),
+                       also=report["score"] == 1.0, score=report["score"],
+                       mutants=len(report["mutants"]),
+                       by={r["name"]: r["by"] for r in report["mutants"]})]
+        sched = root / "examples" / "six-faults.toml"
+        run = swarm_cli("run", "--run-id", "bench-shrink", "--out", out, "--steps", "16",
+                        "--mutant", "hold-last", "--faults", str(sched), "--pace", "0.05",
+                        "--quiet", "--no-report", "--json", timeout=600)
+        pieces = json.loads(run.stdout)["pieces"] if run.stdout.strip() else []
+        t = time.perf_counter()
+        s = swarm_cli("shrink", *pieces, "--json", "--work", str(Path(out) / "w"),
+                      timeout=3600)
+        wall = time.perf_counter() - t
+        shrunk = json.loads(s.stdout) if s.stdout.strip() else {"runs": 99, "faults": None}
+    rows.append(result("shrink_six_faults_reruns", shrunk["runs"], "runs",
+                       target=Target("<=", 20, " re-runs", on="value"),
+                       also=shrunk.get("faults") is not None and len(shrunk["faults"]) == 1,
+                       faults_left=shrunk.get("faults"), wall_s=wall))
+    return rows
