@@ -17,6 +17,7 @@ import msgspec
 from agents.clock import Clock
 from agents.kinematics import follow, loiter
 from swarm.kernel.channel import draw_source, measure
+from swarm.kernel.events import detail_for
 from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
 
 
@@ -54,7 +55,7 @@ class UavAgent:
     # -- outgoing ---------------------------------------------------------------------------
     def event(self, kind: str, text: str, **detail) -> None:
         ev = Event(run=self.run, sender=self.me.sender, step=self.step, seq=self.me.next(),
-                   t_wall=time.time(), kind=kind, text=text, detail=detail)
+                   t_wall=time.time(), kind=kind, text=text, detail=detail_for(kind, **detail))
         self.events.append(ev)  # kept, like the samples, for a recorder that missed them
         self.publish("event", ev)
 

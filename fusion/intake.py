@@ -1,20 +1,48 @@
-"""What reaches the fusion (a ``FusionService`` part): UAVs joining and leaving (their
-liveliness tokens), the scheduler's resumes, and samples, through the message faults of a
-schedule and the gate into the step they belong to.
+"""What reaches the fusion: UAVs joining and leaving (their liveliness tokens), the
+scheduler's resumes, and samples, through the message faults of a schedule and the gate into
+the step they belong to. A component of ``fusion.service.FusionService``: everything it
+needs comes through its constructor, everything it keeps is its own.
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import msgspec
 
-from fusion.gate import Rejected
+from fusion.gate import Rejected, SampleGate
+from swarm.kernel.message_faults import Filter
 from swarm.kernel.messages import Control, RssSample, decode
 
 EVENTS_PER_KIND = 50  # rejections reported one by one; after that every 100th (all counted)
 
 
 class Intake:
-    """The intake half of ``fusion.service.FusionService`` (its gate, members, events)."""
+    """The members, where each UAV is, and the samples not yet due.
+
+    ``next_step()`` is the step being gathered; ``event(kind, text, **detail)`` says
+    something on the bus; ``joined(uav_id)`` is told of a new member; ``resumed(control)``
+    of the scheduler's resume of a barrier."""
+
+    def __init__(self, run_id: str, gate: SampleGate, message_faults: Filter, *,
+                 next_step: Callable[[], int], event: Callable, joined: Callable[[int], None],
+                 resumed: Callable[[Control], None]):
+        self.run = run_id
+        self.gate = gate
+        self.message_faults = message_faults
+        self.next_step = next_step
+        self.event = event
+        self.joined = joined
+        self.resumed = resumed
+        self.members: set[int] = set()
+        self.poses: dict[int, dict] = {}  # where each UAV is (last sample) or is sent next
+        self.early: dict[int, dict[int, object]] = {}  # step -> samples come before it
+        self.withheld: dict[int, set[int]] = {}  # step -> UAVs whose sample we held back
+        self.excused: set[int] = set()  # members (paused) whose samples are not waited for
+
+    def early_for(self, step: int) -> dict:
+        """The samples of ``step`` that came before it was gathered (kept, filled later)."""
+        return self.early.setdefault(step, {})
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
@@ -29,9 +57,8 @@ class Intake:
             except (msgspec.ValidationError, msgspec.DecodeError):
                 return
             if c.action == "resume" and c.sender == "launcher" and c.run == self.run:
-                self.resumed_steps.add(c.at_step)
-                self.expected[c.at_step] = set(c.members)
                 self.excused = set(c.excused)
+                self.resumed(c)
             return
         copies = self.message_fault_copies(item) if self.message_faults else 1
         for _ in range(copies):  # 0: dropped or held back; 2: a duplicate
@@ -39,8 +66,9 @@ class Intake:
 
     def take_sample(self, key: str, payload: bytes, pending: dict) -> None:
         """A sample through the gate into this step's pending ones (or a later step's)."""
+        k = self.next_step()
         try:
-            s = self.gate.check(key, payload, self.step + 1, self.members)
+            s = self.gate.check(key, payload, k, self.members)
         except Rejected as exc:
             n = self.gate.counts[exc.kind]
             if n <= EVENTS_PER_KIND or n % 100 == 0:  # a flood must not become an event flood
@@ -49,7 +77,7 @@ class Intake:
         self.gate.accept(s)
         self.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
                                 "step": s.step}
-        target = pending if s.step == self.step + 1 else self._early.setdefault(s.step, {})
+        target = pending if s.step == k else self.early_for(s.step)
         target[s.uav_id] = s
 
     def message_fault_copies(self, item) -> int:
@@ -69,7 +97,7 @@ class Intake:
                    (f", delivered at step {due}" if due is not None else ""),
                    index=int(index), action=action, uav=hdr.uav_id, seq=hdr.seq,
                    for_step=hdr.step, due_step=due)
-        if due is not None and due <= self.step + 1:
+        if due is not None and due <= self.next_step():
             return 1  # held to the step being gathered now: it is due already
         if copies == 0:
             self.withheld.setdefault(hdr.step, set()).add(hdr.uav_id)
@@ -82,16 +110,12 @@ class Intake:
             uav_id = int(key.rsplit("/", 1)[1])
         except ValueError:
             return
+        step = self.next_step() - 1
         if deleted and uav_id in self.members:
             self.members.discard(uav_id)
             self.gate.forget(uav_id)
-            self.event("leave", f"uav {uav_id} left at step {self.step}", uav=uav_id)
+            self.event("leave", f"uav {uav_id} left at step {step}", uav=uav_id)
         elif not deleted and uav_id not in self.members:
             self.members.add(uav_id)
-            self.waypoint_publisher(uav_id)
-            self.event("join", f"uav {uav_id} joined at step {self.step}", uav=uav_id)
-            if self._last_estimate is not None and not self._holding:
-                # A joiner ticks on estimates: repeat the last one so it sends its sample for
-                # the step being gathered now instead of waiting out the deadline. The others
-                # have already sent theirs and ignore an estimate they have seen.
-                self.repeat_tick()
+            self.event("join", f"uav {uav_id} joined at step {step}", uav=uav_id)
+            self.joined(uav_id)

@@ -13,6 +13,7 @@ import math
 import msgspec
 
 from fusion.engine import Command
+from fusion.intake import Intake
 from fusion.service import FusionService
 from swarm.kernel.messages import encode
 
@@ -66,21 +67,27 @@ class HoldLast(FusionService):
     def gather(self, stop) -> dict:
         pending = super().gather(stop)
         last = getattr(self, "_held", {})
-        for j in self.members - set(pending):
+        for j in self.intake.members - set(pending):
             if j in last:
                 pending[j] = last[j]
         self._held = {**last, **pending}
         return pending
 
 
-class NonMember(FusionService):
-    """Takes a UAV that sends samples for a member, token or not (membership by data)."""
+class DataMembership(Intake):
+    """An intake that makes a member of whoever sends samples, token or not."""
 
     def take_sample(self, key: str, payload: bytes, pending: dict) -> None:
         parts = key.split("/")
         if len(parts) == 5 and parts[3].isdigit():
             self.members.add(int(parts[3]))
         super().take_sample(key, payload, pending)
+
+
+class NonMember(FusionService):
+    """Takes a UAV that sends samples for a member, token or not (membership by data)."""
+
+    intake_class = DataMembership
 
 
 class TwoEstimates(FusionService):
@@ -90,9 +97,9 @@ class TwoEstimates(FusionService):
         super().publish_estimate(fused, final)
         if self.step == 3:
             other = msgspec.structs.replace(
-                self._last_estimate, seq=self.me.next(),
-                estimate=(self._last_estimate.estimate[0] + 1.0,
-                          self._last_estimate.estimate[1]))
+                self.last_estimate, seq=self.me.next(),
+                estimate=(self.last_estimate.estimate[0] + 1.0,
+                          self.last_estimate.estimate[1]))
             self.publish(self.pub_estimate, self.keys.estimate, encode(other))
 
 

@@ -10,7 +10,6 @@ from fusion.numerics import fingerprint
 from fusion.service import FusionService
 from swarm.kernel.bus import StopFlag, flush, leave, open_session, refuse_if_live
 from swarm.kernel.messages import Keys
-from swarm.kernel.timemode import time_mode
 
 
 def main(config, spec, stop: StopFlag, service=None) -> int:
@@ -30,16 +29,12 @@ def main(config, spec, stop: StopFlag, service=None) -> int:
         if spec.replica is None:
             refuse_if_live(session, Keys(run_id).alive("fusion", "*"),
                            f"a fusion of run {run_id}")
-        t = spec.time
-        mode = time_mode(t.realtime, scenario.uavs.period_s, t.speed, t.pace_s)
         engine = _foreign_engine(spec, scenario)
         if engine is not None:
             estimator = planner = engine.estimator_name
-        svc = service(session, scenario, run_id, estimator, planner, spec.deadline_s, mode,
-                      spec.converge_m, barrier_steps=spec.barrier_steps,
-                      message_faults=spec.message_faults, engine=engine, journal=spec.journal)
+        svc = service(session, spec, scenario, engine=engine)
         if spec.resume:
-            svc.take_journal()
+            svc.recovery.take_journal()
         if spec.replica is not None:  # one replica of several: elected through etcd
             from fusion.replica import run_replica
 
@@ -52,12 +47,12 @@ def main(config, spec, stop: StopFlag, service=None) -> int:
         resumed = _gather_members(svc, spec, session, stop)
         queryables = svc.declare_queryables(session)
         token = session.liveliness().declare_token(keys.alive("fusion", 0))
-        _say_start(svc, spec, mode, estimator, planner, resumed)
+        _say_start(svc, spec, estimator, planner, resumed)
         done = False
         if resumed:
-            done = svc.republish_tick(stop)
+            done = svc.recovery.republish_tick(stop)
         else:
-            svc.hold_before(1, stop)
+            svc.barrier.hold_before(1, stop)
             svc.publish_estimate([])  # step 0: the prior, and the UAVs' first tick
         svc.run_to_end(stop, done)
         if engine is not None:
@@ -77,7 +72,7 @@ def _subscribe(svc, session) -> list:
     subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
             session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
                                                     svc.inbox.callback("alive"), history=True)]
-    if svc.barriers:
+    if svc.barrier.steps:
         subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
     return subs
 
@@ -100,14 +95,15 @@ def _gather_members(svc, spec, session, stop):
         svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
     else:
         svc.wait_for_members(spec.expect, timeout=60.0)
-    return svc.resume() if spec.resume else None
+    return svc.recovery.resume() if spec.resume else None
 
 
-def _say_start(svc, spec, mode, estimator: str, planner: str, resumed) -> None:
+def _say_start(svc, spec, estimator: str, planner: str, resumed) -> None:
+    mode, members = svc.mode, svc.intake.members
     svc.t0 = time.time() + mode.start_delay_s
-    svc.event("start", f"fusion up: {estimator}/{planner}, {len(svc.members)} UAVs, "
+    svc.event("start", f"fusion up: {estimator}/{planner}, {len(members)} UAVs, "
                        f"{mode.label}" + (f", resumed at step {svc.step}" if resumed else ""),
-              members=sorted(svc.members), resumed=bool(resumed),
+              members=sorted(members), resumed=bool(resumed),
               numerics=fingerprint(),  # (what "bit for bit" is measured against)
               program=list(spec.exec or []))  # (a fusion in another language: its own)
 

@@ -19,7 +19,9 @@ An unknown or broken name is a ``UsageError`` (exit 2, one line) before anything
 from __future__ import annotations
 
 import importlib
+import tomllib
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from fusion.estimators.base import Estimator
 from fusion.planners.base import Planner
@@ -28,32 +30,17 @@ from swarm.kernel.errors import UsageError
 PLANNER_GROUP = "uav_swarm_rss.planners"
 ESTIMATOR_GROUP = "uav_swarm_rss.estimators"
 
-# Only when the distribution's metadata is missing (a source tree that was never installed):
-# the same table pyproject.toml registers.
-_BUILTIN = {
-    PLANNER_GROUP: {"fim": "fusion.planners.builtin:FimPlanner",
-                    "straight": "fusion.planners.builtin:StraightPlanner",
-                    "circle": "fusion.planners.builtin:CirclePlanner",
-                    "random": "fusion.planners.builtin:RandomPlanner",
-                    "exhaustive": "fusion.planners.builtin:ExhaustivePlanner",
-                    "clairvoyant": "fusion.planners.builtin:ClairvoyantPlanner"},
-    ESTIMATOR_GROUP: {"grid": "fusion.estimators.builtin:GridFilter",
-                      "ekf": "fusion.estimators.builtin:EkfFilter"},
-}
+SOURCE_TREE = Path(__file__).resolve().parents[1] / "pyproject.toml"
 
 
 def registered(group: str) -> dict[str, str]:
-    """{name: "module:attr"} of a group's entry points."""
+    """{name: "module:attr"} of a group's entry points: the installed distribution's, or,
+    in a source tree never installed, pyproject.toml's own table (written once, there)."""
     found = {ep.name: ep.value for ep in entry_points(group=group)}
-    return found or dict(_BUILTIN[group])
-
-
-def planner_names() -> list[str]:
-    return sorted(registered(PLANNER_GROUP))
-
-
-def estimator_names() -> list[str]:
-    return sorted(registered(ESTIMATOR_GROUP))
+    if found or not SOURCE_TREE.is_file():
+        return found
+    with SOURCE_TREE.open("rb") as f:
+        return dict(tomllib.load(f).get("project", {}).get("entry-points", {}).get(group, {}))
 
 
 def _import(target: str, what: str, name: str):
@@ -70,6 +57,9 @@ def _import(target: str, what: str, name: str):
 
 def _resolve(group: str, what: str, name: str):
     table = registered(group)
+    if not table:
+        raise UsageError(f"no {what} is registered ({group}): the package's metadata is "
+                         "missing; install it (pip install -e .)")
     if name in table:
         return _import(table[name], what, name)
     if ":" in name:

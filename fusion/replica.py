@@ -22,6 +22,7 @@ import time
 import msgspec
 
 from fusion.engine import Sample
+from swarm.kernel.events import detail_for
 from swarm.kernel.messages import (Estimate, Event, RssSample, Sender, decode, encode,
                                    read_stamp)
 
@@ -52,7 +53,7 @@ class Shadow:
         self.publish_event(encode(Event(run=self.svc.run, sender=self.me.sender,
                                         step=self.svc.step, seq=self.me.next(),
                                         t_wall=time.time(), kind=kind, text=text,
-                                        detail=detail)))
+                                        detail=detail_for(kind, **detail))))
 
     def seen(self, payload: bytes) -> None:
         """Any message of the leader's: where its sequence is (a successor goes on after)."""
@@ -77,17 +78,17 @@ class Shadow:
         if est.sender != "fusion" or est.run != svc.run or est.term < self.leader_term:
             return
         self.leader_term = est.term
-        svc.members = set(est.members)
+        svc.intake.members = set(est.members)
         if est.step <= svc.step:
             if est.step == svc.step:  # a repeated tick: the leader's latest word on it
-                svc._last_estimate = est
+                svc.last_estimate = est
             return
         if est.step != svc.step + 1:
             self.event("standby-gap", f"standby {self.replica}: leader at step {est.step}, "
                                       f"we at {svc.step}: catching up", leader_step=est.step)
             self.catch_up()
             if svc.step == est.step:
-                svc._last_estimate = est
+                svc.last_estimate = est
             if est.step != svc.step + 1:
                 return
         batch = []
@@ -99,19 +100,19 @@ class Shadow:
                                           "hear: catching up", leader_step=est.step)
                 self.catch_up()
                 if svc.step == est.step:
-                    svc._last_estimate = est
+                    svc.last_estimate = est
                 return  # else behind still (the UAVs had not seen it yet): the next one
             batch.append(s)
         samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
                    for s in batch]
         svc.step = est.step
         for s in batch:
-            svc.gate.accept(s)
-            svc.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
-                                   "step": s.step}
+            svc.intake.gate.accept(s)
+            svc.intake.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
+                                          "step": s.step}
         svc.engine.update(est.step, samples)
-        svc._last_batch, svc._last_fused = samples, list(est.fused)
-        svc._last_estimate = est
+        svc.last_batch, svc.last_fused = samples, list(est.fused)
+        svc.last_estimate = est
         mine = (tuple(float(v) for v in svc.engine.estimate),
                 tuple(tuple(float(v) for v in row) for row in svc.engine.covariance))
         if self.complete and mine != (tuple(est.estimate), tuple(tuple(r) for r in est.P)):
@@ -124,19 +125,13 @@ class Shadow:
     def catch_up(self) -> None:
         """Behind the leader (started late, or missed an estimate): the state rebuilt from
         the UAVs' histories and the recorder's, as a resumed fusion does."""
-        from fusion.engine import FusionEngine
-        from fusion.gate import SampleGate
-
         svc = self.svc
-        e = svc.engine  # resume() re-fuses every step: on a fresh engine and gate
-        svc.engine = FusionEngine(svc.sc, e.estimator_name, e.planner_name, svc.sc.run.seed)
-        svc.gate = SampleGate(svc.run, svc.sc.uavs.step_m)
-        svc.step = 0
-        svc.resume()
+        svc.fresh_state()  # resume() re-fuses every step: on a fresh engine and gate
+        svc.recovery.resume()
         # samples fused that nobody can give us now (their UAVs and the recorder out of
         # reach): a state that is not the leader's; such a standby must not lead until a
         # later catch-up finds them
-        self.complete = svc.resume_gaps == 0
+        self.complete = svc.recovery.gaps == 0
 
 
 def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
@@ -188,7 +183,8 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     os.nice(STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
     token = session.liveliness().declare_token(keys.alive("standby", replica))
     svc.wait_for_members(expect, timeout=1.0 if resume else 60.0)
-    if not resume and (svc._ask(keys.estimate, timeout=1.0) or svc._recorded_seq() > 0):
+    if not resume and (svc.recovery.ask(keys.estimate, timeout=1.0) or
+                       svc.recovery.recorded_seq() > 0):
         resume = True  # someone led already: we come late, the state is not the prior
     if resume:  # a replica started again (after a fence or a crash), or late
         shadow.catch_up()
@@ -224,7 +220,7 @@ def drain(svc, shadow: Shadow, quiet_s: float, most_s: float = 3.0) -> None:
 
 def over(svc) -> bool:
     """The mission is over (its last step fused, or converged early): nothing to lead."""
-    est = svc._last_estimate
+    est = svc.last_estimate
     last = est.mission_steps if est is not None and est.mission_steps else svc.steps
     return svc.step >= last
 
@@ -240,7 +236,7 @@ def follow(svc, shadow: Shadow, item) -> None:
     elif tag == "est":
         shadow.on_estimate(item[2])
     elif tag in ("alive", "ctl"):
-        svc.handle(item, {})
+        svc.intake.handle(item, {})
 
 
 def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
@@ -249,7 +245,7 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
     keys = svc.keys
     svc.term, svc.fence, svc.standby = lead.term, lead.valid, False
     # go on after every number the fusion used (a standby's own publishing took none)
-    svc.me.seq = max(svc.me.seq, shadow.leader_seq, svc._recorded_seq())
+    svc.me.seq = max(svc.me.seq, shadow.leader_seq, svc.recovery.recorded_seq())
     queryables = svc.declare_queryables(session)
     token = session.liveliness().declare_token(keys.alive("fusion", 0))
     try:
@@ -257,12 +253,12 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
                             f"{svc.term}", replica=shadow.replica, term=svc.term,
                   ttl=lead.ttl, deadline=svc.deadline_s)
         k = svc.step + 1
-        pending = svc._early.setdefault(k, {})
+        pending = svc.intake.early_for(k)
         for (_, _), s in sorted(shadow.pool.items()):  # what the UAVs sent for the next step
             if s.step == k:
-                svc.take_sample(keys.rss(s.uav_id), encode(s), pending)
+                svc.intake.take_sample(keys.rss(s.uav_id), encode(s), pending)
         # step 0: the prior (a first leader: the start)
-        svc.run_to_end(stop, svc.republish_tick(stop))
+        svc.run_to_end(stop, svc.recovery.republish_tick(stop))
         if over(svc):  # no standby that missed the final estimate leads after it
             lead.mark_done(svc.step)
     except Fenced as exc:

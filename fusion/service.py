@@ -15,80 +15,95 @@ import time
 import msgspec
 import numpy as np
 
-from fusion.barrier import BarrierProtocol
+from fusion.barrier import Barrier
 from fusion.engine import FusionEngine, Sample
 from fusion.gate import SampleGate
 from fusion.intake import Intake
 from fusion.recovery import Recovery
 from swarm.kernel.bus import JSON, Inbox, reliable_publisher
+from swarm.kernel.events import detail_for
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
-from swarm.kernel.messages import Estimate, Event, FusedRef, Keys, Sender, Waypoint, encode, flat
-from swarm.kernel.timemode import Lockstep
+from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, Sender, Waypoint,
+                                   encode, flat)
+from swarm.kernel.timemode import time_mode
 
 
 REPEAT_TICK_S = 2.0  # lockstep: a step still missing samples after this publishes its tick again
+BARRIER_TIMEOUT_S = 120.0  # a barrier the scheduler never resumes is left after this
 
 
-class FusionService(Intake, Recovery, BarrierProtocol):
-    """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus."""
+class FusionService:
+    """The loop's state; Zenoh objects are passed in, so tests can drive it with a real bus.
+    Made of three components, each with its own state: ``intake`` (members, samples through
+    the gate), ``barrier`` (the scheduler's barriers) and ``recovery`` (a resumed fusion's
+    way back). A planted bug's variant (``fusion.mutants``) may name its own ``intake_class``."""
 
-    def __init__(self, session, scenario, run_id: str, estimator: str, planner: str,
-                 deadline_s: float, mode: Lockstep, converge_m: float | None,
-                 barrier_steps=(), barrier_timeout_s: float = 120.0, message_faults=(),
-                 engine=None, journal: str | None = None):
-        """``engine``: what estimates and plans (default: the built-in ``FusionEngine`` of
-        ``estimator`` and ``planner``; a program in another language: ``StdioEngine``)."""
+    intake_class = Intake
+
+    def __init__(self, session, spec, scenario, engine=None):
+        """``spec``: the fusion's ``swarm.kernel.specs.FusionSpec``; ``scenario``: its
+        scenario, parsed; ``engine``: what estimates and plans (default: the built-in
+        ``FusionEngine`` of the spec's estimator and planner; a program in another language:
+        ``StdioEngine``)."""
+        run_id = spec.run_id
         self.session = session
         self.sc = scenario
         self.keys = Keys(run_id)
         self.run = run_id
         self.me = Sender(run_id, "fusion")
-        self.engine = engine or FusionEngine(scenario, estimator, planner, scenario.run.seed)
+        self.engine = engine or FusionEngine(scenario, spec.estimator, spec.planner,
+                                             scenario.run.seed)
         if engine is not None:
-            engine.members_of = lambda: sorted(self.members)
-        self.gate = SampleGate(run_id, scenario.uavs.step_m)
+            engine.members_of = lambda: sorted(self.intake.members)
         self.inbox = Inbox()
-        self.members: set[int] = set()
-        self.deadline_s = deadline_s
-        self.mode = mode  # lockstep or real time (swarm.kernel.timemode)
-        self.converge_m = converge_m
-        self._last_estimate = None
+        self.deadline_s = spec.deadline_s
+        t = spec.time
+        self.mode = time_mode(t.realtime, scenario.uavs.period_s, t.speed, t.pace_s)
+        self.converge_m = spec.converge_m
+        self.last_estimate = None  # the latest estimate published (or, a standby, heard)
         self.steps = scenario.run.steps
-        self._early: dict[int, dict[int, object]] = {}  # samples for the next step
-        self._waypoint_pubs = {}
+        self.waypoint_pubs = {}
         self.pub_estimate = reliable_publisher(session, self.keys.estimate)
         self.pub_event = reliable_publisher(session, self.keys.event)
         self.t0 = time.time()
         self.step = 0
-        self._step_started = 0.0
-        self.poses: dict[int, dict] = {}  # where each UAV is (last sample) or is sent next
-        self.inbox.on_query = self._answer
+        self.step_started = 0.0
+        self.inbox.on_query = self.answer
         # Steps before which the fault scheduler gets the bus to itself (lockstep faults land
         # exactly between two steps): announced on control, waited for until resumed.
-        self.barriers = set(barrier_steps)
-        self.barrier_timeout_s = barrier_timeout_s
-        self.resumed_steps: set[int] = set()
-        self.expected: dict[int, set[int]] = {}  # barrier step -> members the scheduler saw
-        self.excused: set[int] = set()  # members (paused) whose samples are not waited for
-        # drop / duplicate / reorder / late: applied here, to samples as they come in
-        self.message_faults = Filter(from_entries(list(message_faults), scenario.uavs.count,
-                                                  scenario.run.steps), scenario.run.seed)
-        self.withheld: dict[int, set[int]] = {}  # step -> UAVs whose sample we held back
-        self._holding = False  # at a barrier the next estimate is the joiner's tick
-        self.pub_control = reliable_publisher(session, self.keys.control) if self.barriers \
-            else None
+        self.barrier = Barrier(spec.barrier_steps, BARRIER_TIMEOUT_S, say=self.say_barrier,
+                               wait=self.wait_one, members=lambda: self.intake.members,
+                               event=self.event)
+        # drop / duplicate / reorder / late: applied by the intake, to samples as they come
+        faults = Filter(from_entries(list(spec.message_faults), scenario.uavs.count,
+                                     scenario.run.steps), scenario.run.seed)
+        self.intake = self.intake_class(run_id, SampleGate(run_id, scenario.uavs.step_m),
+                                        faults, next_step=lambda: self.step + 1,
+                                        event=self.event, joined=self.joined,
+                                        resumed=self.barrier.resume)
+        self.recovery = Recovery(self)
+        self.pub_control = reliable_publisher(session, self.keys.control) \
+            if self.barrier.steps else None
         self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
-        self.journal = LineJournal(journal)  # ... and on disk (or $SWARM_JOURNAL), for its
-        # next life
+        self.journal = LineJournal(spec.journal)  # ... and on disk (or $SWARM_JOURNAL), for
+        # its next life
         # replicas (fusion.replica): the leader's term on every order, the check that its
         # lease still holds before each publish, and a standby's silence
         self.term = 0
         self.fence = None
         self.standby = False
-        self._journal_fused: dict[int, set] = {}  # step -> (uav, seq) fused, from the journal
-        self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
-        self._last_fused: list = []
+        self.last_batch: list = []  # the samples fused at self.step (re-planned on resume)
+        self.last_fused: list = []
+
+    def fresh_state(self) -> None:
+        """Back to the prior, before step 1 (a standby catching up re-fuses every step): a new
+        engine of the same estimator and planner, a new gate."""
+        e = self.engine
+        self.engine = FusionEngine(self.sc, e.estimator_name, e.planner_name,
+                                   self.sc.run.seed)
+        self.intake.gate = SampleGate(self.run, self.sc.uavs.step_m)
+        self.step = 0
 
     # -- publishing -------------------------------------------------------------------------
     def publish(self, publisher, key: str, data: bytes) -> None:
@@ -114,17 +129,39 @@ class FusionService(Intake, Recovery, BarrierProtocol):
 
     def event(self, kind: str, text: str, **detail) -> None:
         data = encode(Event(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
-                            t_wall=time.time(), kind=kind, text=text, detail=detail))
+                            t_wall=time.time(), kind=kind, text=text,
+                            detail=detail_for(kind, **detail)))
         self.publish(self.pub_event, self.keys.event, data)
 
     def waypoint_publisher(self, uav_id: int):
         """UAV ``uav_id``'s waypoint publisher, declared when the UAV joins: a thousand
         declared at once at step 1 held step 2 up by ~5 s (measured at N = 1000)."""
-        pub = self._waypoint_pubs.get(uav_id)
+        pub = self.waypoint_pubs.get(uav_id)
         if pub is None:
-            pub = self._waypoint_pubs[uav_id] = reliable_publisher(self.session,
-                                                                    self.keys.waypoint(uav_id))
+            pub = self.waypoint_pubs[uav_id] = reliable_publisher(self.session,
+                                                                   self.keys.waypoint(uav_id))
         return pub
+
+    def joined(self, uav_id: int) -> None:
+        """A new member: its waypoint publisher, and its first tick."""
+        self.waypoint_publisher(uav_id)
+        if self.last_estimate is not None and not self.barrier.holding:
+            # A joiner ticks on estimates: repeat the last one so it sends its sample for
+            # the step being gathered now instead of waiting out the deadline. The others
+            # have already sent theirs and ignore an estimate they have seen.
+            self.repeat_tick()
+
+    def say_barrier(self, step: int) -> None:
+        """"Barrier before ``step``", to the scheduler."""
+        self.publish(self.pub_control, self.keys.control, encode(Control(
+            run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
+            t_wall=time.time(), action="barrier", at_step=step)))
+
+    def wait_one(self, step: int, timeout: float) -> None:
+        """What the bus brings within ``timeout`` (one item at most), samples into ``step``'s."""
+        item = self.inbox.get(timeout)
+        if item is not None:
+            self.intake.handle(item, self.intake.early_for(step))
 
     def publish_estimate(self, fused, final: bool = False) -> None:
         e = self.engine
@@ -133,23 +170,24 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         msg = Estimate(run=self.run, sender="fusion", step=self.step, seq=self.me.next(),
                        t_wall=time.time(), estimate=tuple(float(v) for v in e.estimate),
                        P_flat=flat(P), information_flat=flat(info),
-                       members=sorted(self.members), fused=fused, estimator=e.estimator_name,
-                       planner=e.planner_name, rejected=dict(self.gate.counts),
+                       members=sorted(self.intake.members), fused=fused,
+                       estimator=e.estimator_name, planner=e.planner_name,
+                       rejected=dict(self.intake.gate.counts),
                        mission_steps=self.step if final else self.steps, t0_wall=self.t0,
                        nuisance=e.nuisance() if self.step else {}, term=self.term)
         data = encode(msg)
         self.publish(self.pub_estimate, self.keys.estimate, data)
-        self._last_estimate = msg
+        self.last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
     def repeat_tick(self) -> None:
         """The last estimate again (same content, new seq and members)."""
         data = encode(msgspec.structs.replace(
-            self._last_estimate, seq=self.me.next(), t_wall=time.time(),
-            members=sorted(self.members), term=self.term))
+            self.last_estimate, seq=self.me.next(), t_wall=time.time(),
+            members=sorted(self.intake.members), term=self.term))
         self.publish(self.pub_estimate, self.keys.estimate, data)
 
-    def _answer(self, asked) -> None:
+    def answer(self, asked) -> None:
         """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
         there; ``fusion/estimate``: the latest estimate, for any Zenoh tool's ``get``.
         ``asked`` is (the key of the queryable that got it, the query): a wildcard get
@@ -158,58 +196,59 @@ class FusionService(Intake, Recovery, BarrierProtocol):
 
         key, query = asked
         if key == self.keys.estimate:
-            if self._last_estimate is not None and not self._holding:
-                query.reply(self.keys.estimate, encode(self._last_estimate), encoding=JSON)
+            if self.last_estimate is not None and not self.barrier.holding:
+                query.reply(self.keys.estimate, encode(self.last_estimate), encoding=JSON)
             return
         if key == self.keys.fusion_history:
             query.reply(self.keys.fusion_history, msgspec.json.encode(
                 {"messages": self.published}), encoding=JSON)
             return
+        gate = self.intake.gate
         query.reply(self.keys.poses, json.dumps(
-            {str(j): dict(p, seq=self.gate.highest_seq.get(j, 0))
-             for j, p in self.poses.items()}).encode(), encoding=JSON)
+            {str(j): dict(p, seq=gate.highest_seq.get(j, 0))
+             for j, p in self.intake.poses.items()}).encode(), encoding=JSON)
 
     def wait_for_members(self, expect: int, timeout: float) -> None:
         """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``)."""
         end = time.monotonic() + timeout
-        while len(self.members) < expect and time.monotonic() < end:
-            item = self.inbox.get(0.1)
-            if item is not None:
-                self.handle(item, self._early.setdefault(1, {}))
+        while len(self.intake.members) < expect and time.monotonic() < end:
+            self.wait_one(1, 0.1)
 
     def gather(self, stop) -> dict:
         """Samples of step ``self.step + 1``: every member's, or whatever came by the deadline."""
         k = self.step + 1
-        pending = self._early.pop(k, {})
+        intake = self.intake
+        pending = intake.early.pop(k, {})
         end = self.mode.gather_end(self.t0, k, self.deadline_s)
-        next_ok = self.mode.not_before(self._step_started)
+        next_ok = self.mode.not_before(self.step_started)
         if next_ok is not None:  # demo pacing: the bus is handled meanwhile
             while not stop and time.time() < next_ok:
                 item = self.inbox.get(min(0.05, max(next_ok - time.time(), 0.0)))
                 if item is not None:
-                    self.handle(item, pending)
+                    intake.handle(item, pending)
             end = max(end, next_ok + self.deadline_s)
-        self._step_started = time.time()
-        for item in self.message_faults.due(k):  # what a message fault held until now
-            self.take_sample(item[1], item[2], pending)
+        self.step_started = time.time()
+        for item in intake.message_faults.due(k):  # what a message fault held until now
+            intake.take_sample(item[1], item[2], pending)
         repeat_at = time.time() + REPEAT_TICK_S
         while not stop and time.time() < end:
-            held = self.withheld.get(k, set())
+            held = intake.withheld.get(k, set())
+            members, excused = intake.members, intake.excused
             # (the counts first: two sets of a thousand for every sample cost 0.1 s a step)
             if self.mode.closes_when_complete and \
-                    len(pending) >= len(self.members) - len(self.excused) - len(held) and \
-                    self.members - self.excused - held <= set(pending):
+                    len(pending) >= len(members) - len(excused) - len(held) and \
+                    members - excused - held <= set(pending):
                 break  # every member's sample is in (paused or held back: not waited for)
             if self.mode.repeats_ticks and time.time() >= repeat_at and \
-                    self._last_estimate is not None:
+                    self.last_estimate is not None:
                 # a member whose tick went astray (a router's subscriptions arrive after its
                 # token, over a mesh that just healed) gets it again; the others ignore it
                 self.repeat_tick()
                 repeat_at = time.time() + REPEAT_TICK_S
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
-                self.handle(item, pending)
-        return {j: s for j, s in pending.items() if j in self.members}
+                intake.handle(item, pending)
+        return {j: s for j, s in pending.items() if j in intake.members}
 
     def run_step(self, pending: dict, stop=None) -> bool:
         """Fuse, plan, publish. Returns True when the mission is over."""
@@ -217,7 +256,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         k = self.step
         samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
                    for s in sorted(pending.values(), key=lambda s: s.uav_id)]
-        missing = sorted(self.members - set(pending))
+        missing = sorted(self.intake.members - set(pending))
         if missing:
             self.event("late", f"step {k}: no sample from uav {missing} by the deadline",
                        uavs=missing)
@@ -230,7 +269,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         """Plan from step ``self.step``'s samples, then publish the waypoints of the next step
         and this step's estimate (the UAVs' tick). True when the mission is over."""
         k = self.step
-        self._last_batch, self._last_fused = samples, fused
+        self.last_batch, self.last_fused = samples, fused
         commands = self.planned(k, samples) if k < self.steps else {}
         if len(commands) > 1:
             self.report_infeasible(k, commands)
@@ -238,11 +277,11 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                      math.sqrt(max(np.trace(self.engine.covariance), 0.0)) < self.converge_m)
         final = k >= self.steps or converged
         if not final:
-            self.hold_before(k + 1, stop)
+            self.barrier.hold_before(k + 1, stop)
         orders = []
         for j, cmd in commands.items():
-            self.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
-                             "step": k + 1}
+            self.intake.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
+                                    "step": k + 1}
             data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading,
@@ -272,7 +311,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
                 break
             done = self.run_step(pending, stop)
         self.event("bye", f"fusion done at step {self.step}", sent=self.me.seq + 1,
-                   rejected=dict(self.gate.counts))
+                   rejected=dict(self.intake.gate.counts))
 
     def report_infeasible(self, k: int, commands: dict) -> None:
         """Say when the planned waypoints break a distance limit: no heading set met them all

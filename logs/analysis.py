@@ -11,6 +11,7 @@ import numpy as np
 from fusion.fim import Pcrlb
 from fusion.metrics import MissionResult, mission_result, per_step_stats
 from logs.history import History
+from swarm.kernel.events import detail_of
 
 
 def history_of(rec) -> History:
@@ -67,9 +68,8 @@ def loss_report(rec) -> dict:
         if e.kind == "event" and not _own_event(sender):
             continue
         seqs.setdefault(sender, set()).add(e.msg.seq)
-        if e.kind == "event" and e.msg.kind == "bye" and isinstance(e.msg.detail.get("sent"),
-                                                                      int):
-            declared[sender] = e.msg.detail["sent"]
+        if e.kind == "event" and e.msg.kind == "bye" and (d := detail_of(e.msg)) is not None:
+            declared[sender] = d.sent
     acked: dict[str, int] = {}  # uav/J -> the highest seq of its samples fused
     for e in h.estimates():
         for f in e.msg.fused:

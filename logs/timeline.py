@@ -13,6 +13,7 @@ import numpy as np
 
 from logs.history import History
 from logs.plots import pyplot, save_figure
+from swarm.kernel.events import detail_of
 
 STATE_COLORS = {"alive": "#4caf50", "paused": "#ffb300", "cut": "#e53935", "dead": "#424242",
                 "degraded": "#fb8c00"}
@@ -58,15 +59,16 @@ def fault_windows(h: History) -> list[Window]:
     opened, out = {}, []
     for e in h.of_kind("event"):
         ev = e.msg
-        if ev.sender != "launcher" or not isinstance(ev.detail.get("index"), int):
+        d = detail_of(ev) if ev.sender == "launcher" else None
+        i = getattr(d, "index", None)
+        if i is None:
             continue
-        i = ev.detail["index"]
         if ev.kind == "fault" and i not in opened:
-            kind = ev.detail.get("action", "?")
-            lane = ev.detail.get("lane", LEGACY_LANES.get(kind))
-            opened[i] = Window(i, kind, ev.detail.get("targets", []), e.log_time, None,
+            kind = d.action or "?"
+            lane = d.lane or LEGACY_LANES.get(kind)  # (recordings before lanes were said)
+            opened[i] = Window(i, kind, d.targets or [], e.log_time, None,
                                ev.text, lane if lane in STATE_COLORS else None,
-                               ev.detail.get("color") or MARK_COLOR)
+                               d.color or MARK_COLOR)
         elif ev.kind == "heal" and i in opened:
             out.append(replace(opened.pop(i), t_heal=e.log_time))
     for w in opened.values():  # a mark is a moment; anything else still open ran to the end

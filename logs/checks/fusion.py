@@ -137,14 +137,19 @@ def members_heard(view, res) -> None:
 @invariant("nothing_after_end")
 def nothing_after_end(view, res) -> None:
     """Nothing of the mission after its end: no sample, waypoint or estimate for a step past
-    the mission's last (the final estimate's ``mission_steps``)."""
-    last = max((e.msg.mission_steps for e in view.history.estimates()
-                if e.msg.mission_steps and e.msg.step == e.msg.mission_steps), default=None)
-    if last is None:
+    the mission's last (the final estimate's ``mission_steps``) recorded after the final
+    estimate. (One stamped with such a step while the mission ran is a forgery or garbage
+    the gate refused and counted: hostile input, not the swarm's doing after its end.)"""
+    finals = [e for e in view.history.estimates()
+              if e.msg.mission_steps and e.msg.step == e.msg.mission_steps]
+    if not finals:
         res.detail = "no final estimate: nothing to hold anything against"
         return
+    last = max(e.msg.mission_steps for e in finals)
+    t_end = min(e.log_time for e in finals)
     late = [(e.msg.step, e) for e in view.history.entries
-            if e.kind in ("rss", "waypoint", "estimate") and e.msg.step > last]
+            if e.kind in ("rss", "waypoint", "estimate") and e.msg.step > last
+            and e.log_time > t_end]
     for step, e in late[:50]:
         res.fail(step, e.topic, e.msg.seq, f"{e.kind} for step {step} from {e.msg.sender}, "
                                            f"after the mission's last step {last}")

@@ -4,6 +4,7 @@ their bound, standbys whose shadow equals the leader."""
 from __future__ import annotations
 
 from logs.checks.base import invariant
+from swarm.kernel.events import detail_of
 
 
 @invariant("single_leader")
@@ -45,31 +46,33 @@ def failover(view, res) -> None:
     leaders = [e for e in events if e.msg.kind == "leader"]
     losses, current, last_fault, kept = [], None, None, 0
     for e in events:
-        m = e.msg
+        m, d = e.msg, detail_of(e.msg)
+        if d is None:
+            continue
         if m.kind == "leader":
-            current = m.detail.get("replica")
-        elif m.sender == "launcher" and m.kind == "fault" and any(
-                t == "fusion/leader" for t in m.detail.get("targets", [])):
-            if m.detail.get("action") in LOSING_KINDS or lost_lease(view, events, e):
+            current = d.replica
+        elif m.sender == "launcher" and m.kind == "fault" and \
+                "fusion/leader" in (d.targets or []):
+            if d.action in LOSING_KINDS or lost_lease(view, events, e):
                 losses.append(e)
             else:
                 kept += 1
             last_fault = e.log_time
         elif m.sender == "launcher" and m.kind == "restart" and \
-                m.detail.get("child") == f"fusion-{current}" and \
+                d.child == f"fusion-{current}" and \
                 (last_fault is None or e.log_time - last_fault > 10e9):
             losses.append(e)  # the leader died by itself (not by a scheduled fault)
     if not leaders:
         res.detail = "a single fusion: no failover to check"
         return
-    bound = max(float(e.msg.detail.get("ttl", 0.0)) for e in leaders) + \
-        max(float(e.msg.detail.get("deadline", 0.0)) for e in leaders)
+    bound = lease_ttl(leaders) + max(float(getattr(detail_of(e.msg), "deadline", None) or 0.0)
+                                     for e in leaders)
     times = []
+    estimates = sorted(view.history.estimates(), key=lambda e: e.log_time)
     for loss in losses:
         t_loss = loss.log_time
-        later = [e for e in view.history.estimates() if e.log_time > t_loss and e.msg.term >
-                 max((x.msg.term for x in view.history.estimates() if x.log_time <= t_loss),
-                     default=0)]
+        before = max((x.msg.term for x in estimates if x.log_time <= t_loss), default=0)
+        later = [e for e in estimates if e.log_time > t_loss and e.msg.term > before]
         if not later:
             res.fail(loss.msg.step, loss.topic, loss.msg.seq,
                      f"no estimate of a new term after the leader's loss at step "
@@ -87,18 +90,23 @@ def failover(view, res) -> None:
         f"; {kept} fault(s) on the leader it led through (lease kept)" if kept else "")
 
 
+def lease_ttl(leaders) -> float:
+    """The longest lease TTL the ``leader`` events declared (0: none said)."""
+    return max((float(getattr(detail_of(e.msg), "ttl", None) or 0.0) for e in leaders),
+               default=0.0)
+
+
 def lost_lease(view, events, fault) -> bool:
     """Did the leader a (non-killing) fault hit stop leading before the fault was healed
     (plus the lease TTL: a paused one finds out when it is continued)? Yes if it was fenced
     or a newer term published by then; without a heal in the recording: assume it did."""
-    index = fault.msg.detail.get("index")
+    index = detail_of(fault.msg).index
     heal = next((e for e in events if e.msg.sender == "launcher" and e.msg.kind == "heal"
-                 and e.msg.detail.get("index") == index and e.log_time >= fault.log_time),
-                None)
+                 and getattr(detail_of(e.msg), "index", None) == index
+                 and e.log_time >= fault.log_time), None)
     if heal is None:
         return True
-    ttl = max((float(e.msg.detail.get("ttl", 0.0)) for e in events if e.msg.kind == "leader"),
-              default=0.0)
+    ttl = lease_ttl([e for e in events if e.msg.kind == "leader"])
     until = heal.log_time + ttl * 1e9
     before = max((x.msg.term for x in view.history.estimates() if x.log_time <= fault.log_time),
                  default=0)
@@ -116,6 +124,7 @@ def standby_state(view, res) -> None:
     standbys = {e.msg.sender for e in events if e.msg.sender.startswith("standby/")}
     for e in events:
         if e.msg.kind == "standby-diverged":
-            res.fail(e.msg.detail.get("step_of", e.msg.step), e.topic, e.msg.seq, e.msg.text)
+            d = detail_of(e.msg)
+            res.fail(d.step_of if d else e.msg.step, e.topic, e.msg.seq, e.msg.text)
     res.detail = (f"{len(standbys)} standby(s) followed the leader" if standbys else
                   "no standby: nothing to compare")

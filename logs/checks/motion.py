@@ -11,6 +11,7 @@ import math
 from collections import defaultdict
 
 from logs.checks.base import invariant
+from swarm.kernel.events import detail_of
 
 SPEED_TOLERANCE = 1.01  # as the fusion's gate: a UAV may not move faster than v T (+1 %)
 POSITION_TOL_M = 1e-3  # as the UAV's kinematics: a feasible waypoint is on its heading's step
@@ -99,10 +100,10 @@ def _claims(view, res) -> set[tuple[int, int]]:
     out = set()
     for e in view.history.of_kind("event"):
         ev = e.msg
-        k = ev.detail.get("for_step")
         if ev.kind not in ("loiter", "clip") or not ev.sender.startswith("uav/") or \
-                not isinstance(k, int) or not ev.sender[4:].isdigit():
+                not ev.sender[4:].isdigit() or (d := detail_of(ev)) is None:
             continue
+        k = d.for_step
         j = int(ev.sender[4:])
         prev, mine, wp = at.get((j, k - 1)), at.get((j, k)), wps.get((k, j))
         if prev is None or mine is None:
@@ -142,10 +143,10 @@ def _infeasible_steps(view, res) -> set[int]:
     out = set()
     for e in view.history.of_kind("event"):
         ev = e.msg
-        k = ev.detail.get("for_step")
-        if ev.kind != "infeasible" or ev.sender != "fusion" or not isinstance(k, int):
+        if ev.kind != "infeasible" or ev.sender != "fusion" or (d := detail_of(ev)) is None:
             continue
-        named = {(a, b) for a, b, *_ in ev.detail.get("pairs", []) if isinstance(a, int)}
+        k = d.for_step
+        named = {(int(p[0]), int(p[1])) for p in d.pairs if len(p) >= 2}
         mine = {j: w for (s, j), w in wps.items() if s == k}
         ids = sorted(mine)
         outside = {(a, b) for x, a in enumerate(ids) for b in ids[x + 1:]
@@ -224,9 +225,10 @@ def _started_where_told(view, own: dict, res) -> int:
     said = {}
     for e in view.history.of_kind("event"):
         ev = e.msg
-        pos = ev.detail.get("position") if isinstance(ev.detail, dict) else None
-        if ev.kind == "join" and ev.sender.startswith("uav/") and ev.sender[4:].isdigit() \
-                and isinstance(pos, list) and len(pos) == 2:
+        if ev.kind != "join" or not ev.sender.startswith("uav/") or not ev.sender[4:].isdigit():
+            continue
+        pos = getattr(detail_of(ev), "position", None)
+        if pos is not None and len(pos) == 2:
             said.setdefault(int(ev.sender[4:]), tuple(pos))
     checked = 0
     for (j, k), mine in sorted(own.items()):

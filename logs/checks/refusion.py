@@ -6,6 +6,7 @@ import math
 
 from logs.checks.base import invariant
 from swarm.kernel.errors import RecordingError
+from swarm.kernel.events import detail_of
 
 
 @invariant("refusion")
@@ -49,9 +50,9 @@ def refusion(view, res) -> None:
 def foreign_fusion(view) -> str | None:
     """The command line of the fusion, when it was a program of another language."""
     for e in view.history.events():
-        if e.sender == "fusion" and e.kind == "start" and isinstance(e.detail, dict) and \
-                e.detail.get("program"):
-            return " ".join(map(str, e.detail["program"]))
+        d = detail_of(e) if e.sender == "fusion" and e.kind == "start" else None
+        if d is not None and d.program:
+            return " ".join(d.program)
     return None
 
 

@@ -4,6 +4,7 @@ say was done."""
 from __future__ import annotations
 
 from logs.checks.base import invariant
+from swarm.kernel.events import detail_of
 
 
 def _windowed(entry: dict) -> bool:
@@ -29,7 +30,7 @@ def schedule(view, res) -> None:
         if slot is None or slot.fault is None:
             res.fail(step, key, None, f"{what} was never injected")
             continue
-        if slot.fault.msg.detail.get("entry") != entry:
+        if getattr(detail_of(slot.fault.msg), "entry", None) != entry:
             res.fail(step, key, slot.fault.msg.seq,
                      f"{what}: the injected entry is not the scheduled one")
         heal = slot.heal

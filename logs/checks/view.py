@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 from logs.history import History
+from swarm.kernel.events import detail_of
 
 SLACK_S = 2.0  # how long a token change may take to reach the fusion's member list
 BLIND_TARGETS = ("recorder", "router")  # faults that leave the recording blind for a while
@@ -100,9 +101,10 @@ class RunView:
         out: dict[int, FaultSlot] = defaultdict(FaultSlot)
         for e in self.history.of_kind("event"):
             ev = e.msg
-            if ev.sender != "launcher" or not isinstance(ev.detail.get("index"), int):
+            index = getattr(detail_of(ev), "index", None) if ev.sender == "launcher" else None
+            if index is None:
                 continue
-            slot = out[ev.detail["index"]]
+            slot = out[index]
             if ev.kind in ("fault", "heal") and getattr(slot, ev.kind) is None:
                 setattr(slot, ev.kind, e)
             elif ev.kind == "fault-failed":
@@ -117,19 +119,19 @@ class RunView:
         measured from the pieces themselves (``gaps``)."""
         out = []
         for slot in self.fault_events.values():
-            f = slot.fault
-            targets = set(f.msg.detail.get("targets", [])) if f is not None else set()
+            d = detail_of(slot.fault.msg) if slot.fault is not None else None
+            targets = set(d.targets or []) if d is not None else set()
             if not targets & set(BLIND_TARGETS):
                 continue
-            if f.msg.detail.get("action") == "kill" and targets <= {"recorder"} and self.gaps:
+            f = slot.fault
+            if d.action == "kill" and targets <= {"recorder"} and self.gaps:
                 continue
             end = slot.heal.log_time if slot.heal is not None else math.inf
             out.append((f.log_time, end))
         for e in self.history.of_kind("event"):  # a recorder that died: until it was back
-            if e.msg.sender == "launcher" and e.msg.kind == "fault" and \
-                    e.msg.detail.get("child") == "recorder":
-                seen = e.msg.detail.get("seen_at")
-                start = seen * 1e9 if isinstance(seen, (int, float)) else e.log_time
+            d = detail_of(e.msg) if e.msg.sender == "launcher" else None
+            if e.msg.kind == "fault" and d is not None and d.child == "recorder":
+                start = d.seen_at * 1e9 if d.seen_at is not None else e.log_time
                 out.append((min(start, e.log_time), e.log_time))
         return out
 
@@ -218,6 +220,6 @@ def step_ranges(steps) -> str:
 
 def _numerics(h) -> tuple[str, ...]:
     """The floating-point fingerprints the fusion's replicas said they compute with."""
-    return tuple(sorted({str(e.detail["numerics"]) for e in h.events()
-                         if e.sender == "fusion" and e.kind in ("start", "standby")
-                         and isinstance(e.detail, dict) and e.detail.get("numerics")}))
+    said = (detail_of(e) for e in h.events()
+            if e.sender == "fusion" and e.kind in ("start", "standby"))
+    return tuple(sorted({d.numerics for d in said if d is not None and d.numerics}))

@@ -16,6 +16,7 @@ from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_lea
                                     nonneg_int, positive_int)
 from swarm.kernel.errors import Interrupted, SwarmError, UsageError
 from swarm.kernel.interpreter import swarm_command
+from swarm.kernel.events import detail_of
 
 # -- swarm chaos -------------------------------------------------------------------------------
 
@@ -70,7 +71,8 @@ def recovery_times(files) -> list[float]:
         ev = e.msg
         if ev.kind != "heal" or ev.sender != "launcher":
             continue
-        targets = ev.detail.get("targets", [])
+        d = detail_of(ev)
+        targets = d.targets if d is not None else []
         for t_est, est in ests:
             if t_est <= e.log_time:
                 continue

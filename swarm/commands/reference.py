@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+import msgspec
+
 from swarm.commands.reference_files import cell, files_page
 
 
@@ -98,7 +100,32 @@ def bus_page() -> str:
         schema = json.loads(json_schema(kind))
         out += ["", f"## {schema_name(kind)}", "", cell(KINDS[kind].__doc__ or ""), "",
                 "```json", json.dumps(schema, indent=1), "```"]
-    return "\n".join(out) + "\n"
+    return "\n".join(out + event_details()) + "\n"
+
+
+def event_details() -> list[str]:
+    """The ``detail`` of each event kind (``swarm.kernel.events``): one table per kind."""
+    from swarm.kernel.events import DETAILS
+
+    out = ["", "## Event details", "",
+           "An `Event`'s `detail` is a JSON object whose fields its `kind` declares (fields "
+           "left at their default are absent; readers ignore fields they do not know)."]
+    for kind, cls in sorted(DETAILS.items()):
+        out += ["", f"### `{kind}`", "", cell(first_paragraph(cls.__doc__) or ""), ""]
+        if cls.__struct_fields__:
+            out += ["| field | type | default |", "|---|---|---|"]
+        for f in msgspec.structs.fields(cls):
+            default = "required" if f.required else json.dumps(
+                f.default if f.default is not msgspec.NODEFAULT else f.default_factory())
+            out.append(f"| `{f.name}` | `{type_name(f.type)}` | {default} |".replace(
+                " | None", " \\| None").replace("int | dict", "int \\| dict"))
+    return out
+
+
+def type_name(tp) -> str:
+    """``int | None`` and ``list[str]`` as a reader writes them."""
+    return getattr(tp, "__name__", None) if isinstance(tp, type) else \
+        str(tp).replace("typing.", "")
 
 
 def exit_page() -> str:

@@ -24,7 +24,7 @@ from swarm.runtime.cluster_faults import MACHINE_KINDS
 from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
 from swarm.runtime.run_specs import programs_of
-from swarm.runtime.remote import HostError, Remote
+from swarm.runtime.remote import HostError, Remote, remote_for
 
 HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
               "clock", "inject", "drop", "duplicate", "reorder", "late")
@@ -43,7 +43,8 @@ class HostsMission(Mission):
         if self.cluster.programs:  # the cluster file's [exec], under the flags
             self.programs = programs_of(args, scenario, self.replicas, self.cluster.programs)
         c = self.cluster
-        self.remotes = {h.name: Remote(h.name, h.ssh, c.ssh_options, c.swarm) for h in c.hosts}
+        self.remotes = {h.name: remote_for(h.name, h.ssh, c.ssh_options, c.swarm)
+                        for h in c.hosts}
         self.dirs = {h.name: c.run_dir(self.run_id, h.name) for h in c.hosts}
         self.recorder_host = c.host_of("recorder")
         # a service runs in its host's run directory: the paths it is given are relative

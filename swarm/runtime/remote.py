@@ -1,8 +1,8 @@
 """Commands on a cluster's hosts, over OpenSSH's own client, as Jepsen's control layer does:
 no agent, ordinary commands (``kill``, ``iptables``, ``cat``) run on the host itself.
 
-A host whose destination is ``local`` runs the same commands here without ssh, so one code
-path serves both. Every ssh call is non-interactive (``BatchMode``): a host that would ask for
+A host whose destination is ``local`` runs the same commands here without ssh (``Local``),
+so one code path serves both; ``Remote`` is the protocol every backend meets. Every ssh call is non-interactive (``BatchMode``): a host that would ask for
 a password is a host that cannot be reached.
 """
 
@@ -12,6 +12,7 @@ import shlex
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from swarm.kernel.errors import SwarmError, UsageError
 
@@ -25,24 +26,51 @@ class HostError(SwarmError):
     """A command on a host failed: the message names the host and the cause."""
 
 
-@dataclass(frozen=True)
-class Remote:
+class Remote(Protocol):
+    """A host the run's commands reach: what the controller, the fault kinds and the
+    preflight ask of one. ``OpenSsh`` reaches a machine over OpenSSH's own client, ``Local``
+    runs on this one (a lab host is one of its network namespaces, reached over ssh like a
+    real one); a docker or k8s backend would be one more class of this shape."""
+
     name: str
-    destination: str  # user@host, or "local"
-    options: tuple[str, ...] = ()
-    swarm: tuple[str, ...] = ("swarm",)
+    swarm: tuple[str, ...]
 
     @property
-    def local(self) -> bool:
-        return self.destination == "local"
+    def local(self) -> bool: ...
+
+    def argv(self, command: list[str], tty: bool = False) -> list[str]: ...
+    def shell_argv(self, script: str) -> list[str]: ...
+    def run(self, command: list[str], *, input: bytes | None = None, timeout: float = 30.0,
+            check: bool = True) -> subprocess.CompletedProcess: ...
+    def shell(self, script: str, *, timeout: float = 30.0, check: bool = True,
+              input: bytes | None = None) -> subprocess.CompletedProcess: ...
+    def put(self, text: bytes, path: str) -> None: ...
+    def get(self, path: str, local: Path, timeout: float = 120.0) -> bool: ...
+    def swarm_argv(self, *args: str) -> list[str]: ...
+
+
+def remote_for(name: str, destination: str, options: tuple[str, ...] = (),
+               swarm: tuple[str, ...] = ("swarm",)) -> Remote:
+    """The host a cluster file's ``ssh = DESTINATION`` names ("local": this machine)."""
+    if destination == "local":
+        return Local(name, swarm=swarm)
+    return OpenSsh(name, destination, options, swarm)
+
+
+class CommandHost:
+    """What every backend shares, built on its ``argv``: commands run with a deadline,
+    files written and copied whole (a backend gives ``argv`` and ``unreachable``)."""
+
+    name: str
+    swarm: tuple[str, ...]
+    local = False
 
     def argv(self, command: list[str], tty: bool = False) -> list[str]:
-        """The local argv that runs ``command`` (a list, quoted for the remote shell) on the
-        host."""
-        if self.local:
-            return ["sh", "-c", shlex.join(command)]
-        return ["ssh", *SSH_BASE, *self.options, *(["-T"] if not tty else []),
-                self.destination, "--", shlex.join(command)]
+        raise NotImplementedError
+
+    def unreachable(self, p: subprocess.CompletedProcess, last: str) -> str | None:
+        """Why the host could not be reached at all (None: it was, the command failed)."""
+        return None
 
     def shell_argv(self, script: str) -> list[str]:
         """The argv that runs a POSIX shell ``script`` on the host."""
@@ -72,9 +100,7 @@ class Remote:
     def why(self, p: subprocess.CompletedProcess) -> str:
         err = p.stderr.decode(errors="replace").strip().splitlines()
         last = err[-1] if err else f"exit status {p.returncode}"
-        if p.returncode == UNREACHABLE and not self.local:
-            return f"cannot be reached over ssh ({self.destination}): {last}"
-        return last
+        return self.unreachable(p, last) or last
 
     def put(self, text: bytes, path: str) -> None:
         """Write ``text`` to ``path`` on the host (atomically: a reader never sees half)."""
@@ -106,3 +132,36 @@ class Remote:
 
     def swarm_argv(self, *args: str) -> list[str]:
         return [*self.swarm, *args]
+
+
+@dataclass(frozen=True)
+class OpenSsh(CommandHost):
+    """A machine over OpenSSH's own client, non-interactive (``BatchMode``)."""
+
+    name: str
+    destination: str  # user@host
+    options: tuple[str, ...] = ()
+    swarm: tuple[str, ...] = ("swarm",)
+
+    def argv(self, command: list[str], tty: bool = False) -> list[str]:
+        """The local argv that runs ``command`` (a list, quoted for the remote shell) on the
+        host."""
+        return ["ssh", *SSH_BASE, *self.options, *(["-T"] if not tty else []),
+                self.destination, "--", shlex.join(command)]
+
+    def unreachable(self, p: subprocess.CompletedProcess, last: str) -> str | None:
+        if p.returncode == UNREACHABLE:
+            return f"cannot be reached over ssh ({self.destination}): {last}"
+        return None
+
+
+@dataclass(frozen=True)
+class Local(CommandHost):
+    """This machine: the same commands, without ssh."""
+
+    name: str
+    swarm: tuple[str, ...] = ("swarm",)
+    local = True
+
+    def argv(self, command: list[str], tty: bool = False) -> list[str]:
+        return ["sh", "-c", shlex.join(command)]

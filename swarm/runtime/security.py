@@ -25,6 +25,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarm.kernel.files import write_atomic
+
 DEFAULT_PERMISSION = "deny"
 LOCAL_ROLES = ("router", "fusion", "recorder", "launcher")  # a local run's fixed identities
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "declare_queryable", "query", "reply",
@@ -271,9 +273,9 @@ class SecurePlan:
         return self
 
     def write_config(self, name: str, conf: dict, filename: str | None = None) -> Path:
-        path = self.directory / (filename or f"{name}.json5")
-        path.write_text(json.dumps(conf, indent=2))
-        return path
+        # (whole or absent: a process that finds the file reads all of it)
+        return write_atomic(self.directory / (filename or f"{name}.json5"),
+                            json.dumps(conf, indent=2))
 
     def files_of(self, names: list[str]) -> list[Path]:
         """What a host running ``names`` needs of the certificates: the CA and theirs."""

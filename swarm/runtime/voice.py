@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 from swarm.kernel.bus import reliable_publisher
+from swarm.kernel.events import detail_for
 from swarm.kernel.messages import Control, Event, Sender, Truth, encode
 
 
@@ -30,7 +31,8 @@ class LauncherVoice:
         """A launcher event, at ``step`` (default: ``step_now()``)."""
         self.say(self.pub_event, encode(Event(
             run=self.keys.run, sender="launcher", step=self.step_now() if step is None else step,
-            seq=self.me.next(), t_wall=time.time(), kind=kind, text=text, detail=detail)))
+            seq=self.me.next(), t_wall=time.time(), kind=kind, text=text,
+            detail=detail_for(kind, **detail))))
 
     def control(self, action: str, at_step: int, **fields) -> None:
         self.say(self.pub_control, encode(Control(

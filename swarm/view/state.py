@@ -18,6 +18,7 @@ import numpy as np
 
 from fusion.fim import Pcrlb
 from logs.history import History
+from swarm.kernel.events import detail_of
 
 EVENT_KEEP = 2000  # events kept for a page (the recording keeps them all)
 
@@ -83,8 +84,9 @@ class RunView:
             self.events.append(ev)
             del self.events[:-EVENT_KEEP]
             out = [{"type": "event", **ev}]
-            if msg.sender == "launcher" and isinstance(msg.detail.get("index"), int):
-                out += self._fault(msg, e.log_time)
+            d = detail_of(msg) if msg.sender == "launcher" else None
+            if d is not None and getattr(d, "index", None) is not None:
+                out += self._fault(msg, d, e.log_time)
             return out
         if e.kind == "estimate":
             return self._estimate(msg, e.log_time)
@@ -98,11 +100,11 @@ class RunView:
         except ScenarioError:
             self.scenario = None
 
-    def _fault(self, ev, t_ns: int) -> list[dict]:
-        i = ev.detail["index"]
-        f = self.faults.setdefault(i, {"index": i, "entry": ev.detail.get("entry", {}),
-                                       "targets": ev.detail.get("targets", []),
-                                       "kind": ev.detail.get("action"), "start_step": None,
+    def _fault(self, ev, d, t_ns: int) -> list[dict]:
+        i = d.index
+        f = self.faults.setdefault(i, {"index": i, "entry": getattr(d, "entry", None) or {},
+                                       "targets": getattr(d, "targets", None) or [],
+                                       "kind": getattr(d, "action", None), "start_step": None,
                                        "end_step": None})
         entry = f["entry"]
         step = self.frames[-1]["step"] if self.frames else 0

@@ -321,7 +321,7 @@ def test_inject_forgeries_are_rejected_and_named(process_run):
     assert rejects and fused_steps(rec, 5) == set(range(1, 9))
     events = [json.loads(m.data) for m in rec.by_topic("/event")]
     fault = [e for e in events if e["kind"] == "fault" and e["detail"]["action"] == "inject"]
-    assert fault and fault[0]["detail"]["lane"] is None  # drawn as a mark
+    assert fault and fault[0]["detail"].get("lane") is None  # drawn as a mark
 
 
 def test_the_process_run_checks_ok(process_run):

@@ -11,10 +11,10 @@ from swarm import __version__
 from swarm.kernel.errors import UsageError
 from swarm.kernel.interpreter import swarm_command
 from swarm.runtime import preflight
-from swarm.runtime.remote import Remote
+from swarm.runtime.remote import Local
 
 
-class SlowShell(Remote):
+class SlowShell(Local):
     """A host whose shell takes a minute to start (a ~/.bashrc stuck on pyenv's lock)."""
 
     def shell_argv(self, script: str) -> list[str]:
@@ -28,18 +28,18 @@ def check(remote, tmp_path, timeout=30.0, overwrite=False):
 
 
 def test_a_host_that_answers_is_claimed_with_its_owner(tmp_path):
-    found = check(Remote("a", "local", swarm=tuple(swarm_command())), tmp_path)
+    found = check(Local("a", swarm=tuple(swarm_command())), tmp_path)
     assert found.version == f"swarm {__version__}" and found.stale == []
     owner = (tmp_path / "work" / "run1" / "a" / "owner").read_text().split()
     assert owner[1] == str(os.getpid()) and preflight.owner_dead(" ".join(owner)) is False
     with pytest.raises(UsageError, match="run id 'run1' is in use there"):
-        check(Remote("a", "local", swarm=tuple(swarm_command())), tmp_path)
+        check(Local("a", swarm=tuple(swarm_command())), tmp_path)
 
 
 def test_a_shell_stuck_in_its_startup_files_is_named_within_the_deadline(tmp_path):
     t = time.monotonic()
     with pytest.raises(UsageError) as e:
-        check(SlowShell("a", "local", swarm=tuple(swarm_command())), tmp_path, timeout=2.0)
+        check(SlowShell("a", swarm=tuple(swarm_command())), tmp_path, timeout=2.0)
     assert time.monotonic() - t < 10
     assert "host a: no answer after 2 s while starting its shell" in str(e.value)
     assert "start-up files" in str(e.value) and "\n" not in str(e.value)
@@ -47,7 +47,7 @@ def test_a_shell_stuck_in_its_startup_files_is_named_within_the_deadline(tmp_pat
 
 def test_a_swarm_command_that_hangs_is_named(tmp_path):
     with pytest.raises(UsageError) as e:
-        check(Remote("a", "local", swarm=("sh", "-c", "sleep 60", "hung")), tmp_path,
+        check(Local("a", swarm=("sh", "-c", "sleep 60", "hung")), tmp_path,
               timeout=2.0)
     assert "while running `sh -c sleep 60 hung --version`" in str(e.value), str(e.value)
     assert not (tmp_path / "work" / "run1").exists()  # nothing claimed
@@ -55,9 +55,9 @@ def test_a_swarm_command_that_hangs_is_named(tmp_path):
 
 def test_a_missing_command_and_another_version_are_refused(tmp_path):
     with pytest.raises(UsageError, match="has no no-such-swarm command"):
-        check(Remote("a", "local", swarm=("no-such-swarm",)), tmp_path)
+        check(Local("a", swarm=("no-such-swarm",)), tmp_path)
     with pytest.raises(UsageError, match="runs 'v0 --version', this is swarm"):
-        check(Remote("a", "local", swarm=("echo", "v0")), tmp_path)
+        check(Local("a", swarm=("echo", "v0")), tmp_path)
 
 
 def test_a_dead_controllers_directory_is_found_a_live_ones_is_not(tmp_path):
@@ -70,5 +70,5 @@ def test_a_dead_controllers_directory_is_found_a_live_ones_is_not(tmp_path):
         d.mkdir(parents=True)
         (d / "owner").write_text(f"{preflight.boot_id()} {pid} "
                                  f"{preflight.start_time(os.getpid())}\n")
-    found = check(Remote("a", "local", swarm=tuple(swarm_command())), tmp_path)
+    found = check(Local("a", swarm=tuple(swarm_command())), tmp_path)
     assert found.stale == [str(tmp_path / "work" / "old" / "a")]
