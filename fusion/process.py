@@ -13,12 +13,13 @@ from swarm.kernel.messages import Keys
 from swarm.kernel.timemode import time_mode
 
 
-def main(config, spec, stop: StopFlag, service=None) -> int:
+def main(config, spec, stop: StopFlag, service=None, on_service=None) -> int:
     """The fusion of run ``spec.run_id`` (a ``swarm.kernel.specs.FusionSpec``) on the bus
     ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program in
     another language estimates and plans (``fusion.stdio_engine``); with ``spec.replica``, one
     replica of several, elected through etcd (``fusion.replica``). ``service``: the class of
-    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid)."""
+    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid);
+    ``on_service(svc)``: told the service once it is made (its metrics read it)."""
     from swarm.kernel.scenario import from_dict
 
     service = service or FusionService
@@ -38,6 +39,8 @@ def main(config, spec, stop: StopFlag, service=None) -> int:
         svc = service(session, scenario, run_id, estimator, planner, spec.deadline_s, mode,
                       spec.converge_m, barrier_steps=spec.barrier_steps,
                       message_faults=spec.message_faults, engine=engine, journal=spec.journal)
+        if on_service is not None:
+            on_service(svc)
         if spec.resume:
             svc.take_journal()
         if spec.replica is not None:  # one replica of several: elected through etcd

@@ -89,6 +89,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         self._journal_fused: dict[int, set] = {}  # step -> (uav, seq) fused, from the journal
         self._last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self._last_fused: list = []
+        self.fused_total = 0  # samples fused over the steps (its metrics)
 
     # -- publishing -------------------------------------------------------------------------
     def publish(self, publisher, key: str, data: bytes) -> None:
@@ -231,6 +232,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         and this step's estimate (the UAVs' tick). True when the mission is over."""
         k = self.step
         self._last_batch, self._last_fused = samples, fused
+        self.fused_total += len(fused)
         commands = self.planned(k, samples) if k < self.steps else {}
         if len(commands) > 1:
             self.report_infeasible(k, commands)

@@ -66,6 +66,7 @@ class BusRecorder:
         self.backfills = 0  # backfills done
         self.answered = 0  # the number of the last backfill request done (the launcher waits)
         self.wanted: list[int] = []  # backfills asked for on control (after a cut or a pause)
+        self.last_arrival_ns = 0  # when the last message written arrived (its metrics' lag)
         self.status_key = f"{prefix}/recorder/status"
         self.history_key = f"{prefix}/recorder/history"
         self.flush_key = f"{prefix}/recorder/flush"
@@ -132,6 +133,7 @@ class BusRecorder:
             return  # a backfilled copy of what arrived live meanwhile
         secs = timestamp_seconds(ts)
         self.rec.add(key, payload, t_ns, int(secs * 1e9) if secs is not None else None)
+        self.last_arrival_ns = t_ns
         self.note(key, payload, origin)
 
     def note(self, key: str, payload: bytes, origin: str) -> None:
@@ -216,7 +218,7 @@ LIVE, BACKFILL = "live", "backfill"  # where a queued message came from: the bus
 
 def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool = True,
          truth_scenario=None, backfill: bool = False, overwrite: bool = False,
-         continues=()) -> int:
+         continues=(), on_loop=None) -> int:
     """Record ``swarm/<run>/**`` (``swarm/**`` without a run id) until stopped.
 
     ``truth_scenario``: publish that scenario's ground truth once the recorder is ready (for
@@ -224,7 +226,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     ``backfill``: a recorder that replaces a dead one first asks every UAV for its samples
     and events and the fusion for everything it sent, and records what it has not (same
     bytes; merging pieces keeps one copy), so nothing they keep is lost to the gap; it reads
-    the run's earlier pieces (``continues``) first, so that it knows what they hold. A
+    the run's earlier pieces (``continues``) first, so that it knows what they hold.
+    ``on_loop(loop)``: told the ``BusRecorder`` before it starts (its metrics read it). A
     ``backfill`` on the run's control key (the nemesis, after the recorder was cut off or
     paused) does the same for what this recorder has not recorded.
     """
@@ -238,6 +241,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 
         rec.extra.append(SceneDeriver(rec).derive)
     loop = BusRecorder(session, rec, prefix, run_id)
+    if on_loop is not None:
+        on_loop(loop)
     try:
         subs = [session.declare_subscriber(f"{prefix}/**", loop.on_sample),
                 # the tokens' own keys (what --secure's access control lets it watch)
