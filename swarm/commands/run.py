@@ -19,7 +19,6 @@ FORK_PAST = 50  # --uav-start auto forks UAVs from a zygote for swarms larger th
 def cmd_run(args) -> int:
     from swarm.commands.progress import progress_bar
     from swarm.runtime.mission import Mission
-    from swarm.runtime.run_summary import check_promises
 
     mission_type = Mission
     if args.hosts:
@@ -34,8 +33,18 @@ def cmd_run(args) -> int:
                                                   and sc.uavs.count > FORK_PAST)
     if not args.hosts:  # (over a cluster the UAV processes run on its hosts)
         check_resources(sc, uav_processes="fork" if args.fork_uavs else "exec")
+    check_metrics(args)
     mission = mission_type(args, sc, progress=progress_bar, viewer=viewer_for(args))
-    code = mission.run()
+    try:
+        return finish(mission, mission.run(), args)
+    finally:
+        mission.close_metrics()  # (--metrics: served until the summary is out)
+
+
+def finish(mission, code: int, args) -> int:
+    """The summary printed, its promises checked: the exit code."""
+    from swarm.runtime.run_summary import check_promises
+
     summary = mission.summary
     if summary is None:  # stopped before the recorder made its file
         print(f"interrupted before the recording started: nothing recorded in {mission.out}",
@@ -87,6 +96,14 @@ def cluster_of(args):
 
         cluster, args.secure = replace(cluster, secure=True, names={}), True
     return cluster
+
+
+def check_metrics(args) -> None:
+    """--metrics: its port free now, and not one the viewer takes (exit 2, one line)."""
+    from swarm.commands.metrics import check_metrics_address
+
+    check_metrics_address(args, [("--view-http", args.view_http),
+                                 ("--view-foxglove", args.view_foxglove)] if args.view else [])
 
 
 def viewer_for(args):
@@ -156,6 +173,7 @@ def print_run_summary(s: dict, stream) -> None:
 
 
 def add_parsers(sub) -> None:
+    from swarm.commands.metrics import add_metrics_option
     from swarm.commands.view import add_view_options
 
     p = sub.add_parser("run", help="the main job: router, recorder, fusion and N UAV processes")
@@ -198,4 +216,5 @@ def add_parsers(sub) -> None:
                    help="run over several machines: each service on the host the cluster file "
                         "gives it, started over ssh (see README, \"Across machines\")")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_metrics_option(p, "the run's live")
     p.set_defaults(func=cmd_run)

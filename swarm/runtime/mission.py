@@ -21,6 +21,7 @@ from swarm.kernel.messages import check_run_id
 from swarm.runtime.ending import MissionEnd
 from swarm.runtime.replicas import ReplicaSet
 from swarm.runtime.run_files import RunFiles
+from swarm.runtime.run_metrics import LiveMetrics
 from swarm.runtime.run_options import check_options, run_options
 from swarm.runtime.run_specs import programs_of
 from swarm.runtime.run_summary import summarize
@@ -34,7 +35,7 @@ def keeps_journal(name: str) -> bool:
     return name.startswith(("uav-", "fusion"))
 
 
-class Mission(ReplicaSet, MissionEnd, UavStart):
+class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
     """One mission's processes on this machine (or against --connect), from claiming its
     files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
     ``advance(step, info=)`` (the command layer's progress bar); ``viewer(launcher, run_id,
@@ -103,6 +104,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
                 self.connect()  # an unreachable router: exit 2, nothing written
             self.write_run_files()
             self.announce()
+            self.serve_metrics()
             if self.schedule is not None:
                 self.prepare_faults()
             if not self.args.connect:
@@ -110,6 +112,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
                 self.connect()
             self.start_recorder(self.mcap_path)
             self.watch.wait_prefix("recorder/", 30.0, self.log_path)
+            self.watch_metrics()
             if self.viewer is not None:
                 self.viewer(self.launcher, self.run_id,
                             lambda text: print(text, file=self.human, flush=True))
@@ -366,6 +369,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
             signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
         if self.nemesis is not None:
             self.nemesis.heal_all()
+        self.stop_probe()
         if self.watch is not None:
             self.watch.close()
         if self.session is not None:

@@ -26,6 +26,7 @@ class BusWatch:
         self.last_estimate: dict | None = None
         self.final = False
         self.barriers: list[int] = []  # steps the fusion waits before, not yet handled
+        self.metrics = None  # fed the estimates and events (``feed``)
         self._subs = [
             session.declare_subscriber(keys.estimate, self.inbox.callback("est")),
             session.declare_subscriber(keys.control, self.inbox.callback("ctl")),
@@ -42,10 +43,19 @@ class BusWatch:
                 lambda q: q.reply(keys.launcher_history, journal_answer(journal),
                                   encoding=JSON)))
 
+    def feed(self, metrics) -> None:
+        """From now on every estimate and event pumped goes to ``metrics.take(key, payload)``
+        too (``logs.live_metrics.RunMetrics``)."""
+        self.metrics = metrics
+        self._subs.append(self.session.declare_subscriber(self.keys.event,
+                                                          self.inbox.callback("evt")))
+
     def pump(self, timeout: float) -> None:
         item = self.inbox.get(timeout)
         while item is not None:
             tag, key, payload, deleted, _ = item
+            if self.metrics is not None and tag in ("est", "evt"):
+                self.metrics.take(key, payload)
             if tag == "alive":
                 role_id = key.split("/alive/", 1)[1]
                 (self.alive.discard if deleted else self.alive.add)(role_id)
