@@ -49,6 +49,17 @@ positive_float = float_in(0.0, lo_open=True)
 nonneg_float = float_in(0.0)
 
 
+def step_list(text: str) -> tuple[int, ...]:
+    """``8,14,20``: steps (>= 1)."""
+    try:
+        steps = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected steps like 8,14,20, got {text!r}") from None
+    if any(k < 1 for k in steps):
+        raise argparse.ArgumentTypeError(f"steps count from 1, got {text!r}")
+    return steps
+
+
 def add_mission(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("mission")
     g.add_argument("--scenario", metavar="FILE.toml", help="scenario file (default: the paper's)")

@@ -8,25 +8,13 @@ import time
 from pathlib import Path
 
 from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
+from swarm.commands.metrics import add_metrics_option
 from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
                                     add_run_id, add_zenoh, check_plugins, float_in,
                                     load_scenario, nonneg_float, nonneg_int, positive_float,
-                                    positive_int)
+                                    positive_int, step_list)
 from swarm.kernel.errors import UsageError
 from swarm.kernel.messages import check_run_id
-
-
-def step_list(text: str) -> tuple[int, ...]:
-    """``8,14,20``: steps (>= 1)."""
-    import argparse
-
-    try:
-        steps = tuple(int(t) for t in text.split(",") if t.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected steps like 8,14,20, got {text!r}") from None
-    if any(k < 1 for k in steps):
-        raise argparse.ArgumentTypeError(f"steps count from 1, got {text!r}")
-    return steps
 
 
 def cmd_router(args) -> int:
@@ -114,7 +102,11 @@ def cmd_fusion(args) -> int:
         if spec.mutant not in MUTANTS:
             raise UsageError(f"mutant {spec.mutant!r}: not a fusion mutant")
         service = MUTANTS[spec.mutant]
-    return main(bus_config(spec.bus), spec, StopFlag(), service)
+    from logs.live_metrics import FusionCollector
+    from swarm.commands.metrics import with_metrics
+
+    return with_metrics(args, FusionCollector, lambda hook: main(
+        bus_config(spec.bus), spec, StopFlag(), service, on_service=hook))
 
 
 def fusion_spec(args):
@@ -192,9 +184,13 @@ def cmd_record(args) -> int:
                                            "options": args.run_options or "{}"})
     if args.faults:
         meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
-    return main(config_from_args(args), out, run_id, meta, stop,
-                foxglove=not args.no_foxglove, truth_scenario=sc if args.publish_truth else None,
-                backfill=args.backfill, overwrite=args.overwrite, continues=args.continues)
+    from logs.live_metrics import RecorderCollector
+    from swarm.commands.metrics import with_metrics
+
+    return with_metrics(args, lambda loop: RecorderCollector(loop, run_id), lambda hook: main(
+        config_from_args(args), out, run_id, meta, stop, foxglove=not args.no_foxglove,
+        truth_scenario=sc if args.publish_truth else None, backfill=args.backfill,
+        overwrite=args.overwrite, continues=args.continues, on_loop=hook))
 
 
 def cmd_inject(args) -> int:
@@ -342,6 +338,7 @@ def add_fusion_parser(sub) -> None:
     p.add_argument("--message-faults", metavar="FILE.toml",
                    help="a fault schedule whose message kinds (drop, duplicate, reorder, "
                         "late) this fusion applies to incoming samples")
+    add_metrics_option(p, "the fusion's own")
     p.set_defaults(func=cmd_fusion)
 
 
@@ -391,4 +388,5 @@ def add_record_parser(sub) -> None:
     p.add_argument("--continues", action="append", default=[], metavar="PIECE.mcap",
                    help="an earlier piece of this run (repeatable): read first, so that a "
                         "backfill records only what no piece has")
+    add_metrics_option(p, "the recorder's own")
     p.set_defaults(func=cmd_record)

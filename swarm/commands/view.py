@@ -22,6 +22,9 @@ def cmd_view(args) -> int:
     say = lambda text: print(text, file=stream, flush=True)  # noqa: E731
     fox = None if args.no_foxglove else args.foxglove
     if args.file:
+        if args.metrics:
+            raise UsageError("--metrics: a live run's metrics (a recording has no live ones: "
+                             "swarm info and swarm analyze read it)")
         from logs.history import run_ids
         from logs.reader import read_recording
 
@@ -32,7 +35,19 @@ def cmd_view(args) -> int:
             raise UsageError(f"{args.file}: not a swarm recording (no run in it)")
         return main(None, run_id, args.http, fox, stop, recording=rec, say=say)
     run_id = check_run_id(args.run_id) if args.run_id else None
-    return main(config_from_args(args), run_id, args.http, fox, stop, say=say)
+    if not args.metrics:
+        return main(config_from_args(args), run_id, args.http, fox, stop, say=say)
+    from logs.live_metrics import RunMetrics
+    from swarm.commands.metrics import check_metrics_address, serve_metrics
+
+    check_metrics_address(args, [("--http", args.http)] + ([("--foxglove", fox)] if fox else []))
+    metrics = RunMetrics(run_id)  # (without --run-id: the first run seen, as the page)
+    served = serve_metrics(args.metrics, metrics.registry, say)
+    try:
+        return main(config_from_args(args), run_id, args.http, fox, stop, say=say,
+                    tap=metrics.take)
+    finally:
+        served.close()
 
 
 def add_view_options(p) -> None:
@@ -67,6 +82,8 @@ def start_viewer(launcher, run_id: str, args, say) -> None:
 
 
 def add_parsers(sub) -> None:
+    from swarm.commands.metrics import add_metrics_option
+
     p = sub.add_parser("view", help="watch a run live in a browser and in Foxglove, or play a "
                                     "recording back")
     p.add_argument("file", nargs="?", metavar="FILE.mcap",
@@ -80,5 +97,6 @@ def add_parsers(sub) -> None:
                    help=f"the Foxglove WebSocket server (default {DEFAULT_FOXGLOVE})")
     p.add_argument("--no-foxglove", action="store_true", help="no Foxglove server")
     p.add_argument("--json", action="store_true", help="(addresses on stderr)")
+    add_metrics_option(p, "the followed run's live")
     add_zenoh(p)
     p.set_defaults(func=cmd_view)

@@ -228,8 +228,9 @@ def split_address(text: str, flag: str) -> tuple[str, int]:
 
 
 def main(config, run_id, http: str, fox: str | None, stop, recording=None,
-         say=print) -> int:
-    """Serve the page (and Foxglove) for ``run_id`` on the bus, or for a recording."""
+         say=print, tap=None) -> int:
+    """Serve the page (and Foxglove) for ``run_id`` on the bus, or for a recording.
+    ``tap(key, payload)``: told every bus message too (``swarm view --metrics``)."""
     import os
 
     os.nice(10)  # best effort: on a busy machine the run's own processes come first
@@ -262,7 +263,7 @@ def main(config, run_id, http: str, fox: str | None, stop, recording=None,
                 threading.Thread(target=play, args=(player, bridge, stop), daemon=True,
                                  name="foxglove-player").start()
         else:
-            session, subs = listen(config, viewer, run_id)
+            session, subs = listen(config, viewer, run_id, tap)
         ready = threading.Event()
         where = f"http://{host}:{port}/" + (f" and Foxglove ws://{fhost}:{fport}" if fox
                                             else "")
@@ -289,8 +290,8 @@ def played_messages(messages, run_id: str) -> list[tuple[str, bytes, int]]:
                 m.topic.startswith(f"swarm/{run_id}/") and kind_of_key(m.topic) is not None)]
 
 
-def listen(config, viewer: Viewer, run_id: str | None):
-    """Subscribe to the run's keys and liveliness (callbacks only queue)."""
+def listen(config, viewer: Viewer, run_id: str | None, tap=None):
+    """Subscribe to the run's keys and liveliness (callbacks only queue, and ``tap``)."""
     import zenoh
 
     from swarm.kernel.bus import open_session
@@ -300,6 +301,8 @@ def listen(config, viewer: Viewer, run_id: str | None):
 
     def on_sample(sample):
         viewer.feed(str(sample.key_expr), sample.payload.to_bytes())
+        if tap is not None:
+            tap(str(sample.key_expr), sample.payload.to_bytes())
 
     def on_alive(sample):
         alive = sample.kind != zenoh.SampleKind.DELETE
