@@ -281,3 +281,50 @@ def test_a_real_prometheus_sees_a_paced_runs_step_rise(tmp_path):
         log.close()
     assert wait_gone(run_id, 30) == [] and wait_gone(data, 30) == []
     kill_all(run_id)
+
+
+def scrape(port: int) -> dict:
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5) as r:
+        text = r.read().decode()
+    return {s.name: s.value for f in text_string_to_metric_families(text) for s in f.samples
+            if not s.labels.get("kind")}
+
+
+def test_a_fusion_and_a_recorder_started_by_hand_serve_their_own(tmp_path):
+    """A multi-host run's services, each on its host: ``swarm fusion --metrics`` and ``swarm
+    record --metrics`` (here on one machine), scraped while the mission goes on."""
+    run_id = f"met-{uuid.uuid4().hex[:8]}"
+    router_port, fusion_metrics, recorder_metrics = free_port(), free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{router_port}"
+    log = open(tmp_path / "services.log", "w")
+    common = ["--connect", endpoint, "--run-id", run_id, "--steps", "40"]
+    procs = [start("router", "--listen", endpoint, log=log)]
+    try:
+        procs.append(start("record", "--connect", endpoint, "--run-id", run_id, "--output",
+                           str(tmp_path / "r.mcap"), "--metrics",
+                           f"127.0.0.1:{recorder_metrics}", log=log))
+        procs.append(start("fusion", *common, "--expect", "3", "--pace", "0.2",
+                           "--wait-recorder", "30", "--metrics",
+                           f"127.0.0.1:{fusion_metrics}", log=log))
+        procs += [start("uav", *common, "--id", str(j), log=log) for j in (1, 2, 3)]
+        first = wait_for("the fusion's step", lambda: scrape(fusion_metrics).get(
+            "swarm_step", 0) >= 1 and scrape(fusion_metrics), 90)
+        later = wait_for("its step rising", lambda: (s := scrape(fusion_metrics))[
+            "swarm_step"] > first["swarm_step"] and s, 60)
+        assert later["swarm_members"] == 3 and later["swarm_samples_fused_total"] >= 3
+        rec = scrape(recorder_metrics)
+        assert rec["swarm_recorder_messages_total"] > 0 and "swarm_recorder_lag_seconds" in rec
+        assert procs[2].wait(120) == 0  # the mission's end: the fusion exits, and so its server
+        with pytest.raises(OSError):
+            scrape(fusion_metrics)
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        log.close()
+    assert wait_gone(run_id, 30) == []
