@@ -192,12 +192,27 @@ def wait_for(what, predicate, timeout: float):
     raise TimeoutError(f"{what}: not within {timeout} s (last: {last!r})")
 
 
+def guide_scrape_config() -> dict:
+    """The scrape configuration docs/guides/demo.md shows (its only YAML block)."""
+    import re
+
+    import yaml
+
+    text = (ROOT / "docs" / "guides" / "demo.md").read_text()
+    section = text.split("## Watching a run in Prometheus and Grafana", 1)[1]
+    (block,) = re.findall(r"```yaml\n(.*?)```", section, re.S)
+    return yaml.safe_load(block)
+
+
 def start_prometheus(tmp_path, targets: list[str]):
+    """Debian's prometheus on a free loopback port, scraping ``targets`` with the guide's
+    configuration."""
     prom = free_port()
+    settings = guide_scrape_config()
+    assert settings["global"]["scrape_interval"] == "1s"
+    settings["scrape_configs"][0]["static_configs"] = [{"targets": targets}]
     config = tmp_path / "prometheus.yml"
-    config.write_text("global:\n  scrape_interval: 1s\n  scrape_timeout: 1s\n"
-                      "scrape_configs:\n  - job_name: swarm\n    static_configs:\n"
-                      f"      - targets: {json.dumps(targets)}\n")
+    config.write_text(json.dumps(settings))  # (YAML reads JSON)
     data = tmp_path / f"tsdb-{uuid.uuid4().hex[:8]}"
     proc = subprocess.Popen([PROMETHEUS, f"--config.file={config}",
                              f"--storage.tsdb.path={data}",
