@@ -165,6 +165,10 @@ def test_a_port_in_use_is_refused_with_one_line(tmp_path):
         assert p.returncode == 2 and "the same port as --view-http" in p.stderr
         assert len(p.stderr.strip().splitlines()) == 1
         assert not list(tmp_path.glob("*.mcap"))
+        p = subprocess.run([*SWARM, "view", str(tmp_path / "a.mcap"), "--metrics",
+                            f"127.0.0.1:{free_port()}"], capture_output=True, text=True,
+                           timeout=60)
+        assert p.returncode == 2 and "--metrics: a live run's metrics" in p.stderr
     finally:
         busy.close()
 
