@@ -17,8 +17,8 @@ each labelled ``run``:
   the launcher with a window, until the ``heal`` of the same index), every kind seen so far;
 - ``swarm_recorder_lag_seconds``: how long the oldest message this process saw (an estimate,
   an event) has been waiting for the recorder to record it, 0 when the recorder's last
-  answer covers everything seen (its ``max_seq`` of each sender); it grows while the
-  recorder does not answer;
+  answer covers everything seen (its ``max_seq`` of each sender); once the recorder has not
+  answered for ``ANSWER_STALE_S``, it grows at every scrape;
 - ``swarm_messages_lost_total``: set once, at the end, from the run's loss report (what the
   recording lacks of what was sent): during a run nothing is certainly lost, since what a
   recorder missed live can still be backfilled.
@@ -41,6 +41,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from fusion.gate import REJECT_KINDS
 
 STEP_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+ANSWER_STALE_S = 2.0  # a recorder silent this long: its lag is measured at every scrape
 SEEN_KEPT = 10000  # messages kept per sender while the recorder's answers do not cover them
 # every metric any collector here serves (the dashboard names only these)
 METRICS = ("swarm_step", "swarm_step_seconds", "swarm_samples_fused_total",
@@ -76,6 +77,7 @@ class RunMetrics:
         self.kinds: set[str] = set()
         self.lost = 0
         self.lag: float | None = None
+        self.answered_at: float | None = None  # when the recorder last answered
         self.seen: dict[str, deque] = {}  # sender -> (seq, time seen), not yet recorded
         self.registry.register(self)
 
@@ -150,9 +152,21 @@ class RunMetrics:
                     top = max_seq.get(sender, 0)
                     while seen and seen[0][0] <= top:
                         seen.popleft()
-            oldest = [seen[0][1] for seen in self.seen.values() if seen]
-            if status is not None or self.lag is not None:
-                self.lag = max(now - min(oldest), 0.0) if oldest else 0.0
+                self.answered_at = now
+            if self.answered_at is not None:
+                self.lag = self.waiting_since(now)
+
+    def waiting_since(self, now: float) -> float:
+        """How long the oldest message seen and not yet known recorded has waited."""
+        oldest = [seen[0][1] for seen in self.seen.values() if seen]
+        return max(now - min(oldest), 0.0) if oldest else 0.0
+
+    def lag_at(self, now: float) -> float | None:
+        """The recorder's lag: as of its last answer, or, when it has not answered for
+        ``ANSWER_STALE_S``, growing with every message seen since (None: no answer yet)."""
+        if self.answered_at is not None and now - self.answered_at > ANSWER_STALE_S:
+            return self.waiting_since(now)
+        return self.lag
 
     def set_lost(self, lost: int) -> None:
         """The run's loss report, at its end."""
@@ -169,7 +183,8 @@ class RunMetrics:
             rejected = {k: self.rejected_before.get(k, 0) + self.rejected.get(k, 0)
                         for k in {*REJECT_KINDS, *self.rejected, *self.rejected_before}}
             open_by = {k: sum(1 for v in self.open.values() if v == k) for k in self.kinds}
-            values = (self.step, self.members, self.term, self.fused, self.lost, self.lag)
+            values = (self.step, self.members, self.term, self.fused, self.lost,
+                      self.lag_at(time.time()))
         step, members, term, fused, lost, lag = values
         if step is not None:
             yield gauge("swarm_step", "the latest estimate's step", run, step)

@@ -85,18 +85,30 @@ def test_crafted_messages_give_exact_metrics():
     assert s[("swarm_step_seconds_bucket", (("le", "1.0"),))] == 2
     assert s[("swarm_messages_lost_total", ())] == 0
     assert ("swarm_recorder_lag_seconds", ()) not in s  # no recorder answer yet
-    # the recorder has the fusion's messages up to seq 21 (step 2) and the launcher's to 2:
-    # the oldest one it lacks is the launcher's event 3, seen at 101.0
-    m.recorder_status({"max_seq": {"fusion": 21, "launcher": 2}}, now=105.0)
-    assert samples(m.registry)[("swarm_recorder_lag_seconds", ())] == pytest.approx(4.0)
-    m.recorder_status(None, now=106.0)  # no answer: it grows
-    assert samples(m.registry)[("swarm_recorder_lag_seconds", ())] == pytest.approx(5.0)
-    m.recorder_status({"max_seq": {"fusion": 31, "launcher": 4}}, now=107.0)
-    assert samples(m.registry)[("swarm_recorder_lag_seconds", ())] == 0
     m.set_lost(2)
     assert samples(m.registry)[("swarm_messages_lost_total", ())] == 2
     text = generate_latest(m.registry).decode()
     assert 'swarm_step{run="r1"} 3.0' in text and "r2" not in text
+
+
+def test_the_recorder_lag_is_the_wait_of_the_oldest_message_it_lacks():
+    m, t0 = RunMetrics("r1"), time.time()
+    m.take("swarm/r1/event", event("fault", 1, "pause", 1), now=t0 - 4)
+    m.take("swarm/r1/event", event("heal", 1, "pause", 2), now=t0 - 3)
+    m.take("swarm/r1/fusion/estimate", estimate(2, t0, seq=21), now=t0 - 2)
+    lag = lambda: samples(m.registry).get(("swarm_recorder_lag_seconds", ()))  # noqa: E731
+    m.recorder_status(None, now=t0)
+    assert lag() is None  # never answered: nothing known
+    m.recorder_status({"max_seq": {"fusion": 20, "launcher": 1}}, now=t0)
+    assert lag() == pytest.approx(3.0)  # the launcher's second event, seen at t0 - 3
+    m.recorder_status(None, now=t0 + 1)  # no answer: it grows
+    assert lag() == pytest.approx(4.0)
+    m.recorder_status({"max_seq": {"fusion": 21, "launcher": 2}}, now=t0 + 1)
+    assert lag() == 0  # it has everything seen
+    m.take("swarm/r1/fusion/estimate", estimate(3, t0, seq=31), now=t0 - 5)
+    m.recorder_status({"max_seq": {"fusion": 21, "launcher": 2}}, now=t0 - 10)
+    # silent since t0 - 10 (over ANSWER_STALE_S): measured at the scrape, from t0 - 5
+    assert lag() == pytest.approx(time.time() - (t0 - 5), abs=0.5)
 
 
 def test_a_viewer_without_a_run_id_takes_the_first_run_it_sees():
