@@ -12,12 +12,13 @@ from swarm.kernel.bus import StopFlag, flush, leave, open_session, refuse_if_liv
 from swarm.kernel.messages import Keys
 
 
-def main(config, spec, stop: StopFlag, service=None) -> int:
+def main(config, spec, stop: StopFlag, service=None, on_service=None) -> int:
     """The fusion of run ``spec.run_id`` (a ``swarm.kernel.specs.FusionSpec``) on the bus
     ``config`` opens, until the mission's end or ``stop``. With ``spec.exec``, a program in
     another language estimates and plans (``fusion.stdio_engine``); with ``spec.replica``, one
     replica of several, elected through etcd (``fusion.replica``). ``service``: the class of
-    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid)."""
+    the service (a planted bug's variant: ``fusion.mutants``, swarm mutants' testing aid);
+    ``on_service(svc)``: told the service once it is made (its metrics read it)."""
     from swarm.kernel.scenario import from_dict
 
     service = service or FusionService
@@ -33,6 +34,8 @@ def main(config, spec, stop: StopFlag, service=None) -> int:
         if engine is not None:
             estimator = planner = engine.estimator_name
         svc = service(session, spec, scenario, engine=engine)
+        if on_service is not None:
+            on_service(svc)
         if spec.resume:
             svc.recovery.take_journal()
         if spec.replica is not None:  # one replica of several: elected through etcd

@@ -95,6 +95,7 @@ class FusionService:
         self.standby = False
         self.last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self.last_fused: list = []
+        self.fused_total = 0  # samples fused over the steps (its metrics)
 
     def fresh_state(self) -> None:
         """Back to the prior, before step 1 (a standby catching up re-fuses every step): a new
@@ -270,6 +271,7 @@ class FusionService:
         and this step's estimate (the UAVs' tick). True when the mission is over."""
         k = self.step
         self.last_batch, self.last_fused = samples, fused
+        self.fused_total += len(fused)
         commands = self.planned(k, samples) if k < self.steps else {}
         if len(commands) > 1:
             self.report_infeasible(k, commands)
