@@ -121,8 +121,8 @@ def test_a_viewer_without_a_run_id_takes_the_first_run_it_sees():
 def test_the_fusion_and_the_recorder_serve_their_own():
     from collections import Counter
 
-    svc = SimpleNamespace(run="r1", step=7, members={1, 2}, term=2, fused_total=13,
-                          gate=SimpleNamespace(counts=Counter(duplicate=4)))
+    svc = SimpleNamespace(run="r1", step=7, term=2, fused_total=13, intake=SimpleNamespace(
+        members={1, 2}, gate=SimpleNamespace(counts=Counter(duplicate=4))))
     s = samples(collector_registry(FusionCollector(svc)))
     assert (s[("swarm_step", ())], s[("swarm_members", ())], s[("swarm_leader_term", ())],
             s[("swarm_samples_fused_total", ())]) == (7, 2, 2, 13)
