@@ -46,7 +46,7 @@ class Intake:
 
     def handle(self, item, pending: dict) -> None:
         tag, key, payload, deleted, _ts = item
-        if tag in ("est", "evt", "wp"):
+        if tag in ("est", "evt", "wp", "lead"):
             return  # a replica's view of a leader, queued before it led (fusion.replica)
         if tag == "alive":
             self.on_liveliness(key, deleted)

@@ -8,6 +8,12 @@ fence: Jepsen found locks and leases alone cannot give mutual exclusion). The le
 its lease every ``ttl / 4`` from a thread; it may publish only while its last renewal is
 younger than ``ttl / 2`` (``valid``), so it stops before the lease can have expired and a
 successor been elected, even when it was paused or cut off from etcd and does not know it.
+
+A leader's death need not wait out its lease: a standby that sees the leader's liveliness
+token go (a killed process, a crashed host, a leader cut off from the bus) while it still
+hears the UAVs ends that term's lease (``depose``) and campaigns at once. A deposed leader
+that is alive learns it at its next renewal (etcd says the lease is gone) and publishes
+nothing more; whatever it sent before carries the old term, which the UAVs fence off.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ class Leadership:
         self.term = 0
         self.lease = None
         self._renewed = 0.0  # monotonic time of the last renewal that etcd acknowledged
+        self._lost = False  # etcd said our lease is gone (revoked by a successor): fenced
         self._stop = threading.Event()
         self._thread = None
 
@@ -69,7 +76,7 @@ class Leadership:
             return 0
         if not meta or meta[0][0].decode() != self.name:
             return 0
-        self.lease, self._renewed = lease, t
+        self.lease, self._renewed, self._lost = lease, t, False
         self.term = int(meta[0][1]["create_revision"])
         self._stop.clear()
         self._thread = threading.Thread(target=self._keep, daemon=True, name="lease")
@@ -85,6 +92,35 @@ class Leadership:
         if not meta:
             return None
         return meta[0][0].decode(), int(meta[0][1]["create_revision"])
+
+    def depose(self, term: int) -> bool:
+        """End the lease of the leader of ``term`` now (its process is gone from the bus: a
+        standby saw its liveliness token go), instead of waiting out its TTL: its key goes
+        with the lease, and the next campaign can win at once. Only that term's lease: a
+        leader elected meanwhile is left alone. True when a lease was ended."""
+        import etcd3gw.lease
+
+        try:
+            meta = self._each(lambda c: c.get(self.key, metadata=True))
+            if not meta or int(meta[0][1]["create_revision"]) != term or \
+                    meta[0][0].decode() == self.name:
+                return False
+            lease_id = int(meta[0][1].get("lease", 0))
+            if not lease_id:
+                return False
+            return self._each(lambda c: etcd3gw.lease.Lease(lease_id, c).revoke())
+        except Exception:  # etcd down or without quorum: the TTL ends it
+            return False
+
+    def confirm(self) -> bool:
+        """Whether etcd says we still lead (our term's key is there): asked when the leader
+        has cause to doubt (a step's members went silent: it may be the one cut off, and a
+        standby may have deposed it). False when etcd does not answer."""
+        try:
+            meta = self._each(lambda c: c.get(self.key, metadata=True))
+        except Exception:
+            return False
+        return bool(meta) and int(meta[0][1]["create_revision"]) == self.term
 
     def mark_done(self, step: int) -> None:
         """Say in etcd that the mission is over (no lease: it outlives us), so that no
@@ -104,7 +140,8 @@ class Leadership:
 
     def valid(self) -> bool:
         """Whether a leader may still publish: renewed within half the lease."""
-        return self.term > 0 and time.monotonic() - self._renewed < self.ttl / 2
+        return self.term > 0 and not self._lost and \
+            time.monotonic() - self._renewed < self.ttl / 2
 
     def resign(self) -> None:
         self._stop.set()
@@ -123,10 +160,13 @@ class Leadership:
                 return
             t = time.monotonic()
             try:
-                if self._each(lambda c: self._refresh(lease, c)) > 0:
-                    self._renewed = t
+                ttl = self._each(lambda c: self._refresh(lease, c))
             except Exception:
-                pass  # not renewed (no member answers, or no quorum): valid() runs out
+                continue  # not renewed (no member answers, or no quorum): valid() runs out
+            if ttl > 0:
+                self._renewed = t
+            else:  # etcd answered: the lease is gone (a successor deposed us)
+                self._lost = True
 
     @staticmethod
     def _refresh(lease, client) -> int:

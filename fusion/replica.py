@@ -48,6 +48,8 @@ class Shadow:
         self.complete = True  # the shadow equals the leader's state (a fresh one: the prior)
         self.leader_term = 0
         self.leader_seq = 0  # the highest sequence number heard from the leader
+        self.leader_gone = False  # the leader's liveliness token went (not yet acted on)
+        self.deposed = None  # the term whose lease we ended to lead (None: it ran out)
 
     def event(self, kind: str, text: str, **detail) -> None:
         self.publish_event(encode(Event(run=self.svc.run, sender=self.me.sender,
@@ -152,11 +154,26 @@ def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
                 term = 0
             break
         end = time.monotonic() + ttl / 4
-        while not stop and time.monotonic() < end:
+        while not stop and time.monotonic() < end and not shadow.leader_gone:
             item = svc.inbox.get(0.05)
             if item is not None:
                 follow(svc, shadow, item)
+        if shadow.leader_gone and shadow.complete:
+            shadow.leader_gone = False
+            if leader_lost(svc) and lead.depose(shadow.leader_term):  # (not us cut off)
+                shadow.deposed = shadow.leader_term
     return term
+
+
+def leader_lost(svc, timeout: float = 0.5) -> bool:
+    """Is the leader gone from a bus we still reach? Its token is absent and some UAV's
+    present, asked of the router now (a standby cut off itself sees every token go: it
+    must not depose a leader the UAVs still hear)."""
+    keys = svc.keys
+    live = svc.session.liveliness()
+    if any(r.ok is not None for r in live.get(keys.alive("fusion", 0), timeout=timeout)):
+        return False
+    return any(r.ok is not None for r in live.get(keys.alive("uav", "*"), timeout=timeout))
 
 
 def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expect: int,
@@ -177,7 +194,10 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     watching = [session.declare_subscriber(keys.estimate, svc.inbox.callback("est")),
                 session.declare_subscriber(keys.event, svc.inbox.callback("evt")),
                 session.declare_subscriber(f"{keys.prefix}/uav/*/waypoint",
-                                           svc.inbox.callback("wp"))]  # the leader's, heard
+                                           svc.inbox.callback("wp")),  # the leader's, heard
+                # its token: a leader gone is deposed at once, not a lease TTL later
+                session.liveliness().declare_subscriber(keys.alive("fusion", 0),
+                                                        svc.inbox.callback("lead"))]
     svc.standby = True
     priority = os.getpriority(os.PRIO_PROCESS, 0)
     os.nice(STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
@@ -229,6 +249,9 @@ def follow(svc, shadow: Shadow, item) -> None:
     """One bus item, as a standby: samples kept, the leader's estimates re-fused, tokens and
     the scheduler's resumes noted (nothing published)."""
     tag = item[0]
+    if tag == "lead":
+        shadow.leader_gone = bool(item[3])  # (a token deleted: gone; put: one leads)
+        return
     if tag in ("est", "ctl", "evt", "wp"):
         shadow.seen(item[2])
     if tag == "rss":
@@ -243,15 +266,20 @@ def lead_from_shadow(session, svc, shadow: Shadow, lead, stop, subs) -> int:
     from swarm.kernel.bus import flush, leave
 
     keys = svc.keys
-    svc.term, svc.fence, svc.standby = lead.term, lead.valid, False
+    svc.term, svc.standby = lead.term, False
+    # a step whose members went silent may mean we are the ones cut off (and deposed): etcd
+    # is asked before anything of it is published
+    svc.fence = lambda: lead.valid() and (not svc.silent_members or lead.confirm())
     # go on after every number the fusion used (a standby's own publishing took none)
     svc.me.seq = max(svc.me.seq, shadow.leader_seq, svc.recovery.recorded_seq())
     queryables = svc.declare_queryables(session)
     token = session.liveliness().declare_token(keys.alive("fusion", 0))
     try:
         svc.event("leader", f"fusion-{shadow.replica} leads from step {svc.step}, term "
-                            f"{svc.term}", replica=shadow.replica, term=svc.term,
-                  ttl=lead.ttl, deadline=svc.deadline_s)
+                            f"{svc.term}" + (f", term {shadow.deposed} deposed"
+                                             if shadow.deposed else ""),
+                  replica=shadow.replica, term=svc.term, ttl=lead.ttl,
+                  deadline=svc.deadline_s, deposed=shadow.deposed)
         k = svc.step + 1
         pending = svc.intake.early_for(k)
         for (_, _), s in sorted(shadow.pool.items()):  # what the UAVs sent for the next step

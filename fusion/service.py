@@ -96,6 +96,7 @@ class FusionService:
         self.last_batch: list = []  # the samples fused at self.step (re-planned on resume)
         self.last_fused: list = []
         self.fused_total = 0  # samples fused over the steps (its metrics)
+        self.silent_members: list[int] = []  # members without a sample this step (the fence)
 
     def fresh_state(self) -> None:
         """Back to the prior, before step 1 (a standby catching up re-fuses every step): a new
@@ -257,7 +258,7 @@ class FusionService:
         k = self.step
         samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
                    for s in sorted(pending.values(), key=lambda s: s.uav_id)]
-        missing = sorted(self.intake.members - set(pending))
+        missing = self.silent_members = sorted(self.intake.members - set(pending))
         if missing:
             self.event("late", f"step {k}: no sample from uav {missing} by the deadline",
                        uavs=missing)

@@ -27,6 +27,26 @@ def failover_s(mcap: str) -> float | None:
     return (after[0] - fault) / 1e9 if after else None
 
 
+def next_step_gap_s(mcap: str) -> float | None:
+    """From the lost leader's last estimate to its successor's first estimate of a later
+    step: how long the swarm went without a new step (the issue's measure of a failover)."""
+    from logs.reader import read_recording
+
+    rec = read_recording(mcap)
+    fault = next((m.log_time for m in rec.by_topic("/event")
+                  if b'"fusion/leader"' in m.data and b'"kind":"fault"' in m.data), None)
+    if fault is None:
+        return None
+    ests = [(m.log_time, json.loads(m.data)) for m in rec.by_topic("/fusion/estimate")]
+    old = [(t, e) for t, e in ests if t <= fault]
+    if not old:
+        return None
+    t_last, last = max(old, key=lambda te: te[0])
+    later = [t for t, e in ests if t > fault and e["term"] > last["term"]
+             and e["step"] > last["step"]]
+    return (later[0] - t_last) / 1e9 if later else None
+
+
 @benchmark("replicas")
 def bench_replicas(quick: bool):
     steps = 8 if quick else 40
@@ -51,6 +71,11 @@ def bench_replicas(quick: bool):
                                baseline=float(ttl), ratio=(took / float(ttl)) if took else None,
                                target=Target("<=", float(ttl) + 10.0,
                                              " s (lease TTL + one step deadline)", on="value"),
+                               lost=s["lost"]))
+            gap = next_step_gap_s(s["mcap"])  # (a standby deposes a leader gone from the bus)
+            rows.append(result(f"failover_next_step_gap_ttl{ttl}", gap, "s",
+                               baseline=float(ttl), ratio=(gap / float(ttl)) if gap else None,
+                               target=Target("<=", 1.0, " s, the lease unchanged", on="value"),
                                lost=s["lost"]))
     return rows
 

@@ -193,6 +193,7 @@ class Leader(Detail):
     term: int
     ttl: float | None = None
     deadline: float | None = None
+    deposed: int | None = None  # the term whose lease it ended (its leader gone from the bus)
 
 
 class Fenced(Detail):

@@ -48,6 +48,13 @@ def leaders(s) -> list[dict]:
     return [e for e in s["events"] if e["kind"] == "leader"]
 
 
+def recorded_events(s) -> list[dict]:
+    """The run's events as recorded, whole (their details and wall times)."""
+    from logs.reader import read_recording
+
+    return [json.loads(m.data) for m in read_recording(s["mcap"]).by_topic("/event")]
+
+
 def test_two_replicas_without_faults_equal_sim(tmp_path, sim):
     p, s = replicated(tmp_path, None)
     assert p.returncode == 0, p.stderr[-2000:]
@@ -68,6 +75,42 @@ def test_the_leader_killed_a_standby_takes_over_from_its_shadow(tmp_path, sim):
     assert len(terms) == 2 and terms[0] != terms[1]
     v = verdict(s["mcap"])
     assert v["failover"]["detail"].startswith("1 failover(s)")
+
+
+def test_a_leader_gone_from_the_bus_is_deposed_not_waited_out(tmp_path, sim):
+    """SIGKILLed under a 30 s lease: a standby sees its liveliness token go, ends that
+    term's lease in etcd and leads at once (its leader event names the term it deposed),
+    long before the lease would have run out; the estimates are still sim's."""
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\n'
+                                'target = "fusion/leader"\n', "--lease-ttl", "30")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    events = recorded_events(s)
+    first, second = [e for e in events if e["kind"] == "leader"]
+    assert second["detail"]["deposed"] == first["detail"]["term"] < second["detail"]["term"]
+    fault = next(e for e in events if e["kind"] == "fault")
+    assert second["t_wall"] - fault["t_wall"] < 15.0  # (the lease alone: 30 s or more)
+    verdict(s["mcap"])
+
+
+@pytest.mark.root
+def test_a_leader_cut_off_from_the_bus_is_deposed_and_publishes_nothing_beside(tmp_path):
+    """Its link silently cut for 12 s (the process alive, a 30 s lease): once Zenoh's own
+    lease (10 s) ends its token, a standby that still hears the UAVs deposes it and leads;
+    the old leader, its members silent past the deadline, asks etcd before it publishes
+    anything more and stops (fenced). One leader's orders at every step."""
+    p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "partition"\nmode = "silent"\n'
+                                'target = "fusion/leader"\nfor_s = 12\n', "--lease-ttl", "30",
+                      "--pace", "0.5", steps=16)
+    assert p.returncode == 0, p.stderr[-2000:]
+    sim = swarm_json("sim", "--uavs", "3", "--steps", "16", "--seed", "7", "--trace",
+                     "--quiet")
+    assert s["trace"] == sim["trace"] and s["lost"] == 0
+    first, second = [e for e in recorded_events(s) if e["kind"] == "leader"][:2]
+    assert second["detail"]["deposed"] == first["detail"]["term"]
+    assert [e for e in s["events"] if e["kind"] == "fenced"]
+    v = verdict(s["mcap"])
+    assert v["single_leader"]["status"] == "ok" and v["failover"]["status"] == "ok"
 
 
 def test_a_leader_paused_past_its_lease_is_fenced_off(tmp_path):
