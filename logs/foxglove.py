@@ -1,6 +1,7 @@
 """Foxglove visualisation channels derived from the bus messages, as the recorder writes them.
 
-Uses the schemas Foxglove publishes (``foxglove-schemas-protobuf``), protobuf-encoded:
+Uses Foxglove's own message types (foxglove-sdk's ``foxglove.messages``), protobuf-encoded,
+each channel's schema the FileDescriptorSet the SDK gives (``get_schema``):
 - ``/viz/scene`` foxglove.SceneUpdate, one per fused step: every UAV (sphere) and its trail
   (line strip), the estimate (sphere) with its 2-sigma uncertainty ellipse (line loop), the true
   source (red cube) when recorded, each labelled. Frame ``map``, metres. Lines and labels are
@@ -17,11 +18,14 @@ import json
 import math
 
 import numpy as np
-from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
-from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from foxglove.messages import (Color, CubePrimitive, KeyValuePair, LinePrimitive,
+                               LinePrimitiveLineType, Log, LogLevel, Point3, Pose, Quaternion,
+                               SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive,
+                               Timestamp, Vector3)
 
 SCENE_TOPIC = "/viz/scene"
 LOG_TOPIC = "/viz/log"
+CHANNELS = {SCENE_TOPIC: SceneUpdate, LOG_TOPIC: Log}  # each derived topic's message type
 FRAME = "map"
 # the layout's camera (swarm/view/foxglove_layout.json): orthographic, 18 km away, fovy 45°,
 # shows ~15 km over a panel's ~800 px: ~19 m a pixel. 120 m is ~6 px there.
@@ -30,23 +34,6 @@ MARKER_ALPHA = 0.6
 COLORS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74),
           (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13),
           (0.09, 0.75, 0.81)]
-
-
-def file_descriptor_set(message_class) -> bytes:
-    """The serialized FileDescriptorSet of a protobuf class and all it imports."""
-    fds = FileDescriptorSet()
-    seen: set[str] = set()
-
-    def add(fd) -> None:
-        if fd.name in seen:
-            return
-        seen.add(fd.name)
-        for dep in fd.dependencies:
-            add(dep)
-        fd.CopyToProto(fds.file.add())
-
-    add(message_class.DESCRIPTOR.file)
-    return fds.SerializeToString()
 
 
 def marker_size(P, cap_m: float, sigmas: float = 2.0) -> float:
@@ -66,21 +53,60 @@ def ellipse_points(center, P, sigmas: float = 2.0, count: int = 48) -> np.ndarra
     return np.asarray(center, float)[None, :] + sigmas * (circle * np.sqrt(vals)[None, :]) @ vecs.T
 
 
+def register(recorder) -> None:
+    """Register the derived channels' schemas (protobuf, a FileDescriptorSet each) with a
+    ``logs.mcap_writer.McapRecorder``."""
+    for cls in CHANNELS.values():
+        schema = cls.get_schema()
+        recorder.register_schema(schema.name, schema.encoding, schema.data)
+
+
+def stamp(t_ns: int) -> Timestamp:
+    """A log time (ns) as a Foxglove timestamp."""
+    return Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+
+def pose(xy=None, z: float = 0.0) -> Pose:
+    """An unrotated pose, at ``xy`` (and height ``z``) when given, else at the origin."""
+    at = None
+    if xy is not None:
+        x, y = xy
+        at = Vector3(x=float(x), y=float(y), z=z)
+    return Pose(position=at, orientation=Quaternion(w=1.0))
+
+
+def cube(size: float) -> Vector3:
+    """The size of a marker as wide as it is long and high."""
+    return Vector3(x=size, y=size, z=size)
+
+
+def line(kind, points, thickness: float, color: Color) -> LinePrimitive:
+    """A line through ``points`` ((x, y) pairs), ``thickness`` pixels wide at any zoom."""
+    return LinePrimitive(type=kind, pose=pose(), thickness=thickness, scale_invariant=True,
+                         points=[Point3(x=float(x), y=float(y)) for x, y in points],
+                         color=color)
+
+
+def label(xy, text: str) -> TextPrimitive:
+    """A name beside a marker, a fixed 14 px high at any zoom, facing the camera."""
+    return TextPrimitive(pose=pose(xy, z=200.0), billboard=True, font_size=14.0,
+                         scale_invariant=True, color=Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                         text=text)
+
+
+def entity(eid: str, t_ns: int, **primitives) -> SceneEntity:
+    """An entity of the ``map`` frame, stamped ``t_ns``, made of ``primitives``."""
+    return SceneEntity(timestamp=stamp(t_ns), frame_id=FRAME, id=eid, **primitives)
+
+
 class SceneDeriver:
     """Keeps the picture (UAV poses and trails, truth) and emits Foxglove messages."""
 
     def __init__(self, recorder=None):
-        from foxglove_schemas_protobuf.Log_pb2 import Log
-        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-
-        self._Log = Log
-        self._SceneUpdate = SceneUpdate
         self.trails: dict[int, list[tuple[float, float]]] = {}
         self.truth: tuple[float, float] | None = None
         if recorder is not None:
-            recorder.register_schema("foxglove.SceneUpdate", "protobuf",
-                                     file_descriptor_set(SceneUpdate))
-            recorder.register_schema("foxglove.Log", "protobuf", file_descriptor_set(Log))
+            register(recorder)
 
     def derive(self, topic: str, payload: bytes, t_ns: int, wanted=None):
         """The derived messages of one bus message; ``wanted(topic)`` False skips building
@@ -116,88 +142,51 @@ class SceneDeriver:
         if math.isfinite(x) and math.isfinite(y):
             self.trails.setdefault(j, []).append((x, y))
 
-    @staticmethod
-    def _stamp(obj, t_ns: int) -> None:
-        obj.timestamp.seconds = t_ns // 1_000_000_000
-        obj.timestamp.nanos = t_ns % 1_000_000_000
-
     def scene(self, est: dict, t_ns: int) -> bytes:
-        up = self._SceneUpdate()
+        """The encoded SceneUpdate of an estimate: the UAVs, the estimate, the source."""
         P = np.asarray(est["P"], float).reshape(2, 2)  # flat rows, or nested (older files)
         uav_size = marker_size(P, 150.0)  # (once, not per UAV: 1000 eigvalsh a scene at N = 1000)
-        for j, trail in sorted(self.trails.items()):
-            r, g, b = COLORS[(j - 1) % len(COLORS)]
-            e = up.entities.add()
-            e.frame_id = FRAME
-            e.id = f"uav-{j}"
-            self._stamp(e, t_ns)
-            s = e.spheres.add()
-            s.pose.position.x, s.pose.position.y = trail[-1]
-            s.pose.orientation.w = 1.0
-            s.size.x = s.size.y = s.size.z = uav_size
-            s.color.r, s.color.g, s.color.b, s.color.a = r, g, b, MARKER_ALPHA
-            ln = e.lines.add()
-            ln.type = LinePrimitive.LINE_STRIP
-            ln.thickness = 2.0  # pixels
-            ln.scale_invariant = True
-            ln.pose.orientation.w = 1.0
-            ln.color.r, ln.color.g, ln.color.b, ln.color.a = r, g, b, 0.8
-            for x, y in trail:
-                p = ln.points.add()
-                p.x, p.y = x, y
-            self._label(e, trail[-1], f"UAV {j}")
-        center = [float(v) for v in est["estimate"]]
-        e = up.entities.add()
-        e.frame_id = FRAME
-        e.id = "estimate"
-        self._stamp(e, t_ns)
-        s = e.spheres.add()
-        s.pose.position.x, s.pose.position.y = center
-        s.pose.orientation.w = 1.0
-        s.size.x = s.size.y = s.size.z = marker_size(P, 160.0)
-        s.color.r, s.color.g, s.color.b, s.color.a = 0.1, 0.1, 0.1, MARKER_ALPHA
-        self._label(e, center, "estimate")
-        ln = e.lines.add()
-        ln.type = LinePrimitive.LINE_LOOP
-        ln.thickness = 3.0  # pixels
-        ln.scale_invariant = True
-        ln.pose.orientation.w = 1.0
-        ln.color.r, ln.color.g, ln.color.b, ln.color.a = 0.2, 0.2, 0.2, 1.0
-        for x, y in ellipse_points(center, P):
-            p = ln.points.add()
-            p.x, p.y = float(x), float(y)
-        e.metadata.add(key="step", value=str(est.get("step")))
+        entities = [self._uav(j, trail, uav_size, t_ns)
+                    for j, trail in sorted(self.trails.items())]
+        entities.append(self._estimate(est, P, t_ns))
         if self.truth is not None:
-            e = up.entities.add()
-            e.frame_id = FRAME
-            e.id = "source"
-            self._stamp(e, t_ns)
-            c = e.cubes.add()
-            c.pose.position.x, c.pose.position.y = self.truth
-            c.pose.orientation.w = 1.0
-            c.size.x = c.size.y = c.size.z = marker_size(P, 200.0)
-            c.color.r, c.color.a = 1.0, MARKER_ALPHA
-            self._label(e, self.truth, "source")
-        return up.SerializeToString()
+            entities.append(self._source(P, t_ns))
+        return SceneUpdate(entities=entities).encode()
 
     @staticmethod
-    def _label(entity, xy, text: str) -> None:
-        """A name beside a marker, a fixed 14 px high at any zoom, facing the camera."""
-        t = entity.texts.add()
-        t.pose.position.x, t.pose.position.y = xy
-        t.pose.position.z = 200.0
-        t.pose.orientation.w = 1.0
-        t.billboard = True
-        t.font_size = 14.0
-        t.scale_invariant = True
-        t.color.r = t.color.g = t.color.b = t.color.a = 1.0
-        t.text = text
+    def _uav(j: int, trail, size: float, t_ns: int) -> SceneEntity:
+        """UAV ``j``: a sphere where it is, its trail, its name."""
+        r, g, b = COLORS[(j - 1) % len(COLORS)]
+        sphere = SpherePrimitive(pose=pose(trail[-1]), size=cube(size),
+                                 color=Color(r=r, g=g, b=b, a=MARKER_ALPHA))
+        trail_line = line(LinePrimitiveLineType.LineStrip, trail, 2.0,
+                          Color(r=r, g=g, b=b, a=0.8))
+        return entity(f"uav-{j}", t_ns, spheres=[sphere], lines=[trail_line],
+                      texts=[label(trail[-1], f"UAV {j}")])
 
-    def log(self, ev: dict, t_ns: int) -> bytes:
-        lg = self._Log()
-        self._stamp(lg, t_ns)
+    @staticmethod
+    def _estimate(est: dict, P, t_ns: int) -> SceneEntity:
+        """The estimate: a sphere, its 2-sigma ellipse, its name, its step."""
+        center = [float(v) for v in est["estimate"]]
+        sphere = SpherePrimitive(pose=pose(center), size=cube(marker_size(P, 160.0)),
+                                 color=Color(r=0.1, g=0.1, b=0.1, a=MARKER_ALPHA))
+        ellipse = line(LinePrimitiveLineType.LineLoop, ellipse_points(center, P), 3.0,
+                       Color(r=0.2, g=0.2, b=0.2, a=1.0))
+        return entity("estimate", t_ns, spheres=[sphere], lines=[ellipse],
+                      texts=[label(center, "estimate")],
+                      metadata=[KeyValuePair(key="step", value=str(est.get("step")))])
+
+    def _source(self, P, t_ns: int) -> SceneEntity:
+        """The true source: a red cube, its name."""
+        box = CubePrimitive(pose=pose(self.truth), size=cube(marker_size(P, 200.0)),
+                            color=Color(r=1.0, a=MARKER_ALPHA))
+        return entity("source", t_ns, cubes=[box], texts=[label(self.truth, "source")])
+
+    @staticmethod
+    def log(ev: dict, t_ns: int) -> bytes:
+        """The encoded Log of a bus event: a warning for what went wrong, else info."""
         kind = str(ev.get("kind", ""))
-        lg.level = 3 if kind in ("reject", "fault", "clip", "late", "leave") else 2  # WARNING/INFO
-        lg.message = f"[{kind}] {ev.get('text', '')}"
-        lg.name = str(ev.get("sender", ""))
-        return lg.SerializeToString()
+        level = LogLevel.Warning if kind in ("reject", "fault", "clip", "late", "leave") \
+            else LogLevel.Info
+        return Log(timestamp=stamp(t_ns), level=level, message=f"[{kind}] {ev.get('text', '')}",
+                   name=str(ev.get("sender", ""))).encode()

@@ -2,7 +2,8 @@
 ``parseJsonSchema`` in ``packages/mcap-support/src/parseJsonSchema.ts`` (the same in
 foxglove/studio at 9abf665 and lichtblick-suite/lichtblick at 3845f41), which turns a
 channel's schema into the datatypes its panels read ("Failed to parse channel schema" when
-it throws)."""
+it throws); and a protobuf channel decoded as they decode it, with the message class built
+from the FileDescriptorSet of the channel's schema alone."""
 
 
 def foxglove_schema_problems(schema: dict, where: str = "root") -> list[str]:
@@ -32,3 +33,21 @@ def foxglove_schema_problems(schema: dict, where: str = "root") -> list[str]:
             elif items["type"] == "object":
                 out += foxglove_schema_problems(items, f"{at}[]")
     return out
+
+
+def protobuf_class(schema_name: str, data: bytes):
+    """The message class Foxglove (and Lichtblick) decodes a protobuf channel with: built in
+    a pool of its own from the channel schema's FileDescriptorSet alone (every file the
+    message needs, none taken from elsewhere), the message named ``schema_name``."""
+    from google.protobuf import descriptor_pb2, message_factory
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(data)
+    return message_factory.GetMessages(list(fds.file))[schema_name]
+
+
+def recorded_protobuf(rec, message):
+    """A protobuf message of a recording (``logs.reader.Recording``) decoded with the schema
+    recorded for its channel."""
+    schema = rec.schemas[rec.channels[message.channel_id].schema_id]
+    assert schema.encoding == "protobuf" and message.encoding == "protobuf", schema.name
+    return protobuf_class(schema.name, schema.data).FromString(message.data)

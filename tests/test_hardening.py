@@ -479,11 +479,12 @@ def test_a_recording_of_the_earlier_wire_shape_is_read_by_every_command(tmp_path
 
 def test_foxglove_markers_are_seen_at_the_default_view_and_show_the_ellipse(run_dir):
     import numpy as np
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from foxglove_rules import recorded_protobuf
 
     _, _, s = run_dir
-    scene = SceneUpdate()
-    scene.ParseFromString(read_recording(s["mcap"]).by_topic("/viz/scene")[-1].data)
+    rec = read_recording(s["mcap"])
+    scene = recorded_protobuf(rec, rec.by_topic("/viz/scene")[-1])
     est = [e for e in scene.entities if e.id == "estimate"][0]
     pts = np.array([[p.x, p.y] for p in est.lines[0].points])
     center = np.array([est.spheres[0].pose.position.x, est.spheres[0].pose.position.y])

@@ -174,7 +174,7 @@ def test_building_the_command_line_stays_cheap():
     """``swarm uav`` parses its arguments with the whole parser: that must not pull in the
     plotting, recording or analysis stacks (many UAV processes start at once)."""
     heavy = ("matplotlib", "rich", "mcap", "filterpy", "scipy", "pandas", "pyarrow", "dask",
-             "foxglove", "foxglove_schemas_protobuf", "zenoh")
+             "foxglove", "google", "zenoh")
     code = ("import sys; from swarm.cli import build_parser; build_parser(); "
             f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({heavy!r})))")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,

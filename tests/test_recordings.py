@@ -70,21 +70,24 @@ def test_per_channel_sequence_counts_up(recorded_run):
 
 
 def test_foxglove_channels_use_foxglove_schemas(recorded_run):
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from foxglove_rules import recorded_protobuf
 
     rec = read_recording(recorded_run["mcap"])
     scenes = rec.by_topic("/viz/scene")
     assert len(scenes) == STEPS + 1
     assert scenes[0].schema == "foxglove.SceneUpdate" and scenes[0].encoding == "protobuf"
-    last = SceneUpdate()
-    last.ParseFromString(scenes[-1].data)
+    last = recorded_protobuf(rec, scenes[-1])  # with the recorded FileDescriptorSet alone
     ids = {e.id for e in last.entities}
     assert {"uav-1", "uav-2", "uav-3", "estimate", "source"} <= ids
     est = [e for e in last.entities if e.id == "estimate"][0]
     assert len(est.lines[0].points) == 48  # the uncertainty ellipse
     trail = [e for e in last.entities if e.id == "uav-1"][0].lines[0]
     assert len(trail.points) == STEPS
-    assert rec.by_topic("/viz/log")
+    logs = rec.by_topic("/viz/log")
+    assert logs and logs[0].schema == "foxglove.Log"
+    first = recorded_protobuf(rec, logs[0])
+    assert first.message.startswith("[") and first.level in (2, 3)  # INFO, WARNING
+    assert first.timestamp.seconds * 10**9 + first.timestamp.nanos == logs[0].log_time
 
 
 def _cli(*args):

@@ -121,7 +121,8 @@ def test_the_page_in_a_real_browser_during_a_real_run(live_run, tmp_path):
 
 async def foxglove_scene(port: int, timeout: float = 30.0):
     import websockets
-    from google.protobuf import descriptor_pb2, message_factory
+
+    from foxglove_rules import protobuf_class
 
     async with websockets.connect(f"ws://127.0.0.1:{port}",
                                   subprotocols=["foxglove.sdk.v1"]) as ws:
@@ -139,8 +140,7 @@ async def foxglove_scene(port: int, timeout: float = 30.0):
         est = next(c for t, c in channels.items() if t.endswith("/fusion/estimate"))
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 1, "channelId": scene["id"]}, {"id": 2, "channelId": est["id"]}]}))
-        fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(scene["schema"]))
-        cls = message_factory.GetMessages(list(fds.file))[scene["schemaName"]]
+        cls = protobuf_class(scene["schemaName"], base64.b64decode(scene["schema"]))
         got = {}
         while len(got) < 2:
             m = await asyncio.wait_for(ws.recv(), end - time.monotonic())

@@ -1,9 +1,10 @@
 """The viewer's Foxglove side: foxglove-sdk's WebSocket server (subprotocol
 ``foxglove.sdk.v1``) with the channels a recording has.
 
-- ``/viz/scene`` (foxglove.SceneUpdate) and ``/viz/log`` (foxglove.Log), protobuf, made by
-  the recorder's own ``logs.foxglove.SceneDeriver`` from the same bus messages, so that
-  Foxglove (or Lichtblick) shows live what it shows for a recording;
+- ``/viz/scene`` (foxglove.SceneUpdate) and ``/viz/log`` (foxglove.Log), protobuf with the
+  schemas of foxglove-sdk's own message types, made by the recorder's own
+  ``logs.foxglove.SceneDeriver`` from the same bus messages, so that Foxglove (or Lichtblick)
+  shows live what it shows for a recording;
 - every bus key as a JSON channel with its message kind's JSON Schema (draft-07, an object
   at the root: what Foxglove reads).
 Each client has a bounded backlog in the SDK's server: a slow one loses its oldest messages.
@@ -11,7 +12,7 @@ Each client has a bounded backlog in the SDK's server: a slow one loses its olde
 
 from __future__ import annotations
 
-from logs.foxglove import SceneDeriver, file_descriptor_set
+from logs.foxglove import CHANNELS, SceneDeriver
 from swarm.kernel.messages import json_schema, kind_of_key, schema_name
 
 BACKLOG = 1024  # messages buffered per Foxglove client
@@ -23,8 +24,6 @@ class FoxgloveBridge:
         under Foxglove's playback control, instead of a live run."""
         import foxglove
         from foxglove.websocket import Capability
-        from foxglove_schemas_protobuf.Log_pb2 import Log
-        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
         self._fg = foxglove
         self.context = foxglove.Context()
@@ -38,13 +37,15 @@ class FoxgloveBridge:
         self.server = foxglove.start_server(name="swarm view", host=host, port=port,
                                             context=self.context,
                                             message_backlog_size=BACKLOG, **playback)
-        self.channels = {}
         self.deriver = SceneDeriver()
-        for topic, cls in (("/viz/scene", SceneUpdate), ("/viz/log", Log)):
-            self.channels[topic] = foxglove.Channel(
-                topic, message_encoding="protobuf", context=self.context,
-                schema=foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
-                                       data=file_descriptor_set(cls)))
+        self.channels = {topic: self._derived(topic, cls) for topic, cls in CHANNELS.items()}
+
+    def _derived(self, topic: str, message_type):
+        """The channel of a derived topic: its message type's own schema (protobuf, the
+        FileDescriptorSet foxglove-sdk gives), the deriver's encoded messages logged to it."""
+        schema = message_type.get_schema()
+        return self._fg.Channel(topic, message_encoding=schema.encoding, schema=schema,
+                                context=self.context)
 
     def channel(self, topic: str):
         ch = self.channels.get(topic)
