@@ -72,8 +72,8 @@ def main(config, spec, stop: StopFlag, service=None, on_service=None) -> int:
 def _subscribe(svc, session) -> list:
     """The samples, the members' tokens, and (with barriers) the scheduler's controls."""
     keys = svc.keys
-    subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
-            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
+    subs = [session.declare_subscriber(keys.rss("*"), svc.inbox.callback("rss")),
+            session.liveliness().declare_subscriber(keys.alive("uav", "*"),
                                                     svc.inbox.callback("alive"), history=True)]
     if svc.barrier.steps:
         subs.append(session.declare_subscriber(keys.control, svc.inbox.callback("ctl")))
@@ -93,7 +93,7 @@ def _gather_members(svc, spec, session, stop):
     """Before step 1: the recorder (if asked), the members; a resumed fusion's state."""
     keys = svc.keys
     if spec.wait_recorder_s > 0:
-        _wait_token(session, f"{keys.prefix}/alive/recorder/*", spec.wait_recorder_s, stop)
+        _wait_token(session, keys.alive("recorder", "*"), spec.wait_recorder_s, stop)
     if spec.resume:  # collect the tokens that are there, whatever their number
         svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
     else:

@@ -187,13 +187,13 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     pub_event = reliable_publisher(session, keys.event)
     shadow = Shadow(svc, replica, pub_event.put)
     lead = Leadership(etcd, svc.run, f"fusion-{replica}", ttl, tls=etcd_tls)
-    subs = [session.declare_subscriber(f"{keys.prefix}/uav/*/rss", svc.inbox.callback("rss")),
-            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/uav/*",
+    subs = [session.declare_subscriber(keys.rss("*"), svc.inbox.callback("rss")),
+            session.liveliness().declare_subscriber(keys.alive("uav", "*"),
                                                     svc.inbox.callback("alive"), history=True),
             session.declare_subscriber(keys.control, svc.inbox.callback("ctl"))]
     watching = [session.declare_subscriber(keys.estimate, svc.inbox.callback("est")),
                 session.declare_subscriber(keys.event, svc.inbox.callback("evt")),
-                session.declare_subscriber(f"{keys.prefix}/uav/*/waypoint",
+                session.declare_subscriber(keys.waypoint("*"),
                                            svc.inbox.callback("wp")),  # the leader's, heard
                 # its token: a leader gone is deposed at once, not a lease TTL later
                 session.liveliness().declare_subscriber(keys.alive("fusion", 0),

@@ -63,10 +63,10 @@ def read_request(payload: bytes) -> int:
         return 0
 
 
-def backfill_messages(session, prefix: str, timeout: float = 3.0):
+def backfill_messages(session, keys, timeout: float = 3.0):
     """What the processes keep of what they published, as (key, bytes, log ns, None): every
     UAV's samples (its history queryable), the fusion's estimates and waypoints, and the
-    launcher's events and controls (theirs).
+    launcher's events and controls (theirs), of the run whose ``Keys`` are ``keys``.
 
     A sample's bytes are re-encoded by the same encoder the UAV used, so they equal what it
     published (msgspec writes fields in order and floats as shortest round-trip); the
@@ -74,24 +74,24 @@ def backfill_messages(session, prefix: str, timeout: float = 3.0):
     from swarm.kernel.messages import RssSample, encode
 
     out = []
-    for reply in session.get(f"{prefix}/uav/*/history", timeout=timeout):
+    for reply in session.get(keys.history("*"), timeout=timeout):
         if reply.ok is None:
             continue
         try:
             hist = msgspec.json.decode(reply.ok.payload.to_bytes())
             for s in hist.get("samples", []):
                 sample = msgspec.convert(s, RssSample)
-                out.append((f"{prefix}/uav/{sample.uav_id}/rss", encode(sample),
+                out.append((keys.rss(sample.uav_id), encode(sample),
                             int(sample.t_wall * 1e9) or time.time_ns(), None))
             for text in hist.get("events", []):
                 data = text.encode()
                 t_wall = msgspec.json.decode(data).get("t_wall", 0)
-                out.append((f"{prefix}/event", data, int(t_wall * 1e9) or time.time_ns(),
+                out.append((keys.event, data, int(t_wall * 1e9) or time.time_ns(),
                             None))
         except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
             continue
-    for reply in (r for who in ("fusion", "launcher")
-                  for r in session.get(f"{prefix}/{who}/history", timeout=timeout)):
+    for reply in (r for key in (keys.fusion_history, keys.launcher_history)
+                  for r in session.get(key, timeout=timeout)):
         if reply.ok is None:
             continue
         try:

@@ -10,6 +10,7 @@ named by step and key, as ``swarm check --same-as`` prints it.
 from __future__ import annotations
 
 from logs.history import History
+from swarm.kernel.messages import Keys
 
 
 def step_history(h: History) -> dict[int, dict]:
@@ -59,30 +60,31 @@ def first_difference(a: History, b: History) -> dict | None:
     """None when ``a`` and ``b`` decided the same at every step; else the first step and key
     where they differ, with both values."""
     ha, hb = step_history(a), step_history(b)
+    keys = Keys(a.run_id)
     for k in sorted(set(ha) | set(hb)):
         if k not in ha or k not in hb:
-            return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate",
+            return {"step": k, "key": keys.estimate,
                     "what": "step missing in " + ("the first" if k not in ha else "the second"),
                     "a": None, "b": None, "missing_in": 0 if k not in ha else 1}
         da, db = ha[k], hb[k]
         for j in sorted(set(da["fused"]) | set(db["fused"])):  # the causes first
             if da["fused"].get(j) != db["fused"].get(j):
-                return {"step": k, "key": f"swarm/{a.run_id}/uav/{j}/rss",
+                return {"step": k, "key": keys.rss(j),
                         "what": f"fused sample of uav {j}", "a": da["fused"].get(j),
                         "b": db["fused"].get(j)}
         if da["estimate"] != db["estimate"]:
-            return {"step": k, "key": f"swarm/{a.run_id}/fusion/estimate", "what": "estimate",
+            return {"step": k, "key": keys.estimate, "what": "estimate",
                     "a": da["estimate"], "b": db["estimate"]}
         # An estimate is the tick of the next step: its members are who measures then (a
         # fault at the barrier before step k + 1 shows in them), as are its waypoints. A
         # difference there is step k + 1's, where the schedules first differ.
         if da["members"] != db["members"]:
-            return {"step": k + 1, "key": f"swarm/{a.run_id}/fusion/estimate",
+            return {"step": k + 1, "key": keys.estimate,
                     "what": f"members at the tick of step {k + 1}",
                     "a": da["members"], "b": db["members"]}
         for j in sorted(set(da["waypoints"]) | set(db["waypoints"])):
             if da["waypoints"].get(j) != db["waypoints"].get(j):
-                return {"step": k + 1, "key": f"swarm/{a.run_id}/uav/{j}/waypoint",
+                return {"step": k + 1, "key": keys.waypoint(j),
                         "what": f"waypoint of uav {j} for step {k + 1}",
                         "a": da["waypoints"].get(j), "b": db["waypoints"].get(j)}
     return None

@@ -22,7 +22,7 @@ from pathlib import Path
 from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
 from logs.mcap_writer import McapRecorder, written
 from swarm import __version__
-from swarm.kernel.messages import kind_of_key, read_stamp
+from swarm.kernel.messages import Keys, kind_of_key, read_stamp
 
 
 def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
@@ -54,8 +54,10 @@ class BusRecorder:
     queued by Zenoh's threads and written here, in one thread, with the queries it answers
     (its status, and its memory for a resuming fusion) and the backfills it is asked for."""
 
-    def __init__(self, session, rec: McapRecorder, prefix: str, run_id: str | None):
-        self.session, self.rec, self.prefix, self.run_id = session, rec, prefix, run_id
+    def __init__(self, session, rec: McapRecorder, run_id: str | None):
+        self.session, self.rec, self.run_id = session, rec, run_id
+        self.keys = Keys.of_runs(run_id)  # what it records
+        self.own = Keys(run_id) if run_id else Keys.whole_bus()  # its token and queryables
         self.q: queue.Queue = queue.Queue()  # (key, bytes, log ns, zenoh timestamp, origin)
         self.byes: set[str] = set()
         self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
@@ -67,10 +69,6 @@ class BusRecorder:
         self.answered = 0  # the number of the last backfill request done (the launcher waits)
         self.wanted: list[int] = []  # backfills asked for on control (after a cut or a pause)
         self.last_arrival_ns = 0  # when the last message written arrived (its metrics' lag)
-        self.status_key = f"{prefix}/recorder/status"
-        self.history_key = f"{prefix}/recorder/history"
-        self.flush_key = f"{prefix}/recorder/flush"
-        self.sync_key = f"{prefix}/recorder/sync"
 
     # -- in -----------------------------------------------------------------------------------
     def on_sample(self, sample) -> None:
@@ -110,7 +108,7 @@ class BusRecorder:
         # what the router answers now, and what our subscriber's history already said: a
         # token in either is alive (a first query of a new session may come back short)
         alive = {str(r.ok.key_expr) for r in
-                 self.session.liveliness().get(f"{self.prefix}/alive/**", timeout=timeout)
+                 self.session.liveliness().get(self.keys.tokens, timeout=timeout)
                  if r.ok is not None} | set(self.seen_alive)
         for key in sorted(self.held_before - alive):
             self.q.put((key, json.dumps({"alive": False}).encode(), time.time_ns(), None, LIVE))
@@ -118,7 +116,7 @@ class BusRecorder:
     def fill_gaps(self) -> None:
         """Queue what everyone kept that we have not recorded."""
         self.backfills += 1
-        for key, payload, t_ns, ts in backfill_messages(self.session, self.prefix):
+        for key, payload, t_ns, ts in backfill_messages(self.session, self.keys):
             if identity(key, payload) not in self.recorded:
                 self.q.put((key, payload, t_ns, ts, BACKFILL))
 
@@ -176,12 +174,13 @@ class BusRecorder:
         """Until stopped: write, flush every second, do asked backfills, answer queries."""
         from swarm.kernel.bus import JSON
 
-        status_q = self.session.declare_queryable(self.status_key)
-        history_q = self.session.declare_queryable(self.history_key)
-        sync_q = self.session.declare_queryable(self.sync_key)
+        k = self.own
+        status_q = self.session.declare_queryable(k.recorder_status)
+        history_q = self.session.declare_queryable(k.recorder_history)
+        sync_q = self.session.declare_queryable(k.recorder_sync)
         # answered on Zenoh's own thread, behind every message that came before the query
         flush_q = self.session.declare_queryable(
-            self.flush_key, lambda query: query.reply(self.flush_key, b""))
+            k.recorder_flush, lambda query: query.reply(k.recorder_flush, b""))
         try:
             while not stop:
                 with written(path):
@@ -195,17 +194,17 @@ class BusRecorder:
                 # every query waiting, not one a turn: a wave of 50 starting UAVs asks at
                 # once, and one answer per 50 ms turn made the 1000th UAV wait ~50 s
                 while (query := status_q.try_recv()) is not None:
-                    query.reply(self.status_key, json.dumps(self.status(path)).encode(),
+                    query.reply(k.recorder_status, json.dumps(self.status(path)).encode(),
                                 encoding=JSON)
                     del query
                 while (query := history_q.try_recv()) is not None:
-                    query.reply(self.history_key, self.kept.answer(), encoding=JSON)
+                    query.reply(k.recorder_history, self.kept.answer(), encoding=JSON)
                     del query
                 while (query := sync_q.try_recv()) is not None:
                     with written(path):  # what arrived before the query, on disk
                         self.drain(0)
                         self.rec.sync()
-                    query.reply(self.sync_key, json.dumps(self.status(path)).encode(),
+                    query.reply(k.recorder_sync, json.dumps(self.status(path)).encode(),
                                 encoding=JSON)
                     del query
         finally:
@@ -233,27 +232,26 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
     """
     from swarm.kernel.bus import open_session
 
-    prefix = f"swarm/{run_id}" if run_id else "swarm"
+    keys = Keys.of_runs(run_id)
     session = open_session(config)
     rec = McapRecorder(path, metadata, overwrite=overwrite).start()
     if foxglove:
         from logs.foxglove import SceneDeriver
 
         rec.extra.append(SceneDeriver(rec).derive)
-    loop = BusRecorder(session, rec, prefix, run_id)
+    loop = BusRecorder(session, rec, run_id)
     if on_loop is not None:
         on_loop(loop)
     try:
-        subs = [session.declare_subscriber(f"{prefix}/**", loop.on_sample),
+        subs = [session.declare_subscriber(keys.all, loop.on_sample),
                 # the tokens' own keys (what --secure's access control lets it watch)
-                session.liveliness().declare_subscriber(
-                    f"{prefix}/alive/**" if run_id else "swarm/*/alive/**", loop.on_alive,
-                    history=True)]
+                session.liveliness().declare_subscriber(keys.tokens, loop.on_alive,
+                                                        history=True)]
         loop.read_earlier(continues)
         if backfill and run_id:
             loop.fill_gaps()  # before the token: "up" means "has what the others kept"
         loop.end_gone_tokens()  # (after the backfill's queries: the history has come in)
-        token = session.liveliness().declare_token(f"{prefix}/alive/recorder/{os.getpid()}")
+        token = session.liveliness().declare_token(loop.own.alive("recorder", os.getpid()))
         if truth_scenario is not None and run_id:
             publish_truth(session, truth_scenario, run_id, "recorder")
         loop.serve(stop, path)
@@ -281,7 +279,7 @@ def publish_truth(session, scenario, run_id: str, sender: str) -> None:
     """Publish the ground truth of ``scenario`` on ``swarm/<run>/truth`` (reliable)."""
     from swarm.kernel.bus import reliable_publisher
     from swarm.kernel.channel import draw_source
-    from swarm.kernel.messages import Keys, Truth, encode
+    from swarm.kernel.messages import Truth, encode
 
     truth = draw_source(scenario.run.seed, scenario.area)
     pub = reliable_publisher(session, Keys(run_id).truth)

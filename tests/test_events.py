@@ -1,5 +1,6 @@
-"""Typed event details (swarm.kernel.events): every kind said anywhere is declared, a field
-not declared is refused where the event is made, and a recorded detail reads back typed."""
+"""Typed event details (swarm.kernel.events): every kind the project says is declared, a field
+not declared is refused where the event is made (a plug-in's own kind passes untyped), and a
+recorded detail reads back typed."""
 
 import re
 from pathlib import Path
@@ -31,8 +32,7 @@ def test_every_kind_said_is_declared():
 def test_a_field_not_declared_is_refused_where_it_is_made():
     with pytest.raises(ValueError, match="declares no field uvs"):
         detail_for("late", uvs=[1])
-    with pytest.raises(ValueError, match="no declared detail"):
-        detail_for("landed")
+    assert detail_for("tagged", target="uav/1") == {"target": "uav/1"}  # a plug-in's own
     with pytest.raises(Exception):  # (a wrong type too)
         detail_for("leave", uav="two")
 

@@ -21,7 +21,7 @@ def acknowledged_recorded(view, res) -> None:
             text = (f"step {k} fused uav {ref.uav_id}'s sample {ref.seq}, which is not in the "
                     "recording")
             if view.whole:
-                res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq, text)
+                res.fail(k, view.keys.rss(ref.uav_id), ref.seq, text)
             else:
                 res.cannot_see(f"{text} (the file is not whole: lost or unread)")
     res.detail = f"{acked} acknowledged samples, all recorded"
@@ -34,7 +34,7 @@ def fused_once(view, res) -> None:
     for k, e in view.ests.items():
         seen = set()
         for ref in e.fused:
-            key = view.key(f"uav/{ref.uav_id}/rss")
+            key = view.keys.rss(ref.uav_id)
             if ref.uav_id in seen:
                 res.fail(k, key, ref.seq, f"step {k} fused two samples of uav {ref.uav_id}")
             seen.add(ref.uav_id)
@@ -70,7 +70,7 @@ def members_only(view, res) -> None:
             blind.append(k)  # a token change the recording did not see may explain it
             continue
         for ref in wrong:
-            res.fail(k, view.key(f"uav/{ref.uav_id}/rss"), ref.seq,
+            res.fail(k, view.keys.rss(ref.uav_id), ref.seq,
                      f"step {k} fused uav {ref.uav_id}, which held no liveliness token "
                      "while the step was gathered")
     if blind:
@@ -128,7 +128,7 @@ def members_heard(view, res) -> None:
         if j in fused or len(steps) < 2 or not (sent[j] or bad):
             continue
         why = f"; {len(bad)} of them not valid on its key: {bad[0].reason}" if bad else ""
-        res.fail(steps[0], view.key(f"uav/{j}/rss"), bad[0].sequence if bad else None,
+        res.fail(steps[0], view.keys.rss(j), bad[0].sequence if bad else None,
                  f"uav {j} was a member of steps {step_ranges(steps)} but none of its "
                  f"{sent[j] + len(bad)} samples was fused{why}")
     res.detail = f"{len(member_of)} members, each with samples fused"

@@ -19,13 +19,13 @@ def single_leader(view, res) -> None:
             by_step.setdefault(s.step, set()).add(s.term)
         before = last.get(j)
         if before is not None and s.term < before[1]:
-            res.fail(s.step, f"swarm/{view.history.run_id}/uav/{j}/rss", s.seq,
+            res.fail(s.step, view.keys.rss(j), s.seq,
                      f"uav {j} flew a waypoint of term {s.term} at step {s.step} after one of "
                      f"term {before[1]} at step {before[0]}")
         last[j] = (s.step, max(s.term, before[1] if before else 0))
     for k, terms in sorted(by_step.items()):
         if len(terms) > 1:
-            res.fail(k, f"swarm/{view.history.run_id}/uav/*/rss", None,
+            res.fail(k, view.keys.rss("*"), None,
                      f"step {k}: the UAVs flew waypoints of terms {sorted(terms)} (two leaders "
                      "obeyed at once)")
     terms = sorted({t for ts in by_step.values() for t in ts})

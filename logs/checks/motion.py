@@ -37,7 +37,7 @@ def speed_turn(view, res) -> None:
         for a, b in zip(steps, steps[1:]):
             s0, s1, n = per_step[a], per_step[b], b - a
             pairs += 1
-            key = view.key(f"uav/{j}/rss")
+            key = view.keys.rss(j)
             d = math.dist(s0.position, s1.position)
             if d > SPEED_TOLERANCE * step_m * n + 1.0:
                 res.fail(b, key, s1.seq, f"uav {j} moved {d:.1f} m from step {a} to {b}, more "
@@ -179,7 +179,7 @@ def distance(view, res) -> None:
                 checked += 1
                 d = math.dist(pos[i].position, pos[j].position)
                 if d < u.r_min_m - 1e-6 or d > u.r_max_m + 1e-6:
-                    res.fail(k, view.key(f"uav/{j}/rss"), pos[j].seq,
+                    res.fail(k, view.keys.rss(j), pos[j].seq,
                              f"uavs {i} and {j} are {d:.1f} m apart at step {k}, outside "
                              f"[{u.r_min_m:g}, {u.r_max_m:g}] m")
     res.detail = f"{checked} pairs of planned positions"
@@ -211,7 +211,7 @@ def flew_waypoint(view, res) -> None:
         checked += 1
         off = min(math.dist(w.waypoint, mine.position) for w in feasible)
         if off > POSITION_TOL_M:
-            res.fail(k, view.key(f"uav/{j}/rss"), mine.seq,
+            res.fail(k, view.keys.rss(j), mine.seq,
                      f"uav {j} was given a feasible waypoint for step {k} and measured "
                      f"{off:.1f} m from it")
     res.detail = f"{checked} feasible waypoints, each flown"
@@ -238,7 +238,7 @@ def _started_where_told(view, own: dict, res) -> int:
         start = said.get(j) or start_position(view.scenario, j)
         off = math.dist(start, mine.position)
         if off > POSITION_TOL_M:
-            res.fail(1, view.key(f"uav/{j}/rss"), mine.seq,
+            res.fail(1, view.keys.rss(j), mine.seq,
                      f"uav {j} measured step 1 {off:.1f} m from its start pose (step 1 is "
                      "measured where the UAV starts)")
     return checked
@@ -271,7 +271,7 @@ def commanded_feasible(view, res) -> None:
             if not _feasible(s, wp, step_m, max_turn):
                 turn = abs(_wrap(wp.heading - s.heading))
                 reach = math.dist(s.position, wp.waypoint)
-                res.fail(k + 1, view.key(f"uav/{ref.uav_id}/waypoint"), wp.seq,
+                res.fail(k + 1, view.keys.waypoint(ref.uav_id), wp.seq,
                          f"the waypoint for uav {ref.uav_id} at step {k + 1} cannot be flown "
                          f"from its step-{k} pose: {reach:.1f} m away (a step is "
                          f"{step_m:.1f} m), a {math.degrees(turn):.1f} deg turn (at most "

@@ -34,7 +34,7 @@ def complete(view, res) -> None:
                  if e.kind == "converged" and e.sender == "fusion"]
     end = min([steps] + converged)
     if last < end:
-        res.fail(last + 1, view.key("fusion/estimate"), None,
+        res.fail(last + 1, view.keys.estimate, None,
                  f"the recording ends at step {last} of {end}: a piece is missing, or the "
                  "mission did not finish")
     res.detail = f"steps 1..{last} of {end}"
@@ -53,7 +53,7 @@ def waypoints_recorded(view, res) -> None:
         for ref in e.fused:
             checked += 1
             if (k + 1, ref.uav_id) not in have:
-                res.fail(k + 1, view.key(f"uav/{ref.uav_id}/waypoint"), None,
+                res.fail(k + 1, view.keys.waypoint(ref.uav_id), None,
                          f"no waypoint of step {k + 1} for uav {ref.uav_id} in the recording, "
                          f"although step {k} fused it")
     res.detail = f"{checked} waypoints, all recorded"

@@ -25,7 +25,7 @@ def refusion(view, res) -> None:
     try:
         out = rerun_history(view.history, view.scenario, view.path)
     except RecordingError as exc:
-        res.fail(None, view.key("fusion/estimate"), None, f"cannot re-fuse the recording: {exc}")
+        res.fail(None, view.keys.estimate, None, f"cannot re-fuse the recording: {exc}")
         return
     d = out["first_difference"]
     if d is not None and not same_numerics(view):
@@ -36,7 +36,7 @@ def refusion(view, res) -> None:
         return
     if d is not None:
         est = view.ests.get(d["step"])
-        res.fail(d["step"], view.key("fusion/estimate"), est.seq if est is not None else None,
+        res.fail(d["step"], view.keys.estimate, est.seq if est is not None else None,
                  f"step {d['step']}: the recorded {d['what']} {d['recorded']} is not what "
                  f"re-fusing the recorded samples gives {d['rerun']}")
         return
@@ -98,7 +98,7 @@ def nees(view, res) -> None:
     res.detail = (f"mean NEES {mean:.2f} over {k} steps; 95 % band of a consistent filter "
                   f"[{lo / k:.2f}, {hi / k:.2f}] (steps are correlated: indicative)")
     if not lo / k <= mean <= hi / k:
-        res.fail(None, view.key("fusion/estimate"), None, res.detail)
+        res.fail(None, view.keys.estimate, None, res.detail)
 
 
 def chi2_band(dof: int, z: float = 1.959964) -> tuple[float, float]:

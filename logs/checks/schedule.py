@@ -22,7 +22,7 @@ def schedule(view, res) -> None:
     if not entries:
         res.detail = "no fault schedule recorded"
         return
-    key = view.key("event")
+    key = view.keys.event
     for i, entry in enumerate(entries, 1):
         slot = view.fault_events.get(i)
         step = entry.get("step")

@@ -36,14 +36,14 @@ def rss_plausible(view, res) -> None:
         r = s.rss_db - mean
         residuals[j].append((k, r))
         if abs(r) > SIGMAS * sigma:
-            res.fail(k, view.key(f"uav/{j}/rss"), s.seq,
+            res.fail(k, view.keys.rss(j), s.seq,
                      f"uav {j}'s rss at step {k} is {r:+.1f} dB off the channel model at its "
                      f"position (more than {SIGMAS:g} sigma = {SIGMAS * sigma:.1f} dB)")
     for j, rs in sorted(residuals.items()):
         n = len(rs)
         bias = sum(r for _, r in rs) / n
         if n >= 4 and abs(bias) > SIGMAS * sigma / math.sqrt(n):
-            res.fail(rs[-1][0], view.key(f"uav/{j}/rss"), None,
+            res.fail(rs[-1][0], view.keys.rss(j), None,
                      f"uav {j}'s {n} samples are {bias:+.2f} dB off the channel model on "
                      f"average (more than {SIGMAS:g} sigma / sqrt(n) = "
                      f"{SIGMAS * sigma / math.sqrt(n):.2f} dB): a biased sensor")

@@ -15,6 +15,7 @@ from functools import cached_property
 
 from logs.history import History
 from swarm.kernel.events import detail_of
+from swarm.kernel.messages import Keys
 
 SLACK_S = 2.0  # how long a token change may take to reach the fusion's member list
 BLIND_TARGETS = ("recorder", "router")  # faults that leave the recording blind for a while
@@ -73,8 +74,10 @@ class RunView:
     def run(self) -> str | None:
         return self.history.run_id
 
-    def key(self, tail: str) -> str:
-        return f"swarm/{self.run}/{tail}"
+    @cached_property
+    def keys(self) -> Keys:
+        """The run's keys, that a violation names."""
+        return Keys(self.run)
 
     @property
     def whole(self) -> bool:

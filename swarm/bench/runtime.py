@@ -268,7 +268,7 @@ def flood_recorder(endpoint: str, path: Path, count: int):
     import subprocess
 
     from swarm.kernel.bus import make_config, open_session, reliable_publisher
-    from swarm.kernel.messages import RssSample, encode
+    from swarm.kernel.messages import Keys, RssSample, encode
     from swarm.runtime.watch import recorder_status
 
     run_id = f"bench-rec-{os.urandom(3).hex()}"
@@ -277,13 +277,13 @@ def flood_recorder(endpoint: str, path: Path, count: int):
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     session = open_session(make_config("client", connect=[endpoint]))
     try:
-        prefix = f"swarm/{run_id}"
+        keys = Keys(run_id)
         end = time.monotonic() + 20
         while time.monotonic() < end and not any(
-                r.ok is not None for r in session.liveliness().get(f"{prefix}/alive/recorder/*",
+                r.ok is not None for r in session.liveliness().get(keys.alive("recorder", "*"),
                                                                    timeout=1.0)):
             time.sleep(0.1)
-        pub = reliable_publisher(session, f"{prefix}/uav/1/rss")
+        pub = reliable_publisher(session, keys.rss(1))
         msgs = [encode(RssSample(run=run_id, sender="uav/1", step=i, seq=i, t_wall=0.0,
                                  uav_id=1, position=(1234.5678 + i, -987.654321),
                                  heading=0.123456789, rss_db=-71.23456789))
@@ -294,7 +294,7 @@ def flood_recorder(endpoint: str, path: Path, count: int):
         t_pub = time.perf_counter() - t0
         end = time.monotonic() + 120
         while time.monotonic() < end:
-            st = recorder_status(session, f"{prefix}/recorder/status")
+            st = recorder_status(session, keys.recorder_status)
             if st and st["messages"] >= count:
                 break
             time.sleep(0.05)

@@ -64,7 +64,7 @@ def cmd_replay(args) -> int:
     from logs.reader import read_recording
     from logs.replay import replay, select
     from swarm.kernel.bus import StopFlag, config_from_args, flush, open_session
-    from swarm.kernel.messages import check_run_id
+    from swarm.kernel.messages import Keys, check_run_id
 
     if args.run_id is not None:
         check_run_id(args.run_id)  # a wildcard here would publish into every run
@@ -91,7 +91,7 @@ def cmd_replay(args) -> int:
         time.sleep(args.warmup)  # let subscriptions reach us before the first message
         res = replay(session, sel.messages, args.rate, args.max, args.loop, args.run_id, stop)
         # a recorder listening gets every message before we close (any run's, or none's)
-        res["recorders_flushed"] = flush(session, "swarm/**/recorder/flush")
+        res["recorders_flushed"] = flush(session, Keys.every_recorder_flush())
     finally:
         session.close()
         if viewer is not None:

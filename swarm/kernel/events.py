@@ -2,9 +2,10 @@
 
 On the wire an event's detail stays a JSON object (recordings of every version read the
 same); here each kind declares its fields, with their types. Whoever says an event builds
-its detail through ``detail_for`` (an unknown kind or field is a bug, found where it is
-made), and whoever reads one (the checker, reports) gets the struct back with
-``detail_of``: fields, never dictionary keys. The bus reference shows each kind's schema.
+its detail through ``detail_for`` (an undeclared field of a declared kind is a bug, found
+where it is made; a plug-in's own kind passes untyped), and whoever reads one (the checker,
+reports) gets the struct back with ``detail_of``: fields, never dictionary keys. The bus
+reference shows each kind's schema.
 """
 
 from __future__ import annotations
@@ -212,10 +213,12 @@ DETAILS: dict[str, type[Detail]] = {
     "standby-diverged": StandbyDiverged, "leader": Leader, "fenced": Fenced}
 
 def detail_for(kind: str, **fields) -> dict:
-    """The detail of a ``kind`` event, checked against its struct: a JSON object."""
+    """The detail of a ``kind`` event, checked against its struct: a JSON object. A kind
+    this module does not declare (a plug-in's own, such as a fault kind's) passes as given,
+    untyped: its readers are its own."""
     cls = DETAILS.get(kind)
     if cls is None:
-        raise ValueError(f"event kind {kind!r} has no declared detail (swarm.kernel.events)")
+        return msgspec.to_builtins(fields)
     unknown = sorted(set(fields) - set(cls.__struct_fields__))
     if unknown:
         raise ValueError(f"event kind {kind!r} declares no field {', '.join(unknown)}")

@@ -270,11 +270,31 @@ def all_finite(*values: float) -> bool:
 
 class Keys:
     """The bus contract for one run: every key of ``swarm/<run>/...``. Each key's docstring
-    says who publishes it, to whom, and what (the reference's bus page is made from them)."""
+    says who publishes it, to whom, and what (the reference's bus page is made from them).
+    A UAV's key with ``"*"`` for its id is every UAV's; ``Keys("*")`` is every run's."""
 
     def __init__(self, run: str):
         self.run = run
         self.prefix = f"swarm/{run}"
+
+    @classmethod
+    def of_runs(cls, run: str | None) -> "Keys":
+        """Run ``run``'s keys, or every run's (None: a recorder or viewer of the whole bus)."""
+        return cls(run or "*")
+
+    @classmethod
+    def whole_bus(cls) -> "Keys":
+        """The own keys of a recorder of every run (``swarm record`` without a run id): its
+        token and queryables under ``swarm/`` itself, in no run."""
+        keys = cls("*")
+        keys.run, keys.prefix = None, "swarm"
+        return keys
+
+    @staticmethod
+    def every_recorder_flush() -> str:
+        """every recorder's ``recorder/flush``, of any run or of the whole bus (a replay's
+        last word)."""
+        return "swarm/**/recorder/flush"
 
     def rss(self, uav_id) -> str:
         """UAV -> all: one RSS sample per step, with the UAV's pose (``RssSample``)."""
@@ -356,6 +376,11 @@ class Keys:
     def alive(self, role: str, ident) -> str:
         """liveliness token of every process (role uav, fusion, standby, recorder, ...)."""
         return f"{self.prefix}/alive/{role}/{ident}"
+
+    @property
+    def tokens(self) -> str:
+        """every liveliness token of the run (what the recorder and the launcher watch)."""
+        return f"{self.prefix}/alive/**"
 
     @property
     def all(self) -> str:

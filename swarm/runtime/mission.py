@@ -261,7 +261,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
                                                 config_file=self.own_config),
                                     retries=3.0 if args.connect else 10.0)
         if args.connect:
-            refuse_if_live(self.session, f"{self.keys.prefix}/alive/**",
+            refuse_if_live(self.session, self.keys.tokens,
                            f"run id {self.run_id!r}")
         self.supervisor = Supervisor(self.launcher, restart_fusion=self.restart_fusion,
                                      restart_recorder=self.restart_recorder, event=self.event,

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm.kernel.files import write_atomic
+from swarm.kernel.messages import Keys
 
 DEFAULT_PERMISSION = "deny"
 LOCAL_ROLES = ("router", "fusion", "recorder", "launcher")  # a local run's fixed identities
@@ -133,50 +134,50 @@ def _rule(rid, messages, keys, flows=("ingress", "egress")):
 
 def acl(roles: BusRoles) -> dict:
     """Every router's access_control block for one run (default deny)."""
-    p = f"swarm/{roles.run_id}"
-    block = AclBlock(p)
+    k = Keys(roles.run_id)
+    block = AclBlock(k)
     for j in roles.uavs:
         block.grant(f"uav-{j}",
-                    _sends([f"{p}/uav/{j}/rss", f"{p}/event"]),
-                    *_receives([f"{p}/uav/{j}/waypoint", f"{p}/fusion/estimate"]),
-                    _token(f"{p}/alive/uav/{j}"), *_serves(f"{p}/uav/{j}/history"),
-                    *_asks(f"{p}/fusion/poses"), *_asks(f"{p}/fusion/estimate"),
-                    *_asks(f"{p}/recorder/flush"))
+                    _sends([k.rss(j), k.event]),
+                    *_receives([k.waypoint(j), k.estimate]),
+                    _token(k.alive("uav", j)), *_serves(k.history(j)),
+                    *_asks(k.poses), *_asks(k.estimate),
+                    *_asks(k.recorder_flush))
     watch_alive = [_rule("", ["declare_liveliness_subscriber", "liveliness_query"],
-                         [f"{p}/alive/**"], flows=("ingress",)),
-                   _rule("", ["liveliness_token"], [f"{p}/alive/**"], flows=("egress",))]
+                         [k.tokens], flows=("ingress",)),
+                   _rule("", ["liveliness_token"], [k.tokens], flows=("egress",))]
     for fusion in roles.fusions:
         block.grant(fusion,
-                    _sends([f"{p}/uav/*/waypoint", f"{p}/fusion/estimate", f"{p}/event",
-                            f"{p}/control"]),
-                    *_receives([f"{p}/uav/*/rss", f"{p}/control", f"{p}/fusion/estimate"]),
-                    *watch_alive, _token(f"{p}/alive/fusion/*"),
-                    _token(f"{p}/alive/standby/*"),
-                    *_asks(f"{p}/uav/*/history"), *_asks(f"{p}/recorder/history"),
-                    *_asks(f"{p}/recorder/flush"), *_asks(f"{p}/fusion/estimate"),
-                    *_serves(f"{p}/fusion/poses"), *_serves(f"{p}/fusion/estimate"),
-                    *_serves(f"{p}/fusion/history"))
+                    _sends([k.waypoint("*"), k.estimate, k.event,
+                            k.control]),
+                    *_receives([k.rss("*"), k.control, k.estimate]),
+                    *watch_alive, _token(k.alive("fusion", "*")),
+                    _token(k.alive("standby", "*")),
+                    *_asks(k.history("*")), *_asks(k.recorder_history),
+                    *_asks(k.recorder_flush), *_asks(k.estimate),
+                    *_serves(k.poses), *_serves(k.estimate),
+                    *_serves(k.fusion_history))
     block.grant("recorder",
-                *_receives([f"{p}/**"]), *watch_alive, _sends([f"{p}/truth", f"{p}/event"]),
-                _token(f"{p}/alive/recorder/*"),
-                *_asks(f"{p}/uav/*/history"), *_asks(f"{p}/fusion/history"),
-                *_asks(f"{p}/launcher/history"),  # a backfill
-                *(r for key in ("status", "sync", "flush", "history")
-                  for r in _serves(f"{p}/recorder/{key}")))
+                *_receives([k.all]), *watch_alive, _sends([k.truth, k.event]),
+                _token(k.alive("recorder", "*")),
+                *_asks(k.history("*")), *_asks(k.fusion_history),
+                *_asks(k.launcher_history),  # a backfill
+                *(r for key in (k.recorder_status, k.recorder_sync, k.recorder_flush,
+                                k.recorder_history) for r in _serves(key)))
     block.grant("launcher",
-                _sends([f"{p}/truth", f"{p}/event", f"{p}/control"]),
-                *_receives([f"{p}/fusion/estimate", f"{p}/control"]), *watch_alive,
-                *_asks(f"{p}/recorder/status"), *_asks(f"{p}/recorder/sync"),
-                *_asks(f"{p}/recorder/flush"), *_serves(f"{p}/launcher/history"))
-    block.grant("viewer", *_receives([f"{p}/**"]), *watch_alive,
-                *_asks(f"{p}/fusion/estimate"), *_asks(f"{p}/recorder/status"))
+                _sends([k.truth, k.event, k.control]),
+                *_receives([k.estimate, k.control]), *watch_alive,
+                *_asks(k.recorder_status), *_asks(k.recorder_sync),
+                *_asks(k.recorder_flush), *_serves(k.launcher_history))
+    block.grant("viewer", *_receives([k.all]), *watch_alive,
+                *_asks(k.estimate), *_asks(k.recorder_status))
     if roles.injector:
-        block.grant("injector", _sends([f"{p}/uav/*/rss", f"{p}/uav/*/waypoint"]),
-                    *_receives([f"{p}/uav/*/rss"]), _token(f"{p}/alive/injector/*"),
-                    *_asks(f"{p}/uav/*/history"))
+        block.grant("injector", _sends([k.rss("*"), k.waypoint("*")]),
+                    *_receives([k.rss("*")]), _token(k.alive("injector", "*")),
+                    *_asks(k.history("*")))
     for router in roles.routers if len(roles.routers) > 1 else ():
         # the mesh: what a router forwards was checked where it entered the bus
-        block.grant(router, _rule("", ALL_MESSAGES, [f"{p}/**"]), add_declarations=False)
+        block.grant(router, _rule("", ALL_MESSAGES, [k.all]), add_declarations=False)
     return {"enabled": True, "default_permission": DEFAULT_PERMISSION, "rules": block.rules,
             "subjects": block.subjects, "policies": block.policies}
 
@@ -184,8 +185,8 @@ def acl(roles: BusRoles) -> dict:
 class AclBlock:
     """Rules, subjects and policies of an access_control block, a subject at a time."""
 
-    def __init__(self, prefix: str):
-        self.prefix = prefix
+    def __init__(self, keys: Keys):
+        self.keys = keys
         self.rules, self.subjects, self.policies = [], [], []
 
     def grant(self, subject: str, *rule_list, add_declarations: bool = True) -> None:
@@ -193,7 +194,7 @@ class AclBlock:
         # data): a publisher that is not told of a subscriber sends nothing to it.
         if add_declarations:
             rule_list = rule_list + (_rule("", ["declare_subscriber", "declare_queryable"],
-                                           [f"{self.prefix}/**"], flows=("egress",)),)
+                                           [self.keys.all], flows=("egress",)),)
         self.subjects.append({"id": subject, "cert_common_names": [subject]})
         ids = []
         for i, r in enumerate(rule_list):

@@ -30,7 +30,7 @@ class BusWatch:
         self._subs = [
             session.declare_subscriber(keys.estimate, self.inbox.callback("est")),
             session.declare_subscriber(keys.control, self.inbox.callback("ctl")),
-            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**",
+            session.liveliness().declare_subscriber(keys.tokens,
                                                     self.inbox.callback("alive"), history=True),
         ]
         if journal is not None:  # what we said, for a recorder that missed it (a backfill)

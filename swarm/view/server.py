@@ -135,9 +135,11 @@ class Viewer:
         layout = json.loads((Path(__file__).with_name("foxglove_layout.json")).read_text())
         run = self.view.run_id
         if run is not None:
+            from swarm.kernel.messages import Keys
+
             for panel, cfg in layout.get("configById", {}).items():
                 if panel.startswith("RawMessages!"):
-                    cfg["topicPath"] = f"swarm/{run}/fusion/estimate"
+                    cfg["topicPath"] = Keys(run).estimate
         return json.dumps(layout, indent=1)
 
     async def _http(self, connection, request):
@@ -283,11 +285,12 @@ def played_messages(messages, run_id: str) -> list[tuple[str, bytes, int]]:
     """What Foxglove is played of a recording's ``messages`` (in time order): the run's bus
     messages of a known kind and the recorded ``/viz`` channels."""
     from logs.foxglove import LOG_TOPIC, SCENE_TOPIC
-    from swarm.kernel.messages import kind_of_key
+    from swarm.kernel.messages import Keys, kind_of_key
 
     return [(m.topic, m.data, m.log_time) for m in messages
             if m.topic in (SCENE_TOPIC, LOG_TOPIC) or (
-                m.topic.startswith(f"swarm/{run_id}/") and kind_of_key(m.topic) is not None)]
+                m.topic.startswith(Keys(run_id).prefix + "/") and
+                kind_of_key(m.topic) is not None)]
 
 
 def listen(config, viewer: Viewer, run_id: str | None, tap=None):
@@ -295,9 +298,10 @@ def listen(config, viewer: Viewer, run_id: str | None, tap=None):
     import zenoh
 
     from swarm.kernel.bus import open_session
+    from swarm.kernel.messages import Keys
 
     session = open_session(config)
-    prefix = f"swarm/{run_id}" if run_id else "swarm"
+    keys = Keys.of_runs(run_id)
 
     def on_sample(sample):
         viewer.feed(str(sample.key_expr), sample.payload.to_bytes())
@@ -308,6 +312,6 @@ def listen(config, viewer: Viewer, run_id: str | None, tap=None):
         alive = sample.kind != zenoh.SampleKind.DELETE
         viewer.feed(str(sample.key_expr), json.dumps({"alive": alive}).encode())
 
-    subs = [session.declare_subscriber(f"{prefix}/**", on_sample),
-            session.liveliness().declare_subscriber(f"{prefix}/**", on_alive, history=True)]
+    subs = [session.declare_subscriber(keys.all, on_sample),
+            session.liveliness().declare_subscriber(keys.tokens, on_alive, history=True)]
     return session, subs

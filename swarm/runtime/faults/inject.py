@@ -12,6 +12,8 @@ import json
 import math
 import time
 
+from swarm.kernel.messages import Keys
+
 FORGED_SEQ = 10**7  # forged sequence numbers start here: never one a real UAV reaches
 STALE_WAYPOINT = "stale_waypoint"  # a fusion's order of an older term (not the gate's)
 
@@ -19,7 +21,8 @@ STALE_WAYPOINT = "stale_waypoint"  # a fusion's order of an older term (not the 
 def forge(kind: str, template: dict, run_id: str, step: int) -> tuple[str, bytes]:
     """(key, payload) of one hostile message of ``kind`` for the step being gathered."""
     j = int(template["uav_id"])
-    key = f"swarm/{run_id}/uav/{j}/rss"
+    keys = Keys(run_id)
+    key = keys.rss(j)
     base = dict(template, step=step, seq=template["seq"] + FORGED_SEQ)
 
     def sample(**changes) -> bytes:
@@ -43,9 +46,9 @@ def forge(kind: str, template: dict, run_id: str, step: int) -> tuple[str, bytes
     if kind == "future":
         return key, sample(step=step + 7)
     if kind == "spoofed":  # another UAV's key with this one's sample
-        return f"swarm/{run_id}/uav/{j + 1}/rss", sample()
+        return keys.rss(j + 1), sample()
     if kind == "unknown_sender":
-        return f"swarm/{run_id}/uav/9999/rss", sample(uav_id=9999, sender="uav/9999")
+        return keys.rss(9999), sample(uav_id=9999, sender="uav/9999")
     if kind == "wrong_run":
         return key, sample(run=f"{run_id}-not")
     raise ValueError(f"unknown input kind {kind!r}")
@@ -58,7 +61,6 @@ def main(config, run_id: str, uav_id: int, kind: str, count: int, stop,
     import sys
 
     from swarm.kernel.bus import Inbox, open_session, reliable_publisher
-    from swarm.kernel.messages import Keys
 
     keys = Keys(run_id)
     session = open_session(config)
