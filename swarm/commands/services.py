@@ -4,7 +4,6 @@ is only the argument block."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
@@ -13,16 +12,18 @@ from swarm.commands.options import (add_fusion_loop, add_mission, add_output, ad
                                     add_run_id, add_zenoh, check_plugins, float_in,
                                     load_scenario, nonneg_float, nonneg_int, positive_float,
                                     positive_int, step_list)
+from swarm.commands.role_specs import (bus_config, bus_of, recorder_spec, router_spec,
+                                       spec_file, uav_spec, with_bus)
 from swarm.kernel.errors import UsageError
 from swarm.kernel.messages import check_run_id
 
 
 def cmd_router(args) -> int:
     from swarm.runtime.launcher import as_child
-    from swarm.runtime.router import run_from_args
+    from swarm.runtime.router import run_from_spec
 
     as_child()
-    return run_from_args(args)
+    return run_from_spec(router_spec(args))
 
 
 def cmd_uav(args) -> int:
@@ -33,59 +34,6 @@ def cmd_uav(args) -> int:
     as_child()
     spec = uav_spec(args)
     return main(bus_config(spec.bus), spec, StopFlag())
-
-
-def uav_spec(args):
-    """The UAV's spec: its file (--spec, or $SWARM_SPEC), or the one its flags make."""
-    import shlex
-
-    from swarm.kernel.specs import Time, UavSpec
-
-    given = spec_file(args)
-    if given:
-        from swarm.kernel.specs import read_spec
-
-        spec = read_spec(given, "uav")
-        if args.id is not None and args.id != spec.uav_id:
-            raise UsageError(f"--id {args.id}: the spec {given} is UAV {spec.uav_id}'s")
-        return with_bus(spec, args)
-    if args.id is None:
-        raise UsageError("swarm uav: give --id J (or --spec FILE)")
-    sc = load_scenario(args)
-    return UavSpec(run_id=check_run_id(args.run_id), uav_id=args.id, scenario=sc.to_dict(),
-                   bus=bus_of(args), time=Time(realtime=args.realtime, speed=args.speed),
-                   start=tuple(args.start) if args.start else None,
-                   exec=shlex.split(args.exec) if args.exec else None)
-
-
-def with_bus(spec, args):
-    """The spec, with the bus its command line gives (the launcher's endpoints, a network
-    namespace's link, --secure's configuration), which wins over the file's."""
-    if args.connect or args.listen or args.zenoh_config:
-        spec.bus = bus_of(args)
-    return spec
-
-
-def spec_file(args) -> str | None:
-    import os
-
-    from swarm.kernel.specs import SPEC_ENV
-
-    return args.spec or os.environ.get(SPEC_ENV) or None
-
-
-def bus_of(args):
-    from swarm.kernel.specs import Bus
-
-    return Bus(connect=list(args.connect or []), listen=list(args.listen or []),
-               zenoh_config=args.zenoh_config)
-
-
-def bus_config(bus, mode: str = "client"):
-    from swarm.kernel.bus import make_config
-
-    return make_config(mode, connect=bus.connect, listen=bus.listen,
-                       config_file=bus.zenoh_config)
 
 
 def cmd_fusion(args) -> int:
@@ -168,29 +116,30 @@ def message_fault_entries(path) -> list[dict]:
 
 def cmd_record(args) -> int:
     from logs.recorder import main, run_metadata
-    from swarm.kernel.bus import StopFlag, config_from_args
+    from swarm.kernel.bus import StopFlag
     from swarm.runtime.launcher import as_child
+
+    from swarm.kernel.scenario import from_dict
 
     as_child()
     stop = StopFlag()
-    sc = load_scenario(args)
-    run_id = check_run_id(args.run_id) if args.run_id else None
-    out = Path(args.output) if args.output else Path(args.out) / (
-        f"{run_id or 'swarm'}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+    spec = recorder_spec(args)
+    sc = from_dict(spec.scenario, "spec")
+    run_id = spec.run_id
     # a piece that continues earlier ones says which it is, so a checker knows one is missing
-    meta = run_metadata(sc, run_id or "", {"estimator": args.estimator, "planner": args.planner,
-                                           "piece": len(args.continues or ()) + 1,
-                                           "security": args.security,
-                                           "options": args.run_options or "{}"})
-    if args.faults:
-        meta["swarm.faults"] = {"toml": Path(args.faults).read_text(encoding="utf-8")}
+    meta = run_metadata(sc, run_id or "", {"estimator": spec.estimator, "planner": spec.planner,
+                                           "piece": len(spec.continues) + 1,
+                                           "security": spec.security,
+                                           "options": spec.run_options})
+    if spec.faults_toml is not None:
+        meta["swarm.faults"] = {"toml": spec.faults_toml}
     from logs.live_metrics import RecorderCollector
     from swarm.commands.metrics import with_metrics
 
     return with_metrics(args, lambda loop: RecorderCollector(loop, run_id), lambda hook: main(
-        config_from_args(args), out, run_id, meta, stop, foxglove=not args.no_foxglove,
-        truth_scenario=sc if args.publish_truth else None, backfill=args.backfill,
-        overwrite=args.overwrite, continues=args.continues, on_loop=hook))
+        bus_config(spec.bus), Path(spec.output), run_id, meta, stop, foxglove=spec.foxglove,
+        truth_scenario=sc if spec.publish_truth else None, backfill=spec.backfill,
+        overwrite=spec.overwrite, continues=spec.continues, on_loop=hook))
 
 
 def cmd_inject(args) -> int:
@@ -271,6 +220,7 @@ def add_etcd_parser(sub) -> None:
 
 def add_router_parser(sub) -> None:
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
+    add_role_spec(p, "router")
     add_zenoh(p)
     p.add_argument("--lease-s", type=positive_float, metavar="S",
                    help="a link silent for S s is closed (Zenoh's default: 10; a cluster's "
@@ -281,10 +231,14 @@ def add_router_parser(sub) -> None:
     p.set_defaults(func=cmd_router)
 
 
-def add_spec(p, role: str) -> None:
+def add_role_spec(p, role: str) -> None:
     p.add_argument("--spec", metavar="FILE.json",
                    help=f"the {role}'s spec (swarm.kernel.specs; what swarm run writes): "
                         "everything it needs, instead of the flags below (also $SWARM_SPEC)")
+
+
+def add_spec(p, role: str) -> None:
+    add_role_spec(p, role)
     p.add_argument("--exec", metavar="CMD",
                    help=f"a {role} program in any language, speaking the stdio protocol v1 "
                         "on its stdin/stdout (docs/design/protocol.md); this process is its "
@@ -363,6 +317,7 @@ SECURITY_MODES = ("open", "tls-acl")
 
 def add_record_parser(sub) -> None:
     p = sub.add_parser("record", help="record the bus to MCAP")
+    add_role_spec(p, "recorder")
     add_mission(p)
     add_output(p)
     add_zenoh(p)

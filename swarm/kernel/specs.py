@@ -104,6 +104,7 @@ class RecorderSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     publish_truth: bool = False
     foxglove: bool = True
     overwrite: bool = False
+    run_options: str = "{}"  # what the run was asked beyond scenario and schedule (JSON)
 
 
 class RouterSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):

@@ -52,7 +52,6 @@ class HostsMission(Mission):
         if args.faults:
             self.remote_paths[str(args.faults)] = "faults.toml"
             self.check_schedule()
-        self.common = self.remote_args(self.common)
         self.claimed: set[str] = set()  # hosts whose run directory is ours to clean
 
     def check_schedule(self) -> None:
@@ -265,6 +264,10 @@ class HostsMission(Mission):
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         self.remote_paths[str(path)] = path.name
         super().start_recorder(path, backfill)
+
+    def service_path(self, path: Path) -> str:
+        """In the run's directory of the service's host (relative: it runs there)."""
+        return self.remote_paths.get(str(path), str(path))
 
     # -- the end ----------------------------------------------------------------------------
     def collect(self) -> None:

@@ -86,7 +86,6 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
-        self.common = ["--scenario", str(self.scen_path), "--run-id", self.run_id]  # recorder
         self.programs = programs_of(args, scenario, self.replicas)
         self.specs = None  # swarm.runtime.run_specs.RunSpecs, once the run's files exist
 
@@ -280,15 +279,18 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
         self.voice.event(kind, text, step, **detail)
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
+        """Piece ``path``'s recorder, from its spec (a replacement backfills after the rest)."""
         a = self.args
-        earlier = [x for p in self.pieces for x in ("--continues", str(p))]
-        self.spawn("recorder", "record", *self.common, "--output", str(path),
-                   "--estimator", a.estimator, "--planner", a.planner,
-                   "--security", "tls-acl" if a.secure else "open",
-                   "--run-options", json.dumps(run_options(a)),
-                   *(["--backfill", *earlier] if backfill else []),
-                   *(["--faults", str(a.faults)] if a.faults else []))
+        self.spawn("recorder", *self.specs.recorder(
+            self.service_path(path), security="tls-acl" if a.secure else "open",
+            run_options=json.dumps(run_options(a)), backfill=backfill,
+            continues=[self.service_path(p) for p in self.pieces] if backfill else (),
+            faults_toml=Path(a.faults).read_text(encoding="utf-8") if a.faults else None))
         self.pieces.append(path)
+
+    def service_path(self, path: Path) -> str:
+        """Where the service that writes or reads ``path`` finds it (here: the path)."""
+        return str(path)
 
     def restart_recorder(self, dead) -> None:
         """A new piece: the dead recorder's file is salvageable up to its last flush."""

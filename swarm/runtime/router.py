@@ -119,28 +119,30 @@ MAX_SESSIONS = 10100  # the scenario's largest swarm (10 000 UAVs) and the run's
 RUNTIME = "(rx: (worker_threads: 8))"
 
 
-def run_from_args(args) -> int:
+def run_from_spec(spec) -> int:
+    """The router a ``swarm.kernel.specs.RouterSpec`` describes, until stopped."""
     os.environ.setdefault("ZENOH_RUNTIME", RUNTIME)
-    if getattr(args, "log_denials", False):
+    if spec.log_denials:
         log_denials()
     stop = StopFlag()
-    conf = router_config(args.listen, args.zenoh_config)
+    bus = spec.bus
+    conf = router_config(bus.listen, bus.zenoh_config)
     import json
 
-    if args.connect:  # a mesh of routers: a lost peer is retried within a second
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if bus.connect:  # a mesh of routers: a lost peer is retried within a second
+        conf.insert_json5("connect/endpoints", json.dumps(bus.connect))
         conf.insert_json5("connect/retry", json.dumps(
             {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
-    if getattr(args, "lease_s", None):
-        conf.insert_json5("transport/link/tx/lease", json.dumps(int(args.lease_s * 1000)))
+    if spec.lease_s:
+        conf.insert_json5("transport/link/tx/lease", json.dumps(int(spec.lease_s * 1000)))
         # a link that cannot take what is sent (a peer cut off silently) is closed within
         # the lease too, rather than blocking what this router forwards to everyone else
         conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
-                          json.dumps(int(args.lease_s * 1e6)))
+                          json.dumps(int(spec.lease_s * 1e6)))
 
     def ready(session):
-        where = ', '.join(args.listen) or (args.zenoh_config and f"the endpoints of "
-                                           f"{args.zenoh_config}") or f"tcp/0.0.0.0:{DEFAULT_PORT}"
+        where = ', '.join(bus.listen) or (bus.zenoh_config and f"the endpoints of "
+                                          f"{bus.zenoh_config}") or f"tcp/0.0.0.0:{DEFAULT_PORT}"
         print(f"swarm router {session.info.zid()} listening on {where}", file=sys.stderr,
               flush=True)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from swarm.kernel.errors import UsageError
-from swarm.kernel.specs import FusionSpec, Replica, Time, UavSpec, encode_spec
+from swarm.kernel.specs import FusionSpec, RecorderSpec, Replica, Time, UavSpec, encode_spec
 
 NATIVE = "native:"  # a program that joins the bus itself ($SWARM_SPEC): no adapter
 
@@ -122,6 +122,17 @@ class RunSpecs:
                           message_faults=list(self.message_faults), replica=replica,
                           exec=self.programs.fusion, mutant=self.fusion_mutant)
         return ["fusion", "--spec", self.write(name, encode_spec(spec))]
+
+    def recorder(self, output: str, *, security: str, run_options: str, backfill: bool = False,
+                 continues=(), faults_toml: str | None = None) -> list[str]:
+        """The command line of the run's recorder writing ``output`` (a new piece after
+        ``continues``, which it reads first, when it replaces a dead one: ``backfill``)."""
+        a = self.args
+        spec = RecorderSpec(run_id=self.run_id, scenario=self.scenario.to_dict(),
+                            output=output, estimator=a.estimator, planner=a.planner,
+                            security=security, faults_toml=faults_toml, backfill=backfill,
+                            continues=list(continues), run_options=run_options)
+        return ["record", "--spec", self.write("recorder", encode_spec(spec))]
 
     def native(self, name: str) -> bool:
         """Whether child ``name`` is a program that joins the bus itself."""
