@@ -71,7 +71,7 @@ class FusionService(Intake, Recovery, BarrierProtocol):
         self.resumed_steps: set[int] = set()
         self.expected: dict[int, set[int]] = {}  # barrier step -> members the scheduler saw
         self.excused: set[int] = set()  # members (paused) whose samples are not waited for
-        # drop / duplicate / reorder / late: applied here, to samples as they come in
+        # the message faults: applied here, to samples as they come in
         self.message_faults = Filter(from_entries(list(message_faults), scenario.uavs.count,
                                                   scenario.run.steps), scenario.run.seed)
         self.withheld: dict[int, set[int]] = {}  # step -> UAVs whose sample we held back

@@ -12,8 +12,8 @@ from pathlib import Path
 from swarm.commands.bounded import run_bounded
 from swarm.commands.chaos_report import print_chaos_table, print_reproductions
 from swarm.commands.check import check_files, same_history, verdict_exit
-from swarm.commands.options import (add_fusion_loop, float_in, human, int_at_least,
-                                    nonneg_int, positive_int)
+from swarm.commands.options import (HelpFromKinds, add_fusion_loop, float_in, human,
+                                    int_at_least, nonneg_int, positive_int)
 from swarm.kernel.errors import Interrupted, SwarmError, UsageError
 from swarm.kernel.interpreter import swarm_command
 
@@ -26,13 +26,13 @@ def chaos_kinds(args) -> list[str]:
 
     known = registry.names()
     if args.hosts:
-        from swarm.runtime.faults.chaos import HOST_KINDS
+        from swarm.runtime.faults.chaos import host_kinds
 
-        kinds = [k.strip() for k in (args.kinds or ",".join(HOST_KINDS)).split(",")
-                 if k.strip()]
-        bad = [k for k in kinds if k not in HOST_KINDS]
+        drawn = host_kinds()
+        kinds = [k.strip() for k in (args.kinds or ",".join(drawn)).split(",") if k.strip()]
+        bad = [k for k in kinds if k not in drawn]
         if bad or not kinds:
-            raise UsageError(f"--kinds: over --hosts chaos draws {', '.join(HOST_KINDS)}"
+            raise UsageError(f"--kinds: over --hosts chaos draws {', '.join(drawn)}"
                              + (f", not {bad[0]!r}" if bad else ""))
         return kinds
     if args.kinds is not None:
@@ -327,6 +327,15 @@ def claim_out(out: Path, overwrite: bool) -> Path:
     return out
 
 
+def hosts_help(kinds) -> str:
+    """``--hosts``'s help: the kinds chaos draws over a cluster, from the registry."""
+    from swarm.runtime.faults.chaos import host_kinds
+
+    return (f"runs over a cluster (swarm run --hosts), drawing {', '.join(host_kinds())}, "
+            "each as it draws itself over hosts (partitions in Jepsen's shapes: isolated, "
+            "halves, bridge)")
+
+
 def add_parsers(sub) -> None:
     p = sub.add_parser("chaos", help="seeded random fault schedules, each run for real and "
                                      "checked")
@@ -346,9 +355,8 @@ def add_parsers(sub) -> None:
                    help="run every seed twice and require the same history, step by step "
                         "(lockstep; kinds that depend on packet timing are not compared)")
     p.add_argument("--realtime", action="store_true", help="real-time runs (at_s/for_s)")
-    p.add_argument("--hosts", metavar="CLUSTER.toml",
-                   help="runs over a cluster (swarm run --hosts): host crashes, partition "
-                        "shapes (isolated, halves, bridge), host pauses, UAV kills")
+    p.add_argument("--hosts", metavar="CLUSTER.toml", action=HelpFromKinds,
+                   help_of=hosts_help)
     p.add_argument("--shrink", action="store_true",
                    help="shrink every failing seed to the faults it needs (swarm shrink)")
     p.add_argument("--secure", action="store_true",

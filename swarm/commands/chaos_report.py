@@ -44,6 +44,9 @@ def print_chaos_table(rows, stream) -> None:
     c = console(stream, width=130)
     c.print(t)
     if any(not registry.get(k).reproducible for r in rows for k in r["kinds"]):
+        from swarm.runtime.fault_setup import reproducible_message_kinds
+
+        *most, last = reproducible_message_kinds() or [""]
         c.print("* a packet-level kind: which packets it hits depends on packet timing, so "
-                "a run again of that seed may differ (drop, duplicate, reorder and late are "
-                "their reproducible counterparts)")
+                f"a run again of that seed may differ ({', '.join(most)}"
+                f"{' and ' if most else ''}{last} are their reproducible counterparts)")

@@ -49,6 +49,29 @@ positive_float = float_in(0.0, lo_open=True)
 nonneg_float = float_in(0.0)
 
 
+class HelpFromKinds(argparse.Action):
+    """An option that stores its value, with a help made when the help is shown:
+    ``help_of(kinds)``, ``kinds`` the fault kinds' registry (``swarm.runtime.faults.kinds``),
+    so the text follows the kinds and building the parser imports none of them."""
+
+    def __init__(self, option_strings, dest, help_of=None, **kwargs):
+        self.help_of = help_of
+        super().__init__(option_strings, dest, **kwargs)
+
+    @property
+    def help(self) -> str:
+        from swarm.runtime.faults import kinds
+
+        return self.help_of(kinds)
+
+    @help.setter
+    def help(self, value) -> None:
+        pass  # (argparse sets it: ours is made when shown)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+
+
 def add_mission(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("mission")
     g.add_argument("--scenario", metavar="FILE.toml", help="scenario file (default: the paper's)")

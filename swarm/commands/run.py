@@ -8,9 +8,10 @@ from __future__ import annotations
 import json
 
 from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
-from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
-                                    add_run_id, add_zenoh, check_plugins, check_resources,
-                                    float_in, int_at_least, load_scenario, nonneg_int)
+from swarm.commands.options import (HelpFromKinds, add_fusion_loop, add_mission, add_output,
+                                    add_realtime, add_run_id, add_zenoh, check_plugins,
+                                    check_resources, float_in, int_at_least, load_scenario,
+                                    nonneg_int)
 from swarm.kernel.errors import SwarmError
 
 FORK_PAST = 50  # --uav-start auto forks UAVs from a zygote for swarms larger than this
@@ -181,9 +182,9 @@ def add_parsers(sub) -> None:
                         "summary then makes no claim beyond complete and lost")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the files of an earlier run with the same id in --out")
-    p.add_argument("--faults", metavar="FILE.toml",
-                   help="a fault schedule: kill, stop, pause, partition, loss, bandwidth, "
-                        "delay, clock, inject (see README); every fault healed by the end")
+    p.add_argument("--faults", metavar="FILE.toml", action=HelpFromKinds,
+                   help_of=lambda kinds: f"a fault schedule: {', '.join(kinds.names())} (see "
+                                         "README); every fault healed by the end")
     p.add_argument("--fusion-replicas", type=int_at_least(1, 5), default=1, metavar="K",
                    help="K fusion replicas: one leads (elected in an etcd the run starts), "
                         "the others follow in shadow and take over when it is lost")

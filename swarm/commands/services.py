@@ -8,10 +8,10 @@ import time
 from pathlib import Path
 
 from swarm.kernel.specs import DEFAULT_LEASE_TTL_S as LEASE_TTL_S, LEASE_TTL_RANGE_S
-from swarm.commands.options import (add_fusion_loop, add_mission, add_output, add_realtime,
-                                    add_run_id, add_zenoh, check_plugins, float_in,
-                                    load_scenario, nonneg_float, nonneg_int, positive_float,
-                                    positive_int)
+from swarm.commands.options import (HelpFromKinds, add_fusion_loop, add_mission, add_output,
+                                    add_realtime, add_run_id, add_zenoh, check_plugins,
+                                    float_in, load_scenario, nonneg_float, nonneg_int,
+                                    positive_float, positive_int)
 from swarm.kernel.errors import UsageError
 from swarm.kernel.messages import check_run_id
 
@@ -163,15 +163,16 @@ def etcd_tls(args):
 
 
 def message_fault_entries(path) -> list[dict]:
-    """The [[fault]] entries of a schedule file (the fusion applies its message kinds)."""
+    """The faults of a schedule file that the fusion applies, as it takes them."""
     if not path:
         return []
     from swarm.kernel import toml_files
+    from swarm.runtime.faults.kinds.message import fusion_entries
 
     p = Path(path)
     data = toml_files.parse(toml_files.read_text(p, "fault schedule", UsageError), str(p),
                             UsageError)
-    return list(data.get("fault", []))
+    return fusion_entries(list(data.get("fault", [])))
 
 
 def cmd_record(args) -> int:
@@ -339,9 +340,10 @@ def add_fusion_parser(sub) -> None:
                    metavar="S", help="the leader's lease in etcd, %g to %g s (default "
                                      "%%(default)s): a failover takes about this long"
                                      % LEASE_TTL_RANGE_S)
-    p.add_argument("--message-faults", metavar="FILE.toml",
-                   help="a fault schedule whose message kinds (drop, duplicate, reorder, "
-                        "late) this fusion applies to incoming samples")
+    p.add_argument("--message-faults", metavar="FILE.toml", action=HelpFromKinds,
+                   help_of=lambda kinds: "a fault schedule whose message kinds ("
+                   f"{', '.join(kinds.kinds_with('in_fusion'))}) this fusion applies to "
+                   "incoming samples")
     p.set_defaults(func=cmd_fusion)
 
 

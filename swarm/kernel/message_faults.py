@@ -1,16 +1,16 @@
 """Message-level faults, decided by the run's seed: what the fusion does to a UAV's samples
-as they enter it, while a ``drop``, ``duplicate``, ``reorder`` or ``late`` fault holds.
+as they enter it, while a message fault holds (the kinds of scope "message",
+``swarm.runtime.faults.kinds``: each says what it does in these terms, so nothing here knows
+a kind by name).
 
-The packet-level kinds (loss, bandwidth, delay) hit whichever packets happen to be on the
-wire; these hit messages by identity: whether sample (uav, seq) is dropped is a pure
-function of (seed, fault, uav, seq), and when a held one is delivered is a step, so a
-lockstep run with them gives the same history every time. Pure: no I/O, no Zenoh.
+Packet-level faults hit whichever packets happen to be on the wire; these hit messages by
+identity: whether sample (uav, seq) is hit is a pure function of (seed, fault, uav, seq), and
+when a held one is delivered is a step, so a lockstep run with them gives the same history
+every time. Pure: no I/O, no Zenoh.
 
-- ``drop``: ``percent`` of the target's samples never reach the gate;
-- ``duplicate``: ``percent`` of them reach it twice (the second is refused as a duplicate);
-- ``reorder``: the samples of each ``window`` steps are held until the window's last step
-  (so all but its last arrive after the steps they were for);
-- ``late``: each is delivered ``steps`` steps after its own.
+A fault hits ``percent`` of the samples it holds; a hit sample is handed to the gate
+``copies`` times now (0: never, 2: twice), or held ``late_steps`` steps, or held to the last
+step of its block of ``block_steps`` steps (the block's newest first).
 """
 
 from __future__ import annotations
@@ -18,30 +18,28 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 
-KINDS = ("drop", "duplicate", "reorder", "late")
-
 
 @dataclass(frozen=True)
 class MessageFault:
-    index: int
-    kind: str
+    index: int  # its place in the schedule, as its events say it
+    name: str  # its kind, as the fusion's message-fault events call what it did
     uavs: frozenset[int] | None  # None: every UAV's samples (target "fusion")
     step: int
     until: int  # first step it no longer holds
-    percent: float = 100.0
-    window: int = 2
-    steps: int = 1
+    percent: float = 100.0  # the share of the samples it holds that it hits (the seed's pick)
+    copies: int = 0  # a hit sample, handed over now: 0 (not), 1, 2 (twice)
+    late_steps: int = 0  # a hit sample held this many steps (0: not held so)
+    block_steps: int = 0  # hit samples held to the last step of their block of this many
 
     def holds(self, uav: int, step: int) -> bool:
         return self.step <= step < self.until and (self.uavs is None or uav in self.uavs)
 
 
 def from_entries(entries: list[dict], uavs: int, end: int) -> list[MessageFault]:
-    """The message faults of a validated schedule's entries (others are not ours)."""
+    """The message faults of the fusion's spec (``swarm.runtime.faults.kinds.message``'s
+    ``fusion_entries``: the schedule's, each as what it does)."""
     out = []
-    for i, e in enumerate(entries, 1):
-        if e.get("kind") not in KINDS:
-            continue
+    for e in entries:
         targets = e["target"] if isinstance(e["target"], list) else [e["target"]]
         ids: set[int] | None = set()
         for t in targets:
@@ -51,10 +49,11 @@ def from_entries(entries: list[dict], uavs: int, end: int) -> list[MessageFault]
                     break
             else:
                 ids.add(int(t[4:]))
-        out.append(MessageFault(i, e["kind"], None if ids is None else frozenset(ids),
-                                int(e["step"]), int(e.get("until_step", end + 1)),
-                                float(e.get("percent", 100.0)), int(e.get("window", 2)),
-                                int(e.get("steps", 1))))
+        out.append(MessageFault(int(e["index"]), str(e["name"]),
+                                None if ids is None else frozenset(ids), int(e["step"]),
+                                int(e.get("until_step", end + 1)),
+                                float(e.get("percent", 100.0)), int(e.get("copies", 0)),
+                                int(e.get("late_steps", 0)), int(e.get("block_steps", 0))))
     return out
 
 
@@ -78,19 +77,20 @@ class Filter:
         return bool(self.faults)
 
     def deliveries(self, uav: int, seq: int, step: int) -> tuple[int, str | None, int | None]:
-        """(copies to hand over now: 0, 1 or 2; what was done; the step to hold it to)."""
+        """(copies to hand over now: 0, 1 or 2; what was done, ``name:index``; the step to
+        hold it to)."""
         for f in self.faults:
             if not f.holds(uav, step):
                 continue
-            if f.kind == "drop" and chance(self.seed, f.index, uav, seq) < f.percent / 100:
-                return 0, f"drop:{f.index}", None
-            if f.kind == "duplicate" and chance(self.seed, f.index, uav, seq) < f.percent / 100:
-                return 2, f"duplicate:{f.index}", None
-            if f.kind == "late":
-                return 0, f"late:{f.index}", step + f.steps
-            if f.kind == "reorder":
-                last = f.step + ((step - f.step) // f.window + 1) * f.window - 1
-                return 0, f"reorder:{f.index}", min(last, f.until - 1)
+            if f.percent < 100 and chance(self.seed, f.index, uav, seq) >= f.percent / 100:
+                continue  # not one it hits
+            what = f"{f.name}:{f.index}"
+            if f.late_steps:
+                return 0, what, step + f.late_steps
+            if f.block_steps:
+                last = f.step + ((step - f.step) // f.block_steps + 1) * f.block_steps - 1
+                return 0, what, min(last, f.until - 1)
+            return f.copies, what, None
         return 1, None, None
 
     def hold(self, due: int, seq: int, item) -> None:

@@ -82,7 +82,7 @@ class FusionSpec(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     wait_recorder_s: float = 0.0
     resume: bool = False  # a restarted fusion: from its journal and the UAVs' histories
     barrier_steps: list[int] = []  # lockstep: the fault scheduler's barriers
-    message_faults: list[dict] = []  # drop / duplicate / reorder / late entries
+    message_faults: list[dict] = []  # what each message fault does (message_faults.from_entries)
     replica: Replica | None = None
     journal: str | None = None
     exec: list[str] | None = None  # a program in another language (the stdio protocol)

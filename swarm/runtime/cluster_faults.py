@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import time
 
+from swarm.kernel.errors import SwarmError
 from swarm.runtime import host_commands
 from swarm.runtime.fault_setup import RunFaultHost
 from swarm.runtime.remote import HostError
 
 CORE = ("recorder", "fusion")
-MACHINE_KINDS = ("crash", "partition", "loss", "bandwidth", "delay")  # act on a host
 
 
 class ClusterFaultHost(RunFaultHost):
@@ -34,11 +34,20 @@ class ClusterFaultHost(RunFaultHost):
 
     @staticmethod
     def follows_replica(kind: str) -> bool:
-        """A machine fault: it acts on the replica's host (and the heal on that same one)."""
-        return kind in MACHINE_KINDS
+        """A kind that acts on hosts here (``on_hosts``): on the replica's host (and the heal
+        on that same one)."""
+        from swarm.runtime.faults import kinds as registry
+
+        return registry.get(kind).on_hosts
 
     def replica_target(self, child: str) -> str:
         return f"host/{self.mission.placement(child).name}"
+
+    def etcd_ports(self) -> list[int]:
+        """Over hosts a partition's peers are hosts (the schedule's check refuses
+        ``peers = ["etcd"]``): no process's link is cut from the etcd's ports here."""
+        raise SwarmError("over --hosts the peers are hosts: cut the leader's host from the "
+                         "etcd hosts with peers = [\"host/NAME\", ...]")
 
     def children_on(self, host: str) -> list[str]:
         return [c.name for c in self.mission.launcher.children

@@ -251,6 +251,39 @@ class RunFaultHost:
         return recorder_status(self.mission.session, self.mission.keys.recorder_sync,
                                timeout) is not None
 
+    # -- a cluster's (``cluster_faults.ClusterFaultHost``): the schedule of a local run has no
+    # host targets, so these are never asked here ---------------------------------------------
+    @staticmethod
+    def no_hosts(host: str):
+        raise SwarmError(f"host/{host}: a local run has no hosts (swarm run --hosts)")
+
+    def children_on(self, host: str) -> list[str]:
+        self.no_hosts(host)
+
+    def crash_host(self, host: str, rebooted: bool) -> list[tuple[str, bool]]:
+        self.no_hosts(host)
+
+    def reboot_host(self, host: str) -> list[tuple[str, bool]]:
+        self.no_hosts(host)
+
+    def cut_host(self, host: str, peers: list[str], mode: str) -> list[tuple[str, bool]]:
+        self.no_hosts(host)
+
+    def heal_host(self, host: str) -> list[tuple[str, bool]]:
+        self.no_hosts(host)
+
+    def lossy_host(self, host: str, percent: float, peers=()) -> None:
+        self.no_hosts(host)
+
+    def heal_loss(self, host: str) -> None:
+        self.no_hosts(host)
+
+    def shape_host(self, host: str, qdisc: list[str]) -> None:
+        self.no_hosts(host)
+
+    def unshape_host(self, host: str) -> None:
+        self.no_hosts(host)
+
 
 def prepare(mission) -> None:
     """The guardian first (it heals if we die from here on), then the namespaces (and relays)
@@ -272,7 +305,7 @@ def prepare(mission) -> None:
         relayed = any(registry.get(k).relayed for k in schedule.kinds)
         mission.lab = Lab(prefix, names, seed=zlib.crc32(mission.run_id.encode()),
                           relayed=relayed).create()
-    if "clock" in schedule.kinds:
+    if schedule.any_kind("needs_clock_file"):
         clock_dir(mission.files.out, mission.run_id).mkdir(exist_ok=True)
     mission.nemesis = Nemesis(schedule, RunFaultHost(mission), mission.args.realtime)
 
@@ -286,8 +319,16 @@ def reproducibility_note(schedule, realtime: bool) -> str | None:
         return None
     why = ("a real-time run's history depends on its clocks" if realtime else
            f"{', '.join(timing)} depend{'s' if len(timing) == 1 else ''} on packet timing "
-           "(drop, duplicate, reorder, late: the reproducible kinds)")
+           f"({', '.join(reproducible_message_kinds())}: the reproducible kinds)")
     return f"note: this schedule is not reproducible step for step: {why}"
+
+
+def reproducible_message_kinds() -> list[str]:
+    """The kinds that act on messages by identity, not on packets: the same seed, the same
+    history (what a schedule of packet-level kinds can use instead)."""
+    from swarm.runtime.faults import kinds as registry
+
+    return registry.kinds_where(lambda k: k.scope == "message" and k.reproducible)
 
 
 def clock_file(out: Path, run_id: str, uav_id: int) -> Path:

@@ -20,15 +20,10 @@ from pathlib import Path
 
 from swarm.kernel.errors import SwarmError, UsageError
 from swarm.runtime import host_commands
-from swarm.runtime.cluster_faults import MACHINE_KINDS
 from swarm.runtime.faults.schedule import REPLICA_TARGETS
 from swarm.runtime.mission import Mission, keeps_journal
 from swarm.runtime.run_specs import programs_of
 from swarm.runtime.remote import HostError, Remote
-
-HOST_KINDS = ("kill", "stop", "pause", "crash", "partition", "loss", "bandwidth", "delay",
-              "clock", "inject", "drop", "duplicate", "reorder", "late")
-
 
 ROUTER_LEASE_S = 3.0  # a silent link between hosts is closed after this (Zenoh's default: 10)
 
@@ -55,35 +50,41 @@ class HostsMission(Mission):
         self.claimed: set[str] = set()  # hosts whose run directory is ours to clean
 
     def check_schedule(self) -> None:
+        """Every fault one a cluster run can have, as its kind declares: refused naming the
+        entry."""
         for f in self.schedule.faults:
-            if f.kind not in HOST_KINDS:
-                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): not over "
-                                 f"--hosts yet (a cluster run takes {', '.join(HOST_KINDS)})")
-            if "router" in f.targets:
-                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): target "
-                                 "'router': a cluster has a router per host (crash or "
-                                 "partition host/NAME)")
-            if f.kind in MACHINE_KINDS and not all(
-                    t.startswith("host/") or t in REPLICA_TARGETS for t in f.targets):
-                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
-                                 f"--hosts a {f.kind} acts on hosts (target host/NAME, or "
-                                 "fusion/leader or fusion/standby: that replica's host)")
-            if "etcd" in (f.params.get("peers") or []):
-                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): over "
-                                 "--hosts the peers are hosts: cut the leader's host from "
-                                 "the etcd hosts with peers = [\"host/NAME\", ...]")
-            for t in f.targets:
-                h = self.cluster.host(t[5:]) if t.startswith("host/") else None
-                if f.kind == "crash" and h is not None and "fusion" in h.roles and \
-                        f.for_s is None and self.replicas < 2:
-                    raise UsageError(f"{self.args.faults}: fault {f.index} (crash): host "
-                                     f"{h.name} runs the fusion, which drives the steps: "
-                                     "give the window in seconds (for_s)")
-                if f.kind == "crash" and h is not None and not f.windowed and \
-                        "recorder" in h.roles:
-                    raise UsageError(f"{self.args.faults}: fault {f.index} (crash): host "
-                                     f"{h.name} runs the recorder: a crash without a window "
-                                     "would record nothing after it")
+            why = self.cluster_problem(f)
+            if why:
+                raise UsageError(f"{self.args.faults}: fault {f.index} ({f.kind}): {why}")
+
+    def cluster_problem(self, f) -> str | None:
+        """Why fault ``f`` cannot be over this cluster (None: it can)."""
+        from swarm.runtime.faults import kinds as registry
+
+        kind = registry.get(f.kind)
+        if not kind.cluster:
+            return (f"not over --hosts yet (a cluster run takes "
+                    f"{', '.join(registry.kinds_with('cluster'))})")
+        if "router" in f.targets:
+            return "target 'router': a cluster has a router per host (crash or partition " \
+                   "host/NAME)"
+        if kind.on_hosts and not all(t.startswith("host/") or t in REPLICA_TARGETS
+                                     for t in f.targets):
+            return (f"over --hosts a {f.kind} acts on hosts (target host/NAME, or "
+                    "fusion/leader or fusion/standby: that replica's host)")
+        if "etcd" in (f.params.get("peers") or []):
+            return ("over --hosts the peers are hosts: cut the leader's host from the etcd "
+                    "hosts with peers = [\"host/NAME\", ...]")
+        for t in f.targets:
+            h = self.cluster.host(t[5:]) if t.startswith("host/") else None
+            if kind.downs_host and h is not None and "fusion" in h.roles and \
+                    f.for_s is None and self.replicas < 2:
+                return (f"host {h.name} runs the fusion, which drives the steps: give the "
+                        "window in seconds (for_s)")
+            if kind.downs_host and h is not None and not f.windowed and "recorder" in h.roles:
+                return (f"host {h.name} runs the recorder: a {f.kind} without a window would "
+                        "record nothing after it")
+        return None
 
     def remote_args(self, args: list[str]) -> list[str]:
         return [self.remote_paths.get(a, a) for a in args]
@@ -136,7 +137,7 @@ class HostsMission(Mission):
         self.credentials = ClusterCredentials(
             self.cluster, self.run_id, self.dirs, self.out / "certs" / self.run_id,
             self.replicas, injector=self.schedule is not None and
-            "inject" in self.schedule.kinds).make()
+            self.schedule.any_kind("needs_injector")).make()
         self.on_hosts(self.credentials.ship)
         self.launcher.configs = self.credentials.configs
         self.own_config = self.credentials.configs["launcher"]
@@ -150,8 +151,10 @@ class HostsMission(Mission):
         from swarm import __version__
         from swarm.runtime import preflight
 
-        delayed = {t[5:] for f in (self.schedule.faults if self.schedule else ())
-                   if f.kind == "delay" for t in f.targets}
+        from swarm.runtime.faults import kinds as registry
+
+        netem = {t[5:] for f in (self.schedule.faults if self.schedule else ())
+                 if registry.get(f.kind).needs_netem for t in f.targets}
         found: dict[str, preflight.HostCheck] = {}
 
         def check(r: Remote) -> None:
@@ -159,7 +162,7 @@ class HostsMission(Mission):
                 r, shlex.join(r.swarm), f"swarm {__version__}", self.dirs[r.name],
                 self.cluster.workdir, self.args.overwrite,
                 "etcd" in self.cluster.host(r.name).roles,
-                host_commands.NETEM_PROBE if r.name in delayed else None,
+                host_commands.NETEM_PROBE if r.name in netem else None,
                 timeout=preflight.PREFLIGHT_S)
             self.claimed.add(r.name)
 
@@ -196,7 +199,7 @@ class HostsMission(Mission):
 
         env = {JOURNAL_ENV: f"journals/{name}.jsonl"} if keeps_journal(name) else {}
         if name.startswith("uav-") and self.schedule is not None and \
-                "clock" in self.schedule.kinds:
+                self.schedule.any_kind("needs_clock_file"):
             env[CLOCK_FILE_ENV] = f"clock/uav-{name[4:]}.offset"
         connect = None if name.startswith(("router@", "etcd-")) else \
             self.cluster.connect_for(h)

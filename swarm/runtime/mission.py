@@ -155,7 +155,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
             configs = write_configs(self.out / "certs" / self.run_id, self.run_id,
                                     list(range(1, self.sc.uavs.count + 1)), self.endpoints[0],
                                     injector=self.schedule is not None and
-                                    "inject" in self.schedule.kinds)
+                                    self.schedule.any_kind("needs_injector"))
             configs.pop("_pki")
             self.launcher.configs = configs
             self.own_config = configs["launcher"]
@@ -188,7 +188,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart):
             from swarm.kernel.journal import JOURNAL_ENV
 
             env[JOURNAL_ENV] = str(self.journal_dir / f"{name}.jsonl")
-        if self.schedule is not None and "clock" in self.schedule.kinds and \
+        if self.schedule is not None and self.schedule.any_kind("needs_clock_file") and \
                 name.startswith("uav-"):
             from swarm.runtime.fault_setup import clock_file
 

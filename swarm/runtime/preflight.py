@@ -109,6 +109,14 @@ def script(swarm: list[str], want: str, run_dir: str, workdir: str, host: str,
     return "\n".join(lines) + "\n"
 
 
+def no_netem(host: str) -> str:
+    """Why a host without the netem qdisc is refused (the kinds that need it, named)."""
+    from swarm.runtime.faults import kinds as registry
+
+    return (f"host {host}: a {' or '.join(registry.kinds_with('needs_netem'))} fault needs "
+            "the netem qdisc (kernel module sch_netem, Debian package iproute2), and root there")
+
+
 def check_host(remote, swarm_display: str, want: str, run_dir: str, workdir: str,
                overwrite: bool, etcd: bool, netem_probe: str | None,
                timeout: float) -> HostCheck:
@@ -152,8 +160,7 @@ def check_host(remote, swarm_display: str, want: str, run_dir: str, workdir: str
         raise UsageError(f"host {remote.name}: has no etcd, which its etcd role needs (Debian "
                          "package etcd-server)")
     if "netem" in missing:
-        raise UsageError(f"host {remote.name}: a delay fault needs the netem qdisc (kernel "
-                         "module sch_netem, Debian package iproute2), and root there")
+        raise UsageError(no_netem(remote.name))
     state = seen.get("dir", "")
     if state == "in-use":
         raise UsageError(f"host {remote.name}: run id {Path(run_dir).parent.name!r} is in use "

@@ -155,11 +155,12 @@ def specs_for(run_id: str, scenario, args, write, programs: Programs, schedule) 
     entries = []
     if schedule is not None and schedule.in_fusion:
         from swarm.kernel import toml_files
+        from swarm.runtime.faults.kinds.message import fusion_entries
 
         path = args.faults
-        entries = list(toml_files.parse(toml_files.read_text(path, "fault schedule",
-                                                             UsageError),
-                                        str(path), UsageError).get("fault", []))
+        entries = fusion_entries(list(toml_files.parse(
+            toml_files.read_text(path, "fault schedule", UsageError), str(path),
+            UsageError).get("fault", [])))
     barriers = tuple(schedule.barrier_steps) if (
         schedule is not None and not args.realtime) else ()
     mutant = getattr(args, "mutant", None)

@@ -107,38 +107,36 @@ def _draw(rng, kinds, uavs, steps, first, last, realtime, period_s,
     return e, targets, (start, end)
 
 
-HOST_KINDS = ("crash", "partition", "pause", "kill")  # what chaos draws over a cluster
+def host_kinds() -> list[str]:
+    """The kinds chaos draws over a cluster (``hosts_rank``), in that order (so a seed draws
+    the same schedule as long as the kinds are the same)."""
+    drawn = [k for k in registry.load().values() if k.hosts_rank is not None]
+    return [k.name for k in sorted(drawn, key=lambda k: (k.hosts_rank, k.name))]
 
 
 def generate_hosts(seed: int, *, hosts: list[str], fusion_host: str, uavs: int, steps: int,
                    kinds: list[str], max_faults: int = 3, replicas: bool = False) -> list[dict]:
-    """The schedule of ``seed`` over a cluster, one fault at a time: host crashes (a
-    window in seconds on the fusion's host), Jepsen's partition shapes (one host isolated,
-    random halves, a bridge: two halves that one host still joins), pauses of a host, and
-    kills of UAVs. With ``replicas`` (fusion replicas on several hosts), a crash or an
-    isolation may hit the leader's host (fusion/leader: who leads is asked when it applies)."""
+    """The schedule of ``seed`` over a cluster, one fault at a time, each kind's target (and
+    parameters) as it draws them over hosts (``draw_over_hosts``: host crashes and pauses,
+    Jepsen's partition shapes, kills of UAVs). A kind that takes a host down gets a window in
+    seconds on the fusion's host. With ``replicas`` (fusion replicas on several hosts), a
+    kind that ``hits_leader`` may hit the leader's host (fusion/leader: who leads is asked
+    when it applies)."""
     rng = random.Random(f"swarm-chaos-hosts:{seed}")
     entries, at = [], 2
     for _ in range(rng.randint(1, max_faults)):
         if at >= steps - 3:
             break
-        kind = rng.choice(kinds)
+        spec = registry.get(rng.choice(kinds))
         length = rng.randint(1, 3)
-        e = {"step": at, "kind": kind}
-        if kind == "partition":
-            e.update(_partition_shape(rng, hosts))
-            e["mode"] = rng.choice(["hard", "silent"])
-        elif kind == "kill":
-            e["target"] = f"uav/{rng.randint(1, uavs)}"
-        else:
-            e["target"] = f"host/{rng.choice(hosts)}"
-        if replicas and kind in ("crash", "partition") and rng.random() < 0.4:
+        e = {"step": at, "kind": spec.name, **spec.draw_over_hosts(rng, hosts, uavs)}
+        if replicas and spec.hits_leader and rng.random() < 0.4:
             e["target"] = "fusion/leader"
             e.pop("peers", None)
             e["for_s"] = round(rng.uniform(3.0, 6.0), 3)  # past a 2 s lease: a failover
             entries.append(e)
             break  # the last one: a window in seconds spans steps no later fault may share
-        elif kind == "crash" and e["target"] == f"host/{fusion_host}" and not replicas:
+        elif spec.downs_host and e["target"] == f"host/{fusion_host}" and not replicas:
             e["for_s"] = round(rng.uniform(0.5, 2.0), 3)
             at += 2
         else:
@@ -146,16 +144,3 @@ def generate_hosts(seed: int, *, hosts: list[str], fusion_host: str, uavs: int, 
             at += length + 1
         entries.append(e)
     return entries
-
-
-def _partition_shape(rng: random.Random, hosts: list[str]) -> dict:
-    shapes = ["isolated", "halves"] + (["bridge"] if len(hosts) >= 3 else [])
-    shape = rng.choice(shapes)
-    order = rng.sample(hosts, len(hosts))
-    if shape == "isolated":
-        return {"target": f"host/{order[0]}"}
-    if shape == "bridge":
-        order = order[1:]  # order[0] joins both halves
-    cut = rng.randint(1, len(order) - 1)
-    a, b = order[:cut], order[cut:]
-    return {"target": [f"host/{h}" for h in sorted(a)], "peers": [f"host/{h}" for h in sorted(b)]}

@@ -1,7 +1,9 @@
 """The interface a fault kind acts through: what a run offers its nemesis.
 
-A local run implements it over its own children (``swarm.runtime.fault_setup``); a run over
-several hosts implements it over SSH. Kinds use nothing else of the run.
+A local run implements it over its own children (``swarm.runtime.fault_setup.RunFaultHost``);
+a run over several hosts over SSH (``swarm.runtime.cluster_faults.ClusterFaultHost``). Both
+implement every method here (a local run refuses the host ones: it has no host targets).
+Kinds use nothing else of the run (``tests/fault/test_kind_names.py`` checks both).
 """
 
 from __future__ import annotations
@@ -55,6 +57,10 @@ class FaultHost(Protocol):
     def sync_recorder(self, timeout: float = 10.0) -> bool:
         """Have the recorder write everything it received so far to disk; False when it did
         not answer in time."""
+
+    def etcd_ports(self) -> list[int]:
+        """The client ports of the replicas' etcd members (a process's partition from etcd
+        alone, ``peers = ["etcd"]``, blocks them)."""
 
     def uav_ids(self, target: str) -> list[int]:
         """The UAVs a target holds (``uav/J``: J; ``host/NAME``: those on the host)."""

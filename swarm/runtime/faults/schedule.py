@@ -84,8 +84,13 @@ class Schedule:
 
     @property
     def in_fusion(self) -> bool:
-        """Some of its kinds are applied by the fusion (it gets the schedule)."""
-        return any(registry.get(k).in_fusion for k in self.kinds)
+        """Some of its kinds are applied by the fusion (it gets their faults)."""
+        return self.any_kind("in_fusion")
+
+    def any_kind(self, capability: str) -> bool:
+        """Some fault of it is of a kind with ``capability`` (an attribute of ``FaultKind``:
+        ``needs_clock_file``, ``needs_injector``, ...)."""
+        return registry.any_with(capability, self.kinds)
 
     @property
     def barrier_steps(self) -> list[int]:

@@ -3,7 +3,8 @@ so does every module named in ``$SWARM_FAULT_KINDS`` (comma-separated, importabl
 ``sys.path``: a kind of one's own, without forking; child processes inherit it).
 
 ``KINDS`` is in ``rank`` order, the order chaos draws from (so a seed draws the same
-schedule as long as the kinds are the same).
+schedule as long as the kinds are the same). Code outside this package asks about kinds here
+(``get``, ``kinds_with``, ``kinds_where``), never by name.
 """
 
 from __future__ import annotations
@@ -36,6 +37,22 @@ def get(name: str) -> FaultKind:
 def names() -> list[str]:
     load()
     return list(KINDS)
+
+
+def kinds_where(test) -> list[str]:
+    """The names of the kinds for which ``test(kind)`` holds, in ``rank`` order."""
+    return [k.name for k in load().values() if test(k)]
+
+
+def kinds_with(capability: str) -> list[str]:
+    """The names of the kinds whose ``capability`` (an attribute of ``FaultKind``: ``cluster``,
+    ``needs_netem``, ...) is set, in ``rank`` order."""
+    return kinds_where(lambda k: getattr(k, capability))
+
+
+def any_with(capability: str, kinds) -> bool:
+    """Whether one of the kinds named in ``kinds`` has ``capability``."""
+    return any(getattr(get(k), capability) for k in kinds)
 
 
 _loaded = False

@@ -19,6 +19,7 @@ class Bandwidth(LinkKind):
                            "the tbf qdisc")
 
     targets = ("uav", "fusion", "recorder", "router", "host")  # a host: its egress to the others
+    cluster = True
 
     def apply(self, host, fault, target, state):
         if target.startswith("host/"):

@@ -1,13 +1,28 @@
 """What a fault kind is: one class per kind, in a module of its own, like a Jepsen nemesis
-package (its parameters, targets, window rule, probe, injection, heal, how chaos draws it
-and how the timeline draws it).
+package. The class declares everything the rest of the code base asks about the kind: its
+parameters, targets, window rule, probe, injection and heal, how chaos draws it (on one machine
+and over a cluster), how the timeline draws it, and its capabilities (the class attributes
+below: ``scope``, ``cluster``, ``cluster_only``, ``realtime_only``, ``needs_clock_file``, ...).
 
-Everything else is derived from the kinds: the schedule's validation
-(``swarm.runtime.faults.schedule``), chaos (``chaos``), the nemesis (``nemesis``), the
-timeline (the lane a kind's fault puts its targets in travels in the fault's event).
+No code that runs faults names a kind outside this package: the schedule's validation
+(``swarm.runtime.faults.schedule``), chaos (``chaos``), the nemesis (``nemesis``), a run's set
+up (``swarm.runtime.fault_setup``, ``hosts_mission``, ``cluster_faults``), the fusion's message
+faults (``message.fusion_entries``) and the commands' help ask the registry (``get(name)``,
+``kinds_with(capability)``, ``kinds_where(test)``); the timeline reads the lane a kind's fault
+puts its targets in from the fault's event. (Readers of recordings, ``logs/`` and
+``swarm/view``, know the kinds a recording names, older ones too.)
+``tests/fault/test_kind_names.py`` keeps it so.
 
-To add a kind: a module in this package (or one named in ``$SWARM_FAULT_KINDS``) with a
-``FaultKind`` subclass decorated ``@register``; nothing else changes.
+Adding a kind: a module in this package (or one named in ``$SWARM_FAULT_KINDS``) with a
+``FaultKind`` subclass decorated ``@register``, setting the attributes and hooks it needs;
+then an effect test in ``tests/fault/test_kinds.py``. That is all when the kind acts through
+what the ``FaultHost`` already offers and needs only capabilities that exist. A kind that
+needs more adds it once, where it belongs: a new way to act on processes, links or hosts is
+a method of the ``FaultHost`` protocol (``swarm.runtime.faults.host``) and of both its
+implementations (``fault_setup.RunFaultHost``, ``cluster_faults.ClusterFaultHost``); a new
+need of a run's set up (a file, a probe, a helper process) is a capability declared here
+and asked where that set up is done; a new thing the fusion does to samples is a field of
+``swarm.kernel.message_faults.MessageFault``.
 """
 
 from __future__ import annotations
@@ -84,19 +99,41 @@ class FaultKind:
     no_window_reason: ClassVar[str] = ""  # what the schedule says to a window on a "never" kind
     targets: ClassVar[tuple[str, ...]] = TARGET_CLASSES  # the target classes it accepts
     target_rule: ClassVar[str] = ""  # the schedule's error for a target it does not accept
+    # what it acts on: a "process" (signals), a "link" (each process in its own network
+    # namespace; over --hosts the hosts' links), a "machine" (a host of the cluster), or a
+    # "message" (a UAV's samples as they enter the fusion)
+    scope: ClassVar[str] = "process"
     realtime_only: ClassVar[str] = ""  # non-empty: why lockstep cannot have it
     lockstep_only: ClassVar[str] = ""  # non-empty: why real time cannot have it
-    in_fusion: ClassVar[bool] = False  # applied by the fusion, which reads the schedule
-    network: ClassVar[bool] = False  # acts on links: each process in its own namespace
+    in_fusion: ClassVar[bool] = False  # applied by the fusion (``message_effect``)
     relayed: ClassVar[bool] = False  # needs every link through a relay (delay)
     hits_core: ClassVar[bool] = False  # chaos may draw the fusion or the recorder as target
+    cluster: ClassVar[bool] = False  # works over --hosts (the cluster's FaultHost does it)
     cluster_only: ClassVar[bool] = False  # acts on machines: only over --hosts
+    downs_host: ClassVar[bool] = False  # over --hosts: every swarm process of its host dies
+    hosts_rank: ClassVar[int | None] = None  # chaos --hosts draws it, in this order (None: not)
+    hits_leader: ClassVar[bool] = False  # chaos --hosts, replicas: it may hit the leader's host
+    needs_clock_file: ClassVar[bool] = False  # the UAVs read a clock offset from a file
+    needs_netem: ClassVar[bool] = False  # over --hosts, its hosts are probed for netem first
+    needs_injector: ClassVar[bool] = False  # starts ``swarm inject`` (--secure: a certificate)
     reproducible: ClassVar[bool] = True  # same seed, same history in lockstep
     rank: ClassVar[int] = 100  # where chaos's list of kinds has it (then by name)
     restarts: ClassVar[bool] = False  # its heal starts processes again (never past the end)
     silences: ClassVar[bool] = False  # a UAV target stays a member but sends nothing (pause)
     lane: ClassVar[str | None] = "degraded"  # timeline: dead, paused, cut, degraded; None: a mark
     color: ClassVar[str] = "#fb8c00"  # timeline: the band of its windows
+
+    @property
+    def network(self) -> bool:
+        """It acts on links: a local run puts each process in its own network namespace."""
+        return self.scope == "link"
+
+    @property
+    def on_hosts(self) -> bool:
+        """Over --hosts it acts on hosts (their links, or the machines): its targets are
+        host/NAME, or fusion/leader and fusion/standby (that replica's host, asked when the
+        fault applies)."""
+        return self.scope in ("link", "machine")
 
     # -- the schedule ---------------------------------------------------------------------
     def defaults(self) -> dict:
@@ -128,10 +165,21 @@ class FaultKind:
         """Whether, once healed, the recorder must be asked for what it missed meanwhile."""
         return any(t in ("recorder", "router") for t in fault.targets)
 
+    # -- the fusion (``in_fusion`` kinds) ---------------------------------------------------
+    def message_effect(self, params: dict) -> dict:
+        """What the fusion does to a sample this fault holds, given the fault's parameters
+        (defaults filled in): fields of ``swarm.kernel.message_faults.MessageFault``."""
+        raise NotImplementedError(f"fault kind {self.name}: in_fusion without message_effect")
+
     # -- chaos ----------------------------------------------------------------------------
     def draw(self, rng, period_s: float) -> dict:
         """The parameters of a random fault of this kind (chaos), from ``rng``."""
         return {}
+
+    def draw_over_hosts(self, rng, hosts: list[str], uavs: int) -> dict:
+        """Chaos over a cluster (``hosts_rank``): the target (and parameters) of a random
+        fault of this kind, from ``rng``. By default a host of the cluster."""
+        return {"target": f"host/{rng.choice(hosts)}"}
 
 
 def target_class(target: str) -> str:

@@ -17,6 +17,8 @@ class Clock(FaultKind):
     target_rule = "a clock fault is for UAVs"
     realtime_only = "needs --realtime: in lockstep the fusion is every UAV's clock"
     reproducible = False
+    cluster = True
+    needs_clock_file = True  # the run gives each UAV the file its offset is written to
 
     def apply(self, host, fault, target, state):
         host.write_clock(uav_id(target), fault.params["offset_s"])

@@ -16,7 +16,12 @@ class Crash(FaultKind):
     target_rule = ("a crash is for a host of the cluster (host/NAME, or the host of "
                    "fusion/leader or fusion/standby)")
     window = "optional"
+    scope = "machine"
+    cluster = True
     cluster_only = True
+    downs_host = True
+    hosts_rank = 1  # chaos --hosts crashes a host (the default draw)
+    hits_leader = True  # with replicas: the leader's host (a failover)
     restarts = True
     lane = "dead"
     color = "#212121"

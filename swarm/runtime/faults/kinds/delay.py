@@ -19,6 +19,8 @@ class Delay(LinkKind):
     relayed = True  # the lab puts a relay on every link
 
     targets = ("uav", "fusion", "recorder", "router", "host")  # a host: its egress to the others
+    cluster = True
+    needs_netem = True  # a host's delay is netem's
 
     def apply(self, host, fault, target, state):
         if target.startswith("host/"):

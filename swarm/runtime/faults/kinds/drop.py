@@ -14,5 +14,8 @@ class Drop(MessageKind):
                     lo_open=True),)
     color = "#6d4c41"
 
+    def message_effect(self, params):
+        return {"percent": float(params.get("percent", 100.0)), "copies": 0}
+
     def draw(self, rng, period_s):
         return {"percent": rng.choice([25, 50, 100])}

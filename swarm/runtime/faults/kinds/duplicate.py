@@ -14,5 +14,8 @@ class Duplicate(MessageKind):
                     lo_open=True, default=100.0),)
     color = "#5e35b1"
 
+    def message_effect(self, params):
+        return {"percent": float(params["percent"]), "copies": 2}
+
     def draw(self, rng, period_s):
         return {"percent": rng.choice([50, 100])}

@@ -21,6 +21,8 @@ class Inject(FaultKind):
     targets = ("uav",)
     target_rule = "inject forges samples on UAV keys: give uav/J"
     lane = None  # a moment: a mark on the timeline, not a state
+    cluster = True
+    needs_injector = True
     color = "#8e24aa"
 
     def apply(self, host, fault, target, state):

@@ -14,5 +14,8 @@ class Late(MessageKind):
                     default=1),)
     color = "#ad1457"
 
+    def message_effect(self, params):
+        return {"late_steps": int(params["steps"])}
+
     def draw(self, rng, period_s):
         return {"steps": rng.choice([1, 2])}

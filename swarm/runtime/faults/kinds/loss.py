@@ -16,6 +16,7 @@ class Loss(LinkKind):
               Param("peers", "a host target: only its traffic with these hosts (default: "
                              "with every other host)", type="targets"))
     targets = ("uav", "fusion", "recorder", "router", "host")  # a host: its traffic to the others
+    cluster = True
 
     def probe(self):
         return netns.probe("iptables", ["iptables", "-A", "OUTPUT", "-m", "statistic",

@@ -9,7 +9,7 @@ from swarm.runtime.faults.kinds.base import FaultKind, child_name
 
 class LinkKind(FaultKind):
     window = "required"
-    network = True
+    scope = "link"  # over --hosts: the hosts' links (a host target), no namespaces there
     targets = ("uav", "fusion", "recorder", "router")
     reproducible = False  # which packets are hit depends on packet timing
 

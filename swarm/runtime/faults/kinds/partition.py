@@ -23,6 +23,9 @@ class Partition(LinkKind):
     lane = "cut"
     color = "#e53935"
     reproducible = True  # nothing gets through: no packet timing decides anything
+    cluster = True
+    hosts_rank = 2  # chaos --hosts: Jepsen's shapes (draw_over_hosts)
+    hits_leader = True  # with replicas: the leader's host isolated (a failover)
 
     def probe(self):
         return netns.probe("iptables", ["iptables", "-A", "INPUT", "-s", "127.0.0.2", "-j",
@@ -78,3 +81,22 @@ class Partition(LinkKind):
 
     def draw(self, rng, period_s):
         return {"mode": rng.choice(["hard", "silent"])}
+
+    def draw_over_hosts(self, rng, hosts, uavs):
+        """One of Jepsen's shapes: a host isolated, random halves, or a bridge (two halves
+        that one host still joins); hard or silent."""
+        return {**self.shape(rng, hosts), "mode": rng.choice(["hard", "silent"])}
+
+    @staticmethod
+    def shape(rng, hosts: list[str]) -> dict:
+        shapes = ["isolated", "halves"] + (["bridge"] if len(hosts) >= 3 else [])
+        shape = rng.choice(shapes)
+        order = rng.sample(hosts, len(hosts))
+        if shape == "isolated":
+            return {"target": f"host/{order[0]}"}
+        if shape == "bridge":
+            order = order[1:]  # order[0] joins both halves
+        cut = rng.randint(1, len(order) - 1)
+        a, b = order[:cut], order[cut:]
+        return {"target": [f"host/{h}" for h in sorted(a)],
+                "peers": [f"host/{h}" for h in sorted(b)]}

@@ -17,6 +17,8 @@ class Pause(FaultKind):
     lane = "paused"
     color = "#ffb300"
     targets = (*TARGET_CLASSES, "host", "etcd")  # a host: every swarm process on it
+    cluster = True
+    hosts_rank = 3  # chaos --hosts pauses a host (the default draw)
 
     def apply(self, host, fault, target, state):
         for name in self.children(host, target):

@@ -20,6 +20,7 @@ class SignalKind(FaultKind):
     window = "optional"
     restarts = True
     hits_core = True
+    cluster = True  # over --hosts: the child signalled over its host's ssh session
     lane = "dead"
     color = "#424242"
 

@@ -14,5 +14,8 @@ class Reorder(MessageKind):
                     default=2),)
     color = "#00838f"
 
+    def message_effect(self, params):
+        return {"block_steps": int(params["window"])}
+
     def draw(self, rng, period_s):
         return {"window": rng.choice([2, 3])}
