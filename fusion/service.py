@@ -75,7 +75,7 @@ class FusionService:
         self.barrier = Barrier(spec.barrier_steps, BARRIER_TIMEOUT_S, say=self.say_barrier,
                                wait=self.wait_one, members=lambda: self.intake.members,
                                event=self.event)
-        # drop / duplicate / reorder / late: applied by the intake, to samples as they come
+        # the message faults: applied by the intake, to samples as they come in
         faults = Filter(from_entries(list(spec.message_faults), scenario.uavs.count,
                                      scenario.run.steps), scenario.run.seed)
         self.intake = self.intake_class(run_id, SampleGate(run_id, scenario.uavs.step_m),
