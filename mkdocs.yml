@@ -38,6 +38,7 @@ nav:
       - Model, estimators, planners: design/model.md
       - Runtime and time modes: design/runtime.md
       - Failover and fencing: design/failover.md
+      - "Bring your own node: the protocols": design/protocol.md
       - Architecture: design/architecture.md
   - Measurements: measurements.md
 exclude_docs: |

@@ -18,7 +18,8 @@ from agents.clock import Clock
 from agents.kinematics import follow, loiter
 from swarm.kernel.channel import draw_source, measure
 from swarm.kernel.events import detail_for
-from swarm.kernel.messages import Estimate, Event, Keys, RssSample, Sender, Waypoint, decode, encode
+from swarm.kernel.keys import Keys
+from swarm.kernel.messages import Estimate, Event, RssSample, Sender, Waypoint, decode, encode
 
 
 class UavAgent:

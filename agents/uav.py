@@ -23,7 +23,8 @@ from agents.clock import Clock
 from agents.journal import Journal
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
                               refuse_if_live, reliable_publisher)
-from swarm.kernel.messages import Keys, encode
+from swarm.kernel.keys import Keys
+from swarm.kernel.messages import encode
 from swarm.kernel.timemode import RealTime, time_mode
 
 __all__ = ["UavAgent", "main"]  # (the agent lives in agents.agent; tests import it here)

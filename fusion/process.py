@@ -9,7 +9,7 @@ import time
 from fusion.numerics import fingerprint
 from fusion.service import FusionService
 from swarm.kernel.bus import StopFlag, flush, leave, open_session, refuse_if_live
-from swarm.kernel.messages import Keys
+from swarm.kernel.keys import Keys
 
 
 def main(config, spec, stop: StopFlag, service=None, on_service=None) -> int:

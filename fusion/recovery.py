@@ -20,6 +20,7 @@ class Recovery:
         self.svc = service
         self.journal_fused: dict[int, set] = {}  # step -> (uav, seq) fused, from the journal
         self.gaps = 0
+        self.seqs: dict[str, int] = {}  # a standby's sender -> the last number its lives used
 
     def take_journal(self) -> int:
         """A resuming fusion: what its earlier lives published (on this host's disk) is
@@ -35,7 +36,11 @@ class Recovery:
             except (ValueError, KeyError, TypeError):
                 continue  # not a message of ours (a torn or foreign line)
             earlier.append((key, data.decode()))
-            svc.me.seq = max(svc.me.seq, seq)
+            sender = msg.get("sender", "fusion")
+            if sender == "fusion":
+                svc.me.seq = max(svc.me.seq, seq)
+            else:  # a standby's own word (it goes on after these numbers too)
+                self.seqs[sender] = max(self.seqs.get(sender, 0), seq)
             if key == svc.keys.estimate:  # what each step fused ([uav, seq] pairs)
                 try:
                     est = decode(data, Estimate)

@@ -43,6 +43,7 @@ class Shadow:
         self.replica = replica
         self.pool: dict[tuple[int, int], RssSample] = {}
         self.me = Sender(svc.run, f"standby/{replica}")
+        self.me.seq = svc.recovery.seqs.get(self.me.sender, 0)  # (a life after a fence)
         self.publish_event = publish_event
         self.diverged = 0
         self.complete = True  # the shadow equals the leader's state (a fresh one: the prior)
@@ -52,10 +53,15 @@ class Shadow:
         self.deposed = None  # the term whose lease we ended to lead (None: it ran out)
 
     def event(self, kind: str, text: str, **detail) -> None:
-        self.publish_event(encode(Event(run=self.svc.run, sender=self.me.sender,
-                                        step=self.svc.step, seq=self.me.next(),
-                                        t_wall=time.time(), kind=kind, text=text,
-                                        detail=detail_for(kind, **detail))))
+        """Journaled before it is put, like the leader's word: one said while cut off (a
+        fenced leader's last) is answered for after the heal, by this life or the next."""
+        svc = self.svc
+        data = encode(Event(run=svc.run, sender=self.me.sender, step=svc.step,
+                            seq=self.me.next(), t_wall=time.time(), kind=kind, text=text,
+                            detail=detail_for(kind, **detail)))
+        svc.journal.append_all([(svc.keys.event, data)])
+        self.publish_event(data)
+        svc.published.append((svc.keys.event, data.decode()))
 
     def seen(self, payload: bytes) -> None:
         """Any message of the leader's: where its sequence is (a successor goes on after)."""
@@ -197,7 +203,8 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
                                            svc.inbox.callback("wp")),  # the leader's, heard
                 # its token: a leader gone is deposed at once, not a lease TTL later
                 session.liveliness().declare_subscriber(keys.alive("fusion", 0),
-                                                        svc.inbox.callback("lead"))]
+                                                        svc.inbox.callback("lead")),
+                *earlier_lives(session, svc)]
     svc.standby = True
     priority = os.getpriority(os.PRIO_PROCESS, 0)
     os.nice(STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
@@ -224,6 +231,18 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
         return lead_from_shadow(session, svc, shadow, lead, stop, subs)
     finally:
         lead.resign()
+
+
+def earlier_lives(session, svc) -> list:
+    """What a standby published (its own word) and what its earlier lives did (their
+    journal, when it was started again after it led), answered on ``fusion/history`` while
+    it stands by: a recorder's backfill finds a message that was still on its way when a
+    life was cut off or killed (a fenced leader's last word is said while cut off)."""
+    from swarm.kernel.bus import JSON
+
+    key = svc.keys.fusion_history
+    return [session.declare_queryable(key, lambda q: q.reply(
+        key, msgspec.json.encode({"messages": list(svc.published)}), encoding=JSON))]
 
 
 def drain(svc, shadow: Shadow, quiet_s: float, most_s: float = 3.0) -> None:

@@ -24,8 +24,9 @@ from swarm.kernel.bus import JSON, Inbox, reliable_publisher
 from swarm.kernel.events import detail_for
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
-from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Keys, Sender, Waypoint,
-                                   encode, flat)
+from swarm.kernel.keys import Keys
+from swarm.kernel.messages import (Control, Estimate, Event, FusedRef, Sender, Waypoint, encode,
+                                   flat)
 from swarm.kernel.timemode import time_mode
 
 

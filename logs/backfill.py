@@ -71,10 +71,11 @@ def backfill_messages(session, keys, timeout: float = 3.0):
     A sample's bytes are re-encoded by the same encoder the UAV used, so they equal what it
     published (msgspec writes fields in order and floats as shortest round-trip); the
     fusion keeps its bytes as sent."""
+    from swarm.kernel.bus import ask_all
     from swarm.kernel.messages import RssSample, encode
 
     out = []
-    for reply in session.get(keys.history("*"), timeout=timeout):
+    for reply in ask_all(session, keys.history("*"), timeout):
         if reply.ok is None:
             continue
         try:
@@ -91,7 +92,7 @@ def backfill_messages(session, keys, timeout: float = 3.0):
         except (msgspec.DecodeError, msgspec.ValidationError, AttributeError, TypeError):
             continue
     for reply in (r for key in (keys.fusion_history, keys.launcher_history)
-                  for r in session.get(key, timeout=timeout)):
+                  for r in ask_all(session, key, timeout)):
         if reply.ok is None:
             continue
         try:

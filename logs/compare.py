@@ -10,7 +10,7 @@ named by step and key, as ``swarm check --same-as`` prints it.
 from __future__ import annotations
 
 from logs.history import History
-from swarm.kernel.messages import Keys
+from swarm.kernel.keys import Keys
 
 
 def step_history(h: History) -> dict[int, dict]:

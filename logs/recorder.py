@@ -22,7 +22,8 @@ from pathlib import Path
 from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
 from logs.mcap_writer import McapRecorder, written
 from swarm import __version__
-from swarm.kernel.messages import Keys, kind_of_key, read_stamp
+from swarm.kernel.keys import Keys
+from swarm.kernel.messages import kind_of_key, read_stamp
 
 
 def run_metadata(scenario, run_id: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
@@ -69,6 +70,10 @@ class BusRecorder:
         self.answered = 0  # the number of the last backfill request done (the launcher waits)
         self.wanted: list[int] = []  # backfills asked for on control (after a cut or a pause)
         self.last_arrival_ns = 0  # when the last message written arrived (its metrics' lag)
+        # a gap in a sender's numbers heard live: its journal is asked soon (the sender is
+        # reachable again: a message of its came), not only when the launcher asks
+        self.gap_at = 0.0
+        self.gap_backfilled = 0.0
 
     # -- in -----------------------------------------------------------------------------------
     def on_sample(self, sample) -> None:
@@ -113,6 +118,16 @@ class BusRecorder:
         for key in sorted(self.held_before - alive):
             self.q.put((key, json.dumps({"alive": False}).encode(), time.time_ns(), None, LIVE))
 
+    def gap_due(self) -> bool:
+        """A gap heard a moment ago, and no backfill of one in the last seconds (a lossy
+        link makes many; each backfill asks every sender)."""
+        now = time.monotonic()
+        if not (self.run_id and self.gap_at and now - self.gap_at >= GAP_SETTLE_S
+                and now - self.gap_backfilled >= GAP_EVERY_S):
+            return False
+        self.gap_at, self.gap_backfilled = 0.0, now
+        return True
+
     def fill_gaps(self) -> None:
         """Queue what everyone kept that we have not recorded."""
         self.backfills += 1
@@ -141,6 +156,8 @@ class BusRecorder:
         last = self.max_seq.get(stamp.sender, 0) if stamp is not None else 0
         if stamp is not None and last < stamp.seq <= last + PLAUSIBLE_SEQ_JUMP:
             self.max_seq[stamp.sender] = stamp.seq
+            if last and stamp.seq > last + 1 and origin == LIVE and not self.gap_at:
+                self.gap_at = time.monotonic()  # something of theirs went by unheard
         kind = kind_of_key(key)
         if kind in BACKFILLED:
             self.recorded.add(identity(key, payload))
@@ -191,6 +208,8 @@ class BusRecorder:
                     self.wanted.clear()
                     self.fill_gaps()
                     self.answered = asked
+                elif self.gap_due():
+                    self.fill_gaps()
                 # every query waiting, not one a turn: a wave of 50 starting UAVs asks at
                 # once, and one answer per 50 ms turn made the 1000th UAV wait ~50 s
                 while (query := status_q.try_recv()) is not None:
@@ -273,6 +292,8 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 # millions: a forgery with a huge sequence number (it cannot be told apart by content
 # without --secure) must not move the number a restarted process continues from.
 PLAUSIBLE_SEQ_JUMP = 10000
+GAP_SETTLE_S = 0.5  # a gap's backfill waits this long (what else comes back with the link)
+GAP_EVERY_S = 2.0  # and comes at most this often
 
 
 def publish_truth(session, scenario, run_id: str, sender: str) -> None:

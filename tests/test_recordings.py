@@ -193,11 +193,15 @@ def test_recorder_sigkill_loses_at_most_the_last_second(tmp_path):
         time.sleep(0.5)
         procs.append(start("fusion", *common, "--expect", "2", "--pace", "0.02"))
         seen = []  # (receive time, key, payload) at an independent subscriber
-        end = time.monotonic() + 4.0
-        while time.monotonic() < end:
+        # a mission well under way (by what was heard, not a time: a loaded machine starts
+        # slowly), then 1.5 s more: the recorder's last second is what it may lose
+        end, more = time.monotonic() + 120.0, None
+        while time.monotonic() < end and (more is None or time.monotonic() < more):
             item = bus.inbox.get(0.05)
             if item is not None:
                 seen.append((time.time(), item[1], item[2]))
+            if more is None and len(seen) >= 150:
+                more = time.monotonic() + 1.5
         t_kill = time.time()
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(5)

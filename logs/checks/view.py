@@ -15,7 +15,7 @@ from functools import cached_property
 
 from logs.history import History
 from swarm.kernel.events import detail_of
-from swarm.kernel.messages import Keys
+from swarm.kernel.keys import Keys
 
 SLACK_S = 2.0  # how long a token change may take to reach the fusion's member list
 BLIND_TARGETS = ("recorder", "router")  # faults that leave the recording blind for a while

@@ -268,7 +268,8 @@ def flood_recorder(endpoint: str, path: Path, count: int):
     import subprocess
 
     from swarm.kernel.bus import make_config, open_session, reliable_publisher
-    from swarm.kernel.messages import Keys, RssSample, encode
+    from swarm.kernel.keys import Keys
+    from swarm.kernel.messages import RssSample, encode
     from swarm.runtime.watch import recorder_status
 
     run_id = f"bench-rec-{os.urandom(3).hex()}"

@@ -64,7 +64,8 @@ def cmd_replay(args) -> int:
     from logs.reader import read_recording
     from logs.replay import replay, select
     from swarm.kernel.bus import StopFlag, config_from_args, flush, open_session
-    from swarm.kernel.messages import Keys, check_run_id
+    from swarm.kernel.keys import Keys
+    from swarm.kernel.messages import check_run_id
 
     if args.run_id is not None:
         check_run_id(args.run_id)  # a wildcard here would publish into every run

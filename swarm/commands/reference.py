@@ -73,11 +73,12 @@ def commands_page(parser: argparse.ArgumentParser) -> str:
 
 def bus_page() -> str:
     """Every key of a run, who sends it to whom, and the schema of each message kind."""
-    from swarm.kernel.messages import KINDS, Keys, json_schema, kind_of_key, schema_name
+    from swarm.kernel.keys import Keys
+    from swarm.kernel.messages import KINDS, json_schema, kind_of_key, schema_name
 
     keys = Keys("<run>")
     out = ["# Bus keys and messages", "",
-           "Every key of a run on Zenoh (from `swarm.kernel.messages.Keys`), then the JSON "
+           "Every key of a run on Zenoh (from `swarm.kernel.keys.Keys`), then the JSON "
            "Schema of every message kind, as recorded in every MCAP file (schema encoding "
            "`jsonschema`, message encoding `json`).", "",
            "| key | message | who, to whom, what |", "|---|---|---|"]
@@ -87,6 +88,9 @@ def bus_page() -> str:
             continue
         if isinstance(member, property):
             key, doc = getattr(keys, name), member.__doc__
+        elif isinstance(inspect.getattr_static(Keys, name), staticmethod):
+            params = list(inspect.signature(member).parameters)
+            key, doc = member(*(placeholders.get(p, f"<{p}>") for p in params)), member.__doc__
         elif inspect.isfunction(member):
             params = list(inspect.signature(member).parameters)[1:]
             key, doc = member(keys, *(placeholders.get(p, f"<{p}>") for p in params)), \

@@ -39,7 +39,7 @@ def cmd_run(args) -> int:
     try:
         return finish(mission, mission.run(), args)
     finally:
-        mission.close_metrics()  # (--metrics: served until the summary is out)
+        mission.live.close()  # (--metrics: served until the summary is out)
 
 
 def finish(mission, code: int, args) -> int:

@@ -138,6 +138,12 @@ def flush(session, key: str, timeout: float = 2.0) -> bool:
         return False
 
 
+def ask_all(session, key: str, timeout: float):
+    """Every reply to a query, also several on one key (the leader's and each standby's
+    ``fusion/history``): Zenoh's default consolidation would keep one of them."""
+    return session.get(key, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
+
+
 def reliable_publisher(session, key: str, encoding=JSON):
     """Reliable, BLOCK congestion control (nothing dropped), payloads tagged with their
     encoding (application/json) so that any Zenoh tool can decode them."""

@@ -83,12 +83,12 @@ class ClusterFaultHost(RunFaultHost):
             m.restart_recorder(m.launcher.find_last("recorder"))
         for j, e in enumerate(self.cluster.etcd_hosts, 1):
             if e is h:  # with its data directory: it rejoins as the member it was
-                m.restart_etcd_member(j)
+                m.replica_set.restart_etcd_member(j)
         waits = [(f"uav/{j}", True) for j in h.uavs]
         if "fusion" in h.roles and m.replicas > 1:
             for r, f in enumerate(self.cluster.fusion_hosts, 1):
                 if f is h:  # a standby again: it rebuilds its state and follows the leader
-                    m.spawn_replica(r, resume=True)
+                    m.replica_set.spawn_replica(r, resume=True)
         elif "fusion" in h.roles:
             self.supervisor.release("fusion")
             m.restart_fusion()

@@ -1,6 +1,6 @@
-"""A mission's end (a ``Mission`` part): open fault windows closed, the children finishing
-by themselves, the recorder's last backfill, and every sender's goodbye recorded before the
-summary; and the backfill request the nemesis makes after a heal.
+"""A mission's end (a ``Mission`` component): open fault windows closed, the children
+finishing by themselves, the recorder's last backfill, and every sender's goodbye recorded
+before the summary; and the backfill request the nemesis makes after a heal.
 """
 
 from __future__ import annotations
@@ -25,32 +25,38 @@ def wait_while_coming(missing, quiet_s: float, pause_s: float) -> None:
         time.sleep(pause_s)
 
 
-class MissionEnd:
-    """The ending half of ``swarm.runtime.mission.Mission`` (its launcher, session, watch)."""
+class Ending:
+    """A mission's end, over its ``launcher``, ``supervisor``, ``voice`` (the launcher's
+    word on the bus), bus ``watch``, ``session`` and ``keys``."""
 
-    def wind_down(self) -> None:
+    def __init__(self, *, launcher, supervisor, voice, watch, session, keys, run_id: str):
+        self.launcher, self.supervisor, self.voice = launcher, supervisor, voice
+        self.watch, self.session, self.keys, self.run_id = watch, session, keys, run_id
+
+    def wind_down(self, nemesis) -> set[str]:
         """Mission over: the UAVs and the fusion finish by themselves; then wait until the
-        recorder has every sender's goodbye (nothing still in flight)."""
+        recorder has every sender's goodbye (nothing still in flight). Returns the UAVs
+        whose goodbye is due (they exited cleanly)."""
         from swarm.runtime.watch import recorder_status
 
-        if self.nemesis is not None:
+        if nemesis is not None:
             from swarm.runtime.fault_setup import check_schedule_done
 
-            self.nemesis.heal_all(mission_over=True)  # windows open at the end: said so
-            check_schedule_done(self.nemesis)
+            nemesis.heal_all(mission_over=True)  # windows open at the end: said so
+            check_schedule_done(nemesis)
         from swarm.runtime.launcher import is_router
 
         wait_while_coming(lambda: sum(c.alive for c in self.launcher.children
                                       if c.name not in ("recorder", "viewer", "zygote")
                                       and not is_router(c.name)), EXIT_QUIET_S, 0.05)
         self.supervisor.check_protocol()  # (a program that broke it on its way out too)
-        self.final_backfill()
-        self.event("bye", f"launcher done: {self.run_id}", sent=self.me.seq + 1)
+        self.final_backfill(nemesis)
+        self.voice.event("bye", f"launcher done: {self.run_id}", sent=self.voice.me.seq + 1)
         # a UAV that exited 0 published its goodbye as its last word: one not recorded is
         # a message lost (the summary counts it), not a sender with nothing to declare
-        self.goodbyes_due = {f"uav/{c.name[4:]}" for c in self.launcher.children
-                             if c.name.startswith("uav-") and c.proc.poll() == 0}
-        expected = {"launcher", "fusion"} | self.goodbyes_due
+        due = {f"uav/{c.name[4:]}" for c in self.launcher.children
+               if c.name.startswith("uav-") and c.proc.poll() == 0}
+        expected = {"launcher", "fusion"} | due
         status_key = self.keys.recorder_status
 
         def goodbyes_missing() -> int:
@@ -59,11 +65,12 @@ class MissionEnd:
 
         # (a thousand goodbyes take longer than ten seconds)
         wait_while_coming(goodbyes_missing, BYE_QUIET_S, 0.1)
+        return due
 
-    def final_backfill(self, timeout: float = 15.0) -> None:
+    def final_backfill(self, nemesis, timeout: float = 15.0) -> None:
         """After a run with faults: the recorder records what anyone kept and it missed (a
         message lost live while it was cut off)."""
-        if self.nemesis is not None:
+        if nemesis is not None:
             self.request_backfill(timeout)
 
     def request_backfill(self, timeout: float = 15.0) -> bool:
@@ -83,8 +90,8 @@ class MissionEnd:
                     and not st.get("queued"):
                 return True
             if st is not None and not st.get("queued") and time.monotonic() - sent > 1.0:
-                ticket = self.me.seq + 1
-                self.control("backfill", ticket)
+                ticket = self.voice.me.seq + 1
+                self.voice.control("backfill", ticket)
                 sent = time.monotonic()
             self.watch.pump(0.1)  # answers the recorder's query for our own journal
         return False  # no recorder answers: the loss count will say what is missing

@@ -121,7 +121,7 @@ class RunFaultHost:
 
         if target not in REPLICA_TARGETS or not self.follows_replica(kind):
             return target
-        child = self.mission.replica_child(target[7:])
+        child = self.mission.replica_set.replica_child(target[7:])
         if not child:
             raise SwarmError(f"{target}: no such replica now (etcd names no leader)")
         return self.replica_target(child)
@@ -139,7 +139,7 @@ class RunFaultHost:
         return child.replace("-", "/")
 
     def etcd_ports(self) -> list[int]:
-        return self.mission.etcd.client_ports
+        return self.mission.replica_set.etcd.client_ports
 
     def signal_child(self, name: str, sig, expected: bool = False) -> None:
         if name in ("fusion-leader", "fusion-standby"):
@@ -148,7 +148,7 @@ class RunFaultHost:
             if sig == signal.SIGCONT and name in self.paused_replicas:
                 name = self.paused_replicas.pop(name)
             else:
-                alias, name = name, self.mission.replica_child(name[7:])
+                alias, name = name, self.mission.replica_set.replica_child(name[7:])
                 if sig == signal.SIGSTOP:
                     self.paused_replicas[alias] = name
         child = self.mission.launcher.find_last(name)
@@ -178,7 +178,7 @@ class RunFaultHost:
         self.mission.watch.wait_prefix("recorder/", 30.0, self.mission.files.log_path)
 
     def restart_etcd(self, j: int) -> None:
-        self.mission.restart_etcd_member(j)
+        self.mission.replica_set.restart_etcd_member(j)
 
     def spawn_injector(self, fault, uav_id: int):
         child = self.mission.launcher.spawn(
@@ -239,7 +239,7 @@ class RunFaultHost:
         if self.mission.args.realtime or not wait:  # the schedule's clock does not wait
             self.mission.control("backfill", 0)
         else:  # between two steps: done before the fusion goes on
-            self.mission.request_backfill()
+            self.mission.ending.request_backfill()
 
     def uav_ids(self, target: str) -> list[int]:
         return [int(target[4:])] if target.startswith("uav/") else []

@@ -230,39 +230,10 @@ class HostsMission(Mission):
 
         wait_port(h.address, self.cluster.port, 30.0, self.launcher.find_last(f"router@{h.name}"))
 
-    etcd_wait_s = 30.0  # (over ssh)
-
-    def etcd_cluster(self):
-        """A member on every host with the etcd role, at its address (its data in the run
-        directory there): etcd/J is the J-th."""
-        from dataclasses import astuple
-
-        from swarm.runtime.etcd import Cluster, Member
-
-        c, creds = self.cluster, self.credentials
-        return Cluster(None, members=[
-            Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address, c.etcd_ports,
-                   tls=astuple(creds.etcd_member_tls(j)) if creds else None,
-                   client_tls=self.etcd_tls_here())
-            for j, h in enumerate(c.etcd_hosts, 1)], token=self.run_id[:60])
-
-    def etcd_client_tls(self, r: int):
-        from dataclasses import astuple
-
-        if self.credentials is None:
-            return None
-        return astuple(self.credentials.etcd_client_tls(f"fusion-{r}",
-                                                        self.placement(f"fusion-{r}")))
-
-    def etcd_tls_here(self):
-        from dataclasses import astuple
-
-        return None if self.credentials is None else astuple(
-            self.credentials.etcd_client_tls("launcher"))
-
-    def spawn_etcd_member(self, j: int, m) -> None:
-        """On its host, under the keeper like every service (``swarm etcd``)."""
-        m.proc = self.spawn(f"etcd-{j}", "etcd", "--", *m.args()).proc
+    def make_replica_set(self):
+        """The replicas over the cluster's etcd members (``HostsEtcd``)."""
+        return self.replica_set_over(HostsEtcd(self.cluster, self.credentials, self.dirs,
+                                               self.run_id, self.spawn, self.placement))
 
     def start_recorder(self, path: Path, backfill: bool = False) -> None:
         self.remote_paths[str(path)] = path.name
@@ -310,3 +281,47 @@ class HostsMission(Mission):
         from swarm.runtime.faults.nemesis import Nemesis
 
         self.nemesis = Nemesis(self.schedule, ClusterFaultHost(self), self.args.realtime)
+
+
+class HostsEtcd:
+    """A cluster's etcd (``swarm.runtime.replicas.EtcdLayout``): a member on every host with
+    the etcd role, at its address (its data in the run directory there; etcd/J is the J-th),
+    each under the keeper like every service; TLS when the run is secure."""
+
+    wait_s = 30.0  # (over ssh)
+
+    def __init__(self, cluster, credentials, dirs: dict, run_id: str, spawn, placement):
+        self.c, self.credentials, self.dirs, self.run_id = cluster, credentials, dirs, run_id
+        self.spawn, self.placement = spawn, placement
+
+    def cluster(self):
+        from dataclasses import astuple
+
+        from swarm.runtime.etcd import Cluster, Member
+
+        c, creds = self.c, self.credentials
+        return Cluster(None, members=[
+            Member(f"{self.dirs[h.name]}/etcd", f"e{j}", h.address, c.etcd_ports,
+                   tls=astuple(creds.etcd_member_tls(j)) if creds else None,
+                   client_tls=self.tls_here())
+            for j, h in enumerate(c.etcd_hosts, 1)], token=self.run_id[:60])
+
+    def spawn_member(self, j: int, member) -> None:
+        member.proc = self.spawn(f"etcd-{j}", "etcd", "--", *member.args()).proc
+
+    def url(self, etcd, r: int) -> str:
+        return etcd.url
+
+    def client_tls(self, r: int):
+        from dataclasses import astuple
+
+        if self.credentials is None:
+            return None
+        return astuple(self.credentials.etcd_client_tls(f"fusion-{r}",
+                                                        self.placement(f"fusion-{r}")))
+
+    def tls_here(self):
+        from dataclasses import astuple
+
+        return None if self.credentials is None else astuple(
+            self.credentials.etcd_client_tls("launcher"))

@@ -10,22 +10,19 @@ of a dead fusion or recorder) is ``swarm.runtime.supervisor.Supervisor``, the fa
 from __future__ import annotations
 
 import json
-import math
 import signal
 import sys
 import time
 from pathlib import Path
 
-from swarm.kernel.errors import SwarmError
 from swarm.kernel.messages import check_run_id
-from swarm.runtime.ending import MissionEnd
-from swarm.runtime.replicas import ReplicaSet
+from swarm.runtime.ending import Ending
 from swarm.runtime.run_files import RunFiles
 from swarm.runtime.run_metrics import LiveMetrics
 from swarm.runtime.run_options import check_options, run_options
 from swarm.runtime.run_specs import programs_of
 from swarm.runtime.run_summary import summarize
-from swarm.runtime.uav_start import UavStart
+from swarm.runtime.uav_start import start_uavs
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -35,14 +32,16 @@ def keeps_journal(name: str) -> bool:
     return name.startswith(("uav-", "fusion"))
 
 
-class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
+class Mission:
     """One mission's processes on this machine (or against --connect), from claiming its
-    files to its summary. ``progress(title, total, enabled)`` is a context manager giving an
+    files to its summary, made of components: its metrics (``live``), its fusion replicas
+    (``replica_set``, with replicas), its end (``ending``). ``progress(title, total, enabled)`` is a context manager giving an
     ``advance(step, info=)`` (the command layer's progress bar); ``viewer(launcher, run_id,
     say)`` starts a viewer beside the run (``--view``)."""
 
     def __init__(self, args, scenario, progress, viewer=None):
-        from swarm.kernel.messages import Keys, Sender
+        from swarm.kernel.keys import Keys
+        from swarm.kernel.messages import Sender
         from swarm.runtime.launcher import new_run_id
 
         self.args = args
@@ -82,7 +81,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
 
             self.schedule = load_schedule(args, self.sc)
         self.replicas = getattr(args, "fusion_replicas", 1) or 1
-        self.etcd = None  # with replicas: the run's etcd member (swarm.runtime.etcd)
+        self.replica_set = None  # with replicas: them and their etcd (swarm.runtime.replicas)
+        self.ending = None  # once connected: the mission's end (swarm.runtime.ending)
+        self.live = LiveMetrics(self.run_id, getattr(args, "metrics", None), self.human)
         self.truth = None
         self.first_step_s = None
         self.interrupted = False
@@ -103,7 +104,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
                 self.connect()  # an unreachable router: exit 2, nothing written
             self.write_run_files()
             self.announce()
-            self.serve_metrics()
+            self.live.serve()
             if self.schedule is not None:
                 self.prepare_faults()
             if not self.args.connect:
@@ -111,15 +112,17 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
                 self.connect()
             self.start_recorder(self.mcap_path)
             self.watch.wait_prefix("recorder/", 30.0, self.log_path)
-            self.watch_metrics()
+            self.live.watch(self.watch, self.session, self.keys.recorder_status)
             if self.viewer is not None:
                 self.viewer(self.launcher, self.run_id,
                             lambda text: print(text, file=self.human, flush=True))
             self.publish_truth()
-            self.start_uavs()
+            start_uavs(self.sc.uavs.count, spawn=self.spawn, uav_args=self.specs.uav,
+                       launcher=self.launcher, watch=self.watch, supervisor=self.supervisor,
+                       log_path=self.log_path, fork=getattr(self.args, "fork_uavs", False))
             self.start_fusion()
             self.follow_mission()
-            self.wind_down()
+            self.goodbyes_due = self.ending.wind_down(self.nemesis)
         except KeyboardInterrupt as exc:
             self.interrupted = True
             self.exit_code = getattr(exc, "exit_code", 130)
@@ -161,8 +164,8 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
             configs.pop("_pki")
             self.launcher.configs = configs
             self.own_config = configs["launcher"]
-        if self.supervisor is not None:  # connected first (--connect): it supervises these
-            self.supervisor.launcher = self.launcher
+        if self.supervisor is not None:  # connected first (--connect): these are its children
+            self.supervisor.launcher = self.ending.launcher = self.launcher
 
     def make_specs(self, write):
         """The role specs of this run's UAVs and fusion, written by ``write``."""
@@ -269,6 +272,9 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
         self.journal, self.me = self.voice.journal, self.voice.me  # (what ending counts)
         self.watch = BusWatch(self.session, self.keys, check=self.supervisor.check_fatal,
                               journal=self.journal)
+        self.ending = Ending(launcher=self.launcher, supervisor=self.supervisor,
+                             voice=self.voice, watch=self.watch, session=self.session,
+                             keys=self.keys, run_id=self.run_id)
 
     def step_now(self) -> int:
         est = self.watch.last_estimate if self.watch is not None else None
@@ -315,52 +321,46 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
 
     def start_fusion(self) -> None:
         if self.replicas > 1:
-            self.start_replicas()
+            self.replica_set = self.make_replica_set()
+            self.replica_set.start()
             return
         self.spawn("fusion", *self.specs.fusion(expect=self.sc.uavs.count))
+
+    def make_replica_set(self):
+        """The replicas over this machine's etcd (a cluster's: its hosts')."""
+        from swarm.runtime.replicas import LocalEtcd
+
+        return self.replica_set_over(LocalEtcd(
+            self.out / f".{self.run_id}.etcd", getattr(self.args, "etcd_members", 1) or 1,
+            self.replicas, self.launcher, self.log_path, self.lab))
+
+    def replica_set_over(self, layout):
+        from swarm.runtime.replicas import ReplicaSet
+
+        return ReplicaSet(
+            self.replicas, layout, lease_ttl=self.args.lease_ttl, launcher=self.launcher,
+            spawn=self.spawn, event=self.event, is_final=lambda: self.watch.final,
+            fusion_args=lambda name, resume, replica: self.specs.fusion(
+                name, expect=self.sc.uavs.count, resume=resume, replica=replica),
+            run_id=self.run_id, log_path=self.log_path)
 
     def restart_fusion(self) -> None:
         self.spawn("fusion", *self.specs.fusion(resume=True))
 
     def follow_mission(self) -> None:
-        """Until the final estimate: supervise, show progress, fail on a stalled mission."""
-        a = self.args
-        with self.progress(f"run {self.run_id}", total=self.sc.run.steps,
-                           enabled=not a.quiet) as advance:
-            last_progress = time.monotonic()
-            last_step = -1
-            while not self.watch.final:
-                self.watch.pump(0.1)
-                if self.supervisor.tend():
-                    last_progress = time.monotonic()
-                if self.replicas > 1:
-                    self.tend_replicas()
-                if self.nemesis is not None:
-                    self.drive_nemesis()
-                est = self.watch.last_estimate
-                if est and est.get("step", 0) != last_step:
-                    last_step = est["step"]
-                    last_progress = time.monotonic()
-                    if self.nemesis is not None:
-                        self.nemesis.on_estimate(last_step)
-                    if last_step >= 1 and self.first_step_s is None:
-                        self.first_step_s = time.perf_counter() - self.t_start
-                    err = math.dist(est["estimate"], self.truth)
-                    advance(last_step, info=f"members {len(est.get('members', []))}  "
-                                            f"error {err:8.1f} m")
-                if time.monotonic() - last_progress > max(60.0, 3 * a.deadline):
-                    raise SwarmError(f"no progress for {time.monotonic() - last_progress:.0f} s "
-                                     f"at step {last_step}; see {self.log_path}")
+        """Until the final estimate (``swarm.runtime.follow``)."""
+        from swarm.runtime.follow import follow
 
-    def drive_nemesis(self) -> None:
-        """Barriers the fusion waits at, the schedule's clock, real time's t0."""
-        n = self.nemesis
-        while self.watch.barriers:
-            n.on_barrier(self.watch.barriers.pop(0))
-        est = self.watch.last_estimate
-        if n.t0 is None and est and self.args.realtime and est.get("t0_wall"):
-            n.t0 = float(est["t0_wall"])
-        n.tick()
+        a = self.args
+        tend = [self.supervisor.tend, *([self.replica_set.tend] if self.replica_set else [])]
+        follow(self.watch, tend, self.nemesis, progress=self.progress(
+            f"run {self.run_id}", total=self.sc.run.steps, enabled=not a.quiet),
+            truth=self.truth, stall_s=max(60.0, 3 * a.deadline), realtime=a.realtime,
+            log_path=self.log_path, first_step=self.first_step)
+
+    def first_step(self) -> None:
+        if self.first_step_s is None:
+            self.first_step_s = time.perf_counter() - self.t_start
 
     def shutdown(self) -> None:
         """Heal what is still open, stop every child, remove the namespaces; the guardian is
@@ -371,7 +371,7 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
             signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
         if self.nemesis is not None:
             self.nemesis.heal_all()
-        self.stop_probe()
+        self.live.stop_probe()
         if self.watch is not None:
             self.watch.close()
         if self.session is not None:
@@ -380,8 +380,8 @@ class Mission(ReplicaSet, MissionEnd, UavStart, LiveMetrics):
             self.launcher.shutdown()
         if self.lab is not None:
             self.lab.close()
-        if self.etcd is not None:
-            self.etcd.stop()
+        if self.replica_set is not None:
+            self.replica_set.stop()
         shutil.rmtree(self.journal_dir, ignore_errors=True)
         shutil.rmtree(self.spec_dir, ignore_errors=True)
         if self.schedule is not None:

@@ -1,6 +1,6 @@
-"""A run's live metrics (``swarm run --metrics HOST:PORT``), a ``Mission`` part: served from
-the run's announcement until the command has printed its summary, fed by the bus watch (the
-fusion's estimates, everyone's events) and by the recorder's status, asked every second.
+"""A run's live metrics (``swarm run --metrics HOST:PORT``), a ``Mission`` component: served
+from the run's announcement until the command has printed its summary, fed by the bus watch
+(the fusion's estimates, everyone's events) and by the recorder's status, asked every second.
 What each metric means: ``logs.live_metrics``."""
 
 from __future__ import annotations
@@ -33,34 +33,36 @@ class RecorderProbe:
 
 
 class LiveMetrics:
-    """The metrics half of ``swarm.runtime.mission.Mission`` (its args, run id, session,
-    watch and keys)."""
+    """A run's metrics server (``--metrics HOST:PORT``, None: none), a ``Mission``
+    component: ``human`` is where it says its address."""
 
-    metrics = served = probe = None
+    def __init__(self, run_id: str, address: str | None, human):
+        self.run_id, self.address, self.human = run_id, address, human
+        self.metrics = self.served = self.probe = None
 
-    def serve_metrics(self) -> None:
-        """--metrics: the server up (checked by the command; one line if taken since)."""
-        address = getattr(self.args, "metrics", None)
-        if not address:
+    def serve(self) -> None:
+        """The server up (checked by the command; one line if taken since)."""
+        if not self.address:
             return
         from logs.live_metrics import RunMetrics, Served
         from swarm.kernel.errors import UsageError
 
         self.metrics = RunMetrics(self.run_id)
-        host, _, port = address.rpartition(":")
+        host, _, port = self.address.rpartition(":")
         try:
             self.served = Served(self.metrics.registry, host, int(port))
         except OSError as exc:
-            raise UsageError(f"--metrics {address}: {exc.strerror or exc}") from None
-        print(f"metrics: http://{address}/metrics (Prometheus; run=\"{self.run_id}\")",
+            raise UsageError(f"--metrics {self.address}: {exc.strerror or exc}") from None
+        print(f"metrics: http://{self.address}/metrics (Prometheus; run=\"{self.run_id}\")",
               file=self.human, flush=True)
 
-    def watch_metrics(self) -> None:
-        """Once the recorder is up: the watch feeds the metrics, the probe asks it."""
+    def watch(self, watch, session, status_key: str) -> None:
+        """Once the recorder is up: the bus ``watch`` feeds the metrics, the probe asks the
+        recorder's status on ``session``."""
         if self.metrics is None:
             return
-        self.watch.feed(self.metrics)
-        self.probe = RecorderProbe(self.session, self.keys.recorder_status, self.metrics)
+        watch.feed(self.metrics)
+        self.probe = RecorderProbe(session, status_key, self.metrics)
 
     def stop_probe(self) -> None:
         """Before the session closes."""
@@ -68,7 +70,7 @@ class LiveMetrics:
             self.probe.stop()
             self.probe = None
 
-    def close_metrics(self) -> None:
+    def close(self) -> None:
         """At the command's end (after its summary: the loss report's count is served)."""
         self.stop_probe()
         if self.served is not None:

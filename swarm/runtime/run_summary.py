@@ -103,8 +103,8 @@ def summarize(mission) -> dict:
     summary = run_summary(pieces, mission.sc, mission.args, wall, mission.first_step_s,
                           mission.interrupted, mission.goodbyes_due, rec=rec)
     summary["security"] = security_of(mission.args, mission.log_path)
-    if getattr(mission, "metrics", None) is not None:  # (--metrics: served until the end)
-        mission.metrics.set_lost(summary["lost"])
+    if mission.live.metrics is not None:  # (--metrics: served until the end)
+        mission.live.metrics.set_lost(summary["lost"])
     if not mission.args.no_report:
         from logs.run_report import report_recording
 

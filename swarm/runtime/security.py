@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm.kernel.files import write_atomic
-from swarm.kernel.messages import Keys
+from swarm.kernel.keys import Keys
 
 DEFAULT_PERMISSION = "deny"
 LOCAL_ROLES = ("router", "fusion", "recorder", "launcher")  # a local run's fixed identities

@@ -135,7 +135,7 @@ class Viewer:
         layout = json.loads((Path(__file__).with_name("foxglove_layout.json")).read_text())
         run = self.view.run_id
         if run is not None:
-            from swarm.kernel.messages import Keys
+            from swarm.kernel.keys import Keys
 
             for panel, cfg in layout.get("configById", {}).items():
                 if panel.startswith("RawMessages!"):
@@ -285,7 +285,8 @@ def played_messages(messages, run_id: str) -> list[tuple[str, bytes, int]]:
     """What Foxglove is played of a recording's ``messages`` (in time order): the run's bus
     messages of a known kind and the recorded ``/viz`` channels."""
     from logs.foxglove import LOG_TOPIC, SCENE_TOPIC
-    from swarm.kernel.messages import Keys, kind_of_key
+    from swarm.kernel.keys import Keys
+    from swarm.kernel.messages import kind_of_key
 
     return [(m.topic, m.data, m.log_time) for m in messages
             if m.topic in (SCENE_TOPIC, LOG_TOPIC) or (
@@ -298,7 +299,7 @@ def listen(config, viewer: Viewer, run_id: str | None, tap=None):
     import zenoh
 
     from swarm.kernel.bus import open_session
-    from swarm.kernel.messages import Keys
+    from swarm.kernel.keys import Keys
 
     session = open_session(config)
     keys = Keys.of_runs(run_id)

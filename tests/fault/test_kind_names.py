@@ -23,6 +23,7 @@ NOT_THE_KIND = {
     ("fusion/gate.py", "duplicate"): "a reason the gate refuses a sample",
     ("swarm/runtime/faults/inject.py", "duplicate"): "an input inject forges (the gate's)",
     ("fusion/service.py", "late"): "the fusion's event: a sample missed the deadline",
+    ("swarm/kernel/events.py", "late"): "that event's declared detail",
     ("logs/foxglove.py", "late"): "that event's kind",
     ("logs/timeline.py", "late"): "that event's mark",
     ("swarm/kernel/stdio.py", "stop"): "a message of the stdio protocol",

@@ -12,7 +12,7 @@ import json
 import math
 import time
 
-from swarm.kernel.messages import Keys
+from swarm.kernel.keys import Keys
 
 FORGED_SEQ = 10**7  # forged sequence numbers start here: never one a real UAV reaches
 STALE_WAYPOINT = "stale_waypoint"  # a fusion's order of an older term (not the gate's)
