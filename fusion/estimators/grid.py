@@ -32,8 +32,11 @@ class GridEstimator(Estimator):
         return cls(scenario.channel, scenario.area)
 
     def __init__(self, channel, area, size: int = 64, support_nats: float = 30.0,
-                 storage=None):
+                 storage=None, add_loglik=None):
         self._ch = channel
+        # adds the samples' log-likelihood to the cells: numpy's, or (fusion.batch) the same
+        # floats compiled
+        self._add_loglik = add_loglik or add_grid_loglik
         self._center = np.asarray(area.center_m, float)
         self._radius = float(area.radius_m)
         self._size = int(size)
@@ -70,8 +73,8 @@ class GridEstimator(Estimator):
         """Lay the grid on ``box`` and evaluate the exact log-posterior on it."""
         self._logp[:] = self._lay(box)
         if self._hist_pos:
-            self._logp += grid_loglik(self._xs, self._ys, np.concatenate(self._hist_pos),
-                                      np.concatenate(self._hist_rss), self._ch)
+            self._add_loglik(self._logp, self._xs, self._ys, np.concatenate(self._hist_pos),
+                             np.concatenate(self._hist_rss), self._ch)
 
     def zoom(self) -> None:
         """Shrink the box onto the posterior's support while it fills under half of it."""
@@ -101,7 +104,7 @@ class GridEstimator(Estimator):
         if len(positions) == 0:
             return
         rss = np.asarray(rss, float).reshape(-1)
-        self._logp += grid_loglik(self._xs, self._ys, positions, rss, self._ch)
+        self._add_loglik(self._logp, self._xs, self._ys, positions, rss, self._ch)
         self.remember(positions, rss)
         self.zoom()
 
@@ -127,6 +130,11 @@ class GridEstimator(Estimator):
     @property
     def box(self) -> tuple[float, float, float, float]:
         return self._box
+
+
+def add_grid_loglik(logp, xs, ys, positions, rss, channel) -> None:
+    """logp (n*n,) += ``grid_loglik`` of samples at ``positions`` (m, 2) on the grid xs, ys."""
+    logp += grid_loglik(xs, ys, positions, rss, channel)
 
 
 def grid_loglik(xs, ys, positions, rss, channel) -> np.ndarray:
@@ -179,8 +187,14 @@ def grid_moments(logp, xs, ys, cellvar):
     at the end: the same numbers to rounding as 4096 x 2 products, a fraction of the memory
     traffic. The same code serves one filter and a batch of them.
     """
+    return weighted_moments(np.exp(logp - np.max(logp, axis=-1, keepdims=True)), xs, ys,
+                            cellvar)
+
+
+def weighted_moments(weights, xs, ys, cellvar):
+    """``grid_moments`` from the unnormalised weights exp(logp - max) (..., n*n)."""
     n = xs.shape[-1]
-    w = np.exp(logp - np.max(logp, axis=-1, keepdims=True)).reshape(logp.shape[:-1] + (n, n))
+    w = weights.reshape(weights.shape[:-1] + (n, n))
     wy = np.sum(w, axis=-1)  # marginal over y: the row sums
     wx = np.sum(w, axis=-2)
     total = np.sum(wy, axis=-1)

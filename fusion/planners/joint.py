@@ -77,10 +77,15 @@ def joint_grid_best(req: PlanRequest, objective: FimObjective, count: int) -> np
     return joint_best(req, cands, terms=terms)
 
 
+def exhaustive_count(max_turn_rad: float, step_deg: float = 1.0) -> int:
+    """Headings per UAV on the exhaustive joint grid: the turn window ``step_deg`` apart."""
+    return int(round(2 * math.degrees(max_turn_rad) / step_deg)) + 1
+
+
 def plan_exhaustive(req: PlanRequest, step_deg: float = 1.0) -> np.ndarray:
     """The det-FIM optimum on the joint grid of headings ``step_deg`` apart (reference)."""
     n = len(req.positions)
     if n > JOINT_MAX_UAVS:
         raise ValueError(f"exhaustive planning is limited to N <= {JOINT_MAX_UAVS} UAVs")
-    count = int(round(2 * math.degrees(req.limits.max_turn_rad) / step_deg)) + 1
-    return joint_grid_best(req, FimObjective(req), count)
+    return joint_grid_best(req, FimObjective(req), exhaustive_count(req.limits.max_turn_rad,
+                                                                    step_deg))
