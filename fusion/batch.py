@@ -1,24 +1,31 @@
-"""The fusion engine of R independent missions at once: grid filters and the fim planner as
-array programs over runs (the Monte Carlo fast path).
+"""The fusion engine of R independent missions at once: grid filters and the fim planner
+over runs (the Monte Carlo fast path), their inner loops compiled.
 
-Every operation is the one the single-run code applies, elementwise, with an extra leading
-run axis, so each run's estimates and headings are bit for bit those of ``GridEstimator``
-and ``plan_fim`` (tests/test_batch.py checks it). What is data dependent and rare (a grid
-zoom, the fine joint grid when distance limits bind) runs through the single-run code for
-the runs that need it. The planner part covers N <= 3 (``plan_fim``'s joint-start regime);
-larger swarms take the one-run-at-a-time path.
+Every operation is the one the single-run code applies, the same floats in the same order,
+so each run's estimates and headings are bit for bit those of ``GridEstimator`` and
+``plan_fim`` (tests/test_batch.py checks it): the grids' likelihood, weights and zoom test
+(``estimators.grid_compiled``) and the planner's candidates, joint choice and coordinate
+ascent (``batch_kernels``) are numba loops over runs that repeat numpy's arithmetic. Where
+their floats rest on the C library (log10, exp, cos, sin) a check at first use decides, and
+numpy runs instead on a machine where they differ. A zoom rebuilds its grid through the
+single-run code (with the compiled likelihood); the exhaustive joint grid of the runs whose
+distance limits bind is the joint choice on a finer grid. The planner part covers N <= 3
+(``plan_fim``'s joint-start regime); larger swarms take the one-run-at-a-time path.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fusion.estimators.grid import GridEstimator, grid_loglik, grid_moments
+from fusion import batch_kernels
+from fusion.estimators import grid_compiled
+from fusion.estimators.grid import GridEstimator, grid_loglik, grid_moments, weighted_moments
 from fusion.fim import rank_one_entries, sym_terms
 from fusion.planners.base import Limits, PlanRequest
-from fusion.planners.constraints import (VIOLATION_TOL, margin_violation, pick_least_violating,
-                                         selection_violation, turn_window)
-from fusion.planners.joint import plan_exhaustive
+from fusion.planners.constraints import (HARD_WEIGHT, VIOLATION_TOL, margin_violation,
+                                         safety_margin, turn_window)
+from fusion.planners.joint import exhaustive_count
+from swarm.kernel.channel import LN10
 
 BATCH_MAX_UAVS = 3
 
@@ -35,28 +42,44 @@ class GridBatch:
         self.xs = np.empty((runs, size))
         self.ys = np.empty((runs, size))
         self.cellvar = np.empty((runs, 2))
+        # the compiled kernels where they give numpy's floats on this machine (nearly always)
+        self.compiled = grid_compiled.exact()
+        add = grid_compiled.add_grid_loglik_compiled if self.compiled else None
         self.filters = [GridEstimator(channel, area, size, storage=(
-            self.logp[r], self.xs[r], self.ys[r], self.cellvar[r])) for r in range(runs)]
+            self.logp[r], self.xs[r], self.ys[r], self.cellvar[r]), add_loglik=add)
+            for r in range(runs)]
 
     def update(self, positions, rss) -> None:
         """One step's samples of every run: positions (R, m, 2), rss (R, m)."""
-        n, runs = self._n, len(self.filters)
-        xs, ys = self.xs, self.ys
-        for a in range(0, runs, self.BLOCK):
-            b = a + self.BLOCK
-            self.logp[a:b] += grid_loglik(xs[a:b], ys[a:b], positions[a:b], rss[a:b], self._ch)
+        if self.compiled:
+            grid_compiled.add_grid_loglik_runs(self.logp, self.xs, self.ys, positions, rss,
+                                               self._ch)
+        else:
+            for a in range(0, len(self.filters), self.BLOCK):
+                b = a + self.BLOCK
+                self.logp[a:b] += grid_loglik(self.xs[a:b], self.ys[a:b], positions[a:b],
+                                              rss[a:b], self._ch)
         for f, p, z in zip(self.filters, positions, rss):
             f.remember(p, z)
         # A filter zooms when its support fills less than half its box along an axis: check
         # all at once, let the (few) that do rebuild through the single-run code.
-        support = self.filters[0].support_nats
-        keep = (self.logp > np.max(self.logp, axis=1, keepdims=True) - support)
-        keep = keep.reshape(runs, n, n)
-        for r in np.flatnonzero(_may_zoom(keep.any(axis=2), n) | _may_zoom(keep.any(axis=1), n)):
+        for r in np.flatnonzero(self.zooming()):
             self.filters[r].zoom()
+
+    def zooming(self) -> np.ndarray:
+        """(R,) the filters whose ``zoom`` would do anything."""
+        n, support = self._n, self.filters[0].support_nats
+        if self.compiled:
+            return grid_compiled.zooming_runs(self.logp, n, support)
+        keep = (self.logp > np.max(self.logp, axis=1, keepdims=True) - support)
+        keep = keep.reshape(len(self.filters), n, n)
+        return _may_zoom(keep.any(axis=2), n) | _may_zoom(keep.any(axis=1), n)
 
     def moments(self):
         """(R, 2) estimates and (R, 2, 2) covariances, exactly as each filter reports them."""
+        if self.compiled:
+            return weighted_moments(grid_compiled.posterior_weights(self.logp), self.xs,
+                                    self.ys, self.cellvar)
         return grid_moments(self.logp, self.xs, self.ys, self.cellvar)
 
 
@@ -82,6 +105,12 @@ class BatchRequest:
         self.exponent, self.d0_m, self.sigma_db, self.limits = exponent, d0_m, sigma_db, limits
         self.prior = sym_terms(prior_information)
 
+    def rows(self, rows) -> "BatchRequest":
+        """The request of some runs only."""
+        return BatchRequest(self.positions[rows], self.headings[rows], self.estimate[rows],
+                            self.prior_information[rows], self.exponent, self.d0_m,
+                            self.sigma_db, self.limits)
+
     def one(self, r: int) -> PlanRequest:
         return PlanRequest(positions=self.positions[r], headings=self.headings[r],
                            estimate=self.estimate[r],
@@ -94,6 +123,11 @@ class BatchRequest:
         (x, y), (xx, xy, yy), each (R, N, M) (``next_positions`` and ``rank_one_terms``'
         floats)."""
         step = self.limits.step_m
+        if batch_kernels.exact():
+            return batch_kernels.candidate_terms(
+                self.positions, np.ascontiguousarray(headings), self.estimate, step,
+                -10.0 * self.exponent / LN10, self.d0_m * self.d0_m,
+                1.0 / (self.sigma_db * self.sigma_db))
         px = self.positions[:, :, None, 0] + step * np.cos(headings)
         py = self.positions[:, :, None, 1] + step * np.sin(headings)
         t = rank_one_entries(self.estimate[:, None, None, 0], self.estimate[:, None, None, 1],
@@ -101,83 +135,36 @@ class BatchRequest:
         return (px, py), t
 
 
+def _limits(limits: Limits) -> tuple:
+    """(r_min, r_max, r_min + margin, r_max - margin, HARD_WEIGHT): ``selection_violation``'s
+    constants, as it computes them."""
+    margin = safety_margin(limits)
+    return (limits.r_min_m, limits.r_max_m, limits.r_min_m + margin, limits.r_max_m - margin,
+            HARD_WEIGHT)
+
+
+def _chosen(cands, idx) -> np.ndarray:
+    """The headings (R, N) at chosen indices (R, N) of candidates (R, N, M)."""
+    return np.take_along_axis(cands, idx[:, :, None], axis=2)[:, :, 0]
+
+
 def _joint_grid_best(req: BatchRequest, count: int) -> np.ndarray:
-    """``planners.joint.joint_grid_best`` for every run: (R, N) headings (each information entry
-    as its own contiguous array, the same operations per combination)."""
-    runs, n = req.headings.shape
+    """``planners.joint.joint_grid_best`` for every run: (R, N) headings."""
     cands = turn_window(req.headings, req.limits.max_turn_rad, count)
-    (px, py), T = req.candidates(cands)
-
-    def along(j, arr):
-        shape = [runs] + [1] * n
-        shape[1 + j] = count
-        return arr.reshape(shape)
-
-    total = [req.prior[:, e].reshape((runs,) + (1,) * n) for e in range(3)]
-    for j in range(n):
-        total = [total[e] + along(j, T[e][:, j]) for e in range(3)]
-    score = total[0] * total[2] - total[1] * total[1]
-    viol = np.zeros((runs,) + (count,) * n)
-    for a in range(n):
-        for b in range(a + 1, n):
-            ex = px[:, a, :, None] - px[:, b, None, :]
-            ey = py[:, a, :, None] - py[:, b, None, :]
-            d = np.sqrt(ex * ex + ey * ey)  # np.linalg.norm's floats
-            shape = [runs] + [1] * n
-            shape[1 + a] = count
-            shape[1 + b] = count
-            viol = viol + selection_violation(d, req.limits).reshape(shape)
-    score = np.broadcast_to(score, viol.shape)
-    flat = pick_least_violating(viol.reshape(runs, -1), score.reshape(runs, -1))
-    idx = np.unravel_index(flat, (count,) * n)
-    return np.stack([cands[np.arange(runs), j, idx[j]] for j in range(n)], axis=1)
+    (px, py), (txx, txy, tyy) = req.candidates(cands)
+    idx = batch_kernels.joint_choice(px, py, txx, txy, tyy, req.prior, *_limits(req.limits),
+                                     VIOLATION_TOL)
+    return _chosen(cands, idx)
 
 
 def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> np.ndarray:
-    """``planners.ascent.sequential_ascent`` for every run. A run whose sweep changed nothing is
-    at a fixed point, where the single-run code stops: later sweeps leave it out."""
-    lim = req.limits
-    runs, n = headings.shape
+    """``planners.ascent.sequential_ascent`` for every run (a run stops at the sweep that
+    changes nothing, as the single-run code does)."""
     C = np.concatenate([headings[:, :, None], cands], axis=2)
-    (Px, Py), (Txx, Txy, Tyy) = req.candidates(C)
-    idx = np.zeros((runs, n), dtype=int)
-    others = [np.array([o for o in range(n) if o != j], dtype=int) for j in range(n)]
-    act = np.arange(runs)
-    for _ in range(sweeps):
-        if not len(act):
-            break
-        ia = idx[act]
-        axx, axy, ayy, ax, ay = Txx[act], Txy[act], Tyy[act], Px[act], Py[act]
-        pxx, pxy, pyy = req.prior[act, 0], req.prior[act, 1], req.prior[act, 2]
-        ra = np.arange(len(act))
-        changed = np.zeros(len(act), bool)
-        for j in range(n):
-            o = others[j]
-            at = (ra[:, None], o[None, :], ia[:, o])  # the others' chosen candidates
-            bxx = (pxx + np.sum(axx[at], axis=1))[:, None]
-            bxy = (pxy + np.sum(axy[at], axis=1))[:, None]
-            byy = (pyy + np.sum(ayy[at], axis=1))[:, None]
-            sxy = bxy + axy[:, j]
-            score = (bxx + axx[:, j]) * (byy + ayy[:, j]) - sxy * sxy
-            viol = None  # summed over the others in order, as np.sum does for a few terms
-            for q in o:
-                cq = ia[:, q]
-                v = selection_violation(np.hypot(ax[:, j] - ax[ra, q, cq][:, None],
-                                                 ay[:, j] - ay[ra, q, cq][:, None]), lim)
-                viol = v if viol is None else viol + v
-            if viol is None:
-                viol = np.zeros(score.shape)
-            k = pick_least_violating(viol, score)
-            i = ia[:, j]
-            vk, vi, sk, si = viol[ra, k], viol[ra, i], score[ra, k], score[ra, i]
-            move = (k != i) & ((vk < vi - VIOLATION_TOL) |
-                               ((vk <= vi + VIOLATION_TOL) & (sk > si)))
-            ia[move, j] = k[move]
-            changed |= move
-        idx[act] = ia
-        act = act[changed]
-    rr = np.arange(runs)[:, None]
-    return C[rr, np.arange(n)[None, :], idx]
+    (px, py), (txx, txy, tyy) = req.candidates(C)
+    idx = batch_kernels.sequential_ascent(px, py, txx, txy, tyy, req.prior,
+                                          *_limits(req.limits), VIOLATION_TOL, sweeps)
+    return _chosen(C, idx)
 
 
 def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
@@ -187,8 +174,9 @@ def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> 
         raise ValueError(f"the batched planner covers N <= {BATCH_MAX_UAVS} UAVs")
     phi = req.limits.max_turn_rad
     start = _joint_grid_best(req, 9)
-    for r in np.flatnonzero(margin_violation(req.positions, start, req.limits) > 0):
-        start[r] = plan_exhaustive(req.one(r))  # distance limits bind: the fine joint grid
+    bind = np.flatnonzero(margin_violation(req.positions, start, req.limits) > 0)
+    if len(bind):  # distance limits bind: plan_exhaustive's fine joint grid, for those runs
+        start[bind] = _joint_grid_best(req.rows(bind), exhaustive_count(phi))
     h = _sequential_ascent(req, turn_window(req.headings, phi, grid_count), start)
     lo, hi = req.headings - phi, req.headings + phi
     width = 2 * phi / (grid_count - 1)

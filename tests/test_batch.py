@@ -61,3 +61,121 @@ def test_batched_planner_equals_plan_fim_on_random_problems(seed, n, tight):
     got = plan_fim_batch(batch)
     for r, h in zip(reqs, got):
         assert np.array_equal(h, plan_fim(r))
+
+
+# -- the compiled kernels repeat numpy's floats ---------------------------------------------
+def _bits(a):
+    return np.asarray(a).view(np.uint32 if np.asarray(a).dtype == np.float32 else np.uint64)
+
+
+def _needs_exact_grid():
+    from fusion.estimators import grid_compiled
+
+    if not grid_compiled.exact():
+        pytest.skip("this machine's float32 log10 / exp are not glibc's: the batch uses numpy")
+    return grid_compiled
+
+
+def test_log10f_replica_is_numpys_float32_log10():
+    """Two whole binades, a stride through every positive normal float32, the cases where
+    log10f_from_one applies (x >= 1): numpy's bits (0 mismatches over every positive float32
+    were found once, in ~40 s; this is the quick form)."""
+    g = _needs_exact_grid()
+    whole = np.concatenate([np.arange(0x3f800000, 0x40000000, dtype=np.uint32),
+                            np.arange(0x49800000, 0x4a000000, dtype=np.uint32)])
+    stride = np.arange(0x00800000, 0x7f800000, 997, dtype=np.uint32)
+    for bits in (whole, stride):
+        x = bits.view(np.float32)
+        for from_one in (False, True):
+            v = x[x >= 1.0] if from_one else x
+            out = np.empty_like(v)
+            g.log10f_array(v, out, from_one)
+            assert np.array_equal(_bits(out), _bits(np.log10(v))), from_one
+
+
+@pytest.mark.parametrize("d0_m", [10.0, 0.5])
+def test_compiled_loglik_equals_numpy_on_random_grids(d0_m):
+    """-inf rows and cells (the disc), samples on a cell centre (clamped at d0), histories
+    of 1 to 300 samples (several float32 chunks), d0 above and below 1 m."""
+    from fusion.estimators.grid import add_grid_loglik
+    from swarm.kernel.scenario import Channel
+
+    g = _needs_exact_grid()
+    ch = Channel(d0_m=d0_m)
+    rng = np.random.default_rng(int(d0_m * 10))
+    for trial in range(25):
+        m = int(rng.integers(1, 300))
+        scale = rng.uniform(0.01, 1.0) * (7000.0 if d0_m > 1 else 50.0)
+        xs = rng.uniform(-1, 1) * scale + np.linspace(-scale, scale, 64)
+        ys = rng.uniform(-1, 1) * scale + np.linspace(-scale, scale, 64)
+        pos = rng.uniform(-2 * scale, 2 * scale, (m, 2))
+        pos[0] = (xs[int(rng.integers(64))], ys[int(rng.integers(64))])
+        rss = rng.uniform(-100.0, 20.0, m)
+        d2 = (ys[:, None] ** 2 + xs[None, :] ** 2).ravel()
+        prior = np.where(d2 <= rng.uniform(0.3, 1.5) * scale ** 2, 0.0, -np.inf)
+        want, got = prior.copy(), prior.copy()
+        add_grid_loglik(want, xs, ys, pos, rss, ch)
+        g.add_grid_loglik_compiled(got, xs, ys, pos, rss, ch)
+        assert np.array_equal(_bits(got), _bits(want)), trial
+        runs_want = np.stack([want, want])
+        runs_got = np.stack([prior, prior])
+        g.add_grid_loglik_runs(runs_got, np.stack([xs, xs]), np.stack([ys, ys]),
+                               np.stack([pos, pos]), np.stack([rss, rss]), ch)
+        assert np.array_equal(_bits(runs_got), _bits(runs_want))
+
+
+def test_compiled_weights_and_zoom_test_equal_numpys(monkeypatch):
+    from fusion.batch import GridBatch
+    from swarm.kernel.scenario import Area, Channel
+
+    g = _needs_exact_grid()
+    rng = np.random.default_rng(3)
+    logp = -rng.exponential(200.0, (40, 64 * 64))
+    logp[:, :300] = -np.inf
+    logp[5, :] = -rng.uniform(0.0, 2.0, 64 * 64)  # support everywhere: no zoom
+    logp[7, :] = -1e4
+    logp[7, 64 * 20 + 30] = -5.0  # one cell: zooms
+    want = np.exp(logp - np.max(logp, axis=-1, keepdims=True))
+    assert np.array_equal(_bits(g.posterior_weights(logp)), _bits(want))
+    compiled = GridBatch(Channel(), Area(), 40)
+    monkeypatch.setattr(g, "exact", lambda: False)
+    plain = GridBatch(Channel(), Area(), 40)
+    assert compiled.compiled and not plain.compiled
+    compiled.logp[:], plain.logp[:] = logp, logp
+    zooming = plain.zooming()
+    assert np.array_equal(compiled.zooming(), zooming)
+    assert not zooming[5] and zooming[7]
+
+
+def test_compiled_candidates_equal_numpys(monkeypatch):
+    from fusion import batch_kernels
+
+    if not batch_kernels.exact():
+        pytest.skip("this machine's cos / sin are not the C library's: the batch uses numpy")
+    rng = np.random.default_rng(4)
+    reqs = [random_request(rng, 3) for _ in range(6)]
+    req = BatchRequest(np.stack([r.positions for r in reqs]),
+                       np.stack([r.headings for r in reqs]),
+                       np.stack([r.estimate for r in reqs]),
+                       np.stack([r.prior_information for r in reqs]), 3.0, 10.0, 3.0, LIM)
+    req.estimate[0] = req.positions[0, 1] + LIM.step_m * np.array([1.0, 0.0])  # inside d0
+    heads = req.headings[:, :, None] + rng.uniform(-40.0, 40.0, (6, 3, 50))
+    heads[0, 1, 0] = req.headings[0, 1] - req.headings[0, 1]  # reaches the estimate
+    got = req.candidates(heads)
+    monkeypatch.setattr(batch_kernels, "exact", lambda: False)  # numpy, as where they differ
+    want = req.candidates(heads)
+    for a, b in zip((*got[0], *got[1]), (*want[0], *want[1])):
+        assert np.array_equal(_bits(a), _bits(b))
+
+
+def test_batched_missions_equal_single_runs_where_the_kernels_would_differ(monkeypatch):
+    """A machine whose log10 / exp / cos are not glibc's runs the batch on numpy: still the
+    single runs' floats."""
+    from fusion import batch_kernels
+    from fusion.estimators import grid_compiled
+
+    monkeypatch.setattr(grid_compiled, "exact", lambda: False)
+    monkeypatch.setattr(batch_kernels, "exact", lambda: False)
+    sc = with_overrides(Scenario(), uavs=3, steps=25, seed=5)
+    for b, seed in zip(run_missions(sc, [5, 6, 7], keep_positions=True), [5, 6, 7]):
+        assert b.trace() == run_mission(sc, "grid", "fim", seed).trace()

@@ -1,0 +1,315 @@
+"""The grid filter's log-likelihood and posterior weights compiled (numba), bit for bit the
+numpy code of ``fusion.estimators.grid``: the Monte Carlo path (``fusion.batch``) updates and
+rebuilds its grids with these.
+
+``grid_loglik``'s floats, per cell and sample: the offsets x - u in float64 rounded to
+float32 and squared, the two squares added, clamped at d0^2, log10, plus q, squared; summed
+in float32 over up to 64 samples in sample order (numpy reduces a non-contiguous axis by
+adding whole planes one after the other), each such sum added in float64, times a constant,
+added to the log-posterior. ``add_loglik`` does those operations in that order, cell by
+cell, and leaves out the rows whose log-posterior is -inf throughout (outside the disc: -inf
+plus any finite number is -inf). Always clamping is the same floats as numpy's clamping only when
+some cell may need it: without it every d^2 is already at least d0^2.
+
+One operation is not numpy's own: float32 log10, which numpy leaves to the C library on
+x86-64 below AVX-512. glibc's log10f is fdlibm's wrapper around the table-driven logf of
+Arm's optimized-routines (MIT licence); ``log10f`` repeats it operation by operation for
+positive normal floats (0 mismatches over every positive float32 against glibc 2.36 with
+and without FMA), as a loop the compiler vectorises where the library call is not.
+``posterior_weights`` is ``exp(logp - max)`` through the C library's exp, as numpy's float64
+exp below AVX-512. Another C library or numpy's AVX-512 loops give other bits: ``exact()``
+checks at first use that these kernels reproduce numpy on this machine, and the batch uses
+numpy where they do not.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+# logf's table (x = 2^k z, z near c_i: log x = log1p(z / c_i - 1) + log c_i + k ln 2):
+# 1 / c_i and log c_i, i = 0..15, its ln 2 and polynomial, as in optimized-routines' logf_data.c
+LOGF_INVC = np.array([float.fromhex(h) for h in (
+    "0x1.661ec79f8f3bep+0", "0x1.571ed4aaf883dp+0", "0x1.49539f0f010bp+0",
+    "0x1.3c995b0b80385p+0", "0x1.30d190c8864a5p+0", "0x1.25e227b0b8eap+0",
+    "0x1.1bb4a4a1a343fp+0", "0x1.12358f08ae5bap+0", "0x1.0953f419900a7p+0", "0x1p+0",
+    "0x1.e608cfd9a47acp-1", "0x1.ca4b31f026aap-1", "0x1.b2036576afce6p-1",
+    "0x1.9c2d163a1aa2dp-1", "0x1.886e6037841edp-1", "0x1.767dcf5534862p-1")])
+LOGF_LOGC = np.array([float.fromhex(h) for h in (
+    "-0x1.57bf7808caadep-2", "-0x1.2bef0a7c06ddbp-2", "-0x1.01eae7f513a67p-2",
+    "-0x1.b31d8a68224e9p-3", "-0x1.6574f0ac07758p-3", "-0x1.1aa2bc79c81p-3",
+    "-0x1.a4e76ce8c0e5ep-4", "-0x1.1973c5a611cccp-4", "-0x1.252f438e10c1ep-5", "0x0p+0",
+    "0x1.aa5aa5df25984p-5", "0x1.c5e53aa362eb4p-4", "0x1.526e57720db08p-3",
+    "0x1.bc2860d22477p-3", "0x1.1058bc8a07ee1p-2", "0x1.4043057b6ee09p-2")])
+LOGF_LN2 = float.fromhex("0x1.62e42fefa39efp-1")
+LOGF_A0 = float.fromhex("-0x1.00ea348b88334p-2")
+LOGF_A1 = float.fromhex("0x1.5575b0be00b6ap-2")
+LOGF_A2 = float.fromhex("-0x1.ffffef20a4123p-2")
+# fdlibm's log10f: log10 x = y log10(2) + log(m) / ln 10, log10(2) split in two floats
+IVLN10 = np.float32(4.3429449201e-01)  # 0x3ede5bd9
+LOG10_2HI = np.float32(3.0102920532e-01)  # 0x3e9a2080
+LOG10_2LO = np.float32(7.9034151668e-07)  # 0x355427db
+CHUNK = 64  # samples per float32 sum, as grid_loglik
+U32, I32 = np.uint32, np.int32
+
+
+@intrinsic
+def float_bits(typingctx, x):
+    """The bits of a float32 as a uint32 (a reinterpretation, no conversion)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.uint32(types.float32), codegen
+
+
+@intrinsic
+def float_from_bits(typingctx, u):
+    """The float32 whose bits are the uint32 ``u``."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.FloatType())
+    return types.float32(types.uint32), codegen
+
+
+@njit(inline="always")
+def log10f(x):
+    """glibc's float32 log10 of a positive normal float32 ``x``, bit for bit.
+
+    x = 2^e m: fdlibm's log10f takes m in [1, 2) (k = e) or [0.5, 1) (e < 0), then
+    log10 x = (log(m) / ln 10 + y lo) + y hi, y = k in float32; logf(m) is Arm's:
+    m = 2^k' z, z within a sixteenth-octave of c_i, r = z / c_i - 1 in double,
+    log m = (y0 + r) + r^2 (A1 r + A2 + A0 r^2), y0 = log c_i + k' ln 2, rounded to float.
+    """
+    hx = float_bits(x)
+    e = I32(hx >> U32(23))
+    neg = I32(e < 127)
+    y = np.float32(I32(e - I32(127) + neg))
+    ix = U32((hx & U32(0x007fffff)) | U32(U32(0x7f - neg) << U32(23)))
+    tmp = U32(ix - U32(0x3f330000))
+    i = I32(U32(tmp >> U32(19)) & U32(15))
+    k = I32(I32(tmp) >> I32(23))
+    z = np.float64(float_from_bits(U32(ix - U32(tmp & U32(0xff800000)))))
+    r = z * LOGF_INVC[i] - 1.0
+    y0 = LOGF_LOGC[i] + np.float64(k) * LOGF_LN2
+    r2 = r * r
+    p = LOGF_A1 * r + LOGF_A2
+    p = LOGF_A0 * r2 + p
+    log_m = np.float32(p * r2 + (y0 + r))
+    return (IVLN10 * log_m + y * LOG10_2LO) + y * LOG10_2HI
+
+
+# x >= 1 (every clamped d^2 when d0 >= 1 m): m = x / 2^k in [1, 2), and the table's entry
+# and k' (0 or 1) are bits 19..23 of the offset bits, so one 32-entry lookup gives both
+# 1 / c_i and y0 = log c_i + k' ln 2 (that sum precomputed is the same rounding)
+LOGF_INVC_FROM_ONE = np.concatenate([LOGF_INVC, LOGF_INVC])
+LOGF_Y0_FROM_ONE = np.concatenate([LOGF_LOGC + 0.0 * LOGF_LN2, LOGF_LOGC + 1.0 * LOGF_LN2])
+
+
+@njit(inline="always")
+def log10f_from_one(x):
+    """``log10f`` of a finite float32 x >= 1, in fewer operations (no branch on x < 1)."""
+    hx = float_bits(x)
+    y = np.float32(I32(I32(hx >> U32(23)) - I32(127)))
+    ix = U32((hx & U32(0x007fffff)) | U32(0x3f800000))
+    tmp = U32(ix - U32(0x3f330000))
+    t = I32(U32(tmp >> U32(19)) & U32(31))
+    z = np.float64(float_from_bits(U32(ix - U32(tmp & U32(0xff800000)))))
+    r = z * LOGF_INVC_FROM_ONE[t] - 1.0
+    r2 = r * r
+    p = LOGF_A1 * r + LOGF_A2
+    p = LOGF_A0 * r2 + p
+    log_m = np.float32(p * r2 + (LOGF_Y0_FROM_ONE[t] + r))
+    return (IVLN10 * log_m + y * LOG10_2LO) + y * LOG10_2HI
+
+
+@njit(cache=True, nogil=True)
+def log10f_array(x, out, from_one):
+    """``log10f`` (``from_one``: ``log10f_from_one``) of every element (the check against
+    numpy's float32 log10)."""
+    for k in range(x.size):
+        out[k] = log10f_from_one(x[k]) if from_one else log10f(x[k])
+
+
+@njit(inline="always")
+def square_offsets(cells, points, out):
+    """out (m, n): float32 squares of float32(cell - point), grid_loglik's dx^2 (or dy^2)."""
+    for s in range(points.size):
+        for i in range(cells.size):
+            a = np.float32(cells[i] - points[s])
+            out[s, i] = a * a
+
+
+@njit(inline="always")
+def finite_rows(logp, n):
+    """[first, last + 1) of the rows of a grid (n*n,) that hold a cell above -inf."""
+    lo, hi = 0, n
+    while lo < hi and np.max(logp[lo * n:(lo + 1) * n]) == -np.inf:
+        lo += 1
+    while hi > lo and np.max(logp[(hi - 1) * n:hi * n]) == -np.inf:
+        hi -= 1
+    return lo, hi
+
+
+@njit(inline="always")
+def sample_term(dx2, dy2, q, d0sq, from_one):
+    """(log10 max(dy2 + dx2, d0sq) + q)^2 in float32: one cell, one sample."""
+    t = (log10f_from_one(max(dy2 + dx2, d0sq)) if from_one else
+         log10f(max(dy2 + dx2, d0sq))) + q
+    return t * t
+
+
+@njit(inline="always")
+def add_sample_terms(part, dx2, dy2, q, s0, s1, j, d0sq, from_one):
+    """part (n,) += the terms of samples s0..s1-1 along row j, in sample order (two samples
+    a pass: half the loads and stores of ``part``, the same sums)."""
+    s = s0
+    while s + 1 < s1:
+        ra, rb, da, db, qa, qb = dx2[s], dx2[s + 1], dy2[s, j], dy2[s + 1, j], q[s], q[s + 1]
+        for i in range(part.size):
+            part[i] = ((part[i] + sample_term(ra[i], da, qa, d0sq, from_one))
+                       + sample_term(rb[i], db, qb, d0sq, from_one))
+        s += 2
+    if s < s1:
+        ra, da, qa = dx2[s], dy2[s, j], q[s]
+        for i in range(part.size):
+            part[i] += sample_term(ra[i], da, qa, d0sq, from_one)
+
+
+@njit(cache=True, nogil=True)
+def add_loglik(logp, xs, ys, px, py, q, d0sq, scale):
+    """logp (n*n,) += grid_loglik of the samples at (px, py) (m,) with offsets q (m,)
+    (float32), d0sq = float32(d0^2), scale = -0.5 (5 lambda / sigma)^2, on the grid of cell
+    centres xs, ys (n,) (rows of constant y); rows all -inf left as they are."""
+    n, m = xs.size, q.size
+    dx2 = np.empty((m, n), np.float32)
+    dy2 = np.empty((m, n), np.float32)
+    square_offsets(xs, px, dx2)
+    square_offsets(ys, py, dy2)
+    part = np.empty(n, np.float32)
+    total = np.empty(n)
+    lo, hi = finite_rows(logp, n)
+    from_one = d0sq >= 1.0  # (every clamped d^2 is then at least 1)
+    for j in range(lo, hi):
+        total[:] = 0.0
+        for c0 in range(0, m, CHUNK):
+            part[:] = 0.0
+            add_sample_terms(part, dx2, dy2, q, c0, min(c0 + CHUNK, m), j, d0sq, from_one)
+            for i in range(n):
+                total[i] += np.float64(part[i])
+        for i in range(n):
+            logp[j * n + i] += total[i] * scale
+
+
+@njit(cache=True, nogil=True)
+def add_loglik_runs(logp, xs, ys, px, py, q, d0sq, scale):
+    """``add_loglik`` for every run: logp (R, n*n), xs, ys (R, n), px, py, q (R, m)."""
+    for r in range(logp.shape[0]):
+        add_loglik(logp[r], xs[r], ys[r], px[r], py[r], q[r], d0sq, scale)
+
+
+@njit(cache=True, nogil=True)
+def posterior_weights(logp):
+    """exp(logp - max(logp)) along the last axis: (R, n*n), as grid_moments' weights."""
+    out = np.empty_like(logp)
+    for r in range(logp.shape[0]):
+        top = np.max(logp[r])
+        for c in range(logp.shape[1]):
+            out[r, c] = math.exp(logp[r, c] - top)
+    return out
+
+
+@njit(inline="always")
+def may_zoom(mask, n):
+    """The support ``mask`` (n,) of one axis, padded by a cell as ``GridEstimator.zoom`` pads
+    it, spans at most half the axis (there is a support)."""
+    first, last = -1, -1
+    for i in range(n):
+        if mask[i]:
+            last = i
+            if first < 0:
+                first = i
+    return first >= 0 and (min(last + 2, n) - max(first - 1, 0)) * 2 <= n
+
+
+@njit(cache=True, nogil=True)
+def zooming_runs(logp, n, support):
+    """(R,) the grids (R, n*n) whose ``zoom`` would do anything: whose cells within
+    ``support`` nats of their best span at most half the grid along an axis."""
+    out = np.zeros(logp.shape[0], np.bool_)
+    rows, cols = np.empty(n, np.bool_), np.empty(n, np.bool_)
+    for r in range(logp.shape[0]):
+        floor = np.max(logp[r]) - support
+        rows[:] = False
+        cols[:] = False
+        for j in range(n):
+            for i in range(n):
+                if logp[r, j * n + i] > floor:
+                    rows[j] = True
+                    cols[i] = True
+        out[r] = may_zoom(rows, n) or may_zoom(cols, n)
+    return out
+
+
+def loglik_constants(rss, channel):
+    """(q (..., m) float32, float32(d0^2), scale): grid_loglik's per-sample offsets
+    q = (rss - Pt + PL0) / (5 lambda) - log10 d0^2 and its factor -0.5 (5 lambda / sigma)^2,
+    in its floats."""
+    c = 5.0 * channel.path_loss_exponent
+    d0sq = channel.d0_m * channel.d0_m
+    q = (np.asarray(rss, float) - (channel.pt_dbm - channel.pl0_db)) / c - math.log10(d0sq)
+    return q.astype(np.float32), np.float32(d0sq), -0.5 * (c / channel.sigma_db) ** 2
+
+
+def probe_floats() -> np.ndarray:
+    """Float32 values across every binade a clamped d^2 can take and every logf table
+    interval, with random mantissas: where a different log10f would show."""
+    rng = np.random.default_rng(20260101)
+    lo, hi = np.float32(1e-4).view(np.uint32), np.float32(1e30).view(np.uint32)
+    return rng.integers(lo, hi, 1 << 16, dtype=np.uint32).view(np.float32)
+
+
+@lru_cache(maxsize=1)
+def exact() -> bool:
+    """These kernels give numpy's bits on this machine: log10f and the weights' exp on
+    probe values, and a grid's log-likelihood (clamped samples, two sample chunks)."""
+    from fusion.estimators.grid import grid_loglik
+    from swarm.kernel.scenario import Channel
+
+    x = probe_floats()
+    got = np.empty_like(x)
+    for from_one in (False, True):
+        v = x[x >= 1.0] if from_one else x
+        log10f_array(v, got[:v.size], from_one)
+        if not np.array_equal(got[:v.size].view(np.uint32), np.log10(v).view(np.uint32)):
+            return False
+    d = -np.geomspace(1e-300, 800.0, 4096)[None, :]
+    want = np.exp(d - np.max(d, axis=-1, keepdims=True))
+    if not np.array_equal(posterior_weights(d).view(np.int64), want.view(np.int64)):
+        return False
+    rng = np.random.default_rng(7)
+    ch = Channel()
+    xs, ys = np.linspace(-3000.0, 3000.0, 64), np.linspace(-2000.0, 4000.0, 64)
+    pos = np.concatenate([rng.uniform(-5000.0, 5000.0, (99, 2)), [[xs[3], ys[5]]]])
+    rss = rng.uniform(-90.0, -20.0, 100)
+    want = np.zeros(64 * 64) + grid_loglik(xs, ys, pos, rss, ch)
+    logp = np.zeros(64 * 64)
+    add_loglik(logp, xs, ys, pos[:, 0].copy(), pos[:, 1].copy(), *loglik_constants(rss, ch))
+    return bool(np.array_equal(logp.view(np.int64), want.view(np.int64)))
+
+
+def add_grid_loglik_compiled(logp, xs, ys, positions, rss, channel) -> None:
+    """``grid.add_grid_loglik`` compiled: the same floats (see the module doc)."""
+    pos = np.asarray(positions, float).reshape(-1, 2)
+    add_loglik(logp, xs, ys, np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]),
+               *loglik_constants(rss, channel))
+
+
+def add_grid_loglik_runs(logp, xs, ys, positions, rss, channel) -> None:
+    """``add_grid_loglik_compiled`` for every run: logp (R, n*n), xs, ys (R, n), positions
+    (R, m, 2), rss (R, m)."""
+    pos = np.asarray(positions, float)
+    add_loglik_runs(logp, xs, ys, np.ascontiguousarray(pos[..., 0]),
+                    np.ascontiguousarray(pos[..., 1]), *loglik_constants(rss, channel))
