@@ -168,6 +168,28 @@ def test_compiled_candidates_equal_numpys(monkeypatch):
         assert np.array_equal(_bits(a), _bits(b))
 
 
+def test_compiled_kinematics_equal_follow():
+    """Feasible commands, turns past the limit, waypoints off the heading."""
+    from agents.kinematics import follow
+    from agents.kinematics_compiled import CLIPPED, UNDECIDED, follow_all
+
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(-5000.0, 5000.0, (50, 3, 2))
+    head = rng.uniform(-20.0, 20.0, (50, 3))
+    cmd = head + rng.uniform(-1.5, 1.5, (50, 3)) * LIM.max_turn_rad
+    wp = pos + LIM.step_m * np.stack([np.cos(cmd), np.sin(cmd)], axis=-1)
+    wp[::4] += rng.uniform(-1.0, 1.0, wp[::4].shape)
+    new_pos, new_head, outcome = pos.copy(), head.copy(), np.empty((50, 3), np.int8)
+    follow_all(new_pos, new_head, wp, cmd, LIM.step_m, LIM.max_turn_rad, outcome)
+    assert not np.any(outcome == UNDECIDED) and np.any(outcome == CLIPPED)
+    for r in range(50):
+        for a in range(3):
+            p, h, problem = follow(tuple(pos[r, a]), float(head[r, a]), tuple(wp[r, a]),
+                                   float(cmd[r, a]), LIM.step_m, LIM.max_turn_rad)
+            assert (tuple(new_pos[r, a]), new_head[r, a]) == (p, h)
+            assert (outcome[r, a] == CLIPPED) == (problem is not None)
+
+
 def test_batched_missions_equal_single_runs_where_the_kernels_would_differ(monkeypatch):
     """A machine whose log10 / exp / cos are not glibc's runs the batch on numpy: still the
     single runs' floats."""

@@ -2,9 +2,9 @@
 
 ``run_missions(scenario, seeds)`` returns, for each seed, the ``MissionResult`` that
 ``run_mission`` returns for it, bit for bit: the same sensor draws, the batched grid filters
-and fim planner of ``fusion.batch``, the same kinematics. It covers what the paper's Monte
-Carlo needs (the default grid estimator with the fim planner, N <= 3); anything else runs
-one mission at a time.
+and fim planner of ``fusion.batch``, the same kinematics (compiled:
+``agents.kinematics_compiled``). It covers what the paper's Monte Carlo needs (the default
+grid estimator with the fim planner, N <= 3); anything else runs one mission at a time.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.kinematics import follow
+from agents.kinematics_compiled import CLIPPED, FEASIBLE, UNDECIDED, follow_all
 from fusion.batch import BATCH_MAX_UAVS, BatchRequest, GridBatch, plan_fim_batch
 from fusion.fim import accumulate, inverse_2x2, trace_of_inverse
 from fusion.metrics import MissionResult, mission_result, pcrlb_prior
@@ -51,7 +52,7 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
     noise = np.stack([np.stack([noise_series(s, j, steps, ch.sigma_db) for j in ids])
                       for s in seeds])  # (R, N, K)
     positions_log: list[list[dict]] = [[] for _ in range(runs)]
-    clipped = [0] * runs
+    clipped = np.zeros(runs, dtype=int)
     for i in range(steps):
         k = i + 1
         rss = rss_mean(truth[:, None, :], pos, ch.pt_dbm, ch.pl0_db, ch.d0_m,
@@ -68,17 +69,25 @@ def run_missions(scenario, seeds, keep_positions: bool = False,
         prior = inverse_2x2(cov[i])
         h = plan_fim_batch(BatchRequest(pos, head, est[i], prior, model.path_loss_exponent,
                                         model.d0_m, model.sigma_db, limits))
-        wp = next_positions(pos, h, limits.step_m)
-        for r in range(runs):
-            for a in range(len(ids)):
-                new_pos, new_head, problem = follow(
-                    (float(pos[r, a, 0]), float(pos[r, a, 1])), float(head[r, a]),
-                    (float(wp[r, a, 0]), float(wp[r, a, 1])), float(h[r, a]),
-                    limits.step_m, limits.max_turn_rad)
-                clipped[r] += problem is not None
-                pos[r, a], head[r, a] = new_pos, new_head
+        clipped += fly(pos, head, np.ascontiguousarray(h), limits)
         if on_step is not None:
             on_step(k)
     return [mission_result(seed, truth[r], est[:, r].copy(), cov[:, r].copy(),
-                           pcrlb[:, r].copy(), positions_log[r], clipped[r])
+                           pcrlb[:, r].copy(), positions_log[r], int(clipped[r]))
             for r, seed in enumerate(seeds)]
+
+
+def fly(pos, head, headings, limits: Limits) -> np.ndarray:
+    """Every UAV (R, N) flies one step along its planned heading, as ``follow`` flies it
+    (positions (R, N, 2) and headings updated in place); (R,) clipped commands per run."""
+    wp = next_positions(pos, headings, limits.step_m)
+    outcome = np.empty(headings.shape, np.int8)
+    follow_all(pos, head, wp, headings, limits.step_m, limits.max_turn_rad, outcome)
+    for r, a in np.argwhere(outcome == UNDECIDED):  # (a waypoint at the tolerance: rare)
+        new_pos, new_head, problem = follow(
+            (float(pos[r, a, 0]), float(pos[r, a, 1])), float(head[r, a]),
+            (float(wp[r, a, 0]), float(wp[r, a, 1])), float(headings[r, a]),
+            limits.step_m, limits.max_turn_rad)
+        pos[r, a], head[r, a] = new_pos, new_head
+        outcome[r, a] = CLIPPED if problem is not None else FEASIBLE
+    return np.sum(outcome == CLIPPED, axis=1)
