@@ -134,12 +134,18 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @pytest.mark.parametrize("whole_group", [False, True])
 def test_sim_interrupted_exits_130_and_leaves_no_worker(whole_group):
-    """Ctrl-C (the terminal signals the whole group) or SIGINT to the command alone."""
+    """Ctrl-C (the terminal signals the whole group) or SIGINT to the command alone, while
+    one mission at a time runs on worker processes (the straight planner)."""
     p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "sim", "--runs", "2000",
-                          "--steps", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
+                          "--steps", "100", "--planner", "straight"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, start_new_session=True)
     try:
         end = time.monotonic() + 60
         while len(_children(p.pid)) < 2 and time.monotonic() < end:
@@ -162,3 +168,26 @@ def test_sim_interrupted_exits_130_and_leaves_no_worker(whole_group):
     while any(Path(f"/proc/{w}").exists() for w in workers) and time.monotonic() < end:
         time.sleep(0.1)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]
+
+
+def test_batched_sim_interrupted_exits_130_at_once():
+    """The batched Monte Carlo runs on threads: Ctrl-C ends the batches under way at their
+    next step, not when they would have finished."""
+    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "sim", "--runs", "2000",
+                          "--steps", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    try:
+        end = time.monotonic() + 60
+        while _cpu_seconds(p.pid) < 4.0 and time.monotonic() < end:  # batches under way
+            time.sleep(0.1)
+        t = time.monotonic()
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+        took = time.monotonic() - t
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130
+    assert err.decode().strip().splitlines()[-1] == "swarm sim: interrupted"
+    assert took < 5.0, f"{took:.1f} s from Ctrl-C to exit (a 256-run batch takes seconds)"

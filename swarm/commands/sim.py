@@ -53,7 +53,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--runs", type=positive_int, default=1, metavar="R",
                    help="Monte Carlo runs (seeds seed..seed+R-1)")
     p.add_argument("--workers", type=positive_int, metavar="W",
-                   help="worker processes (default: one per core)")
+                   help="Monte Carlo workers: threads for the batched grid + fim case, "
+                        "processes otherwise (default: one per core)")
     p.add_argument("--trace", action="store_true", help="add the per-step trace (single run)")
     p.add_argument("--save", metavar="FILE.json", help="also write the result (with trace) here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

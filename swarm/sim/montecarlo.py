@@ -2,6 +2,11 @@
 
 Run r uses seed ``seed + r``, so any run can be reproduced alone. Results come back in seed
 order whatever the scheduling, so statistics are deterministic.
+
+The batched path runs its batches on threads of this process: its time is in compiled
+kernels that release the GIL, and a thread starts at once where a spawned interpreter takes
+~0.4 s to import numpy and the fusion (a third of a 100-run Monte Carlo). One mission at a
+time is Python and numpy throughout, so those run on spawned processes.
 """
 
 from __future__ import annotations
@@ -18,21 +23,11 @@ def _run_one(args) -> MissionResult:
     return run_mission(scenario, estimator, planner, seed, keep_positions=keep)
 
 
-_PROGRESS_QUEUE = None  # set in pool workers: batched missions report every step there
-
-
-def _set_progress_queue(queue) -> None:
-    global _PROGRESS_QUEUE
-    _PROGRESS_QUEUE = queue
-
-
-def _run_batch(args, on_steps=None) -> list[MissionResult]:
-    """A batch of missions; ``on_steps(n)`` (or the pool's queue) hears of every step."""
+def _run_batch(args, on_steps) -> list[MissionResult]:
+    """A batch of missions; ``on_steps(n)`` hears of every step (n: the batch's runs)."""
     scenario, seeds, keep = args
-    queue = _PROGRESS_QUEUE
-    tell = on_steps or (queue.put if queue is not None else None)
-    on_step = None if tell is None else (lambda k: tell(len(seeds)))
-    return run_missions(scenario, seeds, keep_positions=keep, on_step=on_step)
+    return run_missions(scenario, seeds, keep_positions=keep,
+                        on_step=lambda k: on_steps(len(seeds)))
 
 
 BATCH_CHUNK = 256  # most runs per batched task: amortises Python, bounds memory
@@ -41,13 +36,13 @@ BATCH_CHUNK = 256  # most runs per batched task: amortises Python, bounds memory
 def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int | None = None,
                 progress=None, keep_positions: bool = False,
                 batched: bool | None = None) -> list[MissionResult]:
-    """``runs`` missions with seeds seed, seed+1, ...; on every core (spawned workers).
+    """``runs`` missions with seeds seed, seed+1, ...; on every core.
 
     The paper's case (grid + fim, N <= 3) runs as batches of missions advanced together
-    (``swarm.sim.batch``, bit for bit the same results); ``batched=False`` forces one
-    mission at a time. Results come back in seed order whatever the scheduling, so
-    statistics are deterministic. ``progress(done)`` is called with the runs done so far
-    (fractional while batches are under way).
+    (``swarm.sim.batch``, bit for bit the same results), one thread per core;
+    ``batched=False`` forces one mission at a time. Results come back in seed order whatever
+    the scheduling, so statistics are deterministic. ``progress(done)`` is called (from this
+    thread) with the runs done so far (fractional while batches are under way).
     """
     import os
 
@@ -66,8 +61,10 @@ def monte_carlo(scenario, estimator: str, planner: str, runs: int, workers: int 
         for job in jobs:
             tally.collect(_run_batch(job, tally.stepped) if batched else _run_one(job))
             tally.report()
+    elif batched:
+        run_on_threads(jobs, workers, tally)
     else:
-        run_in_pool(jobs, _run_batch if batched else _run_one, workers, tally)
+        run_in_pool(jobs, _run_one, workers, tally)
     return tally.results
 
 
@@ -76,10 +73,13 @@ class Tally:
     batches are under way) the steps advanced, a step of a batch of c runs counting c."""
 
     def __init__(self, runs: int, steps: int, base_seed: int, progress=None):
+        import threading
+
         self.runs, self.steps, self.base, self.progress = runs, steps, base_seed, progress
         self.results: list = [None] * runs
         self.finished = 0
         self.run_steps = 0
+        self._lock = threading.Lock()  # batches on threads count their steps here
 
     def collect(self, out) -> None:
         for res in out if isinstance(out, list) else [out]:
@@ -90,29 +90,58 @@ class Tally:
         self.run_steps += n
         self.report()
 
+    def count_steps(self, n: int) -> None:
+        """``stepped`` from another thread: counted, reported by the thread that waits."""
+        with self._lock:
+            self.run_steps += n
+
     def report(self) -> None:
         if self.progress:
             self.progress(max(self.finished,
                               min(self.run_steps / max(self.steps, 1), self.runs)))
 
 
+class Stopped(Exception):
+    """The thread that waits for the batches gave up on them (an error, Ctrl-C)."""
+
+
+def run_on_threads(jobs, workers: int, tally: Tally) -> None:
+    """Batches on ``workers`` threads of this process, progress reported from this one.
+    When it stops waiting (an error, Ctrl-C), the batches under way end at their next step
+    and those not started never start."""
+    import threading
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    stop = threading.Event()
+
+    def stepped(n: int) -> None:
+        if stop.is_set():
+            raise Stopped
+        tally.count_steps(n)
+
+    with ThreadPoolExecutor(min(workers, len(jobs)), thread_name_prefix="montecarlo") as pool:
+        pending = {pool.submit(_run_batch, job, stepped) for job in jobs}
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for job in done:
+                    tally.collect(job.result())  # a batch's exception surfaces here
+                tally.report()
+        finally:
+            stop.set()
+            for job in pending:
+                job.cancel()
+
+
 def run_in_pool(jobs, work, workers: int, tally: Tally) -> None:
     """``work(job)`` for every job on spawned worker processes, progress as they go."""
     import multiprocessing as mp
-    import queue as queue_mod
 
     ctx = mp.get_context("spawn")
-    steps_queue = ctx.Queue()
-    with ctx.Pool(min(workers, len(jobs)), initializer=_set_progress_queue,
-                  initargs=(steps_queue,)) as pool:
+    with ctx.Pool(min(workers, len(jobs))) as pool:
         pending = [pool.apply_async(work, (job,)) for job in jobs]
         while pending:
-            try:
-                tally.run_steps += steps_queue.get(timeout=0.2)
-                while True:
-                    tally.run_steps += steps_queue.get_nowait()
-            except queue_mod.Empty:
-                pass
+            pending[0].wait(0.2)
             still = []
             for job in pending:
                 if job.ready():
