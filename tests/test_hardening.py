@@ -388,12 +388,15 @@ def test_values_that_pass_types_but_not_physics_exit_2(tmp_path, toml, field):
     one_error_line(cli("sim", "--scenario", str(f), "--quiet"), 2, field)
 
 
+WIDE = str(Path(__file__).parent / "data" / "wide-swarm.toml")  # thousands of UAVs fit r_max
+
+
 @pytest.mark.parametrize("args,text", [
-    (["sim", "--uavs", "10000"], "GB of memory"),
+    (["sim", "--uavs", "10000", "--scenario", WIDE], "GB of memory"),
     (["sim", "--workers", "4096"], "cores"),
     (["sim", "--planner", "exhaustive", "--uavs", "5"], "at most 3 UAVs"),
     (["run", "--planner", "exhaustive", "--uavs", "5"], "at most 3 UAVs"),
-    (["run", "--uavs", "5000"], "GB of memory"),
+    (["run", "--uavs", "5000", "--scenario", WIDE], "GB of memory"),
 ])
 def test_sizes_are_checked_up_front(args, text):
     t = time.monotonic()

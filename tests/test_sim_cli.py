@@ -108,6 +108,63 @@ def test_scenario_overrides_and_more_uav_rule():
     assert from_dict({"uavs": {"count": 1}}).uavs.count == 1
 
 
+def pair_distances(sc) -> np.ndarray:
+    pts = np.array(list(sc.start_positions().values()))
+    a, b = np.triu_indices(len(pts), 1)
+    return np.linalg.norm(pts[a] - pts[b], axis=-1)
+
+
+@pytest.mark.parametrize("n,r_max_m", [(4, None), (10, None), (100, None), (1000, 60000.0),
+                                       (3000, 100000.0), (1000, 48000.0)])
+def test_uavs_past_the_listed_starts_start_where_every_limit_holds(n, r_max_m):
+    """Every pair at least r_min + 2 v T + 100 m apart and the swarm at most r_max - (2 v T
+    + 100 m) across: no heading breaks a limit in the first step (the paper's limits up to
+    100 UAVs; r_max as large as the swarm needs past that, 48 km just above what the
+    refusal of 1000 on the paper's limits asks for)."""
+    base = Scenario() if r_max_m is None else from_dict({"uavs": {"r_max_m": r_max_m}})
+    sc = with_overrides(base, uavs=n)
+    u = sc.uavs
+    margin = 2 * u.step_m + 100.0
+    d = pair_distances(sc)
+    assert d.min() >= u.r_min_m + margin - 1e-6
+    assert d.max() <= u.r_max_m - margin
+    assert [sc.start_positions()[j] for j in (1, 2, 3)] == list(u.starts_m)
+
+
+def test_the_lattice_keeps_set_columns_and_centres_without_listed_starts():
+    sc = from_dict({"uavs": {"count": 12, "lattice_columns": 3, "starts_m": []},
+                    "area": {"center_m": [500.0, -200.0]}})
+    pts = np.array(list(sc.start_positions().values()))
+    assert len(set(pts[:, 0])) == 3 and len(set(pts[:, 1])) == 4  # 3 to a row, 4 rows
+    assert np.allclose(pts.mean(axis=0), [500.0, -200.0])
+    spacing = max(1000.0, sc.uavs.r_min_m + 2 * sc.uavs.step_m + 100.0)
+    assert np.isclose(pair_distances(sc).min(), spacing)
+
+
+def test_at_most_the_listed_starts_nothing_changes():
+    """N <= 3 starts where it always did, whatever r_max (no lattice, no refusal)."""
+    sc = from_dict({"uavs": {"count": 3, "r_max_m": 1500.0}})
+    assert list(sc.start_positions().values()) == list(sc.uavs.starts_m)
+
+
+@pytest.mark.parametrize("toml,field,fix", [
+    ("[uavs]\nr_max_m = 2000.0\n", "r_max_m", "set r_max_m to at least 46300"),
+    ("[uavs]\nr_max_m = 60000.0\nlattice_columns = 1\n", "lattice_columns",
+     "leave lattice_columns out"),
+])
+def test_a_swarm_no_lattice_fits_is_refused_in_one_line(tmp_path, toml, field, fix):
+    f = tmp_path / "s.toml"
+    f.write_text(toml)
+    p = run_cli("sim", "--uavs", "1000", "--scenario", str(f), "--steps", "1", "--quiet")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"uavs: {field} = " in lines[0] and fix in lines[0], lines
+    need = float(lines[0].rsplit("at least ", 1)[1].split()[0])
+    if field == "r_max_m":  # the value it asks for is enough
+        assert pair_distances(with_overrides(from_dict({"uavs": {"r_max_m": need}}),
+                                             uavs=1000)).max() <= need
+
+
 @pytest.mark.parametrize("args", [["uav", "--id", "0"], ["fusion", "--expect", "-1"],
                                   ["run", "--pace", "-1"], ["run", "--speed", "0"],
                                   ["run", "--deadline", "nan"], ["run", "--restarts", "-2"],

@@ -84,12 +84,15 @@ def type_text(t) -> str:
     return text or str(t).replace("typing.", "")
 
 
-def default_text(f) -> str:
-    """The default as a TOML value (what a file would say)."""
+def default_text(f, section: str = "") -> str:
+    """The default as a TOML value (what a file would say); an unset key of [truth] is the
+    same as in [channel], another one's meaning says what unset means."""
     from swarm.kernel.toml_files import literal
 
     if f.default is not msgspec.NODEFAULT:
-        return f"`{literal(f.default)}`" if f.default is not None else "(none: as [channel])"
+        if f.default is not None:
+            return f"`{literal(f.default)}`"
+        return "(unset: as [channel])" if section == "truth" else "(unset)"
     if f.default_factory is not msgspec.NODEFAULT:
         return f"`{literal(f.default_factory())}`"
     return "required"
@@ -111,7 +114,7 @@ def scenario_section(scenario_cls=None) -> list[str]:
         out += [f"### [{sec.name}]", "", doc, "", "| key | type | default | range, rule | "
                 "meaning |", "|---|---|---|---|---|"]
         for f in msgspec.structs.fields(cls):
-            out.append(f"| `{f.name}` | `{cell(type_text(f.type))}` | {cell(default_text(f))} | "
+            out.append(f"| `{f.name}` | `{cell(type_text(f.type))}` | {cell(default_text(f, sec.name))} | "
                        f"{cell('; '.join(rules.get(f.name, [])))} | "
                        f"{cell(comments.get(f.name, ''))} |")
         other = [r for k, v in rules.items() if k not in cls.__struct_fields__ for r in v]

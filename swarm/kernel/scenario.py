@@ -4,10 +4,14 @@ A scenario is loaded from TOML (every key optional), then command-line overrides
 Validation is strict: an unknown key, a wrong type or an impossible value raises
 ``ScenarioError`` with one line naming the field, which the CLI turns into exit code 2.
 
-Rule for more UAVs than the paper's three: UAV 4, 5, ... start on a square lattice of
-``lattice_columns`` columns (10 unless set) whose first point is (3000, 1000) m, spacing
-``max(1000 m, r_min + 2 v T + 100 m)`` (outside the planners' safety margin, so no pair starts
-cornered), row by row towards +y.
+Rule for more UAVs than the listed starts (the paper's three unless ``starts_m`` is set): UAV
+4, 5, ... start on a lattice the distance limits hold with a step of flight to spare at both
+ends (``swarm.kernel.lattice``): spacing ``max(1000 m, r_min + 2 v T + 100 m)`` (shrunk
+towards ``r_min + 2 v T + 100 m`` if that is what fits), a near-square block unless
+``lattice_columns`` is set, beside the listed starts (its first column a spacing east of the
+easternmost), rows centred on them, the whole swarm at most ``r_max - (2 v T + 100 m)``
+across. A swarm no such lattice fits is refused, in one line naming r_max_m (or
+lattice_columns) and the value it needs.
 Every UAV starts heading towards the centre of the search area.
 """
 
@@ -18,7 +22,7 @@ from pathlib import Path
 
 import msgspec
 
-from swarm.kernel import toml_files
+from swarm.kernel import lattice, toml_files
 
 
 class ScenarioError(ValueError):
@@ -26,7 +30,6 @@ class ScenarioError(ValueError):
 
 
 PAPER_STARTS = ((2000.0, 3000.0), (1000.0, 4000.0), (1000.0, 2000.0))
-LATTICE_ORIGIN = (3000.0, 1000.0)
 
 
 def _require(ok: bool, field: str, what: str) -> None:
@@ -88,15 +91,16 @@ class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     period_s: float = 10.0  # T
     max_turn_deg: float = 40.0  # per step
     r_min_m: float = 100.0
+    # the whole swarm starts at most r_max_m - (2 v T + 100 m) across (see lattice_columns)
     r_max_m: float = 20000.0
-    # UAVs past the listed starts fill lattice rows this long (a 10-column strip of 1000 UAVs
-    # is 100 km long, beyond any r_max: a swarm that large wants ~32)
-    lattice_columns: int = 10
+    # UAVs past the listed starts to a lattice row; unset: ceil(sqrt(k)) for k of them, a
+    # near-square block (a row of 10 made 1000 UAVs a 100 km strip, beyond any r_max)
+    lattice_columns: int | None = None
 
     def __post_init__(self) -> None:
         _require(1 <= self.count <= 10000, "count", "must be between 1 and 10000")
-        _require(1 <= self.lattice_columns <= 1000, "lattice_columns",
-                 "must be between 1 and 1000")
+        _require(self.lattice_columns is None or 1 <= self.lattice_columns <= 1000,
+                 "lattice_columns", "must be between 1 and 1000")
         for p in self.starts_m:
             for v in p:
                 _in_range(v, -POSITION_LIMIT_M, POSITION_LIMIT_M, "starts_m",
@@ -110,6 +114,9 @@ class Uavs(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
         _in_range(self.r_min_m, 0.0, POSITION_LIMIT_M, "r_min_m", "metres")
         _in_range(self.r_max_m, 1.0, 2 * POSITION_LIMIT_M, "r_max_m", "metres")
         _require(self.r_min_m <= self.r_max_m, "r_min_m", "must be <= r_max_m")
+        too_wide = lattice.problem(self)  # the UAVs past the listed starts: no lattice fits
+        if too_wide:
+            raise ValueError(too_wide)
 
     @property
     def step_m(self) -> float:
@@ -255,11 +262,7 @@ def start_position(scenario: Scenario, uav_id: int) -> tuple[float, float]:
     starts = scenario.uavs.starts_m
     if uav_id <= len(starts):
         return tuple(float(v) for v in starts[uav_id - 1])
-    i = uav_id - len(starts) - 1
-    spacing = max(1000.0, scenario.uavs.r_min_m + 2.0 * scenario.uavs.step_m + 100.0)
-    columns = scenario.uavs.lattice_columns
-    return (LATTICE_ORIGIN[0] + spacing * (i % columns),
-            LATTICE_ORIGIN[1] + spacing * (i // columns))
+    return lattice.start(scenario.uavs, uav_id, tuple(scenario.area.center_m))
 
 
 def _error_line(exc: msgspec.ValidationError, source: str) -> str:
