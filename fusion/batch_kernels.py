@@ -8,7 +8,7 @@ Every candidate arrives as arrays (R, N, M): its waypoint (x, y) and its informa
 terms. The floats, as numpy forms them:
 
 - a pair's distance sqrt(dx^2 + dy^2) (joint choice: ``np.linalg.norm``) or hypot(dx, dy)
-  (ascent: ``np.hypot``, the C library's, called here too);
+  (ascent: ``np.hypot``, the C library's, called here too where the distance matters);
 - its ``selection_violation`` HARD (max(0, lo - d) + max(0, d - hi)) + (max(0, lo' - d) +
   max(0, d - hi')), (lo', hi') the limits moved in by the safety margin (numpy leaves out the
   r_max terms when no pair is near r_max: they are exact zeros then, the same floats);
@@ -146,13 +146,23 @@ def others_information(t, idx, j, n):
 
 
 @njit(inline="always")
+def hypot_violation(dx, dy, lo, hi, lo_in, hi_in, hard):
+    """``violation`` of the distance hypot(dx, dy): where the distance is clearly between
+    the margin's limits every term is an exact zero, so 0 without the library call."""
+    d2 = dx * dx + dy * dy
+    if lo_in * lo_in * (1.0 + 1e-9) < d2 < hi_in * hi_in * (1.0 - 1e-9):
+        return 0.0
+    return violation(math.hypot(dx, dy), lo, hi, lo_in, hi_in, hard)
+
+
+@njit(inline="always")
 def candidate_violation(px, py, idx, j, k, n, lo, hi, lo_in, hi_in, hard):
     """UAV j's candidate k against the others' chosen waypoints, summed in index order."""
     v = 0.0
     for o in range(n):
         if o != j:
-            d = math.hypot(px[j, k] - px[o, idx[o]], py[j, k] - py[o, idx[o]])
-            v += violation(d, lo, hi, lo_in, hi_in, hard)
+            v += hypot_violation(px[j, k] - px[o, idx[o]], py[j, k] - py[o, idx[o]], lo, hi,
+                                 lo_in, hi_in, hard)
     return v
 
 
