@@ -43,8 +43,8 @@ def _montecarlo(ax, rows) -> bool:
                   [r["loop_ms_per_run"], r["fast_ms_per_run"]], color=["grey", "tab:green"])
     ax.bar_label(bars, fmt="%.1f ms")
     ax.set(ylabel="ms per mission (N=3, 100 steps)",
-           title=f"Monte Carlo: {r['ratio']:.1f}x (target 10x), same statistics: "
-                 f"{r['same_statistics']}")
+           title=f"Monte Carlo: {r['ratio']:.1f}x (target {r['target'].split()[1]}x), same "
+                 f"statistics: {r['same_statistics']}")
     return True
 
 
