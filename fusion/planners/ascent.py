@@ -3,10 +3,12 @@ every UAV at once (large swarms, compiled: ``fusion.planners.sweeps``). Both tak
 headings (N, M) and a start (N,), and keep the least-violation rule of ``constraints``
 (violation first, then det, the incumbent winning ties).
 
-``fusion.batch`` runs the same sequential ascent with a leading run axis for the Monte Carlo;
-the live fusion keeps this single-run version because the batched code with R = 1 costs more
-per plan (1.07-1.43x for N = 3 over runs, e.g. 1.7 vs 1.3 ms: ``swarm bench --only
-planner``, row planner_batch_of_one_vs_single_N3); tests/test_batch.py keeps the two equal.
+``fusion.batch`` runs the same sequential ascent over runs for the Monte Carlo, compiled
+(``fusion.batch_kernels``); tests/test_batch.py keeps the two equal. Compiled, the batch of
+one run plans the same headings ~10x faster than this numpy version (0.5 vs 4.9 ms for N = 3
+on a loaded 2-core machine: ``swarm bench --only planner``, row
+planner_batch_of_one_vs_single_N3); the live fusion still plans with this one (using the
+batch there is left open).
 """
 
 from __future__ import annotations

@@ -98,12 +98,12 @@ def bench_planner(quick: bool):
                                reference_violates_less=int(sum(e > 1e-6 for e in excess)),
                                worst_violation_excess_m=float(max(excess))))
         if n == 3:
-            # the batched planner with one run vs the single-run one: why both exist
+            # the batched planner (compiled) with one run vs the single-run one (numpy)
             t_b1 = np.median([timeit(lambda r=r: plan_batch_of_one(r), 1 if quick else 3)
                               for r in reqs])
             rows.append(result("planner_batch_of_one_vs_single_N3", float(t_b1 / t_fim), "x",
                                baseline=float(t_fim * 1e3), ratio=float(t_b1 / t_fim),
-                               target="(> 1: the live fusion keeps the single-run ascent)",
+                               target="(the live fusion plans with the single-run code)",
                                batch_ms=float(t_b1 * 1e3)))
         rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
                            target=TIME_TARGETS.get(n, "")))
