@@ -249,7 +249,7 @@ def exact() -> bool:
 
     rng = np.random.default_rng(11)
     pos = rng.uniform(-8000.0, 8000.0, (8, 3, 2))
-    heads = rng.uniform(-300.0, 300.0, (8, 3, 90))
+    heads = rng.uniform(-300.0, 300.0, (8, 3, 2730))  # 65 520 headings
     est = rng.uniform(-8000.0, 8000.0, (8, 2))
     est[0] = pos[0, 0] + 416.0 * np.array([np.cos(heads[0, 0, 0]), np.sin(heads[0, 0, 0])])
     px = pos[:, :, None, 0] + 416.0 * np.cos(heads)

@@ -285,11 +285,12 @@ def exact() -> bool:
         log10f_array(v, got[:v.size], from_one)
         if not np.array_equal(got[:v.size].view(np.uint32), np.log10(v).view(np.uint32)):
             return False
-    d = -np.geomspace(1e-300, 800.0, 4096)[None, :]
+    rng = np.random.default_rng(7)
+    d = np.concatenate([[0.0], -np.geomspace(1e-300, 800.0, 4096),
+                        rng.uniform(-800.0, 0.0, 1 << 16)])[None, :]  # (exp's whole range)
     want = np.exp(d - np.max(d, axis=-1, keepdims=True))
     if not np.array_equal(posterior_weights(d).view(np.int64), want.view(np.int64)):
         return False
-    rng = np.random.default_rng(7)
     ch = Channel()
     xs, ys = np.linspace(-3000.0, 3000.0, 64), np.linspace(-2000.0, 4000.0, 64)
     pos = np.concatenate([rng.uniform(-5000.0, 5000.0, (99, 2)), [[xs[3], ys[5]]]])
