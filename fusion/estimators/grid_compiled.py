@@ -242,13 +242,15 @@ def zooming_runs(logp, n, support):
     rows, cols = np.empty(n, np.bool_), np.empty(n, np.bool_)
     for r in range(logp.shape[0]):
         floor = np.max(logp[r]) - support
-        rows[:] = False
         cols[:] = False
         for j in range(n):
-            for i in range(n):
-                if logp[r, j * n + i] > floor:
-                    rows[j] = True
-                    cols[i] = True
+            row = logp[r, j * n:(j + 1) * n]
+            seen = False
+            for i in range(n):  # (no branch: the compiler vectorises it)
+                kept = row[i] > floor
+                cols[i] |= kept
+                seen |= kept
+            rows[j] = seen
         out[r] = may_zoom(rows, n) or may_zoom(cols, n)
     return out
 
