@@ -28,7 +28,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
@@ -62,7 +61,7 @@ U32, I32 = np.uint32, np.int32
 def float_bits(typingctx, x):
     """The bits of a float32 as a uint32 (a reinterpretation, no conversion)."""
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(32))
+        return builder.bitcast(args[0], context.get_value_type(types.uint32))
     return types.uint32(types.float32), codegen
 
 
@@ -70,7 +69,7 @@ def float_bits(typingctx, x):
 def float_from_bits(typingctx, u):
     """The float32 whose bits are the uint32 ``u``."""
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.FloatType())
+        return builder.bitcast(args[0], context.get_value_type(types.float32))
     return types.float32(types.uint32), codegen
 
 
