@@ -15,9 +15,11 @@ distance limits bind is the joint choice on a finer grid. The planner part cover
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from fusion import batch_kernels
+from fusion import batch_kernels, batch_plan
 from fusion.estimators import grid_compiled
 from fusion.estimators.grid import GridEstimator, grid_loglik, grid_moments, weighted_moments
 from fusion.fim import rank_one_entries, sym_terms
@@ -118,16 +120,20 @@ class BatchRequest:
                            exponent=self.exponent, d0_m=self.d0_m, sigma_db=self.sigma_db,
                            limits=self.limits)
 
+    def candidate_constants(self) -> tuple:
+        """(v T, -10 lambda / ln 10, d0^2, 1 / sigma^2): ``rank_one_entries``' constants, as
+        it computes them."""
+        return (self.limits.step_m, -10.0 * self.exponent / LN10, self.d0_m * self.d0_m,
+                1.0 / (self.sigma_db * self.sigma_db))
+
     def candidates(self, headings):
         """Waypoints and FIM terms of candidate headings (R, N, M), entry by entry:
         (x, y), (xx, xy, yy), each (R, N, M) (``next_positions`` and ``rank_one_terms``'
         floats)."""
         step = self.limits.step_m
         if batch_kernels.exact():
-            return batch_kernels.candidate_terms(
-                self.positions, np.ascontiguousarray(headings), self.estimate, step,
-                -10.0 * self.exponent / LN10, self.d0_m * self.d0_m,
-                1.0 / (self.sigma_db * self.sigma_db))
+            return batch_kernels.candidate_terms(self.positions, np.ascontiguousarray(headings),
+                                                 self.estimate, *self.candidate_constants())
         px = self.positions[:, :, None, 0] + step * np.cos(headings)
         py = self.positions[:, :, None, 1] + step * np.sin(headings)
         t = rank_one_entries(self.estimate[:, None, None, 0], self.estimate[:, None, None, 1],
@@ -167,12 +173,31 @@ def _sequential_ascent(req: BatchRequest, cands, headings, sweeps: int = 50) -> 
     return _chosen(C, idx)
 
 
+@lru_cache(maxsize=16)
+def _windows(phi: float, grid_count: int, refine: int):
+    """The turn windows' offsets as ``turn_window`` and the refinements lay them: (coarse 9,
+    exhaustive, fine ``grid_count``) and (refine, 21), each width a tenth of the last."""
+    width = 2 * phi / (grid_count - 1)
+    rounds = []
+    for _ in range(refine):
+        rounds.append(np.linspace(-width, width, 21))
+        width /= 10.0
+    return ((np.linspace(-phi, phi, 9), np.linspace(-phi, phi, exhaustive_count(phi)),
+             np.linspace(-phi, phi, grid_count)), np.array(rounds).reshape(refine, 21))
+
+
 def plan_fim_batch(req: BatchRequest, grid_count: int = 81, refine: int = 3) -> np.ndarray:
-    """``plan_fim`` for every run (N <= 3): (R, N) headings, bit for bit."""
+    """``plan_fim`` for every run (N <= 3): (R, N) headings, bit for bit; in one compiled call
+    (``batch_plan``) where the compiled candidates are numpy's floats."""
     runs, n = req.headings.shape
     if n > BATCH_MAX_UAVS:
         raise ValueError(f"the batched planner covers N <= {BATCH_MAX_UAVS} UAVs")
     phi = req.limits.max_turn_rad
+    if batch_kernels.exact():
+        windows, rounds = _windows(phi, grid_count, refine)
+        return batch_plan.plan_runs(req.positions, np.ascontiguousarray(req.headings),
+                                    req.estimate, req.prior, req.candidate_constants(), phi,
+                                    windows, rounds, _limits(req.limits), VIOLATION_TOL, 50)
     start = _joint_grid_best(req, 9)
     bind = np.flatnonzero(margin_violation(req.positions, start, req.limits) > 0)
     if len(bind):  # distance limits bind: plan_exhaustive's fine joint grid, for those runs

@@ -213,30 +213,39 @@ def sequential_ascent(px, py, txx, txy, tyy, prior, lo, hi, lo_in, hi_in, hard, 
     return out
 
 
+@njit(inline="always")
+def fill_terms(positions, estimate, headings, consts, px, py, txx, txy, tyy):
+    """One run's candidates (N, M): waypoints (x, y) from positions (N, 2) and information
+    terms (xx, xy, yy) at the estimate (2,): ``next_positions`` and
+    ``fim.rank_one_entries``, element by element in their floats (consts: step v T,
+    c = -10 lambda / ln 10, d0^2, 1 / sigma^2)."""
+    step_m, c, d0sq, inv_var = consts
+    n, m = headings.shape
+    for j in range(n):
+        for k in range(m):
+            h = headings[j, k]
+            x = positions[j, 0] + step_m * math.cos(h)
+            y = positions[j, 1] + step_m * math.sin(h)
+            dx, dy = estimate[0] - x, estimate[1] - y
+            d2 = dx * dx + dy * dy
+            gx, gy = 0.0, 0.0
+            if not d2 < d0sq:
+                gx, gy = c * dx / d2, c * dy / d2
+            px[j, k], py[j, k] = x, y
+            txx[j, k] = gx * gx * inv_var
+            txy[j, k] = gx * gy * inv_var
+            tyy[j, k] = gy * gy * inv_var
+
+
 @njit(cache=True, nogil=True)
 def candidate_terms(positions, headings, estimate, step_m, c, d0sq, inv_var):
-    """Waypoints (x, y) and information terms (xx, xy, yy), each (R, N, M), of candidate
-    headings (R, N, M) from positions (R, N, 2), at the estimate (R, 2): ``next_positions``
-    and ``fim.rank_one_entries`` (c = -10 lambda / ln 10, d0sq = d0^2, inv_var = 1 /
-    sigma^2), element by element in their floats."""
-    runs, n, m = headings.shape
+    """``fill_terms`` for every run: candidate headings (R, N, M) from positions (R, N, 2)
+    at estimates (R, 2); ((x, y), (xx, xy, yy)), each (R, N, M)."""
     px, py = np.empty(headings.shape), np.empty(headings.shape)
     txx, txy, tyy = np.empty(headings.shape), np.empty(headings.shape), np.empty(headings.shape)
-    for r in range(runs):
-        for j in range(n):
-            for k in range(m):
-                h = headings[r, j, k]
-                x = positions[r, j, 0] + step_m * math.cos(h)
-                y = positions[r, j, 1] + step_m * math.sin(h)
-                dx, dy = estimate[r, 0] - x, estimate[r, 1] - y
-                d2 = dx * dx + dy * dy
-                gx, gy = 0.0, 0.0
-                if not d2 < d0sq:
-                    gx, gy = c * dx / d2, c * dy / d2
-                px[r, j, k], py[r, j, k] = x, y
-                txx[r, j, k] = gx * gx * inv_var
-                txy[r, j, k] = gx * gy * inv_var
-                tyy[r, j, k] = gy * gy * inv_var
+    for r in range(headings.shape[0]):
+        fill_terms(positions[r], estimate[r], headings[r], (step_m, c, d0sq, inv_var), px[r],
+                   py[r], txx[r], txy[r], tyy[r])
     return (px, py), (txx, txy, tyy)
 
 

@@ -47,10 +47,17 @@ def test_monte_carlo_takes_the_batched_path_and_keeps_seed_order():
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3), tight=st.booleans())
-def test_batched_planner_equals_plan_fim_on_random_problems(seed, n, tight):
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3), tight=st.booleans(),
+       fused=st.booleans())
+def test_batched_planner_equals_plan_fim_on_random_problems(seed, n, tight, fused):
     """Random problems, tight distance limits included (where the fine joint grid and the
-    least-violating rule decide): the batched planner picks plan_fim's headings exactly."""
+    least-violating rule decide): the batched planner picks plan_fim's headings exactly, in
+    one compiled call (fused) or stage by stage on numpy's candidates (where the compiled
+    ones would differ)."""
+    from unittest import mock
+
+    from fusion import batch_kernels
+
     rng = np.random.default_rng(seed)
     lim = Limits(416.67, math.radians(40.0), 400.0, 1500.0) if tight else LIM
     reqs = [random_request(rng, n, lim, spread=500.0 if tight else 5000.0) for _ in range(8)]
@@ -58,7 +65,9 @@ def test_batched_planner_equals_plan_fim_on_random_problems(seed, n, tight):
                          np.stack([r.headings for r in reqs]),
                          np.stack([r.estimate for r in reqs]),
                          np.stack([r.prior_information for r in reqs]), 3.0, 10.0, 3.0, lim)
-    got = plan_fim_batch(batch)
+    with mock.patch.object(batch_kernels, "exact", batch_kernels.exact if fused else
+                           (lambda: False)):
+        got = plan_fim_batch(batch)
     for r, h in zip(reqs, got):
         assert np.array_equal(h, plan_fim(r))
 

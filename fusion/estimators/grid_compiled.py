@@ -152,29 +152,53 @@ def finite_rows(logp, n):
     return lo, hi
 
 
-@njit(inline="always")
-def sample_term(dx2, dy2, q, d0sq, from_one):
-    """(log10 max(dy2 + dx2, d0sq) + q)^2 in float32: one cell, one sample."""
-    t = (log10f_from_one(max(dy2 + dx2, d0sq)) if from_one else
-         log10f(max(dy2 + dx2, d0sq))) + q
-    return t * t
+def row_sums(log):
+    """``sums(part, dx2, dy2, q, s0, s1, j, d0sq)``: part (n,) = the float32 sum, in sample
+    order from the first (numpy's sum starts from it: 0 + t = t), of the terms
+    (log(max(dy2 + dx2, d0sq)) + q)^2 of samples s0..s1-1 (s1 > s0) along row j; two samples
+    a pass, half the loads and stores of ``part``. Made for each log10f, so that its loops
+    are straight-line code the compiler vectorises."""
+    @njit(inline="always")
+    def term(dx2, dy2, q, d0sq):
+        t = log(max(dy2 + dx2, d0sq)) + q
+        return t * t
+
+    @njit(inline="always")
+    def sums(part, dx2, dy2, q, s0, s1, j, d0sq):
+        s = s0
+        if s1 - s0 >= 2:
+            ra, rb, da, db, qa, qb = dx2[s], dx2[s + 1], dy2[s, j], dy2[s + 1, j], q[s], q[s + 1]
+            for i in range(part.size):
+                part[i] = term(ra[i], da, qa, d0sq) + term(rb[i], db, qb, d0sq)
+            s += 2
+        else:
+            ra, da, qa = dx2[s], dy2[s, j], q[s]
+            for i in range(part.size):
+                part[i] = term(ra[i], da, qa, d0sq)
+            s += 1
+        while s + 1 < s1:
+            ra, rb, da, db, qa, qb = dx2[s], dx2[s + 1], dy2[s, j], dy2[s + 1, j], q[s], q[s + 1]
+            for i in range(part.size):
+                part[i] = (part[i] + term(ra[i], da, qa, d0sq)) + term(rb[i], db, qb, d0sq)
+            s += 2
+        if s < s1:
+            ra, da, qa = dx2[s], dy2[s, j], q[s]
+            for i in range(part.size):
+                part[i] += term(ra[i], da, qa, d0sq)
+    return sums
+
+
+row_sums_from_one = row_sums(log10f_from_one)  # every clamped d^2 at least 1 (d0 >= 1 m)
+row_sums_any = row_sums(log10f)
 
 
 @njit(inline="always")
-def add_sample_terms(part, dx2, dy2, q, s0, s1, j, d0sq, from_one):
-    """part (n,) += the terms of samples s0..s1-1 along row j, in sample order (two samples
-    a pass: half the loads and stores of ``part``, the same sums)."""
-    s = s0
-    while s + 1 < s1:
-        ra, rb, da, db, qa, qb = dx2[s], dx2[s + 1], dy2[s, j], dy2[s + 1, j], q[s], q[s + 1]
-        for i in range(part.size):
-            part[i] = ((part[i] + sample_term(ra[i], da, qa, d0sq, from_one))
-                       + sample_term(rb[i], db, qb, d0sq, from_one))
-        s += 2
-    if s < s1:
-        ra, da, qa = dx2[s], dy2[s, j], q[s]
-        for i in range(part.size):
-            part[i] += sample_term(ra[i], da, qa, d0sq, from_one)
+def chunk_sums(part, dx2, dy2, q, s0, s1, j, d0sq, from_one):
+    """``row_sums`` with the log10f for the clamp: the shorter one when d0sq >= 1."""
+    if from_one:
+        row_sums_from_one(part, dx2, dy2, q, s0, s1, j, d0sq)
+    else:
+        row_sums_any(part, dx2, dy2, q, s0, s1, j, d0sq)
 
 
 @njit(cache=True, nogil=True)
@@ -183,6 +207,8 @@ def add_loglik(logp, xs, ys, px, py, q, d0sq, scale):
     (float32), d0sq = float32(d0^2), scale = -0.5 (5 lambda / sigma)^2, on the grid of cell
     centres xs, ys (n,) (rows of constant y); rows all -inf left as they are."""
     n, m = xs.size, q.size
+    if m == 0:
+        return
     dx2 = np.empty((m, n), np.float32)
     dy2 = np.empty((m, n), np.float32)
     square_offsets(xs, px, dx2)
@@ -190,12 +216,17 @@ def add_loglik(logp, xs, ys, px, py, q, d0sq, scale):
     part = np.empty(n, np.float32)
     total = np.empty(n)
     lo, hi = finite_rows(logp, n)
-    from_one = d0sq >= 1.0  # (every clamped d^2 is then at least 1)
+    from_one = d0sq >= 1.0
     for j in range(lo, hi):
-        total[:] = 0.0
-        for c0 in range(0, m, CHUNK):
-            part[:] = 0.0
-            add_sample_terms(part, dx2, dy2, q, c0, min(c0 + CHUNK, m), j, d0sq, from_one)
+        chunk_sums(part, dx2, dy2, q, 0, min(CHUNK, m), j, d0sq, from_one)
+        if m <= CHUNK:  # one float32 sum: the float64 total is it (0 + x = x)
+            for i in range(n):
+                logp[j * n + i] += np.float64(part[i]) * scale
+            continue
+        for i in range(n):
+            total[i] = np.float64(part[i])
+        for c0 in range(CHUNK, m, CHUNK):
+            chunk_sums(part, dx2, dy2, q, c0, min(c0 + CHUNK, m), j, d0sq, from_one)
             for i in range(n):
                 total[i] += np.float64(part[i])
         for i in range(n):
