@@ -102,6 +102,18 @@ def test_log10f_replica_is_numpys_float32_log10():
             assert np.array_equal(_bits(out), _bits(np.log10(v))), from_one
 
 
+def test_exp_replica_is_numpys_exp_on_a_posteriors_log_weights():
+    """A million log-weights over glibc's paths: its table range (-512, -2^-54], the tiny
+    (1 + d: the best cell), below -512 (the library's call), -inf."""
+    g = _needs_exact_grid()
+    rng = np.random.default_rng(6)
+    d = np.concatenate([[0.0, -0.0, -np.inf, -5e-324, -2.0 ** -54, -511.9999999],
+                        -np.geomspace(1e-300, 1100.0, 10000), rng.uniform(-1100.0, 0.0, 1 << 20),
+                        -rng.exponential(50.0, 1 << 18)])[None, :]
+    want = np.exp(d - np.max(d, axis=-1, keepdims=True))
+    assert np.array_equal(_bits(g.posterior_weights(d)), _bits(want))
+
+
 @pytest.mark.parametrize("d0_m", [10.0, 0.5])
 def test_compiled_loglik_equals_numpy_on_random_grids(d0_m):
     """-inf rows and cells (the disc), samples on a cell centre (clamped at d0), histories
