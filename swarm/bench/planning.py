@@ -125,42 +125,46 @@ MONTECARLO_TARGET = Target(">=", 20, "x the plain loop, same statistics")
 def bench_montecarlo(quick: bool):
     """``swarm sim --runs 100 --steps 100`` (N = 3, grid + fim; quick: 20 runs) against the
     plain loop, one mission after another in this process, on the same seeds; statistics
-    compared. Three repetitions (quick: one), each a few loop runs, the Monte Carlo, a few
-    more loop runs (a noisy machine's slow spell does not land on one side only); the ratio
-    is the loop's median mission over the Monte Carlo's median per mission. The kernels are
-    compiled (or loaded) first, as a first ``swarm sim`` would have done."""
+    compared. Five repetitions (quick: one), each two loop missions, the Monte Carlo, two
+    more: a repetition's ratio is its loop missions' median over the Monte Carlo's time per
+    mission (a busy machine's slow spells land on both sides), the row's the median of the
+    repetitions'. The kernels are compiled (or loaded) first, as a first ``swarm sim`` would
+    have done."""
     from fusion.metrics import per_step_stats
     from swarm.kernel.scenario import Scenario, with_overrides
     from swarm.sim.batch import run_missions
     from swarm.sim.mission import run_mission
     from swarm.sim.montecarlo import monte_carlo
 
-    runs, loop_side, reps = (20, 1, 1) if quick else (100, 3, 3)
+    runs, reps = (20, 1) if quick else (100, 5)
     sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
     run_missions(with_overrides(sc, steps=3), [0, 1])  # compile or load the kernels
-    loop_times, fast_times, loop, fast = [], [], [], None
     seeds = iter(range(runs))
+    loop, fast, ratios, loop_times, fast_times = [], None, [], [], []
 
     def plain(n):
+        times = []
         for seed in [next(seeds) for _ in range(n)]:
             t = time.perf_counter()
             loop.append(run_mission(sc, "grid", "fim", seed, keep_positions=False))
-            loop_times.append(time.perf_counter() - t)
+            times.append(time.perf_counter() - t)
+        return times
 
     for _ in range(reps):
-        plain(loop_side)
+        mine = plain(2)
         t = time.perf_counter()
         fast = monte_carlo(sc, "grid", "fim", runs)
         fast_times.append((time.perf_counter() - t) / runs)
-        plain(loop_side)
+        mine += plain(2)
+        loop_times += mine
+        ratios.append(float(np.median(mine)) / fast_times[-1])
     same = per_step_stats([fast[r.seed] for r in loop]) == per_step_stats(loop)
     t_loop, t_fast = float(np.median(loop_times)), float(np.median(fast_times))
     return [result("montecarlo_speedup_N3", t_fast * runs, "s", baseline=t_loop * runs,
-                   ratio=t_loop / t_fast, target=MONTECARLO_TARGET, also=bool(same),
+                   ratio=float(np.median(ratios)), target=MONTECARLO_TARGET, also=bool(same),
                    runs=runs, steps=100, repetitions=reps, loop_runs=len(loop),
                    loop_ms_per_run=t_loop * 1e3, fast_ms_per_run=t_fast * 1e3,
-                   ratios=[t_loop / t for t in fast_times], same_statistics=bool(same),
-                   workers=os.cpu_count())]
+                   ratios=ratios, same_statistics=bool(same), workers=os.cpu_count())]
 
 
 @benchmark("emitters")
