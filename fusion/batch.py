@@ -44,7 +44,7 @@ class GridBatch:
         self.xs = np.empty((runs, size))
         self.ys = np.empty((runs, size))
         self.cellvar = np.empty((runs, 2))
-        # the compiled kernels where they give numpy's floats on this machine (nearly always)
+        # the compiled kernels where they give numpy's floats on this machine (checked once)
         self.compiled = grid_compiled.exact()
         add = grid_compiled.add_grid_loglik_compiled if self.compiled else None
         self.filters = [GridEstimator(channel, area, size, storage=(
