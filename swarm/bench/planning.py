@@ -98,12 +98,12 @@ def bench_planner(quick: bool):
                                reference_violates_less=int(sum(e > 1e-6 for e in excess)),
                                worst_violation_excess_m=float(max(excess))))
         if n == 3:
-            # the batched planner with one run vs the single-run one: why both exist
+            # the batched planner (compiled) with one run vs the single-run one (numpy)
             t_b1 = np.median([timeit(lambda r=r: plan_batch_of_one(r), 1 if quick else 3)
                               for r in reqs])
             rows.append(result("planner_batch_of_one_vs_single_N3", float(t_b1 / t_fim), "x",
                                baseline=float(t_fim * 1e3), ratio=float(t_b1 / t_fim),
-                               target="(> 1: the live fusion keeps the single-run ascent)",
+                               target="(the live fusion plans with the single-run code)",
                                batch_ms=float(t_b1 * 1e3)))
         rows.append(result(f"planner_fim_time_N{n}", float(t_fim * 1e3), "ms/step",
                            target=TIME_TARGETS.get(n, "")))
@@ -118,39 +118,53 @@ def plan_batch_of_one(r):
                                        r.sigma_db, r.limits))[0]
 
 
+MONTECARLO_TARGET = Target(">=", 20, "x the plain loop, same statistics")
+
+
 @benchmark("montecarlo")
 def bench_montecarlo(quick: bool):
-    """``swarm sim --runs R --steps 100`` (N = 3, grid + fim) against the plain loop, one
-    mission after another in this process, on the same seeds; statistics compared."""
+    """``swarm sim --runs 100 --steps 100`` (N = 3, grid + fim; quick: 20 runs) against the
+    plain loop, one mission after another in this process, on the same seeds; statistics
+    compared. Five repetitions (quick: one), each two loop missions, the Monte Carlo, two
+    more: a repetition's ratio is its loop missions' median over the Monte Carlo's time per
+    mission (a busy machine's slow spells land on both sides), the row's the median of the
+    repetitions'. The kernels are compiled (or loaded) first, as a first ``swarm sim`` would
+    have done."""
     from fusion.metrics import per_step_stats
     from swarm.kernel.scenario import Scenario, with_overrides
+    from swarm.sim.batch import run_missions
     from swarm.sim.mission import run_mission
     from swarm.sim.montecarlo import monte_carlo
 
-    runs, loop_runs = (128, 4) if quick else (1000, 16)
+    runs, reps = (20, 1) if quick else (100, 5)
     sc = with_overrides(Scenario(), uavs=3, steps=100, seed=0)
+    run_missions(with_overrides(sc, steps=3), [0, 1])  # compile or load the kernels
+    seeds = iter(range(runs))
+    loop, fast, ratios, loop_times, fast_times = [], None, [], [], []
 
-    def plain(seeds):
+    def plain(n):
+        times = []
+        for seed in [next(seeds) for _ in range(n)]:
+            t = time.perf_counter()
+            loop.append(run_mission(sc, "grid", "fim", seed, keep_positions=False))
+            times.append(time.perf_counter() - t)
+        return times
+
+    for _ in range(reps):
+        mine = plain(2)
         t = time.perf_counter()
-        out = [run_mission(sc, "grid", "fim", seed, keep_positions=False) for seed in seeds]
-        return out, time.perf_counter() - t
-
-    # the loop's runs half before and half after the fast run: a noisy machine's slow spell
-    # does not land on one side only
-    first, t_first = plain(range(loop_runs // 2))
-    t = time.perf_counter()
-    fast = monte_carlo(sc, "grid", "fim", runs)
-    t_fast = (time.perf_counter() - t) / runs
-    second, t_second = plain(range(loop_runs // 2, loop_runs))
-    loop = first + second
-    t_loop = (t_first + t_second) / loop_runs
-    same = per_step_stats(fast[:loop_runs]) == per_step_stats(loop)
-    ratio = t_loop / t_fast
-    return [result("montecarlo_speedup_N3", float(t_fast * runs), "s", baseline=t_loop * runs,
-                   ratio=float(ratio), target=Target(">=", 10, "x the plain loop, same statistics"),
-                   also=bool(same), runs=runs, steps=100,
+        fast = monte_carlo(sc, "grid", "fim", runs)
+        fast_times.append((time.perf_counter() - t) / runs)
+        mine += plain(2)
+        loop_times += mine
+        ratios.append(float(np.median(mine)) / fast_times[-1])
+    same = per_step_stats([fast[r.seed] for r in loop]) == per_step_stats(loop)
+    t_loop, t_fast = float(np.median(loop_times)), float(np.median(fast_times))
+    return [result("montecarlo_speedup_N3", t_fast * runs, "s", baseline=t_loop * runs,
+                   ratio=float(np.median(ratios)), target=MONTECARLO_TARGET, also=bool(same),
+                   runs=runs, steps=100, repetitions=reps, loop_runs=len(loop),
                    loop_ms_per_run=t_loop * 1e3, fast_ms_per_run=t_fast * 1e3,
-                   same_statistics=bool(same), workers=os.cpu_count())]
+                   ratios=ratios, same_statistics=bool(same), workers=os.cpu_count())]
 
 
 @benchmark("emitters")
