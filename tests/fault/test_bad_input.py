@@ -104,7 +104,15 @@ def test_hostile_messages_are_rejected_and_change_nothing(tmp_path, fault_report
     assert summary["trace"] == clean["trace"], "hostile input changed the estimates"
     rec = read_recording(summary["mcap"])
     final = json.loads(rec.by_topic("/fusion/estimate")[-1].data)
-    assert final["rejected"] == expected, (final["rejected"], expected)
+    got = dict(final["rejected"])
+    # the "jump" sample is for the step after the estimate heard; one that arrives after the
+    # fusion went past that step (this loop behind, on a loaded machine) is stale first
+    assert got.pop("jump", 0) + got["stale"] == expected["jump"] + expected["stale"], \
+        (final["rejected"], expected)
+    assert final["rejected"].get("jump", 0) > 0, (final["rejected"], expected)
+    got.pop("stale")
+    assert got == {k: v for k, v in expected.items() if k not in ("jump", "stale")}, \
+        (final["rejected"], expected)
     events = [json.loads(m.data) for m in rec.by_topic("/event")]
     reasons = {e["detail"].get("reason") for e in events if e["kind"] == "reject"}
     assert set(expected) <= reasons
