@@ -145,7 +145,7 @@ class Shadow:
 def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
     """Follow the leader, campaigning while our state is complete, until elected (the
     term), or the mission is over or we are stopped (0)."""
-    term, retry_at = 0, time.monotonic() + 2.0
+    term, retry_at, deposing = 0, time.monotonic() + 2.0, False
     while not stop and not term and not over(svc) and not lead.done():
         if not shadow.complete:  # not eligible: try again to find what its state lacks
             if time.monotonic() >= retry_at:
@@ -165,9 +165,14 @@ def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
             if item is not None:
                 follow(svc, shadow, item)
         if shadow.leader_gone and shadow.complete:
-            shadow.leader_gone = False
-            if leader_lost(svc) and lead.depose(shadow.leader_term):  # (not us cut off)
-                shadow.deposed = shadow.leader_term
+            shadow.leader_gone, deposing = False, True
+        # again until it takes: etcd may have no quorum leader for a moment (its member went
+        # with the leader's host), and a new one renews every lease for its whole TTL
+        if deposing:
+            if not leader_lost(svc):  # (not us cut off; or it is back, or another leads)
+                deposing = False
+            elif lead.depose(shadow.leader_term):
+                shadow.deposed, deposing = shadow.leader_term, False
     return term
 
 
