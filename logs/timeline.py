@@ -11,17 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from logs.fault_traits import lane_of
 from logs.history import History
 from logs.plots import pyplot, save_figure
 from swarm.kernel.events import detail_of
 
 STATE_COLORS = {"alive": "#4caf50", "paused": "#ffb300", "cut": "#e53935", "dead": "#424242",
                 "degraded": "#fb8c00"}
-# A fault's event says how to draw it (its kind's lane and colour); recordings made before
-# events carried them are drawn from this table of the kinds of that time.
-LEGACY_LANES = {"kill": "dead", "stop": "dead", "pause": "paused", "partition": "cut",
-                "loss": "degraded", "bandwidth": "degraded", "delay": "degraded",
-                "clock": "degraded"}
 MARK_COLOR = "tab:purple"  # a fault without a window (an injection): a line, not a band
 MARKS = {"join": ("^", "tab:green"), "leave": ("v", "tab:red"), "reject": ("x", "tab:purple"),
          "late": (".", "tab:orange"), "infeasible": ("d", "tab:brown")}
@@ -65,7 +61,7 @@ def fault_windows(h: History) -> list[Window]:
             continue
         if ev.kind == "fault" and i not in opened:
             kind = d.action or "?"
-            lane = d.lane or LEGACY_LANES.get(kind)  # (recordings before lanes were said)
+            lane = lane_of(d)
             opened[i] = Window(i, kind, d.targets or [], e.log_time, None,
                                ev.text, lane if lane in STATE_COLORS else None,
                                d.color or MARK_COLOR)

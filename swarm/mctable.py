@@ -3,7 +3,7 @@
 Runs ``swarm sim --runs R --json`` for every row and prints a Markdown table (the raw JSON of
 each row goes to --raw). Suites:
 - ``paper`` (default): the paper scenario, N = 1, 2, 3, every planner/estimator pair;
-- ``emitters``: real emitters (docs/scenarios/): Pt unknown, Pt and lambda unknown, a
+- ``emitters``: real emitters (swarm/scenarios/): Pt unknown, Pt and lambda unknown, a
   mismatched lambda (assumed and estimated), and the ``clairvoyant`` bound (which uses the
   true source: a reference, not a planner).
 """
@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from swarm.kernel.interpreter import swarm_command
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "docs" / "scenarios"
+SCENARIOS = Path(__file__).resolve().parent / "scenarios"  # packaged (package-data)
 PAPER = "the paper (Pt, lambda known)"
 EMITTER_ROWS = [  # (label, scenario file or None, N, estimator, planner)
     *[(PAPER, None, n, "grid", p) for p in ("fim", "clairvoyant") for n in (1, 2, 3)],

@@ -20,7 +20,7 @@ from swarm.kernel.channel import rss_mean
 from swarm.kernel.scenario import Area, Channel, EstimatorModel, Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "docs" / "scenarios"
+SCENARIOS = ROOT / "swarm" / "scenarios"
 CH = Channel()
 
 

@@ -136,7 +136,7 @@ def test_close_pairs_finds_every_pair_near_a_limit_in_order(n, span, inner, oute
 
 
 def lattice_request(n: int):
-    """A mid-mission-like request for N UAVs on docs/scenarios/swarm-1000.toml's layout."""
+    """A mid-mission-like request for N UAVs on swarm/scenarios/swarm-1000.toml's layout."""
     from swarm.bench.planning import scale_scenario
     from swarm.kernel.scenario import start_position
 

@@ -48,5 +48,5 @@ def test_the_bench_measures_the_documented_thousand_uav_scenario():
     from swarm.bench.planning import scale_scenario
     from swarm.kernel.scenario import load
 
-    doc = Path(__file__).resolve().parent.parent / "docs" / "scenarios" / "swarm-1000.toml"
+    doc = Path(__file__).resolve().parent.parent / "swarm" / "scenarios" / "swarm-1000.toml"
     assert load(doc) == scale_scenario(1000)

@@ -4,6 +4,7 @@ their bound, standbys whose shadow equals the leader."""
 from __future__ import annotations
 
 from logs.checks.base import invariant
+from logs.fault_traits import traits_of
 from swarm.kernel.events import detail_of
 
 
@@ -33,9 +34,6 @@ def single_leader(view, res) -> None:
                   "a single fusion (no terms): nothing to check")
 
 
-LOSING_KINDS = ("kill", "crash")  # a leader they hit is gone; the others may leave it leading
-
-
 @invariant("failover")
 def failover(view, res) -> None:
     """After the leader's loss (killed or crashed, or stopped, paused or cut off until it
@@ -53,7 +51,8 @@ def failover(view, res) -> None:
             current = d.replica
         elif m.sender == "launcher" and m.kind == "fault" and \
                 "fusion/leader" in (d.targets or []):
-            if d.action in LOSING_KINDS or lost_lease(view, events, e):
+            # a kind that ends the process: the leader is gone; another may leave it leading
+            if "ends_process" in traits_of(d) or lost_lease(view, events, e):
                 losses.append(e)
             else:
                 kept += 1

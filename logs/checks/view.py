@@ -13,6 +13,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from functools import cached_property
 
+from logs.fault_traits import traits_of
 from logs.history import History
 from swarm.kernel.events import detail_of
 from swarm.kernel.keys import Keys
@@ -127,7 +128,7 @@ class RunView:
             if not targets & set(BLIND_TARGETS):
                 continue
             f = slot.fault
-            if d.action == "kill" and targets <= {"recorder"} and self.gaps:
+            if "ends_process" in traits_of(d) and targets <= {"recorder"} and self.gaps:
                 continue
             end = slot.heal.log_time if slot.heal is not None else math.inf
             out.append((f.log_time, end))
@@ -172,13 +173,13 @@ class RunView:
 
     @cached_property
     def injected_uavs(self) -> set[int]:
-        """UAVs whose keys an ``inject`` fault forged samples on."""
+        """UAVs whose keys a fault forged samples on (its event says its kind forges)."""
         out = set()
-        for entry in self.schedule or []:
-            if entry.get("kind") != "inject":
+        for slot in self.fault_events.values():
+            d = detail_of(slot.fault.msg) if slot.fault is not None else None
+            if "forges" not in traits_of(d):
                 continue
-            targets = entry.get("target")
-            for t in targets if isinstance(targets, list) else [targets]:
+            for t in d.targets or []:
                 if t == "uav/*":
                     out |= {s.uav_id for s in self.samples.values()}
                 elif isinstance(t, str) and t.startswith("uav/") and t[4:].isdigit():

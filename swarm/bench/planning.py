@@ -40,7 +40,7 @@ def planner_requests(n: int, count: int, seed: int = 0):
 
 
 def scale_scenario(n: int):
-    """The paper's scenario up to 100 UAVs; past that the one of docs/scenarios/swarm-1000.toml
+    """The paper's scenario up to 100 UAVs; past that the one of swarm/scenarios/swarm-1000.toml
     (a square lattice, and an r_max the swarm fits in: see the file)."""
     from swarm.kernel.scenario import Scenario, from_dict
 

@@ -2,7 +2,7 @@
 in lockstep: the first fused step, the mean step time, each UAV process's and the whole
 run's memory (PSS, from ``/proc/PID/smaps_rollup``, sampled while it runs), nothing lost;
 and one plan of the det-FIM planner at that N in process. N = 10 and 100 (quick), then 300
-and 1000 on docs/scenarios/swarm-1000.toml's layout; the UAVs forked from the zygote past 50
+and 1000 on swarm/scenarios/swarm-1000.toml's layout; the UAVs forked from the zygote past 50
 (``--uav-start auto``), and N = 100 also exec'd, for the memory it saves.
 """
 

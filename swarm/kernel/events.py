@@ -28,6 +28,7 @@ class Fault(Detail):
     action: str | None = None
     lane: str | None = None
     color: str | None = None
+    traits: list[str] | None = None  # its kind's: ends_process, forges, instant
     resolved: list[str] | None = None
     child: str | None = None
     code: int | None = None

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion.fim import Pcrlb
+from logs.fault_traits import traits_of
 from logs.history import History
 from swarm.kernel.events import detail_of
 
@@ -111,7 +112,7 @@ class RunView:
         if ev.kind == "fault" and f["start_step"] is None:
             # lockstep: the step it lands before (the schedule's); real time: the next one
             f["start_step"] = entry.get("step", step + 1)
-            if f["kind"] == "inject":
+            if "instant" in traits_of(d):  # a moment (an injection): no window
                 f["end_step"] = f["start_step"]
         elif ev.kind == "heal":
             f["end_step"] = entry.get("until_step", step + 1)

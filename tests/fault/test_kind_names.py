@@ -31,14 +31,10 @@ NOT_THE_KIND = {
     ("swarm/runtime/fault_setup.py", "inject"): "the swarm inject command (spawned)",
     ("swarm/runtime/run_summary.py", "loss"): "a key of the run's summary",
     ("swarm/commands/conform.py", "pause"): "a conformance case named after its schedule",
-    **{("logs/timeline.py", k): "LEGACY_LANES: recordings made before events carried lanes"
-       for k in ("kill", "stop", "pause", "partition", "loss", "bandwidth", "delay",
-                 "clock")},
-    ("logs/checks/leadership.py", "kill"): "a recording's fault events (the checker)",
-    ("logs/checks/leadership.py", "crash"): "a recording's fault events (the checker)",
-    ("logs/checks/view.py", "kill"): "a recording's fault events (the checker)",
-    ("logs/checks/view.py", "inject"): "a recording's schedule (the checker)",
-    ("swarm/view/state.py", "inject"): "a recording's fault events (the viewer)",
+    **{("logs/fault_traits.py", k): "LEGACY_LANES/LEGACY_TRAITS: how to read recordings "
+       "made before fault events carried their kind's lane and traits"
+       for k in ("kill", "stop", "pause", "partition", "loss", "bandwidth", "delay", "clock",
+                 "crash", "inject")},
 }
 
 
@@ -163,3 +159,22 @@ def test_a_broken_plugin_still_lets_the_parser_build():
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        timeout=60, env={**os.environ, "SWARM_FAULT_KINDS": "no_such_module"})
     assert p.returncode == 0 and p.stdout.strip() == "False", p.stderr
+
+
+def test_a_fault_event_says_its_kinds_traits_and_old_recordings_read_as_the_kinds_are():
+    """The checker and the viewer read what a fault was from its event (lane, traits); the
+    tables for recordings made before events said so agree with the kinds of today."""
+    from logs.fault_traits import LEGACY_LANES, LEGACY_TRAITS, lane_of, traits_of
+    from swarm.kernel.events import Fault
+
+    for name, traits in LEGACY_TRAITS.items():
+        assert set(registry.get(name).traits) == set(traits), name
+    for name, lane in LEGACY_LANES.items():
+        assert registry.get(name).lane == lane, name
+    for name in builtin_kinds():  # what an event of today says wins over the old tables
+        kind = registry.get(name)
+        said = Fault(index=1, action=name, lane=kind.lane, traits=kind.traits)
+        assert traits_of(said) == set(kind.traits) and lane_of(said) == kind.lane
+    assert traits_of(Fault(index=1, action="kill")) == {"ends_process"}  # an old recording's
+    assert traits_of(Fault(index=1, action="kill", traits=[])) == set()  # said: none
+    assert traits_of(None) == set()

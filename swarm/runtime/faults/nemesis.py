@@ -119,7 +119,7 @@ class Nemesis:
         where = "" if o.targets == list(f.targets) else f" ({', '.join(o.targets)} now)"
         h.event("fault", f"fault {f.index}: {f.describe()}{where}", step=f.step,
                 index=f.index, entry=f.raw, targets=list(f.targets), action=f.kind,
-                lane=kind.lane, color=kind.color, resolved=o.targets)
+                lane=kind.lane, color=kind.color, traits=kind.traits, resolved=o.targets)
         if not self.realtime and "recorder" in o.targets:
             # between two steps: what the recorder saw up to this fault (the fault's own
             # event included) is on disk before the fault lands, so a killed recorder's

@@ -135,6 +135,16 @@ class FaultKind:
         fault applies)."""
         return self.scope in ("link", "machine")
 
+    @property
+    def traits(self) -> list[str]:
+        """What a reader of a recording needs to know of the kind (its fault events say
+        it: the checker and the viewer may not ask this registry): ``ends_process`` (a
+        process it hits is gone), ``forges`` (it puts forged messages on the targets' keys),
+        ``instant`` (a moment, no window)."""
+        return [t for t, has in (("ends_process", self.lane == "dead"),
+                                 ("forges", self.needs_injector),
+                                 ("instant", self.window == "never")) if has]
+
     # -- the schedule ---------------------------------------------------------------------
     def defaults(self) -> dict:
         return {p.name: p.default for p in self.params if p.default is not None}
