@@ -262,3 +262,44 @@ def test_reader_fuzz_truncation_and_bit_flips(recorded_run, tmp_path, data):
     except RecordingError:
         return
     assert len(rec.messages) <= len(read_recording(recorded_run["mcap"]).messages) + 1000
+
+
+def test_a_backfill_hears_every_fusion_that_answers_for_the_run():
+    """The leader and each standby answer ``fusion/history`` on one key: a backfill must take
+    every answer (Zenoh's default consolidation keeps one of replies on one key)."""
+    import msgspec
+
+    from logs.backfill import backfill_messages
+    from swarm.kernel.bus import JSON
+    from swarm.kernel.keys import Keys
+    from swarm.runtime.launcher import wait_port
+
+    run_id = f"t-hist-{uuid.uuid4().hex[:6]}"
+    keys = Keys(run_id)
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = start("router", "--listen", ep)
+    buses = []
+    try:
+        wait_port("127.0.0.1", port, 15.0)
+        buses = [Bus(ep) for _ in range(3)]
+        sent = []
+        for i, bus in enumerate(buses[:2]):  # two lives of the fusion, their own word each
+            text = json.dumps({"run": run_id, "sender": f"standby/{i + 1}", "seq": 1,
+                               "t_wall": 1.0, "kind": "fenced", "text": "x", "step": 1})
+            sent.append(text.encode())
+            body = msgspec.json.encode({"messages": [[keys.event, text]]})
+            buses[i].subs.append(bus.session.declare_queryable(
+                keys.fusion_history,
+                lambda q, body=body: q.reply(keys.fusion_history, body, encoding=JSON)))
+        end, got = time.monotonic() + 20, set()
+        while time.monotonic() < end and len(got) < 2:  # (until both queryables are known)
+            got = {data for key, data, _, _ in backfill_messages(buses[2].session, keys, 1.0)
+                   if key == keys.event}
+        assert got == set(sent)
+    finally:
+        for bus in buses:
+            bus.close()
+        router.kill()
+        router.wait()
+
