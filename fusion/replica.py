@@ -26,6 +26,7 @@ from swarm.kernel.events import detail_for
 from swarm.kernel.messages import (Estimate, Event, RssSample, Sender, decode, encode,
                                    read_stamp)
 
+DEPOSE_AGAIN_S = 0.25  # a deposing that did not take is asked again this soon
 EXIT_FENCED = 4  # a leader that lost its lease: fenced off, restarted as a standby
 STANDBY_NICE = 10
 
@@ -50,6 +51,7 @@ class Shadow:
         self.leader_term = 0
         self.leader_seq = 0  # the highest sequence number heard from the leader
         self.leader_gone = False  # the leader's liveliness token went (not yet acted on)
+        self.leader_token = False  # the leader's token is held (as its last change said)
         self.deposed = None  # the term whose lease we ended to lead (None: it ran out)
 
     def event(self, kind: str, text: str, **detail) -> None:
@@ -159,20 +161,20 @@ def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
                 lead.resign()
                 term = 0
             break
-        end = time.monotonic() + ttl / 4
+        end = time.monotonic() + (DEPOSE_AGAIN_S if deposing else ttl / 4)
         while not stop and time.monotonic() < end and not shadow.leader_gone:
             item = svc.inbox.get(0.05)
             if item is not None:
                 follow(svc, shadow, item)
         if shadow.leader_gone and shadow.complete:
             shadow.leader_gone, deposing = False, True
-        # again until it takes: etcd may have no quorum leader for a moment (its member went
-        # with the leader's host), and a new one renews every lease for its whole TTL
-        if deposing:
-            if not leader_lost(svc):  # (not us cut off; or it is back, or another leads)
-                deposing = False
-            elif lead.depose(shadow.leader_term):
-                shadow.deposed, deposing = shadow.leader_term, False
+        # again until it takes, while no leader's token is back: etcd may have no quorum
+        # leader for a moment (its member went with the leader's host, and a new one renews
+        # every lease for its whole TTL), or the router's answer came late on a loaded machine
+        if deposing and shadow.leader_token:
+            deposing = False  # (it is back, or another leads)
+        elif deposing and leader_lost(svc) and lead.depose(shadow.leader_term):
+            shadow.deposed, deposing = shadow.leader_term, False  # (not us cut off)
     return term
 
 
@@ -275,6 +277,7 @@ def follow(svc, shadow: Shadow, item) -> None:
     tag = item[0]
     if tag == "lead":
         shadow.leader_gone = bool(item[3])  # (a token deleted: gone; put: one leads)
+        shadow.leader_token = not item[3]
         return
     if tag in ("est", "ctl", "evt", "wp"):
         shadow.seen(item[2])
