@@ -12,16 +12,23 @@ from pathlib import Path
 from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording
 
 
-def failover_s(mcap: str) -> float | None:
-    """From the fault on fusion/leader to the first estimate of a newer term."""
+def leader_fault_and_estimates(mcap: str):
+    """The log time of the first fault on fusion/leader (None: none) and every estimate,
+    as (log time, decoded), of a recording."""
     from logs.reader import read_recording
 
     rec = read_recording(mcap)
     fault = next((m.log_time for m in rec.by_topic("/event")
                   if b'"fusion/leader"' in m.data and b'"kind":"fault"' in m.data), None)
+    ests = [(m.log_time, json.loads(m.data)) for m in rec.by_topic("/fusion/estimate")]
+    return fault, ests
+
+
+def failover_s(mcap: str) -> float | None:
+    """From the fault on fusion/leader to the first estimate of a newer term."""
+    fault, ests = leader_fault_and_estimates(mcap)
     if fault is None:
         return None
-    ests = [(m.log_time, json.loads(m.data)) for m in rec.by_topic("/fusion/estimate")]
     before = max((e["term"] for t, e in ests if t <= fault), default=0)
     after = [t for t, e in ests if t > fault and e["term"] > before]
     return (after[0] - fault) / 1e9 if after else None
@@ -30,14 +37,9 @@ def failover_s(mcap: str) -> float | None:
 def next_step_gap_s(mcap: str) -> float | None:
     """From the lost leader's last estimate to its successor's first estimate of a later
     step: how long the swarm went without a new step (the issue's measure of a failover)."""
-    from logs.reader import read_recording
-
-    rec = read_recording(mcap)
-    fault = next((m.log_time for m in rec.by_topic("/event")
-                  if b'"fusion/leader"' in m.data and b'"kind":"fault"' in m.data), None)
+    fault, ests = leader_fault_and_estimates(mcap)
     if fault is None:
         return None
-    ests = [(m.log_time, json.loads(m.data)) for m in rec.by_topic("/fusion/estimate")]
     old = [(t, e) for t, e in ests if t <= fault]
     if not old:
         return None
