@@ -66,6 +66,8 @@ class Leadership:
         """Become leader if nobody is: the new term, or 0 (someone leads, or etcd does not
         answer, or has no quorum)."""
         try:
+            if self._each(lambda c: c.get(self.key)):
+                return 0  # someone leads: one read, not a lease granted and revoked again
             lease = self._each(lambda c: c.lease(ttl=max(1, round(self.ttl))))
             t = time.monotonic()
             if not lease.client.create(self.key, self.name, lease=lease):

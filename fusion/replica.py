@@ -27,6 +27,8 @@ from swarm.kernel.messages import (Estimate, Event, RssSample, Sender, decode, e
                                    read_stamp)
 
 DEPOSE_AGAIN_S = 0.25  # a deposing that did not take is asked again this soon
+FOLLOW_EVERY_S = 0.02  # a standby reads the bus in batches: one wake-up, not one a message
+HOLD_S = 1.0  # an estimate whose samples have not come waits this long before a catch-up
 EXIT_FENCED = 4  # a leader that lost its lease: fenced off, restarted as a standby
 STANDBY_NICE = 10
 
@@ -53,6 +55,7 @@ class Shadow:
         self.leader_gone = False  # the leader's liveliness token went (not yet acted on)
         self.leader_token = False  # the leader's token is held (as its last change said)
         self.deposed = None  # the term whose lease we ended to lead (None: it ran out)
+        self.held: list = []  # (estimate, until when): heard before the samples it lists
 
     def event(self, kind: str, text: str, **detail) -> None:
         """Journaled before it is put, like the leader's word: one said while cut off (a
@@ -77,9 +80,12 @@ class Shadow:
         except (msgspec.ValidationError, msgspec.DecodeError):
             return  # the leader's gate counts what is malformed
         self.pool.setdefault((s.uav_id, s.seq), s)
+        if self.held:
+            self.advance()
 
     def on_estimate(self, payload: bytes) -> None:
-        """The leader's estimate: re-fuse what it lists and compare."""
+        """The leader's estimate: re-fuse what it lists and compare (once its samples are
+        here: Zenoh orders messages per key, not across keys)."""
         svc = self.svc
         try:
             est = decode(payload, Estimate)
@@ -89,30 +95,52 @@ class Shadow:
             return
         self.leader_term = est.term
         svc.intake.members = set(est.members)
-        if est.step <= svc.step:
+        if est.step <= svc.step and not self.held:
             if est.step == svc.step:  # a repeated tick: the leader's latest word on it
                 svc.last_estimate = est
             return
-        if est.step != svc.step + 1:
-            self.event("standby-gap", f"standby {self.replica}: leader at step {est.step}, "
-                                      f"we at {svc.step}: catching up", leader_step=est.step)
+        self.held.append((est, time.monotonic() + HOLD_S))
+        self.advance()
+
+    def advance(self, *, now: bool = False) -> None:
+        """Re-fuse the held estimates in order while their samples are here. One whose
+        samples are still missing waits up to ``HOLD_S`` (or not at all when ``now``: we
+        are about to lead) for them, then the state is rebuilt from the UAVs' histories."""
+        svc = self.svc
+        while self.held:
+            est, until = self.held[0]
+            if est.step <= svc.step:  # (a catch-up got past it, or a repeated tick)
+                self.held.pop(0)
+                if est.step == svc.step:
+                    svc.last_estimate = est
+                continue
+            if est.step != svc.step + 1:
+                self.event("standby-gap", f"standby {self.replica}: leader at step {est.step},"
+                                          f" we at {svc.step}: catching up",
+                           leader_step=est.step)
+                self.catch_up()
+                if est.step > svc.step + 1:
+                    self.held.pop(0)  # behind still (the UAVs had not seen it yet): a later
+                continue  # estimate catches up
+            missing = next((r for r in est.fused if (r.uav_id, r.seq) not in self.pool), None)
+            if missing is None:
+                self.held.pop(0)
+                self.fuse_as_leader(est)
+                continue
+            if not now and time.monotonic() < until:
+                return  # in flight still, most likely: wait for it
+            self.held.pop(0)  # not heard (we subscribed late?): the UAVs' histories have it
+            self.event("standby-gap", f"standby {self.replica}: step {est.step} fused uav "
+                                      f"{missing.uav_id} seq {missing.seq}, which we did not "
+                                      "hear: catching up", leader_step=est.step)
             self.catch_up()
             if svc.step == est.step:
                 svc.last_estimate = est
-            if est.step != svc.step + 1:
-                return
-        batch = []
-        for ref in est.fused:
-            s = self.pool.get((ref.uav_id, ref.seq))
-            if s is None:  # not heard (we subscribed late?): the UAVs' histories have it
-                self.event("standby-gap", f"standby {self.replica}: step {est.step} fused "
-                                          f"uav {ref.uav_id} seq {ref.seq}, which we did not "
-                                          "hear: catching up", leader_step=est.step)
-                self.catch_up()
-                if svc.step == est.step:
-                    svc.last_estimate = est
-                return  # else behind still (the UAVs had not seen it yet): the next one
-            batch.append(s)
+
+    def fuse_as_leader(self, est) -> None:
+        """Fuse the samples ``est`` lists, as the leader did, and compare its state."""
+        svc = self.svc
+        batch = [self.pool[(ref.uav_id, ref.seq)] for ref in est.fused]
         samples = [Sample(s.uav_id, tuple(s.position), s.heading, s.rss_db, s.seq)
                    for s in batch]
         svc.step = est.step
@@ -163,9 +191,11 @@ def stand_by(svc, shadow, lead, stop, ttl: float) -> int:
             break
         end = time.monotonic() + (DEPOSE_AGAIN_S if deposing else ttl / 4)
         while not stop and time.monotonic() < end and not shadow.leader_gone:
-            item = svc.inbox.get(0.05)
-            if item is not None:
+            time.sleep(FOLLOW_EVERY_S)
+            while (item := svc.inbox.get(0)) is not None:
                 follow(svc, shadow, item)
+            if shadow.held:
+                shadow.advance()  # (one that waited long enough for its samples)
         if shadow.leader_gone and shadow.complete:
             shadow.leader_gone, deposing = False, True
         # again until it takes, while no leader's token is back: etcd may have no quorum
@@ -214,7 +244,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
                 *earlier_lives(session, svc)]
     svc.standby = True
     priority = os.getpriority(os.PRIO_PROCESS, 0)
-    os.nice(STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
+    renice(priority + STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
     token = session.liveliness().declare_token(keys.alive("standby", replica))
     svc.wait_for_members(expect, timeout=1.0 if resume else 60.0)
     if not resume and (svc.recovery.ask(keys.estimate, timeout=1.0) or
@@ -230,14 +260,22 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
         leave(token, *subs, *watching)
         return stop.exit_code
     leave(token, *watching)
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, priority)  # back to a leader's priority
-    except PermissionError:  # (not root: it leads niced, which only costs it time)
-        pass
+    renice(priority)  # back to a leader's priority (not root: it leads niced, which only
+    # costs it time)
     try:
         return lead_from_shadow(session, svc, shadow, lead, stop, subs)
     finally:
         lead.resign()
+
+
+def renice(value: int) -> None:
+    """Every thread of this process at niceness ``value``: Linux gives each thread its own,
+    and Zenoh's threads, where every message's callback runs, were started before."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), value)
+        except (PermissionError, ProcessLookupError):  # (raising it back needs root)
+            pass
 
 
 def earlier_lives(session, svc) -> list:
@@ -260,8 +298,9 @@ def drain(svc, shadow: Shadow, quiet_s: float, most_s: float = 3.0) -> None:
     while time.monotonic() < end:
         item = svc.inbox.get(quiet_s)
         if item is None:
-            return
+            break
         follow(svc, shadow, item)
+    shadow.advance(now=True)  # what never came will not: the histories have it
 
 
 def over(svc) -> bool:

@@ -44,11 +44,11 @@ class Ending:
 
             nemesis.heal_all(mission_over=True)  # windows open at the end: said so
             check_schedule_done(nemesis)
-        from swarm.runtime.launcher import is_router
+        from swarm.runtime.launcher import serves_to_the_end
 
+        # (etcd members counted once among these: every run with standbys waited 15 s here)
         wait_while_coming(lambda: sum(c.alive for c in self.launcher.children
-                                      if c.name not in ("recorder", "viewer", "zygote")
-                                      and not is_router(c.name)), EXIT_QUIET_S, 0.05)
+                                      if not serves_to_the_end(c.name)), EXIT_QUIET_S, 0.05)
         self.supervisor.check_protocol()  # (a program that broke it on its way out too)
         self.final_backfill(nemesis)
         self.voice.event("bye", f"launcher done: {self.run_id}", sent=self.voice.me.seq + 1)

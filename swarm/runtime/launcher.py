@@ -245,6 +245,13 @@ def is_router(name: str) -> bool:
     return name == "router" or name.startswith("router@")
 
 
+def serves_to_the_end(name: str) -> bool:
+    """A child that runs until the launcher stops it (routers, the recorder, the viewer,
+    the zygote, etcd members), not one that finishes by itself when the mission is over."""
+    return name in ("recorder", "viewer", "zygote") or is_router(name) or \
+        name.startswith("etcd-")
+
+
 def wait_port(host: str, port: int, timeout: float, child: Child | None = None) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

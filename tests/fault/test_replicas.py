@@ -66,6 +66,23 @@ def test_two_replicas_without_faults_equal_sim(tmp_path, sim):
     assert "no standby" not in v["standby_state"]["detail"]
 
 
+def test_standbys_follow_a_long_run_without_catching_up_and_the_run_ends_with_it(tmp_path):
+    """400 undisturbed steps: an estimate heard before a sample it lists (Zenoh orders per
+    key, not across keys) waits for it, not a catch-up from the UAVs' histories (each one
+    re-fused the whole run: ~8 in 1000 steps here); and the launcher waits for the children
+    that finish, not for the etcd member (it waited out the 15 s quiet period every time)."""
+    from swarm.runtime.ending import EXIT_QUIET_S
+
+    p, s = replicated(tmp_path, None, steps=400)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert s["lost"] == 0 and s["complete"]
+    events = recorded_events(s)
+    assert [e["text"] for e in events if e["kind"] == "standby-gap"] == []
+    assert verdict(s["mcap"])["standby_state"]["status"] == "ok"
+    bye = {e["sender"]: e["t_wall"] for e in events if e["kind"] == "bye"}
+    assert bye["launcher"] - bye["fusion"] < EXIT_QUIET_S, bye
+
+
 def test_the_leader_killed_a_standby_takes_over_from_its_shadow(tmp_path, sim):
     p, s = replicated(tmp_path, '[[fault]]\nstep = 5\nkind = "kill"\n'
                                 'target = "fusion/leader"\n', "--lease-ttl", "2")
