@@ -49,19 +49,32 @@ def next_step_gap_s(mcap: str) -> float | None:
     return (later[0] - t_last) / 1e9 if later else None
 
 
+def standby_cost(out: str, steps: int, reps: int) -> dict:
+    """The step time of 3 replicas against 1 fusion, ``reps`` pairs run one after the
+    other (a busy machine's slow spells land on both sides); the row's ratio the median
+    of the pairs' ratios."""
+    import statistics
+
+    ones, threes, ratios, lost = [], [], [], 0
+    for i in range(reps):
+        one = run_json("--steps", str(steps), "--out", out, "--run-id", f"bench-rep1-{i}")
+        three = run_json("--steps", str(steps), "--out", out, "--run-id", f"bench-rep3-{i}",
+                         "--fusion-replicas", "3")
+        ones.append(step_time_from_recording(one["mcap"]))
+        threes.append(step_time_from_recording(three["mcap"]))
+        ratios.append(threes[-1] / ones[-1])
+        lost += three["lost"]
+    return result("lockstep_step_time_2_standbys", statistics.median(threes) * 1e3, "ms/step",
+                  baseline=statistics.median(ones) * 1e3, ratio=statistics.median(ratios),
+                  target=Target("<=", 1.1, "x one fusion"), lost=lost, steps=steps,
+                  repetitions=reps, ratios=ratios)
+
+
 @benchmark("replicas")
 def bench_replicas(quick: bool):
-    steps = 8 if quick else 40
     rows = []
     with tempfile.TemporaryDirectory() as out:
-        one = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-rep1")
-        three = run_json("--steps", str(steps), "--out", out, "--run-id", "bench-rep3",
-                          "--fusion-replicas", "3")
-        t1 = step_time_from_recording(one["mcap"])
-        t3 = step_time_from_recording(three["mcap"])
-        rows.append(result("lockstep_step_time_2_standbys", t3 * 1e3, "ms/step",
-                           baseline=t1 * 1e3, ratio=t3 / t1, target=Target("<=", 1.1, "x one fusion"),
-                           lost=three["lost"]))
+        rows.append(standby_cost(out, *((8, 1) if quick else (150, 3))))
         faults = Path(out) / "kill-leader.toml"
         faults.write_text('[[fault]]\nstep = 5\nkind = "kill"\ntarget = "fusion/leader"\n')
         for ttl in (("2",) if quick else ("2", "3")):
