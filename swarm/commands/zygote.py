@@ -47,20 +47,14 @@ UAV_NICE = 19
 
 
 def preload() -> None:
-    """Import what a UAV needs, then freeze it (Python's own advice for a process that forks
-    without exec: a child's garbage collections would otherwise write to the header of
-    every object it inherited, a copy of nearly every page in each child)."""
-    import gc
     import importlib
 
     global PARSER
-    gc.disable()  # (no collection meanwhile leaves freed holes in the pages to be shared)
     for name in PRELOAD:
         importlib.import_module(name)
     from swarm.cli import build_parser
 
     PARSER = build_parser()
-    gc.freeze()
 
 
 def single_threaded() -> bool:
@@ -88,9 +82,6 @@ def become(req: dict, wake_fds) -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
         set_name(req.get("name", "uav"))
         os.nice(UAV_NICE)
-        import gc
-
-        gc.enable()  # (what the zygote imported stays frozen: never collected, not written)
         null = os.open(os.devnull, os.O_RDONLY)
         log = os.open(req["log"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         os.dup2(null, 0)

@@ -16,23 +16,11 @@ from swarm.kernel.interpreter import python_module
 
 class ForkedProcess:
     """A process forked by the zygote: what the launcher needs of a ``Popen`` (it signals
-    a child's process group itself, ``Child.signal``). Its pid is the zygote's answer to
-    its request, waited for when first needed: the launcher sends a wave's requests
-    without waiting for each answer (a round trip each made the forks ~2x slower)."""
+    a child's process group itself, ``Child.signal``)."""
 
-    def __init__(self, index: int, name: str, zygote: "Zygote") -> None:
-        self.index, self.name, self.zygote = index, name, zygote
-        self._pid = None
-
-    @property
-    def pid(self) -> int:
-        if self._pid is None:
-            self._pid = self.zygote.pid_of(self.index, self.name)
-        return self._pid
-
-    @property
-    def args(self) -> list[str]:
-        return ["(forked)", str(self.pid)]
+    def __init__(self, pid: int, zygote: "Zygote") -> None:
+        self.pid, self.zygote = pid, zygote
+        self.args = ["(forked)", str(pid)]
 
     @property
     def returncode(self):
@@ -55,8 +43,7 @@ class Zygote:
         self.codes: dict[int, int] = {}
         self.pids: list[int] = []
         self.changed = threading.Condition()
-        self.lock = threading.Lock()
-        self.requested = 0  # fork requests sent (the pids come back in that order)
+        self.lock = threading.Lock()  # one request at a time: answers come back in order
         self.gone = False
         threading.Thread(target=self.listen, daemon=True, name="zygote").start()
 
@@ -86,24 +73,21 @@ class Zygote:
 
     def fork(self, name: str, argv: list[str], env: dict, log_path) -> ForkedProcess:
         req = json.dumps({"argv": argv, "env": env, "log": str(log_path), "name": name})
-        with self.lock:  # one request at a time: the answers come back in their order
+        with self.lock:
+            with self.changed:
+                before = len(self.pids)
             try:
                 self.proc.stdin.write(req.encode() + b"\n")
                 self.proc.stdin.flush()
             except (BrokenPipeError, ValueError):
                 raise SwarmError(f"the zygote exited (code {self.proc.poll()}) before "
                                  f"forking {name}: see the run's log") from None
-            index, self.requested = self.requested, self.requested + 1
-        return ForkedProcess(index, name, self)
-
-    def pid_of(self, index: int, name: str, timeout: float = 30.0) -> int:
-        """The pid of the ``index``-th request's child, once the zygote has answered it."""
-        with self.changed:
-            self.changed.wait_for(lambda: len(self.pids) > index or self.gone, timeout)
-            if len(self.pids) <= index:
-                raise SwarmError(f"the zygote did not fork {name} (it exited with "
-                                 f"{self.proc.poll()}): see the run's log")
-            return self.pids[index]
+            with self.changed:
+                self.changed.wait_for(lambda: len(self.pids) > before or self.gone, 30.0)
+                if len(self.pids) <= before:
+                    raise SwarmError(f"the zygote did not fork {name} (it exited with "
+                                     f"{self.proc.poll()}): see the run's log")
+                return ForkedProcess(self.pids[before], self)
 
     def exit_code(self, pid: int):
         """How the child ended; None while it runs. With the zygote gone its children went
