@@ -36,3 +36,18 @@ def test_a_target_gives_a_row_its_text_and_its_verdict_from_the_same_numbers():
                   also=False)["met"] is False  # e.g. data lost: not met, however fast
     assert result("c", float("nan"), "ms", target=t)["met"] is False  # not measured
     assert result("d", 1.0, "x", target="(a note)")["met"] is None
+
+
+def test_the_recorder_and_replay_rows_are_ratios_to_bare_zenoh_measured_in_the_run():
+    """The recorder against a bare subscriber process fed the same flood, replay against a
+    bare publishing loop: both baselines measured for real, nothing lost (the figures are
+    the bench's; the test checks they were measured)."""
+    p = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", "--quick", "--only",
+                        "recorder", "--json", "--png", ""], capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = {r["name"]: r for r in json.loads(p.stdout)["results"]}
+    rec, replay = rows["recorder_msgs_per_s"], rows["replay_max_msgs_per_s"]
+    assert rec["lost"] == 0 and rec["baseline"] > 0 and rec["ratio"] > 0
+    assert "bare subscriber" in rec["target"]
+    assert replay["baseline"] > 0 and replay["ratio"] > 0 and "bare" in replay["target"]

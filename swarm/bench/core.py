@@ -32,15 +32,22 @@ class Target:
     limit: float
     unit: str = ""  # shown after the limit: "x one fusion", " ms (N=100)"
     on: str = "ratio"  # "ratio" or "value"
+    holds_on: str = ""  # an absolute time: the machine it was set for (a ratio needs none)
 
     def __str__(self) -> str:
-        return f"{self.op} {self.limit:g}{self.unit}"
+        return f"{self.op} {self.limit:g}{self.unit}" + (f", on {self.holds_on}"
+                                                          if self.holds_on else "")
 
     def met(self, row: dict) -> bool | None:
         x = row.get(self.on)
         if x is None or (isinstance(x, float) and x != x):
             return False  # not measured: not met
         return {"<=": x <= self.limit, ">=": x >= self.limit, "<": x < self.limit}[self.op]
+
+
+# where the absolute times of the targets hold (a slower machine misses them by its speed:
+# compare a row's ratio instead, or the reference run's figures in docs/measurements.md)
+REFERENCE_MACHINE = "2 x86-64 cores, 24 GB (docs/measurements.md)"
 
 
 def benchmark(name):

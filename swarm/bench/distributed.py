@@ -9,7 +9,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording
+from swarm.bench.core import REFERENCE_MACHINE, Target, benchmark, result, run_json, \
+    step_time_from_recording
 
 
 def leader_fault_and_estimates(mcap: str):
@@ -90,7 +91,8 @@ def bench_replicas(quick: bool):
             gap = next_step_gap_s(s["mcap"])  # (a standby deposes a leader gone from the bus)
             rows.append(result(f"failover_next_step_gap_ttl{ttl}", gap, "s",
                                baseline=float(ttl), ratio=(gap / float(ttl)) if gap else None,
-                               target=Target("<=", 1.0, " s, the lease unchanged", on="value"),
+                               target=Target("<=", 1.0, " s, the lease unchanged", on="value",
+                                             holds_on=REFERENCE_MACHINE),
                                lost=s["lost"]))
     return rows
 

@@ -1,19 +1,17 @@
 """Benchmarks of the distributed runtime on one machine: the bus round trip and lockstep
-step time, the memory of every process of a run, the recorder's rate and replay's."""
+step time, the memory of every process of a run (the recorder's and replay's rates:
+``swarm.bench.recording``)."""
 
 from __future__ import annotations
 
-import json
 import os
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording, \
-    swarm_cli
+from swarm.bench.core import REFERENCE_MACHINE, Target, benchmark, result, run_json, \
+    step_time_from_recording
 from swarm.kernel.interpreter import python_module, swarm_command
 
 
@@ -129,7 +127,7 @@ def bench_lockstep(quick: bool):
                                compute_ms=compute * 1e3, lost=s["lost"]))
             if n == 3:
                 rows.append(result("run_to_first_step_N3", s["first_step_s"], "s",
-                                   target=Target("<", 3, " s", on="value")))
+                                   target=Target("<", 3, " s", on="value", holds_on=REFERENCE_MACHINE)))
         if not quick:
             # 100 UAV processes (plus router, recorder, fusion) on this machine, lockstep
             big = run_json("--uavs", "100", "--steps", "5", "--out", out,
@@ -227,84 +225,6 @@ def bench_memory(quick: bool):
                            target=Target("<", 60, " MB", on="value") if uav else "",
                            pss_mb=pss, processes=len(vals)))
     return rows
-
-
-@benchmark("recorder")
-def bench_recorder(quick: bool):
-    """Recorder sustained rate with nothing lost, replay --max rate, bytes per message."""
-    count = 20000 if quick else 100000
-    with tempfile.TemporaryDirectory() as out, Router() as router:
-        path = Path(out) / "flood.mcap"
-        msgs, t_pub, t_all = flood_recorder(router.endpoint, path, count)
-        from logs.reader import read_recording
-
-        recorded = len(read_recording(path).by_topic("/rss"))
-        rate, raw = count / t_all, float(np.mean([len(m) for m in msgs]))
-        rows = [result("recorder_msgs_per_s", rate, "msg/s", baseline=count / t_pub,
-                       ratio=rate / (count / t_pub),
-                       target=Target(">=", 50000, " msg/s, lost 0", on="value"),
-                       also=recorded == count, lost=count - recorded,
-                       publisher_msgs_per_s=count / t_pub),
-                result("recording_bytes_per_msg", path.stat().st_size / max(recorded, 1),
-                       "B/msg", baseline=raw, ratio=path.stat().st_size / max(recorded, 1) / raw,
-                       target="(zstd vs. raw JSON)")]
-        # replay --max, to the same router (nobody subscribed: the publish path only)
-        p = swarm_cli("replay", str(path), "--max", "--json", "--connect", router.endpoint,
-                      "--warmup", "0")
-        res = json.loads(p.stdout)
-        # end to end: read the file, select, publish every message (no subscriber attached)
-        e2e = res["published"] / (res["read_s"] + res["wall_s"])
-        rows.append(result("replay_max_msgs_per_s", e2e, "msg/s",
-                           baseline=res["messages_per_s"], ratio=e2e / res["messages_per_s"],
-                           target=Target(">=", 100000, " msg/s (read + publish)", on="value"),
-                           publish_only_msgs_per_s=res["messages_per_s"]))
-    return rows
-
-
-def flood_recorder(endpoint: str, path: Path, count: int):
-    """A real ``swarm record`` on ``endpoint`` sent ``count`` samples as fast as one publisher
-    can: (the messages, seconds to publish them, seconds until all were recorded)."""
-    import signal
-    import subprocess
-
-    from swarm.kernel.bus import make_config, open_session, reliable_publisher
-    from swarm.kernel.keys import Keys
-    from swarm.kernel.messages import RssSample, encode
-    from swarm.runtime.watch import recorder_status
-
-    run_id = f"bench-rec-{os.urandom(3).hex()}"
-    rec = subprocess.Popen([*swarm_command(), "record", "--run-id", run_id,
-                            "--connect", endpoint, "--output", str(path), "--no-foxglove"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    session = open_session(make_config("client", connect=[endpoint]))
-    try:
-        keys = Keys(run_id)
-        end = time.monotonic() + 20
-        while time.monotonic() < end and not any(
-                r.ok is not None for r in session.liveliness().get(keys.alive("recorder", "*"),
-                                                                   timeout=1.0)):
-            time.sleep(0.1)
-        pub = reliable_publisher(session, keys.rss(1))
-        msgs = [encode(RssSample(run=run_id, sender="uav/1", step=i, seq=i, t_wall=0.0,
-                                 uav_id=1, position=(1234.5678 + i, -987.654321),
-                                 heading=0.123456789, rss_db=-71.23456789))
-                for i in range(1, count + 1)]
-        t0 = time.perf_counter()
-        for m in msgs:
-            pub.put(m)
-        t_pub = time.perf_counter() - t0
-        end = time.monotonic() + 120
-        while time.monotonic() < end:
-            st = recorder_status(session, keys.recorder_status)
-            if st and st["messages"] >= count:
-                break
-            time.sleep(0.05)
-        t_all = time.perf_counter() - t0
-    finally:
-        session.close()
-        rec.send_signal(signal.SIGINT)
-        rec.wait(60)
-    return msgs, t_pub, t_all
 
 
 if __name__ == "__main__":

@@ -14,9 +14,9 @@ import subprocess
 import tempfile
 import time
 
-from swarm.bench.core import (Target, as_recording, benchmark, fusion_step_from_recording,
-                               recorder_lag_from_recording, result, step_time_from_recording,
-                               timeit)
+from swarm.bench.core import (REFERENCE_MACHINE, Target, as_recording, benchmark,
+                               fusion_step_from_recording, recorder_lag_from_recording, result,
+                               step_time_from_recording, timeit)
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 from swarm.kernel.interpreter import swarm_command
@@ -94,7 +94,7 @@ def page_row(n: int, mcap: str, frames):
     if got is None:
         return result(f"scale_page_update_N{n}", None, "ms", target="unknown: no chromium here")
     return result(f"scale_page_update_N{n}", got["p95_ms"], "ms (p95)",
-                  target=Target("<=", 50, " ms (N=1000)", on="value") if n == 1000 else "",
+                  target=Target("<=", 50, " ms (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if n == 1000 else "",
                   median_ms=got["median_ms"], max_ms=got["max_ms"], updates=got["count"])
 
 
@@ -122,6 +122,11 @@ def montecarlo_row(n: int, runs: int, steps: int, out: str):
                   final_median_error_m=final["median_error_m"])
 
 
+PLAN_TIME_TARGETS = {100: Target("<=", 10, " ms (N=100)", on="value", holds_on=REFERENCE_MACHINE),
+                     1000: Target("<=", 150, " ms (N=1000)", on="value",
+                                  holds_on=REFERENCE_MACHINE)}
+
+
 def scale_rows(n: int, how: str, out: str) -> list:
     from fusion.planners.fim_planner import plan_fim
 
@@ -134,13 +139,13 @@ def scale_rows(n: int, how: str, out: str) -> list:
     rec = as_recording(s["mcap"])  # (read once: three figures come from it)
     lag = recorder_lag_from_recording(rec)
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
-                   target=Target("<=", 60, " s (N=1000)", on="value") if big else "",
+                   target=Target("<=", 60, " s (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else "",
                    lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
             result(f"scale_step_time_{tag}", step_time_from_recording(rec), "s/step",
-                   target=Target("<=", 2, " s (N=1000)", on="value") if big else ""),
+                   target=Target("<=", 2, " s (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else ""),
             result(f"scale_fusion_step_{tag}", fusion_step_from_recording(rec) * 1e3,
                    "ms (last sample sent to estimate sent, median)",
-                   target=Target("<=", 300, " ms (N=1000)", on="value") if big else ""),
+                   target=Target("<=", 300, " ms (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else ""),
             result(f"scale_recorder_lag_{tag}", lag[1] * 1e3, "ms (p95, sent to recorded)",
                    target="(the recorder's receive times trail the senders' by this)",
                    median_ms=lag[0] * 1e3),
@@ -157,7 +162,5 @@ def scale_rows(n: int, how: str, out: str) -> list:
         req = planner_requests(n, 1)[0]
         took = timeit(lambda: plan_fim(req), 1 if n > 100 else 3)
         rows.append(result(f"scale_plan_time_N{n}", took * 1e3, "ms/plan",
-                           target=Target("<=", 10, " ms (N=100)", on="value") if n == 100
-                           else Target("<=", 150, " ms (N=1000)", on="value") if n == 1000
-                           else ""))
+                           target=PLAN_TIME_TARGETS.get(n, "")))
     return rows

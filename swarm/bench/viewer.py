@@ -8,7 +8,8 @@ import time
 
 import numpy as np
 
-from swarm.bench.core import Target, benchmark, result, run_json, step_time_from_recording
+from swarm.bench.core import REFERENCE_MACHINE, Target, benchmark, result, run_json, \
+    step_time_from_recording
 
 
 class Pages:
@@ -102,6 +103,6 @@ def bench_viewer(quick: bool):
                    target=Target("<=", 1.1, "x (viewer + 2 pages vs none)"),
                    with_ms=t_with * 1e3, without_ms=t_without * 1e3),
             result("viewer_latency_p95", p95, "ms",
-                   target=Target("<=", 100, " ms (bus -> page)", on="value"),
+                   target=Target("<=", 100, " ms (bus -> page)", on="value", holds_on=REFERENCE_MACHINE),
                    frames=len(pages_latency),
                    median_ms=float(np.median(pages_latency)) * 1e3 if pages_latency else None)]

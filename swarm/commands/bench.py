@@ -3,7 +3,7 @@ target one object that gives its text and its ``met``)."""
 
 from __future__ import annotations
 
-BENCH_MODULES = ("planning", "runtime", "viewer", "campaigns", "distributed", "scale")
+BENCH_MODULES = ("planning", "runtime", "recording", "viewer", "campaigns", "distributed", "scale")
 
 
 def cmd_bench(args) -> int:
