@@ -175,8 +175,7 @@ def run_processes(run_id: str) -> dict[int, str]:
         except OSError:
             continue
         text = b" ".join(cmd).decode(errors="replace")
-        role = (cmd[3].decode(errors="replace") if len(cmd) > 3 else "?") \
-            if "swarm.cli" in text else None
+        role = command_role(cmd)
         if run_id not in text:
             if role is not None:
                 rest[int(pid)] = role
@@ -196,6 +195,16 @@ def run_processes(run_id: str) -> dict[int, str]:
         if env & needles:
             out[pid] = role
     return out
+
+
+def command_role(cmd: list[bytes]) -> str | None:
+    """The word after ``swarm.cli`` on a command line (``python -P -m swarm.cli router``:
+    "router"; it was read at a fixed place, which ``-P`` moved: every role read "swarm.cli"),
+    or None for a process that is not one of the tool's."""
+    if b"swarm.cli" not in cmd:
+        return None
+    i = cmd.index(b"swarm.cli") + 1
+    return cmd[i].decode(errors="replace") if i < len(cmd) and cmd[i] else "?"
 
 
 @benchmark("memory")

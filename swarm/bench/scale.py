@@ -42,19 +42,22 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
                              stdout=sink, stderr=subprocess.DEVNULL)
     best: dict = {"total": 0.0, "uav": []}
     cpu: dict[int, tuple[str, float]] = {}  # pid -> (role, CPU seconds so far)
+    pss_due = 0.0
     while p.poll() is None:
         t = time.monotonic()
         procs = run_processes(run_id)
-        pss = {pid: rss_pss_mb(pid)[1] for pid in procs}
         for pid in procs:  # (the largest reading: one that exits meanwhile reads 0)
             cpu[pid] = (procs[pid], max(cpu.get(pid, ("", 0.0))[1], cpu_seconds(pid)))
-        total = sum(pss.values())
-        if total > best["total"]:
-            best = {"total": total, "uav": [v for pid, v in pss.items() if procs[pid] == "uav"],
-                    "processes": len(procs)}
-        # memory, not timing, is measured here; reading a thousand processes' smaps is
-        # work of its own: sampled no more than a third of the time
-        time.sleep(max(0.3, 2.0 * (time.monotonic() - t)))
+        if t >= pss_due:
+            pss = {pid: rss_pss_mb(pid)[1] for pid in procs}
+            total = sum(pss.values())
+            if total > best["total"]:
+                best = {"total": total, "processes": len(procs),
+                        "uav": [v for pid, v in pss.items() if procs[pid] == "uav"]}
+            # memory, not timing, is measured here; reading a thousand processes' smaps is
+            # work of its own: sampled no more than a third of the time
+            pss_due = time.monotonic() + 2.0 * (time.monotonic() - t)
+        time.sleep(0.3)  # (CPU: a process's last reading before it exits is what counts)
     by_role: dict[str, float] = {}
     for role, seconds in cpu.values():
         by_role[role] = by_role.get(role, 0.0) + seconds
@@ -62,7 +65,24 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
         summary = json.loads(fh.read() or "{}")
     if not summary:  # (a run that lost data still has one: its row says what was lost)
         raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
-    return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role}
+    return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
+            "bottleneck": bottleneck(cpu, summary.get("wall_s"))}
+
+
+def bottleneck(cpu: dict, wall_s: float | None) -> str:
+    """Where a run's time went, in a line: how busy the machine's cores were over the run,
+    and its busiest single process (a lockstep step waits on the slowest of the few that
+    every step passes through; the many UAVs share what is left)."""
+    if not cpu or not wall_s:
+        return "unknown: no CPU readings"
+    cores = os.cpu_count() or 1
+    total = sum(sec for _role, sec in cpu.values())
+    role, sec = max(cpu.values(), key=lambda rs: rs[1])
+    uavs = sum(sec for r, sec in cpu.values() if r == "uav")
+    busy = total / (wall_s * cores)
+    return (f"cores {busy:.0%} busy ({'CPU-bound' if busy > 0.8 else 'not CPU-bound'}); "
+            f"busiest process: the {role}, {sec / wall_s:.0%} of a core; the UAVs together "
+            f"{uavs / total:.0%} of the CPU")
 
 
 def cpu_seconds(pid: int) -> float:
@@ -155,6 +175,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    total_pss_mb=s["pss"]["total"], processes=s["pss"].get("processes")),
             result(f"scale_cpu_s_{tag}", sum(s["cpu_s"].values()), "CPU s",
                    target="(where the machine's time went, by role)",
+                   bottleneck=s["bottleneck"],
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
     if n in (100, 1000) and start == "fork":
         rows.append(page_row(n, s["mcap"], s["steps"] + 1))
