@@ -41,13 +41,13 @@ class Shadow:
     """The standby's bookkeeping over a ``FusionService``: the samples it heard, the
     leader's estimates re-fused on its own engine, its own events (sender ``standby/R``)."""
 
-    def __init__(self, svc, replica: int, publish_event):
+    def __init__(self, svc, replica: int, pub_event):
         self.svc = svc
         self.replica = replica
         self.pool: dict[tuple[int, int], RssSample] = {}
         self.me = Sender(svc.run, f"standby/{replica}")
         self.me.seq = svc.recovery.seqs.get(self.me.sender, 0)  # (a life after a fence)
-        self.publish_event = publish_event
+        self.pub_event = pub_event
         self.diverged = 0
         self.complete = True  # the shadow equals the leader's state (a fresh one: the prior)
         self.leader_term = 0
@@ -64,9 +64,7 @@ class Shadow:
         data = encode(Event(run=svc.run, sender=self.me.sender, step=svc.step,
                             seq=self.me.next(), t_wall=time.time(), kind=kind, text=text,
                             detail=detail_for(kind, **detail)))
-        svc.journal.append_all([(svc.keys.event, data)])
-        self.publish_event(data)
-        svc.published.append((svc.keys.event, data.decode()))
+        svc.put_on_file([(self.pub_event, svc.keys.event, data)])
 
     def seen(self, payload: bytes) -> None:
         """Any message of the leader's: where its sequence is (a successor goes on after)."""
@@ -228,7 +226,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
 
     keys = svc.keys
     pub_event = reliable_publisher(session, keys.event)
-    shadow = Shadow(svc, replica, pub_event.put)
+    shadow = Shadow(svc, replica, pub_event)
     lead = Leadership(etcd, svc.run, f"fusion-{replica}", ttl, tls=etcd_tls)
     subs = [session.declare_subscriber(keys.rss("*"), svc.inbox.callback("rss")),
             session.liveliness().declare_subscriber(keys.alive("uav", "*"),

@@ -125,6 +125,11 @@ class FusionService:
             from fusion.replica import Fenced
 
             raise Fenced(f"term {self.term}: the lease was not renewed in time")
+        self.put_on_file(messages)
+
+    def put_on_file(self, messages: list) -> None:
+        """(publisher, key, data) journaled in one write, put, and kept for the history
+        query, in that order (a standby's own word goes this way too, with no fence)."""
         self.journal.append_all([(key, data) for _pub, key, data in messages])
         for publisher, key, data in messages:
             publisher.put(data)

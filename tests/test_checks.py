@@ -339,3 +339,23 @@ def test_the_package_page_names_every_invariant():
 
     doc = logs.checks.__doc__
     assert [n for n in checks_base.INVARIANTS if f"``{n}``" not in doc] == []
+
+
+def test_near_limits_finds_every_pair_a_brute_force_scan_finds_in_its_order():
+    """The distance invariant's vectorised scan: the same pairs outside [lo, hi] as every
+    pair one by one, in the same order, across blocks of rows and at the limits."""
+    import math
+    import random
+
+    from logs.checks.motion import near_limits
+
+    rng = random.Random(3)
+    pts = [(rng.uniform(0, 300), rng.uniform(0, 300)) for _ in range(70)]
+    pts += [(0.0, 0.0), (10.0, 0.0), (0.0, 250.0)]  # exactly at the limits
+    lo, hi = 10.0, 250.0
+    brute = [(a, b) for a in range(len(pts)) for b in range(a + 1, len(pts))
+             if not lo - 1e-6 <= math.dist(pts[a], pts[b]) <= hi + 1e-6]
+    found = [(a, b) for a, b in near_limits(pts, lo, hi, rows=16)
+             if not lo - 1e-6 <= math.dist(pts[a], pts[b]) <= hi + 1e-6]
+    assert found == brute and brute
+    assert list(near_limits([(1.0, 2.0)], lo, hi)) == [] and list(near_limits([], lo, hi)) == []

@@ -171,18 +171,33 @@ def distance(view, res) -> None:
             continue
         pos = {r.uav_id: view.samples[(r.uav_id, r.seq)] for r in e.fused
                if (r.uav_id, r.seq) in view.samples}
-        ids = sorted(pos)
-        for x, i in enumerate(ids):
-            for j in ids[x + 1:]:
-                if (i, k) in unplanned or (j, k) in unplanned:
-                    continue
-                checked += 1
-                d = math.dist(pos[i].position, pos[j].position)
-                if d < u.r_min_m - 1e-6 or d > u.r_max_m + 1e-6:
-                    res.fail(k, view.keys.rss(j), pos[j].seq,
-                             f"uavs {i} and {j} are {d:.1f} m apart at step {k}, outside "
-                             f"[{u.r_min_m:g}, {u.r_max_m:g}] m")
+        ids = [i for i in sorted(pos) if (i, k) not in unplanned]
+        checked += len(ids) * (len(ids) - 1) // 2
+        for i, j in near_limits([pos[i].position for i in ids], u.r_min_m, u.r_max_m):
+            i, j = ids[i], ids[j]
+            d = math.dist(pos[i].position, pos[j].position)  # (the verdict's own distance)
+            if d < u.r_min_m - 1e-6 or d > u.r_max_m + 1e-6:
+                res.fail(k, view.keys.rss(j), pos[j].seq,
+                         f"uavs {i} and {j} are {d:.1f} m apart at step {k}, outside "
+                         f"[{u.r_min_m:g}, {u.r_max_m:g}] m")
     res.detail = f"{checked} pairs of planned positions"
+
+
+def near_limits(points, lo: float, hi: float, rows: int = 256):
+    """The pairs (a, b), a < b, in that order, of ``points`` whose distance is outside
+    [lo, hi] or within a millimetre of it: every pair that may break a limit, found with
+    numpy a block of rows at a time (a thousand UAVs over 30 steps were 14 million pairs
+    one by one in Python: minutes); the caller decides each with math.dist."""
+    import numpy as np
+
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    for start in range(0, max(len(p) - 1, 0), rows):
+        block = p[start:start + rows]
+        d = np.sqrt(((block[:, None, :] - p[None, :, :]) ** 2).sum(-1))
+        a, b = np.nonzero((d < lo + 1e-3) | (d > hi - 1e-3))
+        a = a + start
+        keep = b > a
+        yield from zip(a[keep].tolist(), b[keep].tolist())
 
 
 @invariant("flew_waypoint")
@@ -261,10 +276,11 @@ def commanded_feasible(view, res) -> None:
     u = view.scenario.uavs
     step_m, max_turn = u.step_m, math.radians(u.max_turn_deg)
     checked = 0
+    wps = view.history.waypoints()  # (once: each call reads every entry of the history)
     for k, e in view.ests.items():
         for ref in e.fused:
             s = view.samples.get((ref.uav_id, ref.seq))
-            wp = view.history.waypoints().get((k + 1, ref.uav_id)) if s is not None else None
+            wp = wps.get((k + 1, ref.uav_id)) if s is not None else None
             if wp is None:
                 continue
             checked += 1

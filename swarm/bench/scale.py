@@ -34,6 +34,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     with open(scenario, "w") as fh:
         fh.write(to_toml(scale_scenario(n)))
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
+    started = time.monotonic()
     with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
         p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
                               "--steps", str(steps), "--out", out, "--run-id", run_id,
@@ -58,6 +59,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
             # work of its own: sampled no more than a third of the time
             pss_due = time.monotonic() + 2.0 * (time.monotonic() - t)
         time.sleep(0.3)  # (CPU: a process's last reading before it exits is what counts)
+    lived = time.monotonic() - started  # (the run's own wall_s leaves out its summary)
     by_role: dict[str, float] = {}
     for role, seconds in cpu.values():
         by_role[role] = by_role.get(role, 0.0) + seconds
@@ -66,7 +68,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     if not summary:  # (a run that lost data still has one: its row says what was lost)
         raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
     return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
-            "bottleneck": bottleneck(cpu, summary.get("wall_s"))}
+            "bottleneck": bottleneck(cpu, lived)}
 
 
 def bottleneck(cpu: dict, wall_s: float | None) -> str:
