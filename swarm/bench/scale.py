@@ -58,7 +58,9 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
             # memory, not timing, is measured here; reading a thousand processes' smaps is
             # work of its own: sampled no more than a third of the time
             pss_due = time.monotonic() + 2.0 * (time.monotonic() - t)
-        time.sleep(0.3)  # (CPU: a process's last reading before it exits is what counts)
+        # (CPU: a process's last reading before it exits is what counts; the scan of /proc
+        # is work beside the measured run too, held to a third of the time like the PSS)
+        time.sleep(max(0.3, 2.0 * (time.monotonic() - t)))
     lived = time.monotonic() - started  # (the run's own wall_s leaves out its summary)
     by_role: dict[str, float] = {}
     for role, seconds in cpu.values():
