@@ -19,7 +19,7 @@ from agents.kinematics import follow, loiter
 from swarm.kernel.channel import draw_source, measure
 from swarm.kernel.events import detail_for
 from swarm.kernel.keys import Keys
-from swarm.kernel.messages import Estimate, Event, RssSample, Sender, Waypoint, decode, encode
+from swarm.kernel.messages import Event, RssSample, Sender, Tick, Waypoint, decode, encode
 
 
 class UavAgent:
@@ -94,47 +94,61 @@ class UavAgent:
             self.event("reject", f"uav {self.id}: {text}"[:300], reason=kind,
                        count=self.rejected)
 
-    def on_waypoint(self, payload: bytes) -> None:
+    def from_fusion(self, payload: bytes, cls, what: str):
+        """A ``cls`` message for us from the fusion (decoded), or None: refused and counted."""
         try:
-            wp = decode(payload, Waypoint)
+            msg = decode(payload, cls)
         except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.reject("malformed", f"malformed waypoint: {exc}")
-            return
-        if wp.uav_id != self.id or wp.run != self.run or wp.sender != "fusion" or not (
-                math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
-            self.reject("invalid", f"waypoint rejected (sender {wp.sender!r}, uav {wp.uav_id})")
-            return
-        if wp.term < self.term:
-            self.reject("fenced", f"waypoint of term {wp.term} after term {self.term}: an "
-                                  "old leader's order, not applied")
-            return
-        self.term = wp.term
+            self.reject("malformed", f"malformed {what}: {exc}")
+            return None
+        if msg.uav_id != self.id or msg.run != self.run or msg.sender != "fusion":
+            self.reject("invalid", f"{what} rejected (sender {msg.sender!r}, uav {msg.uav_id})")
+            return None
+        return msg
+
+    def admits(self, what: str, term: int) -> bool:
+        """The fence: nothing of a term older than the newest seen (a deposed leader's)."""
+        if term < self.term:
+            self.reject("fenced", f"{what} of term {term} after term {self.term}: an old "
+                                  "leader's word, not applied")
+            return False
+        self.term = term
+        return True
+
+    def on_waypoint(self, payload: bytes) -> Waypoint | None:
+        """The fusion's order for a step, kept as ``command``; in lockstep also the tick of
+        the step before (its ``fused_seq`` says which of our samples it fused). None:
+        refused, or nothing new (an older copy, an older term's for the same step)."""
+        wp = self.from_fusion(payload, Waypoint, "waypoint")
+        if wp is None:
+            return None
+        if not (math.isfinite(wp.heading) and all(math.isfinite(v) for v in wp.waypoint)):
+            self.reject("invalid", f"waypoint rejected (not finite: {wp.waypoint})")
+            return None
+        if not self.admits("waypoint", wp.term):
+            return None
         if wp.step <= self.step:
-            return  # for a step already flown: a resumed fusion's copy of what it sent before
+            return None  # for a step already flown: a resumed fusion's copy of what it sent
         if self.command is not None and self.command.step == wp.step and \
                 self.command.term > wp.term:
-            return
+            return None
         self.command = wp
+        self.heard(wp.step - 1, wp.fused_seq, wp.seq)
+        return wp
 
-    def on_estimate(self, payload: bytes):
-        """The fusion's estimate (our tick), or None for anything that is not one."""
-        try:
-            est = decode(payload, Estimate)
-        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.reject("malformed", f"malformed estimate: {exc}")
+    def on_tick(self, payload: bytes) -> Tick | None:
+        """The fusion's word that a step closed with no waypoint for us, or None."""
+        tick = self.from_fusion(payload, Tick, "tick")
+        if tick is None or not self.admits("tick", tick.term):
             return None
-        if est.sender != "fusion" or est.run != self.run:
-            self.reject("invalid", f"estimate from {est.sender!r} of run {est.run!r}")
-            return None
-        if est.term < self.term:
-            self.reject("fenced", f"estimate of term {est.term} after term {self.term}")
-            return None
-        self.term = est.term
-        for ref in est.fused:
-            if ref.uav_id == self.id:
-                self.fused[est.step] = ref.seq
-        self.last_fusion_seq = max(self.last_fusion_seq, est.seq)
-        return est
+        self.heard(tick.step, tick.fused_seq, tick.seq)
+        return tick
+
+    def heard(self, step: int, fused_seq: int, fusion_seq: int) -> None:
+        """What a restarted fusion asks of our history: our sample it fused at ``step``."""
+        if fused_seq:
+            self.fused[step] = fused_seq
+        self.last_fusion_seq = max(self.last_fusion_seq, fusion_seq)
 
     def finish(self) -> None:
         """The mission is over (a body in another program is told so here)."""

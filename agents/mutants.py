@@ -32,16 +32,8 @@ class StaleTerm(UavAgent):
     """Obeys the first order it gets for a step, whatever its term (no fence: an order of a
     deposed leader, or a forged old one, is flown)."""
 
-    def on_waypoint(self, payload: bytes) -> None:
-        from swarm.kernel.messages import Waypoint, decode
-
-        try:
-            wp = decode(payload, Waypoint)
-        except Exception:  # (as the built-in: a malformed order is refused)
-            return super().on_waypoint(payload)
-        if wp.uav_id == self.id and wp.step > self.step and (
-                self.command is None or self.command.step != wp.step):
-            self.command = wp
+    def admits(self, what: str, term: int) -> bool:
+        return what == "waypoint" or super().admits(what, term)
 
 
 class IgnoresWaypoints(UavAgent):

@@ -5,10 +5,12 @@ It owns its pose and heading, simulates its RSS sensor from the scenario's groun
 ``uav/J/waypoint`` within its own speed and turn limits (an infeasible command is clipped and
 reported as an event). It holds the liveliness token ``alive/uav/J``.
 
-Clock: in lockstep the fusion's estimate of step k is the tick. On it the UAV applies the
-waypoint it got for step k+1 (none: it loiters, turning at the maximum rate, the documented
-safe behaviour), then measures and publishes step k+1. In real time (``--realtime``) the
-UAV measures on its own clock every T / speed seconds from the fusion's t0.
+Clock: in lockstep the UAV's tick is its own word from the fusion that step k closed: its
+waypoint for step k+1 when its sample was fused, else ``uav/J/tick`` (a few dozen bytes
+whatever the swarm's size; it no longer reads the estimate, which lists every member). It
+flies the waypoint (none: it loiters, turning at the maximum rate, the documented safe
+behaviour), then measures and publishes step k+1. In real time (``--realtime``) the UAV
+measures on its own clock every T / speed seconds from the fusion's t0.
 
 Imports: zenoh, numpy, msgspec and the shared kernel only: it must start fast and stay small.
 """
@@ -57,7 +59,7 @@ def main(config, spec, stop: StopFlag) -> int:
 
         agent = _agent(spec, scenario, publish, journal, _previous_life(session, keys, uav_id))
         subs = [session.declare_subscriber(keys.waypoint(uav_id), inbox.callback("wp")),
-                session.declare_subscriber(keys.estimate, inbox.callback("est"))]
+                session.declare_subscriber(keys.tick(uav_id), inbox.callback("tick"))]
         queryable = session.declare_queryable(keys.history(uav_id),
                                               lambda q: inbox.put(("query", "", q, False, None)))
         inbox.on_query = lambda q: q.reply(keys.history(uav_id), agent.history(), encoding=JSON)
@@ -67,7 +69,7 @@ def main(config, spec, stop: StopFlag) -> int:
         mode = time_mode(spec.time.realtime, scenario.uavs.period_s, spec.time.speed)
         if mode.realtime:  # the wall clock ticks
             _realtime_loop(agent, inbox, stop, mode)
-        else:  # the fusion's estimates tick
+        else:  # the fusion's word that a step closed ticks
             _lockstep_loop(agent, inbox, stop)
         agent.finish()
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
@@ -145,37 +147,44 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
         item = inbox.get(IDLE_WAKE_S if inbox.wakes_on_signals else POLL_S)
         if item is None:
             continue
-        tag, _key, payload, _deleted, _ts = item
-        if tag == "wp":
-            agent.on_waypoint(payload)
-            continue
-        # every estimate, in order, even a backlog after a pause: what a UAV does is then a
+        # every tick, in order, even a backlog after a pause: what a UAV does is then a
         # function of the ticks it got, not of how many had arrived when it looked (the
-        # samples of steps already closed are refused as stale, deterministically)
-        est = agent.on_estimate(payload)
-        if est is None:
+        # samples of steps already closed are refused as stale, deterministically). Only a
+        # member hears one: the fusion ticks a joiner the moment it sees its token (tokens
+        # and samples travel apart: a sample before that would be refused as unknown).
+        closed = _closed(agent, item)
+        if closed is None:
             continue
-        steps = est.mission_steps or steps
-        if est.step < agent.step:
-            continue  # an old estimate (e.g. a replay): not our clock
-        if est.step >= steps:
+        k, mission_steps, commanded = closed
+        steps = mission_steps or steps
+        if k < agent.step:
+            continue  # an old one (e.g. a replay): not our clock
+        if k >= steps:
             return
-        if agent.id not in est.members:
-            # The fusion has not seen our liveliness token yet (tokens and samples travel
-            # apart): a sample now would be refused as from an unknown sender. It repeats its
-            # estimate, with us listed, the moment it sees us join.
-            continue
         if agent.step > 0:
-            if any(f.uav_id == agent.id for f in est.fused):
-                _await_command(agent, inbox, stop, est.step + 1)
-            agent.advance_to(est.step + 1)
-        agent.measure_and_publish(est.step + 1)
+            if commanded:  # a repeated tick: our waypoint was sent too
+                _await_command(agent, inbox, stop, k + 1)
+            agent.advance_to(k + 1)
+        agent.measure_and_publish(k + 1)
+
+
+def _closed(agent: UavAgent, item):
+    """(step closed, the mission's steps, a waypoint on its way) of a waypoint or tick that
+    says a step closed; None for anything else."""
+    tag, payload = item[0], item[2]
+    if tag == "wp":
+        wp = agent.on_waypoint(payload)
+        return None if wp is None else (wp.step - 1, wp.mission_steps, False)
+    if tag == "tick":
+        tick = agent.on_tick(payload)
+        return None if tick is None else (tick.step, tick.mission_steps, tick.commanded)
+    return None
 
 
 def _await_command(agent: UavAgent, inbox: Inbox, stop: StopFlag, step: int,
                    timeout: float = 5.0) -> None:
-    """The fusion fused our sample, so a waypoint is on its way: Zenoh orders messages per
-    key, not across keys, and it may arrive just after the estimate. Wait for it (bounded)."""
+    """A repeated tick says our waypoint was sent: Zenoh orders messages per key, not across
+    keys, and it may arrive just after the tick. Wait for it (bounded)."""
     end = time.monotonic() + timeout
     later = []
     while not stop and (agent.command is None or agent.command.step != step):
@@ -198,11 +207,11 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, mode: RealTime
     steps = agent.sc.run.steps
     while not stop and t0 is None:
         item = inbox.get(0.2)
-        if item and item[0] == "est":
-            est = agent.on_estimate(item[2])
-            if est is not None and agent.id in est.members:  # the fusion knows us: start
-                t0, steps = est.t0_wall, est.mission_steps or steps
-                agent.step = est.step
+        if item and item[0] == "tick":
+            tick = agent.on_tick(item[2])
+            if tick is not None:  # the fusion knows us: start
+                t0, steps = tick.t0_wall, tick.mission_steps or steps
+                agent.step = tick.step
         elif item and item[0] == "wp":
             agent.on_waypoint(item[2])
     if t0 is None:
@@ -212,19 +221,18 @@ def _realtime_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag, mode: RealTime
         tick = t0 + (k - 1) * period
         while not stop and clock.now() < tick:
             item = inbox.get(max(0.0, min(0.2, tick - clock.now())))
-            if item and item[0] == "wp":
-                agent.on_waypoint(item[2])
+            if item:  # a waypoint kept as the command, a fused sample noted
+                _closed(agent, item)
         if stop:
             return
         if agent.step > 0:
             agent.advance_to(k)
         agent.measure_and_publish(k)
         k += 1
-    # wait for the last estimate so the mission's end is seen by everyone
+    # wait for the last step's close so the mission's end is seen by everyone
     end = clock.now() + period
     while not stop and clock.now() < end:
         item = inbox.get(0.2)
-        if item and item[0] == "est":
-            est = agent.on_estimate(item[2])
-            if est is not None and est.step >= steps:
-                return
+        closed = _closed(agent, item) if item else None
+        if closed is not None and closed[0] >= (closed[1] or steps):
+            return

@@ -236,6 +236,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
                 session.declare_subscriber(keys.event, svc.inbox.callback("evt")),
                 session.declare_subscriber(keys.waypoint("*"),
                                            svc.inbox.callback("wp")),  # the leader's, heard
+                session.declare_subscriber(keys.tick("*"), svc.inbox.callback("wp")),
                 # its token: a leader gone is deposed at once, not a lease TTL later
                 session.liveliness().declare_subscriber(keys.alive("fusion", 0),
                                                         svc.inbox.callback("lead")),

@@ -3,8 +3,9 @@
 Membership comes from liveliness tokens ``alive/uav/*``: a UAV may join or leave at any
 step and the planner works for whoever is alive. A step closes when every member has sent
 its sample or when the deadline passes (a silent or paused UAV only delays the step). It
-publishes, in this order, the waypoints for step k+1 and then the estimate of step k; UAVs
-take the estimate as their tick. The fusion never subscribes to ``truth``.
+publishes, in this order, the waypoints for step k+1, a tick for every member without one
+(``fusion.ticks``: a UAV's tick is its own waypoint or tick, O(1) in N) and then the
+estimate of step k. The fusion never subscribes to ``truth``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from fusion.engine import FusionEngine, Sample
 from fusion.gate import SampleGate
 from fusion.intake import Intake
 from fusion.recovery import Recovery
+from fusion.ticks import Ticks
 from swarm.kernel.bus import JSON, Inbox, reliable_publisher
 from swarm.kernel.events import detail_for
 from swarm.kernel.journal import LineJournal
@@ -84,6 +86,7 @@ class FusionService:
                                         event=self.event, joined=self.joined,
                                         resumed=self.barrier.resume)
         self.recovery = Recovery(self)
+        self.ticks = Ticks(self)
         self.pub_control = reliable_publisher(session, self.keys.control) \
             if self.barrier.steps else None
         self.published: list[tuple[str, str]] = []  # everything it sent: (key, JSON text)
@@ -154,10 +157,9 @@ class FusionService:
         """A new member: its waypoint publisher, and its first tick."""
         self.waypoint_publisher(uav_id)
         if self.last_estimate is not None and not self.barrier.holding:
-            # A joiner ticks on estimates: repeat the last one so it sends its sample for
-            # the step being gathered now instead of waiting out the deadline. The others
-            # have already sent theirs and ignore an estimate they have seen.
-            self.repeat_tick()
+            # the last close's tick, to the joiner, so it sends its sample for the step
+            # being gathered now instead of waiting out the deadline
+            self.repeat_tick([uav_id])
 
     def say_barrier(self, step: int) -> None:
         """"Barrier before ``step``", to the scheduler."""
@@ -171,7 +173,11 @@ class FusionService:
         if item is not None:
             self.intake.handle(item, self.intake.early_for(step))
 
-    def publish_estimate(self, fused, final: bool = False) -> None:
+    def publish_estimate(self, fused, final: bool = False, commanded=()) -> None:
+        """This step's estimate, after a tick to each member ``commanded`` (those sent a
+        waypoint, which is their tick) leaves out."""
+        mission_steps = self.step if final else self.steps
+        self.ticks.closed(fused, commanded, mission_steps)
         e = self.engine
         P = e.covariance
         info = e.information
@@ -181,19 +187,21 @@ class FusionService:
                        members=sorted(self.intake.members), fused=fused,
                        estimator=e.estimator_name, planner=e.planner_name,
                        rejected=dict(self.intake.gate.counts),
-                       mission_steps=self.step if final else self.steps, t0_wall=self.t0,
+                       mission_steps=mission_steps, t0_wall=self.t0,
                        nuisance=e.nuisance() if self.step else {}, term=self.term)
-        data = encode(msg)
-        self.publish(self.pub_estimate, self.keys.estimate, data)
+        ticks = self.ticks.to_uncommanded()
+        self.publish_all([*ticks, (self.pub_estimate, self.keys.estimate, encode(msg))])
         self.last_estimate = msg
 
     # -- incoming ---------------------------------------------------------------------------
-    def repeat_tick(self) -> None:
-        """The last estimate again (same content, new seq and members)."""
+    def repeat_tick(self, uav_ids) -> None:
+        """The last close's tick again to ``uav_ids``, and the last estimate (same content,
+        new seq and members: a UAV of protocol v1 ticks on it)."""
+        ticks = self.ticks.to(uav_ids)
         data = encode(msgspec.structs.replace(
             self.last_estimate, seq=self.me.next(), t_wall=time.time(),
             members=sorted(self.intake.members), term=self.term))
-        self.publish(self.pub_estimate, self.keys.estimate, data)
+        self.publish_all([*ticks, (self.pub_estimate, self.keys.estimate, data)])
 
     def answer(self, asked) -> None:
         """``fusion/poses``: last known pose of every UAV, so that a restarted one rejoins
@@ -250,8 +258,8 @@ class FusionService:
             if self.mode.repeats_ticks and time.time() >= repeat_at and \
                     self.last_estimate is not None:
                 # a member whose tick went astray (a router's subscriptions arrive after its
-                # token, over a mesh that just healed) gets it again; the others ignore it
-                self.repeat_tick()
+                # token, over a mesh that just healed) gets it again
+                self.repeat_tick(sorted(members - excused - held - set(pending)))
                 repeat_at = time.time() + REPEAT_TICK_S
             item = self.inbox.get(min(0.1, max(end - time.time(), 0.0)))
             if item is not None:
@@ -288,16 +296,18 @@ class FusionService:
         if not final:
             self.barrier.hold_before(k + 1, stop)
         orders = []
+        fused_seq = {r.uav_id: r.seq for r in fused}
         for j, cmd in commands.items():
             self.intake.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
                                     "step": k + 1}
             data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading,
-                                   term=self.term))
+                                   term=self.term, fused_seq=fused_seq.get(j, 0),
+                                   mission_steps=k if final else self.steps))
             orders.append((self.waypoint_publisher(j), self.keys.waypoint(j), data))
         self.publish_all(orders)
-        self.publish_estimate(fused, final=final)
+        self.publish_estimate(fused, final=final, commanded=commands)
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
         return final

@@ -75,9 +75,9 @@ def _sender_allowed(kind: str, msg, topic: str) -> str | None:
     if kind == "rss":
         ok = parts[3] == str(msg.uav_id) and msg.sender == f"uav/{msg.uav_id}"
         return None if ok else f"sender {msg.sender!r} / uav {msg.uav_id} on this UAV's key"
-    if kind == "waypoint":
+    if kind in ("waypoint", "tick"):
         ok = parts[3] == str(msg.uav_id) and msg.sender == "fusion"
-        return None if ok else f"waypoint from {msg.sender!r} for uav {msg.uav_id}"
+        return None if ok else f"{kind} from {msg.sender!r} for uav {msg.uav_id}"
     if kind == "estimate":
         return None if msg.sender == "fusion" else f"estimate from {msg.sender!r}"
     if kind == "truth":

@@ -10,7 +10,8 @@ to the file's). Times are UTC timestamps (nanoseconds).
 |---|---|
 | ``rss`` | uav, step, seq, x, y, heading, rss_db, sender, t_wall, log_time, publish_time |
 | ``estimates`` | step, seq, x, y, P_xx, P_xy, P_yy, claim_m, error_m, members, n_members, n_fused, fused, rejected, estimator, planner, mission_steps, t_wall, log_time, publish_time |
-| ``waypoints`` | step, uav, seq, x, y, heading, t_wall, log_time, publish_time |
+| ``waypoints`` | step, uav, seq, x, y, heading, fused_seq, t_wall, log_time, publish_time |
+| ``ticks`` | step, uav, seq, fused_seq, commanded, t_wall, log_time, publish_time |
 | ``events`` | step, seq, sender, kind, text, detail, t_wall, log_time |
 | ``membership`` | role, id, joined, left (NaT while held) |
 | ``truth`` | x, y, seed, sender, log_time |
@@ -24,7 +25,7 @@ import json
 from functools import cached_property
 from pathlib import Path
 
-TABLES = ("rss", "estimates", "waypoints", "events", "controls", "membership", "truth",
+TABLES = ("rss", "estimates", "waypoints", "ticks", "events", "controls", "membership", "truth",
           "metadata", "problems")
 
 
@@ -120,12 +121,24 @@ class RunTables:
     def waypoints(self):
         rows = [{"step": e.msg.step, "uav": e.msg.uav_id, "seq": e.msg.seq,
                  "x": e.msg.waypoint[0], "y": e.msg.waypoint[1], "heading": e.msg.heading,
-                 "t_wall": int(e.msg.t_wall * 1e9), "log_time": e.log_time,
-                 "publish_time": e.publish_time} for e in self.history.of_kind("waypoint")]
+                 "fused_seq": e.msg.fused_seq, "t_wall": int(e.msg.t_wall * 1e9),
+                 "log_time": e.log_time, "publish_time": e.publish_time}
+                for e in self.history.of_kind("waypoint")]
         return self._frame(rows, {"step": "int32", "uav": "int32", "seq": "int64",
                                   "x": "float64", "y": "float64", "heading": "float64",
-                                  "t_wall": "time", "log_time": "time",
+                                  "fused_seq": "int64", "t_wall": "time", "log_time": "time",
                                   "publish_time": "time"})
+
+    @cached_property
+    def ticks(self):
+        """The fusion's word to a member that a step closed, when no waypoint said it."""
+        rows = [{"step": e.msg.step, "uav": e.msg.uav_id, "seq": e.msg.seq,
+                 "fused_seq": e.msg.fused_seq, "commanded": e.msg.commanded,
+                 "t_wall": int(e.msg.t_wall * 1e9), "log_time": e.log_time,
+                 "publish_time": e.publish_time} for e in self.history.of_kind("tick")]
+        return self._frame(rows, {"step": "int32", "uav": "int32", "seq": "int64",
+                                  "fused_seq": "int64", "commanded": "bool", "t_wall": "time",
+                                  "log_time": "time", "publish_time": "time"})
 
     @cached_property
     def events(self):

@@ -63,6 +63,7 @@ def test_export_rows_are_exactly_the_recordings_messages(recording, tmp_path):
     for topic, _m in msgs:
         tail = topic.split("/", 2)[2] if topic.startswith("swarm/") else topic
         kind = ("rss" if tail.endswith("/rss") else "waypoints" if tail.endswith("/waypoint")
+                else "ticks" if tail.endswith("/tick")
                 else "estimates" if tail == "fusion/estimate" else "events" if tail == "event"
                 else "truth" if tail == "truth" else None)
         if kind:
@@ -70,7 +71,7 @@ def test_export_rows_are_exactly_the_recordings_messages(recording, tmp_path):
     problems = pd.read_parquet(tmp_path / "pq" / "problems.parquet")
     assert len(problems) >= 3  # the three malformed forgeries, named
     bad = Counter("rss" if t.endswith("/rss") else t for t in problems["topic"])
-    for kind in ("rss", "waypoints", "estimates", "events", "truth"):
+    for kind in ("rss", "waypoints", "ticks", "estimates", "events", "truth"):
         assert rows[kind] + bad.get(kind, 0) == by_kind[kind], kind
     rss = pd.read_parquet(tmp_path / "pq" / "rss.parquet")
     assert str(rss["uav"].dtype) == "int32" and str(rss["x"].dtype) == "float64"

@@ -42,13 +42,20 @@ class Keys:
         return f"{self.prefix}/uav/{uav_id}/history"
 
     def waypoint(self, uav_id) -> str:
-        """fusion -> UAV: its next waypoint and heading (``Waypoint``)."""
+        """fusion -> UAV: its next waypoint and heading (``Waypoint``); to a UAV whose
+        sample was fused, also its tick and the acknowledgement of that sample."""
         return f"{self.prefix}/uav/{uav_id}/waypoint"
+
+    def tick(self, uav_id) -> str:
+        """fusion -> UAV: step k is closed, when no waypoint says so (``Tick``): a new
+        member, a UAV not fused at k, the mission's end."""
+        return f"{self.prefix}/uav/{uav_id}/tick"
 
     @property
     def estimate(self) -> str:
-        """fusion -> all: estimate, P, information, members, fused samples (``Estimate``); in
-        lockstep every UAV's tick. Also a queryable: the latest one."""
+        """fusion -> all: estimate, P, information, members, fused samples (``Estimate``):
+        the recorder's, a viewer's, a standby's. Built-in UAVs tick on their own waypoint or
+        tick, not on it (a UAV of protocol v1 still may). Also a queryable: the latest one."""
         return f"{self.prefix}/fusion/estimate"
 
     @property

@@ -37,12 +37,30 @@ class RssSample(Header, kw_only=True):
 
 
 class Waypoint(Header, kw_only=True):
-    """Command for UAV ``uav_id``: be at ``waypoint`` with ``heading`` at ``step``."""
+    """Command for UAV ``uav_id``: be at ``waypoint`` with ``heading`` at ``step``. In
+    lockstep it is also that UAV's tick: step ``step - 1`` is closed, and ``fused_seq`` names
+    its sample fused there (one message a step for a UAV that was fused, however many fly)."""
 
     uav_id: int
     waypoint: tuple[float, float]
     heading: float
     term: int = 0  # the fusion leader's term (etcd's creation revision of its key): a fence
+    fused_seq: int = 0  # the seq of this UAV's sample fused at step - 1 (0: none)
+    mission_steps: int = 0  # the mission's last step (0: the scenario's; less: converged)
+
+
+class Tick(Header, kw_only=True):
+    """The fusion's word to UAV ``uav_id`` that step ``step`` is closed, when no waypoint
+    says it (not fused there, a new member, the mission's end): a few dozen bytes, whatever
+    the swarm's size. ``commanded``: a waypoint for the next step was sent too (a repeated
+    tick), so wait for it."""
+
+    uav_id: int
+    term: int = 0
+    fused_seq: int = 0  # the seq of this UAV's sample fused at ``step`` (0: none)
+    commanded: bool = False
+    mission_steps: int = 0
+    t0_wall: float = 0.0  # real-time mode: wall time of step 0
 
 
 class FusedRef(msgspec.Struct):
@@ -131,8 +149,8 @@ class Control(Header, kw_only=True):
     excused: list[int] = []
 
 
-KINDS = {"rss": RssSample, "waypoint": Waypoint, "estimate": Estimate, "truth": Truth,
-         "event": Event, "control": Control}
+KINDS = {"rss": RssSample, "waypoint": Waypoint, "tick": Tick, "estimate": Estimate,
+         "truth": Truth, "event": Event, "control": Control}
 
 _encoder = msgspec.json.Encoder()
 _decoders = {cls: msgspec.json.Decoder(cls) for cls in KINDS.values()}
@@ -207,7 +225,7 @@ def kind_of_key(key: str) -> str | None:
     if len(parts) < 3 or parts[0] != "swarm":
         return None
     tail = parts[2:]
-    if len(tail) == 3 and tail[0] == "uav" and tail[2] in ("rss", "waypoint"):
+    if len(tail) == 3 and tail[0] == "uav" and tail[2] in ("rss", "waypoint", "tick"):
         return tail[2]
     if tail == ["fusion", "estimate"]:
         return "estimate"

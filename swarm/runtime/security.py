@@ -139,7 +139,7 @@ def acl(roles: BusRoles) -> dict:
     for j in roles.uavs:
         block.grant(f"uav-{j}",
                     _sends([k.rss(j), k.event]),
-                    *_receives([k.waypoint(j), k.estimate]),
+                    *_receives([k.waypoint(j), k.tick(j), k.estimate]),
                     _token(k.alive("uav", j)), *_serves(k.history(j)),
                     *_asks(k.poses), *_asks(k.estimate),
                     *_asks(k.recorder_flush))
@@ -148,9 +148,10 @@ def acl(roles: BusRoles) -> dict:
                    _rule("", ["liveliness_token"], [k.tokens], flows=("egress",))]
     for fusion in roles.fusions:
         block.grant(fusion,
-                    _sends([k.waypoint("*"), k.estimate, k.event,
+                    _sends([k.waypoint("*"), k.tick("*"), k.estimate, k.event,
                             k.control]),
-                    *_receives([k.rss("*"), k.control, k.estimate]),
+                    *_receives([k.rss("*"), k.control, k.estimate, k.waypoint("*"),
+                                k.tick("*")]),  # (a standby hears the leader's word)
                     *watch_alive, _token(k.alive("fusion", "*")),
                     _token(k.alive("standby", "*")),
                     *_asks(k.history("*")), *_asks(k.recorder_history),

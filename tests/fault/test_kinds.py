@@ -342,8 +342,8 @@ def test_the_tables_of_a_faulted_run_add_up_to_its_bus_messages(process_run):
     t = load(s["mcap"])
     assert {"barrier", "resume"} <= set(t.controls["action"])
     bus = sum(1 for m in rec.messages if kind_of_key(m.topic) is not None)
-    rows = sum(len(getattr(t, name)) for name in ("rss", "estimates", "waypoints", "events",
-                                                  "controls", "truth"))
+    rows = sum(len(getattr(t, name)) for name in ("rss", "estimates", "waypoints", "ticks",
+                                                  "events", "controls", "truth"))
     assert rows + len(t.problems) == bus
 
 

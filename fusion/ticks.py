@@ -1,0 +1,66 @@
+"""Each member's own word that a step closed, O(1) in the swarm's size: the waypoint of a UAV
+that was fused (it names the sample fused, ``fused_seq``) or, for every other member, a
+``Tick`` on ``uav/J/tick``. The estimate, which lists every member and every fused sample,
+goes to whoever asks for it (recorder, viewer, standbys, a UAV of protocol v1), no longer
+to every UAV: at N = 1000 that was 28 KB copied to each of a thousand UAVs every step."""
+
+from __future__ import annotations
+
+import time
+
+import zenoh
+
+from swarm.kernel.bus import JSON
+from swarm.kernel.messages import Tick, encode
+
+
+class SessionPut:
+    """A publisher-like ``put`` on one key without a declared publisher: ticks are few (a
+    joiner, a UAV not fused, the last step), and a thousand more declarations at the start
+    cost the router more than the occasional undeclared put."""
+
+    def __init__(self, session, key: str):
+        self.session, self.key = session, key
+
+    def put(self, data: bytes) -> None:
+        self.session.put(self.key, data, encoding=JSON,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+class Ticks:
+    """What the fusion told each member at the last close (fused sample, waypoint sent), so
+    that a tick repeated to a joiner or a member whose word went astray says the same."""
+
+    def __init__(self, svc):
+        self.svc = svc
+        self.fused: dict[int, int] = {}  # uav id -> seq of its sample fused at the last close
+        self.commanded: set[int] = set()  # the members sent a waypoint at the last close
+        self.mission_steps = 0
+
+    def closed(self, fused: list, commanded, mission_steps: int) -> None:
+        """Step ``svc.step`` closed: ``fused`` (FusedRef) fused, ``commanded`` sent waypoints."""
+        self.fused = {r.uav_id: r.seq for r in fused}
+        self.commanded = set(commanded)
+        self.mission_steps = mission_steps
+
+    def fused_seq(self, uav_id: int) -> int:
+        return self.fused.get(uav_id, 0)
+
+    def to_uncommanded(self) -> list:
+        """(publisher, key, data) of a tick for every member that got no waypoint."""
+        return self.to(sorted(self.svc.intake.members - self.commanded))
+
+    def to(self, uav_ids) -> list:
+        """(publisher, key, data) of the last close's tick for each of ``uav_ids``."""
+        svc = self.svc
+        out = []
+        for j in uav_ids:
+            key = svc.keys.tick(j)
+            data = encode(Tick(run=svc.run, sender="fusion", step=svc.step,
+                               seq=svc.me.next(), t_wall=time.time(), uav_id=j,
+                               term=svc.term, fused_seq=self.fused.get(j, 0),
+                               commanded=j in self.commanded,
+                               mission_steps=self.mission_steps or svc.steps,
+                               t0_wall=svc.t0))
+            out.append((SessionPut(svc.session, key), key, data))
+        return out
