@@ -23,6 +23,7 @@ import time
 from agents.agent import UavAgent
 from agents.clock import Clock
 from agents.journal import Journal
+from agents.words import Words
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
                               refuse_if_live, reliable_publisher)
 from swarm.kernel.keys import Keys
@@ -143,9 +144,14 @@ def _lockstep_loop(agent: UavAgent, inbox: Inbox, stop: StopFlag) -> None:
     # (every wake-up costs ~0.2 ms of CPU on this machine's VM: at 5 a second, a thousand
     # waiting UAVs burnt ~0.9 core doing nothing; a signal wakes the inbox instead)
     steps = agent.sc.run.steps
+    words = Words()
+    idle = IDLE_WAKE_S if inbox.wakes_on_signals else POLL_S
     while not stop:
-        item = inbox.get(IDLE_WAKE_S if inbox.wakes_on_signals else POLL_S)
+        item = words.next(agent.step, time.monotonic())
         if item is None:
+            got = inbox.get(words.wait_s(time.monotonic(), idle))
+            if got is not None:
+                words.add(got)
             continue
         # every tick, in order, even a backlog after a pause: what a UAV does is then a
         # function of the ticks it got, not of how many had arrived when it looked (the

@@ -156,6 +156,7 @@ class FusionService:
     def joined(self, uav_id: int) -> None:
         """A new member: its waypoint publisher, and its first tick."""
         self.waypoint_publisher(uav_id)
+        self.ticks.joined(uav_id)
         if self.last_estimate is not None and not self.barrier.holding:
             # the last close's tick, to the joiner, so it sends its sample for the step
             # being gathered now instead of waiting out the deadline
@@ -304,7 +305,8 @@ class FusionService:
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading,
                                    term=self.term, fused_seq=fused_seq.get(j, 0),
-                                   mission_steps=k if final else self.steps))
+                                   mission_steps=k if final else self.steps,
+                                   since=self.ticks.since.get(j, 0)))
             orders.append((self.waypoint_publisher(j), self.keys.waypoint(j), data))
         self.publish_all(orders)
         self.publish_estimate(fused, final=final, commanded=commands)

@@ -36,6 +36,11 @@ class Ticks:
         self.fused: dict[int, int] = {}  # uav id -> seq of its sample fused at the last close
         self.commanded: set[int] = set()  # the members sent a waypoint at the last close
         self.mission_steps = 0
+        self.since: dict[int, int] = {}  # uav id -> the close of its first word as a member
+
+    def joined(self, uav_id: int) -> None:
+        """A member from now on: its first word is the last close's tick, given at once."""
+        self.since[uav_id] = self.svc.step
 
     def closed(self, fused: list, commanded, mission_steps: int) -> None:
         """Step ``svc.step`` closed: ``fused`` (FusedRef) fused, ``commanded`` sent waypoints."""
@@ -61,6 +66,6 @@ class Ticks:
                                term=svc.term, fused_seq=self.fused.get(j, 0),
                                commanded=j in self.commanded,
                                mission_steps=self.mission_steps or svc.steps,
-                               t0_wall=svc.t0))
+                               t0_wall=svc.t0, since=self.since.get(j, 0)))
             out.append((SessionPut(svc.session, key), key, data))
         return out

@@ -12,7 +12,8 @@ import msgspec
 
 from swarm.kernel.messages import Estimate, decode
 
-BACKFILLED = ("rss", "estimate", "waypoint", "event", "control", "truth")  # kept by senders
+# the kinds senders keep of what they published (their history queryables)
+BACKFILLED = ("rss", "estimate", "waypoint", "tick", "event", "control", "truth")
 
 
 def identity(key: str, payload: bytes) -> bytes:

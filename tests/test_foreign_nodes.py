@@ -18,7 +18,8 @@ from helpers import SWARM, wait_gone
 ROOT = Path(__file__).resolve().parents[1]
 UAV_JS = ["node", str(ROOT / "examples" / "uav.js")]
 FUSION_JS = ["node", str(ROOT / "examples" / "fusion.js")]
-NATIVE = [sys.executable, str(ROOT / "examples" / "native_uav.py")]
+NATIVE = [sys.executable, str(ROOT / "examples" / "native_uav.py")]  # its own tick
+NATIVE_V1 = [sys.executable, str(ROOT / "examples" / "native_uav_v1.py")]  # the estimate's
 BUGGY = [sys.executable, str(ROOT / "tests" / "data" / "stdio_uav.py")]
 FAULTS = ('[[fault]]\nkind = "pause"\ntarget = "uav/2"\nstep = 3\nuntil_step = 5\n\n'
           '[[fault]]\nkind = "kill"\ntarget = "uav/3"\nstep = 6\nuntil_step = 8\n')
@@ -64,8 +65,9 @@ def test_node_uavs_and_fusion_fly_a_mission_under_a_pause_and_a_kill(tmp_path):
     assert "not applicable: the fusion is a program of another language" in c.stdout
 
 
-def test_a_native_uav_joins_the_bus_itself_under_a_pause_and_a_kill(tmp_path):
-    p, s = run(tmp_path, "--uav-exec", "native:" + cmdline(NATIVE), faults=FAULTS)
+@pytest.mark.parametrize("program", [NATIVE, NATIVE_V1], ids=["own-tick", "v1-estimate"])
+def test_a_native_uav_joins_the_bus_itself_under_a_pause_and_a_kill(tmp_path, program):
+    p, s = run(tmp_path, "--uav-exec", "native:" + cmdline(program), faults=FAULTS)
     assert p.returncode == 0, p.stderr[-2000:]
     assert s["check"]["status"] == "ok", s["check"]
     assert s["lost"] == 0 and s["members"] == [1, 2, 3]

@@ -57,8 +57,8 @@ def test_uav_handlers_survive_anything(payload):
     sent = []
     agent = UavAgent(Scenario(), "r", 1, lambda kind, msg: sent.append((kind, msg)))
     agent.on_waypoint(payload)
-    est = agent.on_estimate(payload)
-    assert est is None or est.sender == "fusion"
+    tick = agent.on_tick(payload)
+    assert tick is None or (tick.sender == "fusion" and tick.uav_id == 1)
     assert agent.command is None or agent.command.sender == "fusion"
 
 

@@ -214,3 +214,17 @@ def step_time_from_recording(path) -> float:
         t[d["step"]] = m.log_time
     steps = sorted(k for k in t if k >= 1)
     return (t[steps[-1]] - t[steps[0]]) / 1e9 / (steps[-1] - steps[0])
+
+
+def uav_inbound_from_recording(path) -> tuple[float, float]:
+    """(bytes a UAV received a step: its waypoints and ticks over the UAVs and the steps,
+    the median estimate's bytes: what each UAV received a step when it ticked on it)."""
+    rec = as_recording(path)
+    own = [m for m in rec.messages if m.topic.endswith(("/waypoint", "/tick"))]
+    uavs = {m.topic.rsplit("/", 2)[1] for m in own}
+    est = [len(m.data) for m in rec.by_topic("/fusion/estimate")]
+    steps = {json.loads(m.data)["step"] for m in rec.by_topic("/fusion/estimate")}
+    if not own or not est:
+        return float("nan"), float("nan")
+    return (sum(len(m.data) for m in own) / (len(uavs) * max(len(steps), 1)),
+            float(np.median(est)))

@@ -16,7 +16,7 @@ import time
 
 from swarm.bench.core import (REFERENCE_MACHINE, Target, as_recording, benchmark,
                                fusion_step_from_recording, recorder_lag_from_recording, result,
-                               step_time_from_recording, timeit)
+                               step_time_from_recording, timeit, uav_inbound_from_recording)
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 from swarm.kernel.interpreter import swarm_command
@@ -162,17 +162,26 @@ def scale_rows(n: int, how: str, out: str) -> list:
     big = n >= 300
     rec = as_recording(s["mcap"])  # (read once: three figures come from it)
     lag = recorder_lag_from_recording(rec)
+    inbound = uav_inbound_from_recording(rec)
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
-                   target=Target("<=", 60, " s (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else "",
+                   target=Target("<=", 10, " s (N=1000)", on="value",
+                                 holds_on=REFERENCE_MACHINE) if big else "",
                    lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
             result(f"scale_step_time_{tag}", step_time_from_recording(rec), "s/step",
-                   target=Target("<=", 2, " s (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else ""),
+                   target=Target("<=", 0.3, " s (N=1000)", on="value",
+                                 holds_on=REFERENCE_MACHINE) if big else ""),
             result(f"scale_fusion_step_{tag}", fusion_step_from_recording(rec) * 1e3,
                    "ms (last sample sent to estimate sent, median)",
                    target=Target("<=", 300, " ms (N=1000)", on="value", holds_on=REFERENCE_MACHINE) if big else ""),
             result(f"scale_recorder_lag_{tag}", lag[1] * 1e3, "ms (p95, sent to recorded)",
-                   target="(the recorder's receive times trail the senders' by this)",
+                   target=Target("<=", 100, " ms (N=1000)", on="value",
+                                 holds_on=REFERENCE_MACHINE) if big else
+                   "(the recorder's receive times trail the senders' by this)",
                    median_ms=lag[0] * 1e3),
+            result(f"scale_uav_inbound_{tag}", inbound[0] / inbound[1], "x the estimate",
+                   target=Target("<=", 0.1, " (what a UAV hears a step, O(1) in N)",
+                                 on="value") if big else "",
+                   bytes_per_uav_step=inbound[0], estimate_bytes=inbound[1]),
             result(f"scale_pss_per_uav_{tag}", per_uav, "MB",
                    target=Target("<=", 12, " MB (N=1000)", on="value") if start == "fork"
                    else "(exec: each UAV a fresh interpreter)",

@@ -47,19 +47,23 @@ class Waypoint(Header, kw_only=True):
     term: int = 0  # the fusion leader's term (etcd's creation revision of its key): a fence
     fused_seq: int = 0  # the seq of this UAV's sample fused at step - 1 (0: none)
     mission_steps: int = 0  # the mission's last step (0: the scenario's; less: converged)
+    since: int = 0  # the step whose close was this member's first word (see ``Tick``)
 
 
 class Tick(Header, kw_only=True):
     """The fusion's word to UAV ``uav_id`` that step ``step`` is closed, when no waypoint
     says it (not fused there, a new member, the mission's end): a few dozen bytes, whatever
     the swarm's size. ``commanded``: a waypoint for the next step was sent too (a repeated
-    tick), so wait for it."""
+    tick), so wait for it. ``since``: a member gets a word (tick or waypoint) at every close
+    from step ``since`` on; Zenoh orders per key, not across the two keys, so a UAV that
+    finds one missing waits for it."""
 
     uav_id: int
     term: int = 0
     fused_seq: int = 0  # the seq of this UAV's sample fused at ``step`` (0: none)
     commanded: bool = False
     mission_steps: int = 0
+    since: int = 0
     t0_wall: float = 0.0  # real-time mode: wall time of step 0
 
 

@@ -265,7 +265,7 @@ def test_nothing_outlives_a_run_stopped_during_open_faults(tmp_path, how):
     run_id = f"t-heal-{how}-{uuid.uuid4().hex[:6]}"
     p = subprocess.Popen([*SWARM, "run", "--faults", str(sched), "--steps", "300", "--out",
                           str(tmp_path), "--run-id", run_id, "--quiet", "--no-report",
-                          "--deadline", "1"], stdout=subprocess.DEVNULL,
+                          "--deadline", "1", "--pace", "0.05"], stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True)
     import zlib
 
