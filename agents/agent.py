@@ -16,7 +16,7 @@ import msgspec
 
 from agents.clock import Clock
 from agents.kinematics import follow, loiter
-from swarm.kernel.channel import draw_source, measure
+from swarm.kernel.channel import draw_source, noise_series, rss_mean
 from swarm.kernel.events import detail_for
 from swarm.kernel.keys import Keys
 from swarm.kernel.messages import Event, RssSample, Sender, Tick, Waypoint, decode, encode
@@ -34,6 +34,7 @@ class UavAgent:
         self.me = Sender(run_id, f"uav/{uav_id}")
         self.truth = draw_source(scenario.run.seed, scenario.area)
         self.sensor_ch = scenario.sensor_channel  # [truth] on [channel]: what it measures with
+        self.noise = ()  # the mission's noise series, drawn at the first measurement
         pos = start if start is not None else scenario.start_positions().get(uav_id)
         if pos is None:
             from swarm.kernel.scenario import start_position
@@ -61,8 +62,24 @@ class UavAgent:
         self.publish("event", ev)
 
     def measure(self, step: int) -> float:
-        """The sensor's reading here at ``step`` (noise a pure function of seed, id, step)."""
-        return measure(self.sc.run.seed, self.id, step, self.truth, self.pos, self.sensor_ch)
+        """The sensor's reading here at ``step`` (eq. 3; noise a pure function of seed, id,
+        step: ``swarm.kernel.channel.measure``'s very numbers)."""
+        ch = self.sensor_ch
+        mean = rss_mean(self.truth, self.pos, ch.pt_dbm, ch.pl0_db, ch.d0_m,
+                        ch.path_loss_exponent)
+        return float(mean) + self.noise_at(step)
+
+    def noise_at(self, step: int) -> float:
+        """The noise of ``step`` from the mission's series, drawn once (the stream is read in
+        step order, so a longer draw begins with the shorter one: drawing it again every
+        step cost ~30 us, half of a UAV's own work a step)."""
+        if step < 1:
+            raise ValueError(f"steps count from 1, not {step}")
+        if step > len(self.noise):
+            self.noise = noise_series(self.sc.run.seed, self.id,
+                                      max(step, self.sc.run.steps, 2 * len(self.noise)),
+                                      self.sensor_ch.sigma_db)
+        return float(self.noise[step - 1])
 
     def continue_from(self, last_seq: int, earlier: list) -> None:
         """A new life goes on after every sequence number an earlier one used (from the
