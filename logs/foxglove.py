@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 
+import msgspec
 import numpy as np
 from foxglove.messages import (Color, CubePrimitive, KeyValuePair, LinePrimitive,
                                LinePrimitiveLineType, Log, LogLevel, Point3, Pose, Quaternion,
@@ -81,10 +82,12 @@ def cube(size: float) -> Vector3:
 
 
 def line(kind, points, thickness: float, color: Color) -> LinePrimitive:
-    """A line through ``points`` ((x, y) pairs), ``thickness`` pixels wide at any zoom."""
+    """A line through ``points`` ((x, y) pairs, or Point3), ``thickness`` pixels wide at any
+    zoom."""
     return LinePrimitive(type=kind, pose=pose(), thickness=thickness, scale_invariant=True,
-                         points=[Point3(x=float(x), y=float(y)) for x, y in points],
-                         color=color)
+                         points=[p if isinstance(p, Point3) else Point3(x=float(p[0]),
+                                                                          y=float(p[1]))
+                                 for p in points], color=color)
 
 
 def label(xy, text: str) -> TextPrimitive:
@@ -99,11 +102,25 @@ def entity(eid: str, t_ns: int, **primitives) -> SceneEntity:
     return SceneEntity(timestamp=stamp(t_ns), frame_id=FRAME, id=eid, **primitives)
 
 
+DRAWN = ("/rss", "/truth", "/fusion/estimate", "/event")  # the keys the picture is made of
+
+
+class _Where(msgspec.Struct):
+    """What the picture takes of a sample (decoded alone: a sample is most of the bus)."""
+
+    uav_id: int
+    position: tuple[float, float]
+
+
+_rss_decoder = msgspec.json.Decoder(_Where)
+
+
 class SceneDeriver:
     """Keeps the picture (UAV poses and trails, truth) and emits Foxglove messages."""
 
     def __init__(self, recorder=None):
         self.trails: dict[int, list[tuple[float, float]]] = {}
+        self.points: dict[int, list[Point3]] = {}  # the same trails, made once for the scenes
         self.truth: tuple[float, float] | None = None
         if recorder is not None:
             register(recorder)
@@ -111,7 +128,10 @@ class SceneDeriver:
     def derive(self, topic: str, payload: bytes, t_ns: int, wanted=None):
         """The derived messages of one bus message; ``wanted(topic)`` False skips building
         one (the picture is kept up to date all the same)."""
-        if topic.startswith("/viz"):
+        if topic.startswith("/viz") or not topic.endswith(DRAWN):
+            return []  # (the waypoints and ticks, a thousand a step at N = 1000: not decoded)
+        if topic.endswith("/rss"):
+            self._on_rss(payload)
             return []
         try:
             msg = json.loads(payload)
@@ -120,9 +140,7 @@ class SceneDeriver:
         if not isinstance(msg, dict):
             return []
         try:
-            if topic.endswith("/rss"):
-                self._on_rss(msg)
-            elif topic.endswith("/truth"):
+            if topic.endswith("/truth"):
                 src = msg.get("source")
                 self.truth = (float(src[0]), float(src[1]))
             elif topic.endswith("/fusion/estimate"):
@@ -136,17 +154,21 @@ class SceneDeriver:
             return []  # malformed input is the gate's business; the picture just skips it
         return []
 
-    def _on_rss(self, msg) -> None:
-        j = int(msg["uav_id"])
-        x, y = (float(v) for v in msg["position"])
+    def _on_rss(self, payload: bytes) -> None:
+        try:
+            m = _rss_decoder.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            return  # malformed input is the gate's business; the picture just skips it
+        x, y = m.position
         if math.isfinite(x) and math.isfinite(y):
-            self.trails.setdefault(j, []).append((x, y))
+            self.trails.setdefault(m.uav_id, []).append((x, y))
+            self.points.setdefault(m.uav_id, []).append(Point3(x=float(x), y=float(y)))
 
     def scene(self, est: dict, t_ns: int) -> bytes:
         """The encoded SceneUpdate of an estimate: the UAVs, the estimate, the source."""
         P = np.asarray(est["P"], float).reshape(2, 2)  # flat rows, or nested (older files)
         uav_size = marker_size(P, 150.0)  # (once, not per UAV: 1000 eigvalsh a scene at N = 1000)
-        entities = [self._uav(j, trail, uav_size, t_ns)
+        entities = [self._uav(j, trail, self.points[j], uav_size, t_ns)
                     for j, trail in sorted(self.trails.items())]
         entities.append(self._estimate(est, P, t_ns))
         if self.truth is not None:
@@ -154,12 +176,12 @@ class SceneDeriver:
         return SceneUpdate(entities=entities).encode()
 
     @staticmethod
-    def _uav(j: int, trail, size: float, t_ns: int) -> SceneEntity:
-        """UAV ``j``: a sphere where it is, its trail, its name."""
+    def _uav(j: int, trail, points, size: float, t_ns: int) -> SceneEntity:
+        """UAV ``j``: a sphere where it is, its trail (``points``), its name."""
         r, g, b = COLORS[(j - 1) % len(COLORS)]
         sphere = SpherePrimitive(pose=pose(trail[-1]), size=cube(size),
                                  color=Color(r=r, g=g, b=b, a=MARKER_ALPHA))
-        trail_line = line(LinePrimitiveLineType.LineStrip, trail, 2.0,
+        trail_line = line(LinePrimitiveLineType.LineStrip, points, 2.0,
                           Color(r=r, g=g, b=b, a=0.8))
         return entity(f"uav-{j}", t_ns, spheres=[sphere], lines=[trail_line],
                       texts=[label(trail[-1], f"UAV {j}")])
