@@ -15,10 +15,16 @@ and not restarted until released.
 
 from __future__ import annotations
 
+import time
+
 from swarm.kernel.errors import EXIT_WRITE_FAILED, SwarmError
 from swarm.kernel.stdio import EXIT_PROTOCOL
 
 CORE = ("router", "recorder", "fusion")
+# A fusion exits 0 once its final estimate is out, which may reach the launcher after the
+# exit does (measured at N = 1000: the router was still handing its last thousand ticks to
+# the UAVs); a death only if the final estimate has not come by then.
+CLEAN_EXIT_GRACE_S = 10.0
 
 
 class Supervisor:
@@ -36,6 +42,7 @@ class Supervisor:
         self.held: set[str] = set()
         self.planned: set[str] = set()  # a fault will kill these: restart, do not count it
         self._reported: set[int] = set()  # pids whose death was reported
+        self._clean_exit_seen: dict[int, float] = {}  # pid -> when it was seen gone with 0
 
     def child_error(self, command: str) -> str:
         """The last error line a child running ``swarm <command>`` wrote to the run's log."""
@@ -59,12 +66,21 @@ class Supervisor:
         --restarts budget (which is for crashes nobody planned)."""
         self.planned.add(name)
 
+    def finishing(self, fusion) -> bool:
+        """``fusion`` ended by itself (exit 0, not a fault's doing) and its final estimate
+        may still be on its way here: not a death for ``CLEAN_EXIT_GRACE_S``."""
+        if fusion.proc.returncode != 0 or "fusion" in self.planned:
+            return False
+        seen = self._clean_exit_seen.setdefault(fusion.proc.pid, time.monotonic())
+        return time.monotonic() - seen < CLEAN_EXIT_GRACE_S
+
     def check_fatal(self) -> None:
         """Raise if a core child died and nobody will restart it (used while waiting), or a
         program of another language broke the stdio protocol (its adapter exits so)."""
         self.check_protocol()
         for c in self.launcher.died():
-            if c.name in CORE and c.name not in self.held:
+            if c.name in CORE and c.name not in self.held and not (
+                    c.name == "fusion" and self.finishing(c)):
                 command = "record" if c.name == "recorder" else c.name
                 raise SwarmError(f"{c.name} died (exit code {c.proc.returncode}): "
                                  f"{self.child_error(command)}")
@@ -82,7 +98,7 @@ class Supervisor:
         self.check_protocol()
         fusion = self.launcher.find_last("fusion")
         if (fusion is not None and "fusion" not in self.held and fusion.proc.poll() is not None
-                and not fusion.expected_exit):
+                and not fusion.expected_exit and not self.finishing(fusion)):
             planned = "fusion" in self.planned
             if not planned and self.restarts >= self.restarts_left:
                 raise SwarmError(f"fusion died (exit code {fusion.proc.returncode}) after "
