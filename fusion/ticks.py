@@ -8,23 +8,8 @@ from __future__ import annotations
 
 import time
 
-import zenoh
-
-from swarm.kernel.bus import JSON
+from swarm.kernel.bus import reliable_publisher
 from swarm.kernel.messages import Tick, encode
-
-
-class SessionPut:
-    """A publisher-like ``put`` on one key without a declared publisher: ticks are few (a
-    joiner, a UAV not fused, the last step), and a thousand more declarations at the start
-    cost the router more than the occasional undeclared put."""
-
-    def __init__(self, session, key: str):
-        self.session, self.key = session, key
-
-    def put(self, data: bytes) -> None:
-        self.session.put(self.key, data, encoding=JSON,
-                         congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 class Ticks:
@@ -37,10 +22,24 @@ class Ticks:
         self.commanded: set[int] = set()  # the members sent a waypoint at the last close
         self.mission_steps = 0
         self.since: dict[int, int] = {}  # uav id -> the close of its first word as a member
+        # Declared publishers, reliable: zenoh-python sets reliability on a declared
+        # publisher only, and a session's put is not (measured at N = 1000: 235 of the
+        # thousand ticks of a step's close lost, the step waiting out its deadline).
+        self.publishers: dict[int, object] = {}
 
     def joined(self, uav_id: int) -> None:
-        """A member from now on: its first word is the last close's tick, given at once."""
+        """A member from now on: its first word is the last close's tick, given at once.
+        Its publisher is declared now, not with its first tick (a thousand at once held a
+        step up by seconds, measured for the waypoints'), and kept for a later life."""
         self.since[uav_id] = self.svc.step
+        self.publisher(uav_id)
+
+    def publisher(self, uav_id: int):
+        pub = self.publishers.get(uav_id)
+        if pub is None:
+            pub = self.publishers[uav_id] = reliable_publisher(self.svc.session,
+                                                               self.svc.keys.tick(uav_id))
+        return pub
 
     def closed(self, fused: list, commanded, mission_steps: int) -> None:
         """Step ``svc.step`` closed: ``fused`` (FusedRef) fused, ``commanded`` sent waypoints."""
@@ -67,5 +66,5 @@ class Ticks:
                                commanded=j in self.commanded,
                                mission_steps=self.mission_steps or svc.steps,
                                t0_wall=svc.t0, since=self.since.get(j, 0)))
-            out.append((SessionPut(svc.session, key), key, data))
+            out.append((self.publisher(j), key, data))
         return out
