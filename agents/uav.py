@@ -75,7 +75,8 @@ def main(config, spec, stop: StopFlag) -> int:
         agent.finish()
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
-        leave(token, queryable, *subs, flushed=flush(session, keys.recorder_flush))
+        leave(token, queryable, *subs, flushed=flush(  # (the goodbye, recorded)
+            session, keys.recorder_flush, FLUSH_S, upto=(agent.me.sender, agent.me.seq)))
     finally:
         if agent is not None:
             agent.close()
@@ -136,6 +137,7 @@ def _previous_life(session, keys: Keys, uav_id: int):
     return pose, seq
 
 
+FLUSH_S = 10.0  # the recorder says when it has our goodbye (a thousand end at once)
 IDLE_WAKE_S = 30.0  # lockstep: a UAV waiting for its tick wakes this often (a stop: at once)
 POLL_S = 0.2  # ... and without a signal wake-up (not the main thread): a stop waits this long
 

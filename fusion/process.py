@@ -60,7 +60,8 @@ def main(config, spec, stop: StopFlag, service=None, on_service=None) -> int:
         svc.run_to_end(stop, done)
         if engine is not None:
             engine.finish(svc.step)
-        leave(token, *queryables, *subs, flushed=flush(session, keys.recorder_flush))
+        leave(token, *queryables, *subs, flushed=flush(  # (its goodbye, recorded)
+            session, keys.recorder_flush, 10.0, upto=(svc.me.sender, svc.me.seq)))
         svc.journal.close()
     finally:
         if engine is not None:

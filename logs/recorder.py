@@ -22,6 +22,7 @@ from pathlib import Path
 from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
 from logs.mcap_writer import McapRecorder, written
 from swarm import __version__
+from swarm.kernel.bus import read_upto
 from swarm.kernel.keys import Keys
 from swarm.kernel.messages import kind_of_key, read_stamp
 
@@ -62,6 +63,7 @@ class BusRecorder:
         self.q: queue.Queue = queue.Queue()  # (key, bytes, log ns, zenoh timestamp, origin)
         self.byes: set[str] = set()
         self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
+        self.flushes: list = []  # (query, sender, seq, until): flushes waiting for a message
         self.kept = RunMemory()  # what a resuming fusion may ask us for
         self.held_before: set[str] = set()  # tokens alive at the end of the pieces before us
         self.seen_alive: set[str] = set()  # tokens our liveliness subscriber says are alive
@@ -187,6 +189,28 @@ class BusRecorder:
                 "backfills": self.backfills, "answered": self.answered,
                 "queued": self.q.qsize()}
 
+    def on_flush(self, query) -> None:
+        """``recorder/flush``: asked with a sender and its last seq (``swarm.kernel.bus.
+        flush``'s ``upto``), answered once that message is here (Zenoh may deliver a query
+        before a message put ahead of it on another key); without, at once, on Zenoh's own
+        thread."""
+        upto = read_upto(query.payload.to_bytes() if query.payload is not None else b"")
+        if upto is None:
+            query.reply(self.own.recorder_flush, b"")
+        else:
+            self.flushes.append((query, *upto, time.monotonic() + FLUSH_WAIT_S))
+
+    def answer_flushes(self) -> None:
+        """The waiting flushes whose message came (one never come: left to its asker's
+        timeout)."""
+        waiting, self.flushes = self.flushes, []
+        now = time.monotonic()
+        for query, sender, seq, until in waiting:
+            if self.max_seq.get(sender, 0) >= seq:
+                query.reply(self.own.recorder_flush, b"")
+            elif now < until:
+                self.flushes.append((query, sender, seq, until))
+
     def serve(self, stop, path) -> None:
         """Until stopped: write, flush every second, do asked backfills, answer queries."""
         from swarm.kernel.bus import JSON
@@ -195,14 +219,13 @@ class BusRecorder:
         status_q = self.session.declare_queryable(k.recorder_status)
         history_q = self.session.declare_queryable(k.recorder_history)
         sync_q = self.session.declare_queryable(k.recorder_sync)
-        # answered on Zenoh's own thread, behind every message that came before the query
-        flush_q = self.session.declare_queryable(
-            k.recorder_flush, lambda query: query.reply(k.recorder_flush, b""))
+        flush_q = self.session.declare_queryable(k.recorder_flush, self.on_flush)
         try:
             while not stop:
                 with written(path):
                     self.drain(0.05)
                     self.rec.maybe_flush()
+                self.answer_flushes()
                 if self.wanted and self.run_id:
                     asked = max(self.wanted)
                     self.wanted.clear()
@@ -292,6 +315,7 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 # millions: a forgery with a huge sequence number (it cannot be told apart by content
 # without --secure) must not move the number a restarted process continues from.
 PLAUSIBLE_SEQ_JUMP = 10000
+FLUSH_WAIT_S = 10.0  # a flush waits this long for its message; then its asker's timeout tells
 GAP_SETTLE_S = 0.5  # a gap's backfill waits this long (what else comes back with the link)
 GAP_EVERY_S = 2.0  # and comes at most this often
 

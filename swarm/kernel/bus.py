@@ -18,6 +18,7 @@ import socket
 import threading
 import time
 
+import msgspec
 import zenoh
 
 from swarm.kernel.errors import UsageError
@@ -127,15 +128,34 @@ def leave(*declared, flushed: bool = False, drain_s: float = 0.05) -> None:
         entity.undeclare()
 
 
-def flush(session, key: str, timeout: float = 2.0) -> bool:
+class _Upto(msgspec.Struct):
+    sender: str
+    seq: int
+
+
+def flush(session, key: str, timeout: float = 2.0, upto: tuple[str, int] | None = None
+          ) -> bool:
     """Wait until everything ``session`` put before has reached ``key``'s queryables (the
-    recorders' ``recorder/flush``; a wildcard reaches each): a query travels behind them on
-    the same links, in order (same priority, reliable), so an answer proves them there; every
-    answer is waited for. False: none in time (or nobody answers)."""
+    recorders' ``recorder/flush``; a wildcard reaches each); every answer is waited for.
+    ``upto`` (sender, seq): the last message to wait for, which the recorder answers once it
+    has it: Zenoh orders per key, not across keys, and a query may overtake a message put
+    before it (goodbyes were lost so at N = 1000). Without, the answer comes behind what
+    arrived before the query. False: none in time (or nobody answers)."""
+    payload = msgspec.json.encode(_Upto(*upto)) if upto is not None else None
     try:
-        return any([reply.ok is not None for reply in session.get(key, timeout=timeout)])
+        return any([reply.ok is not None
+                    for reply in session.get(key, timeout=timeout, payload=payload)])
     except zenoh.ZError:  # (a session already closing)
         return False
+
+
+def read_upto(payload: bytes) -> tuple[str, int] | None:
+    """A flush query's (sender, seq), or None (an empty or foreign payload: answer at once)."""
+    try:
+        u = msgspec.json.decode(payload, type=_Upto) if payload else None
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
+    return None if u is None else (u.sender, u.seq)
 
 
 def ask_all(session, key: str, timeout: float):
