@@ -175,8 +175,8 @@ class FusionService:
             self.intake.handle(item, self.intake.early_for(step))
 
     def publish_estimate(self, fused, final: bool = False, commanded=()) -> None:
-        """This step's estimate, after a tick to each member ``commanded`` (those sent a
-        waypoint, which is their tick) leaves out."""
+        """This step's estimate, after a tick to each member not in ``commanded`` (those
+        sent a waypoint: the waypoint is their tick)."""
         mission_steps = self.step if final else self.steps
         self.ticks.closed(fused, commanded, mission_steps)
         e = self.engine
