@@ -63,7 +63,8 @@ class BusRecorder:
         self.q: queue.Queue = queue.Queue()  # (key, bytes, log ns, zenoh timestamp, origin)
         self.byes: set[str] = set()
         self.max_seq: dict[str, int] = {}  # the highest sequence number recorded of every sender
-        self.flushes: list = []  # (query, sender, seq, until): flushes waiting for a message
+        self.flush_asked: queue.SimpleQueue = queue.SimpleQueue()  # from Zenoh's thread
+        self.flushes: list = []  # (query, sender, seq, until) waiting: the loop's own
         self.kept = RunMemory()  # what a resuming fusion may ask us for
         self.held_before: set[str] = set()  # tokens alive at the end of the pieces before us
         self.seen_alive: set[str] = set()  # tokens our liveliness subscriber says are alive
@@ -198,12 +199,17 @@ class BusRecorder:
         if upto is None:
             query.reply(self.own.recorder_flush, b"")
         else:
-            self.flushes.append((query, *upto, time.monotonic() + FLUSH_WAIT_S))
+            self.flush_asked.put((query, *upto, time.monotonic() + FLUSH_WAIT_S))
 
     def answer_flushes(self) -> None:
         """The waiting flushes whose message came (one never come: left to its asker's
-        timeout)."""
+        timeout); on the loop's thread, which alone keeps the waiting list."""
         waiting, self.flushes = self.flushes, []
+        while True:
+            try:
+                waiting.append(self.flush_asked.get_nowait())
+            except queue.Empty:
+                break
         now = time.monotonic()
         for query, sender, seq, until in waiting:
             if self.max_seq.get(sender, 0) >= seq:
