@@ -23,7 +23,7 @@ import time
 from agents.agent import UavAgent
 from agents.clock import Clock
 from agents.journal import Journal
-from agents.words import Words
+from agents.words import Words, close_of
 from swarm.kernel.bus import (JSON, Inbox, StopFlag, flush, leave, open_session,
                               refuse_if_live, reliable_publisher)
 from swarm.kernel.keys import Keys
@@ -182,7 +182,7 @@ def _closed(agent: UavAgent, item):
     tag, payload = item[0], item[2]
     if tag == "wp":
         wp = agent.on_waypoint(payload)
-        return None if wp is None else (wp.step - 1, wp.mission_steps, False)
+        return None if wp is None else (close_of(tag, wp.step), wp.mission_steps, False)
     if tag == "tick":
         tick = agent.on_tick(payload)
         return None if tick is None else (tick.step, tick.mission_steps, tick.commanded)

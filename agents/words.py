@@ -26,6 +26,11 @@ class _Peek(msgspec.Struct):
 _peek = msgspec.json.Decoder(_Peek)
 
 
+def close_of(tag: str, step: int) -> int:
+    """The step a word says closed: a waypoint's (for ``step``) is the step before."""
+    return step - 1 if tag == "wp" else step
+
+
 class Words:
     """A reorder buffer of bus items (``"wp"`` or ``"tick"``) by the step each closes."""
 
@@ -41,7 +46,7 @@ class Words:
         except (msgspec.ValidationError, msgspec.DecodeError):
             close, since = -1, 0  # garbage: handed on at once, to be refused and counted
         else:
-            close, since = (p.step - 1 if tag == "wp" else p.step), p.since
+            close, since = close_of(tag, p.step), p.since
         heapq.heappush(self.held, (close, self.arrivals, since, item))
         self.arrivals += 1
 

@@ -93,8 +93,8 @@ class NonMember(FusionService):
 class TwoEstimates(FusionService):
     """Publishes step 3's estimate twice, the second a metre off."""
 
-    def publish_estimate(self, fused, final: bool = False, commanded=()) -> None:
-        super().publish_estimate(fused, final, commanded)
+    def publish_estimate(self, fused, final: bool = False) -> None:
+        super().publish_estimate(fused, final)
         if self.step == 3:
             other = msgspec.structs.replace(
                 self.last_estimate, seq=self.me.next(),

@@ -174,11 +174,10 @@ class FusionService:
         if item is not None:
             self.intake.handle(item, self.intake.early_for(step))
 
-    def publish_estimate(self, fused, final: bool = False, commanded=()) -> None:
-        """This step's estimate, after a tick to each member not in ``commanded`` (those
-        sent a waypoint: the waypoint is their tick)."""
+    def publish_estimate(self, fused, final: bool = False) -> None:
+        """This step's estimate, after a tick to each member the close's waypoints left out
+        (``ticks.closed``; before step 1, every member)."""
         mission_steps = self.step if final else self.steps
-        self.ticks.closed(fused, commanded, mission_steps)
         e = self.engine
         P = e.covariance
         info = e.information
@@ -297,19 +296,17 @@ class FusionService:
         if not final:
             self.barrier.hold_before(k + 1, stop)
         orders = []
-        fused_seq = {r.uav_id: r.seq for r in fused}
+        self.ticks.closed(fused, commands, k if final else self.steps)
         for j, cmd in commands.items():
             self.intake.poses[j] = {"position": list(cmd.waypoint), "heading": cmd.heading,
                                     "step": k + 1}
             data = encode(Waypoint(run=self.run, sender="fusion", step=k + 1,
                                    seq=self.me.next(), t_wall=time.time(), uav_id=j,
                                    waypoint=cmd.waypoint, heading=cmd.heading,
-                                   term=self.term, fused_seq=fused_seq.get(j, 0),
-                                   mission_steps=k if final else self.steps,
-                                   since=self.ticks.since.get(j, 0)))
+                                   term=self.term, **self.ticks.word(j)))
             orders.append((self.waypoint_publisher(j), self.keys.waypoint(j), data))
         self.publish_all(orders)
-        self.publish_estimate(fused, final=final, commanded=commands)
+        self.publish_estimate(fused, final=final)
         if converged and k < self.steps:
             self.event("converged", f"sqrt(trace P) under {self.converge_m} m at step {k}")
         return final

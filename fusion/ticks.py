@@ -47,8 +47,10 @@ class Ticks:
         self.commanded = set(commanded)
         self.mission_steps = mission_steps
 
-    def fused_seq(self, uav_id: int) -> int:
-        return self.fused.get(uav_id, 0)
+    def word(self, uav_id: int) -> dict:
+        """What every word of the last close says to ``uav_id``, a waypoint or a tick."""
+        return {"fused_seq": self.fused.get(uav_id, 0), "since": self.since.get(uav_id, 0),
+                "mission_steps": self.mission_steps or self.svc.steps}
 
     def to_uncommanded(self) -> list:
         """(publisher, key, data) of a tick for every member that got no waypoint."""
@@ -62,9 +64,7 @@ class Ticks:
             key = svc.keys.tick(j)
             data = encode(Tick(run=svc.run, sender="fusion", step=svc.step,
                                seq=svc.me.next(), t_wall=time.time(), uav_id=j,
-                               term=svc.term, fused_seq=self.fused.get(j, 0),
-                               commanded=j in self.commanded,
-                               mission_steps=self.mission_steps or svc.steps,
-                               t0_wall=svc.t0, since=self.since.get(j, 0)))
+                               term=svc.term, commanded=j in self.commanded,
+                               t0_wall=svc.t0, **self.word(j)))
             out.append((self.publisher(j), key, data))
         return out
