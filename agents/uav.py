@@ -122,7 +122,7 @@ def _previous_life(session, keys: Keys, uav_id: int):
     for key, pick in ((keys.poses, lambda d: d.get(str(uav_id))),
                       (keys.recorder_status, lambda d: d)):
         try:
-            for reply in session.get(key, timeout=1.0):
+            for reply in session.get(f"{key}?uav={uav_id}", timeout=1.0):  # (J's alone)
                 if reply.ok is None:
                     continue
                 d = pick(json.loads(reply.ok.payload.to_bytes())) or {}

@@ -98,7 +98,7 @@ def _gather_members(svc, spec, session, stop):
     if spec.resume:  # collect the tokens that are there, whatever their number
         svc.wait_for_members(spec.expect or 10**9, timeout=1.0)
     else:
-        svc.wait_for_members(spec.expect, timeout=60.0)
+        svc.wait_for_members(spec.expect, 60.0, stop)
     return svc.recovery.resume() if spec.resume else None
 
 

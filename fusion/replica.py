@@ -245,7 +245,7 @@ def run_replica(session, svc, stop, *, etcd: str, replica: int, ttl: float, expe
     priority = os.getpriority(os.PRIO_PROCESS, 0)
     renice(priority + STANDBY_NICE)  # a standby's re-fusion gives way to the leader's step
     token = session.liveliness().declare_token(keys.alive("standby", replica))
-    svc.wait_for_members(expect, timeout=1.0 if resume else 60.0)
+    svc.wait_for_members(expect, 1.0 if resume else 60.0, stop)
     if not resume and (svc.recovery.ask(keys.estimate, timeout=1.0) or
                        svc.recovery.recorded_seq() > 0):
         resume = True  # someone led already: we come late, the state is not the prior

@@ -22,7 +22,7 @@ from fusion.gate import SampleGate
 from fusion.intake import Intake
 from fusion.recovery import Recovery
 from fusion.ticks import Ticks
-from swarm.kernel.bus import JSON, Inbox, reliable_publisher
+from swarm.kernel.bus import JSON, Inbox, asked_uav, reliable_publisher
 from swarm.kernel.events import detail_for
 from swarm.kernel.journal import LineJournal
 from swarm.kernel.message_faults import Filter, from_entries
@@ -219,15 +219,19 @@ class FusionService:
             query.reply(self.keys.fusion_history, msgspec.json.encode(
                 {"messages": self.published}), encoding=JSON)
             return
-        gate = self.intake.gate
+        gate, poses = self.intake.gate, self.intake.poses
+        # ``?uav=J``: J's alone (a thousand starting UAVs each asked for every pose: O(N^2))
+        only = asked_uav(query)
+        which = poses if only is None else ({only: poses[only]} if only in poses else {})
         query.reply(self.keys.poses, json.dumps(
             {str(j): dict(p, seq=gate.highest_seq.get(j, 0))
-             for j, p in self.intake.poses.items()}).encode(), encoding=JSON)
+             for j, p in which.items()}).encode(), encoding=JSON)
 
-    def wait_for_members(self, expect: int, timeout: float) -> None:
-        """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``)."""
+    def wait_for_members(self, expect: int, timeout: float, stop=None) -> None:
+        """Before step 1: wait until ``expect`` UAVs hold tokens (lockstep equals ``sim``),
+        or ``stop``."""
         end = time.monotonic() + timeout
-        while len(self.intake.members) < expect and time.monotonic() < end:
+        while len(self.intake.members) < expect and time.monotonic() < end and not stop:
             self.wait_one(1, 0.1)
 
     def gather(self, stop) -> dict:

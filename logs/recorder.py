@@ -22,7 +22,7 @@ from pathlib import Path
 from logs.backfill import BACKFILLED, RunMemory, backfill_messages, identity, read_request
 from logs.mcap_writer import McapRecorder, written
 from swarm import __version__
-from swarm.kernel.bus import read_upto
+from swarm.kernel.bus import asked_uav, read_upto
 from swarm.kernel.keys import Keys
 from swarm.kernel.messages import kind_of_key, read_stamp
 
@@ -184,7 +184,14 @@ class BusRecorder:
         except queue.Empty:
             pass
 
-    def status(self, path) -> dict:
+    def status(self, path, uav: int | None = None) -> dict:
+        """What is recorded so far; for ``uav`` (a starting UAV's ``?uav=J``), only how many
+        messages and J's highest seq (the whole status names every sender and topic: a
+        thousand starting UAVs each asking for it made the start O(N^2))."""
+        if uav is not None:
+            sender = f"uav/{uav}"
+            return {"messages": self.rec.messages,
+                    "max_seq": {sender: self.max_seq[sender]} if sender in self.max_seq else {}}
         return {"messages": self.rec.messages, "byes": sorted(self.byes), "path": str(path),
                 "counts": dict(self.rec.counts), "max_seq": self.max_seq,
                 "backfills": self.backfills, "answered": self.answered,
@@ -242,8 +249,8 @@ class BusRecorder:
                 # every query waiting, not one a turn: a wave of 50 starting UAVs asks at
                 # once, and one answer per 50 ms turn made the 1000th UAV wait ~50 s
                 while (query := status_q.try_recv()) is not None:
-                    query.reply(k.recorder_status, json.dumps(self.status(path)).encode(),
-                                encoding=JSON)
+                    query.reply(k.recorder_status, json.dumps(
+                        self.status(path, asked_uav(query))).encode(), encoding=JSON)
                     del query
                 while (query := history_q.try_recv()) is not None:
                     query.reply(k.recorder_history, self.kept.answer(), encoding=JSON)

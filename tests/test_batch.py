@@ -222,3 +222,23 @@ def test_batched_missions_equal_single_runs_where_the_kernels_would_differ(monke
     sc = with_overrides(Scenario(), uavs=3, steps=25, seed=5)
     for b, seed in zip(run_missions(sc, [5, 6, 7], keep_positions=True), [5, 6, 7]):
         assert b.trace() == run_mission(sc, "grid", "fim", seed).trace()
+
+
+def test_a_large_swarm_fuses_with_the_compiled_loglik_and_numpys_floats(monkeypatch):
+    """From COMPILED_FROM UAVs the grid adds its log-likelihood compiled: the same mission,
+    estimates, P and positions every step, as with numpy's (a hundred samples a step: two
+    float32 chunks a cell, and zooms rebuilt from the whole history)."""
+    from fusion.estimators import builtin, grid_compiled
+
+    assert grid_compiled.exact()  # (this machine: else the fusion keeps numpy's)
+    calls = []
+    kernel = grid_compiled.add_grid_loglik_compiled
+    monkeypatch.setattr(grid_compiled, "add_grid_loglik_compiled",
+                        lambda *a: calls.append(1) or kernel(*a))
+    sc = with_overrides(Scenario(), uavs=builtin.COMPILED_FROM, steps=6, seed=3)
+    compiled = run_mission(sc, "grid", "fim", 3)
+    assert len(calls) >= 6  # (every step's update, and the rebuilds of its zooms)
+    monkeypatch.setattr(builtin, "COMPILED_FROM", 10**9)
+    calls.clear()
+    assert compiled.trace() == run_mission(sc, "grid", "fim", 3).trace()
+    assert not calls

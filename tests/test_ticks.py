@@ -1,7 +1,10 @@
 """Each UAV's own word from the fusion (#36: the fan-out N, not N x N): one message a member
 a close, on its own keys, small whatever N; taken in the order of the closes it says (Zenoh
-swaps messages across keys); and a flush that names the message it waits for."""
+swaps messages across keys); a flush that names the message it waits for; and a starting
+UAV's questions answered for it alone."""
 
+import json
+import subprocess
 import time
 import uuid
 
@@ -9,7 +12,7 @@ import msgspec
 import pytest
 
 from agents.words import Words
-from helpers import Bus, kill_all, start, swarm_json, wait_gone, wait_token
+from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone, wait_token
 from logs.reader import read_recording
 from swarm.kernel.bus import flush, free_port, reliable_publisher
 from swarm.kernel.messages import Event, Tick, Waypoint, encode
@@ -144,6 +147,52 @@ def test_a_flush_naming_a_message_is_answered_once_the_recorder_has_it(tmp_path)
                 p.terminate()
                 p.wait(10)
         kill_all(run_id)
+
+
+def test_a_starting_uav_is_answered_for_itself_alone(tmp_path):
+    """``fusion/poses?uav=J`` and ``recorder/status?uav=J`` (what a UAV asks as it starts)
+    answer for J only: asked whole by each of a thousand starting UAVs, they made the start
+    O(N^2); asked without it, whole as before."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    run_id = f"t-ask-{uuid.uuid4().hex[:8]}"
+    router = start("router", "--listen", ep)
+    run = bus = None
+    try:
+        _listening(port)
+        bus = Bus(ep)
+        run = subprocess.Popen([*SWARM, "run", "--connect", ep, "--run-id", run_id, "--steps",
+                                "40", "--pace", "0.1", "--out", str(tmp_path), "--quiet",
+                                "--no-report"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+
+        def ask(key: str) -> dict:
+            for reply in bus.session.get(f"swarm/{run_id}/{key}", timeout=2.0):
+                if reply.ok is not None:
+                    return json.loads(reply.ok.payload.to_bytes())
+            return {}
+
+        end = time.monotonic() + 60
+        while len(ask("fusion/poses")) < 3 and time.monotonic() < end:
+            time.sleep(0.1)  # (until the fusion has every member's pose)
+        assert sorted(ask("fusion/poses")) == ["1", "2", "3"]
+        one = ask("fusion/poses?uav=2")
+        assert list(one) == ["2"] and set(one["2"]) >= {"position", "heading", "seq"}
+        assert ask("fusion/poses?uav=9") == {} and len(ask("fusion/poses?uav=x")) == 3
+        whole, mine = ask("recorder/status"), ask("recorder/status?uav=2")
+        assert {"uav/1", "uav/2", "uav/3", "fusion"} <= set(whole["max_seq"])
+        assert "counts" in whole and set(mine) == {"messages", "max_seq"}
+        assert list(mine["max_seq"]) == ["uav/2"] and mine["max_seq"]["uav/2"] >= 1
+        assert run.wait(120) == 0
+    finally:
+        if bus:
+            bus.close()
+        for p in (run, router):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(10)
+        kill_all(run_id)
+        kill_all(ep)
 
 
 def _listening(port: int, timeout: float = 30.0) -> None:

@@ -38,7 +38,24 @@ class GridFilter(Estimator):
         if scenario.estimator.nuisance:
             return NuisanceGridEstimator(scenario.channel, scenario.area, scenario.estimator,
                                          size=p.size, lambdas=p.exponent_points)
-        return GridEstimator(scenario.channel, scenario.area, size=p.size)
+        return GridEstimator(scenario.channel, scenario.area, size=p.size,
+                             add_loglik=compiled_loglik(scenario.uavs.count))
+
+
+COMPILED_FROM = 100  # UAVs: a swarm this large fuses with the compiled log-likelihood
+
+
+def compiled_loglik(uavs: int):
+    """The grid's log-likelihood compiled (``grid_compiled``: numpy's floats, 3.4x faster
+    at a thousand samples, measured) for a swarm of ``uavs`` of at least COMPILED_FROM,
+    where it gives numpy's bits on this machine; else None (numpy's own). Loading the
+    compiled code and checking its bits costs ~0.6 s once a process: a small swarm's
+    fusion (a few samples a step) would gain nothing by it."""
+    if uavs < COMPILED_FROM:
+        return None
+    from fusion.estimators import grid_compiled
+
+    return grid_compiled.add_grid_loglik_compiled if grid_compiled.exact() else None
 
 
 class EkfFilter(Estimator):

@@ -179,6 +179,16 @@ def live_tokens(session, key: str, timeout: float = 2.0) -> list[str]:
                   if r.ok is not None)
 
 
+def asked_uav(query) -> int | None:
+    """The UAV a query names with ``?uav=J`` (None: none, or not an id): a queryable that
+    answers for every UAV answers for that one alone."""
+    try:
+        value = query.parameters.get("uav")
+        return int(value) if value is not None else None
+    except (ValueError, zenoh.ZError):
+        return None
+
+
 def refuse_if_live(session, key: str, what: str) -> None:
     """A second process in the same role would take the first one's messages as its own."""
     held = live_tokens(session, key)

@@ -1,21 +1,24 @@
-"""How a mission brings its UAVs up: forked from the zygote or spawned, in waves, each wave
-seen alive before the next; a UAV (or the zygote) that dies on the way ends the start."""
+"""How a mission brings its UAVs up: forked from the zygote or spawned, at most UAV_WAVE
+starting at a time (the next one started as soon as one is seen alive); a UAV (or the
+zygote) that dies on the way ends the start."""
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 from swarm.kernel.errors import SwarmError
 
-UAV_WAVE = 100  # UAVs started at once
+UAV_WAVE = 100  # UAVs starting at once (started, not yet seen alive)
 
 
 def start_uavs(count: int, *, spawn: Callable, uav_args: Callable[[int], list[str]], launcher,
                watch, supervisor, log_path, fork: bool) -> None:
-    """UAVs 1..``count`` in waves of UAV_WAVE (``spawn(name, *uav_args(j))``), each wave up
-    before the next is started, so that a UAV that cannot start (no router, a port, memory)
-    ends the start with its own error line at once, not after hundreds more were started
-    behind it."""
+    """UAVs 1..``count`` (``spawn(name, *uav_args(j))``), at most UAV_WAVE starting at once,
+    so that a UAV that cannot start (no router, a port, memory) ends the start with its own
+    error line at once, not after hundreds more were started behind it. A window, not
+    waves: a wave waited for its slowest UAV before the next began (at N = 1000 the
+    machine was half idle while the UAVs came up)."""
     if fork:
         launcher.start_zygote()
 
@@ -27,13 +30,38 @@ def start_uavs(count: int, *, spawn: Callable, uav_args: Callable[[int], list[st
                 raise SwarmError(f"{c.name} exited with code {c.proc.returncode} before it "
                                  f"was up: {supervisor.child_error(c.name.split('-')[0])}")
 
-    ids = list(range(1, count + 1))
-    for k in range(0, count, UAV_WAVE):
-        wave = ids[k:k + UAV_WAVE]
-        for j in wave:
+    starting: dict[str, float] = {}  # started, not yet seen alive: when each was started
+    watch.check = check_starting
+    try:
+        for j in range(1, count + 1):
+            settle(watch, starting, UAV_WAVE - 1, log_path)
             spawn(f"uav-{j}", *uav_args(j))
-        watch.check = check_starting
-        try:
-            watch.wait_alive([f"uav/{j}" for j in wave], 30.0 + 0.5 * len(wave), log_path)
-        finally:
-            watch.check = supervisor.check_fatal
+            starting[f"uav/{j}"] = time.monotonic()
+        settle(watch, starting, 0, log_path)
+    finally:
+        watch.check = supervisor.check_fatal
+
+
+START_S = 30.0 + 0.5 * UAV_WAVE  # a UAV not alive this long after it was started: an error
+CHECK_S = 0.05
+
+
+def settle(watch, starting: dict[str, float], most: int, log_path) -> None:
+    """Pump the bus until at most ``most`` of ``starting`` are not yet alive (those seen
+    alive are dropped from it); one starting longer than START_S ends the start. The
+    children are checked every CHECK_S (a scan of a thousand: not once a token)."""
+    checked = 0.0
+    while True:
+        for name in [n for n in starting if n in watch.alive]:
+            del starting[name]
+        if len(starting) <= most:
+            return
+        late = sorted((n for n, t in starting.items() if time.monotonic() - t > START_S),
+                      key=starting.get)
+        if late:
+            raise SwarmError(f"timed out waiting for {', '.join(late[:5])} to come up "
+                             f"(see {log_path})")
+        if time.monotonic() - checked >= CHECK_S:
+            watch.check()
+            checked = time.monotonic()
+        watch.pump(CHECK_S)
