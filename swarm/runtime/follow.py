@@ -10,6 +10,12 @@ from typing import Callable
 from swarm.kernel.errors import SwarmError
 
 
+# The children are tended this often, not on every message pumped: a pump returns with each
+# message, and tending scans every child (at N = 1000, ~1000 polls a scan, many scans a step:
+# the launcher used a third of a core)
+TEND_S = 0.1
+
+
 def follow(watch, tend: list[Callable[[], object]], nemesis, *, progress, truth, stall_s: float,
            realtime: bool, log_path, first_step: Callable[[], None]) -> None:
     """Until ``watch`` saw the final estimate: ``tend`` each turn (a true answer is progress:
@@ -19,11 +25,13 @@ def follow(watch, tend: list[Callable[[], object]], nemesis, *, progress, truth,
     is an error naming ``log_path``."""
     with progress as advance:
         last_progress = time.monotonic()
-        last_step = -1
+        last_step, tend_due = -1, 0.0
         while not watch.final:
-            watch.pump(0.1)
-            if any([t() for t in tend]):
-                last_progress = time.monotonic()
+            watch.pump(TEND_S)
+            if time.monotonic() >= tend_due:  # (not once a message: see TEND_S)
+                tend_due = time.monotonic() + TEND_S
+                if any([t() for t in tend]):
+                    last_progress = time.monotonic()
             if nemesis is not None:
                 drive(watch, nemesis, realtime)
             est = watch.last_estimate

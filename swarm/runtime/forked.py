@@ -91,11 +91,16 @@ class Zygote:
 
     def exit_code(self, pid: int):
         """How the child ended; None while it runs. With the zygote gone its children went
-        too (they die with it): one not reported is gone with it (code -9) once /proc says so."""
+        too (they die with it): one not reported is gone with it (code -9) once /proc says so.
+        Without the lock while the zygote runs: the launcher asks it of a thousand children
+        several times a second, and a dict's get is atomic."""
+        code = self.codes.get(pid)
+        if code is not None or not self.gone:
+            return code
         with self.changed:
             if pid in self.codes:
                 return self.codes[pid]
-            if self.gone and not os.path.exists(f"/proc/{pid}"):
+            if not os.path.exists(f"/proc/{pid}"):
                 self.codes[pid] = -9
                 return -9
         return None
