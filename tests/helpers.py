@@ -56,6 +56,19 @@ def kill_all(text: str) -> None:
             pass
 
 
+def tear_down(bus, procs, *texts: str) -> None:
+    """A test's bus closed, its processes still running killed (``None``: never started),
+    then every process with one of ``texts`` (run ids, endpoints) on its command line."""
+    if bus:
+        bus.close()
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait(10)
+    for text in texts:
+        kill_all(text)
+
+
 def swarm_json(*args, timeout=300) -> dict:
     p = subprocess.run([*SWARM, *args, "--json"], capture_output=True, text=True,
                        timeout=timeout)

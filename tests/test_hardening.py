@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from crafted import chunk_offsets, flip_byte, rewrite
 from foxglove_rules import foxglove_schema_problems
-from helpers import SWARM, kill_all, start, swarm_json, wait_gone
+from helpers import SWARM, kill_all, start, swarm_json, tear_down, wait_gone
 from logs.reader import read_recording
 from swarm.kernel.bus import free_port
 from swarm.kernel.messages import kind_of_key
@@ -551,13 +551,7 @@ def test_payloads_carry_their_encoding_and_the_latest_estimate_answers_a_get(tmp
         assert {"fusion/estimate", "fusion/poses"} <= keys, keys
         run.wait(120)
     finally:
-        if bus:
-            bus.close()
-        for p in (run, router):
-            if p is not None and p.poll() is None:
-                p.kill()
-        kill_all(run_id)
-        kill_all(ep)
+        tear_down(bus, (run, router), run_id, ep)
     assert encodings and set(encodings) == {"application/json"}
 
 

@@ -12,7 +12,8 @@ import msgspec
 import pytest
 
 from agents.words import Words
-from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone, wait_token
+from helpers import (SWARM, Bus, kill_all, start, swarm_json, tear_down, wait_gone,
+                     wait_token)
 from logs.reader import read_recording
 from swarm.kernel.bus import flush, free_port, reliable_publisher
 from swarm.kernel.messages import Event, Tick, Waypoint, encode
@@ -185,14 +186,7 @@ def test_a_starting_uav_is_answered_for_itself_alone(tmp_path):
         assert list(mine["max_seq"]) == ["uav/2"] and mine["max_seq"]["uav/2"] >= 1
         assert run.wait(120) == 0
     finally:
-        if bus:
-            bus.close()
-        for p in (run, router):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(10)
-        kill_all(run_id)
-        kill_all(ep)
+        tear_down(bus, (run, router), run_id, ep)
 
 
 def _listening(port: int, timeout: float = 30.0) -> None:
