@@ -115,6 +115,28 @@ class _Where(msgspec.Struct):
 _rss_decoder = msgspec.json.Decoder(_Where)
 
 
+class UavLook:
+    """How a scene draws a UAV: a sphere where it is, its trail, its name; the parts every
+    UAV shares (the marker's size, the time, the colours, the trail's pose) made once a
+    scene, not once a UAV (a thousand UAVs a scene: 16 ms, most of it making objects)."""
+
+    SPHERES = [Color(r=r, g=g, b=b, a=MARKER_ALPHA) for r, g, b in COLORS]
+    TRAILS = [Color(r=r, g=g, b=b, a=0.8) for r, g, b in COLORS]
+
+    def __init__(self, size: float, t_ns: int):
+        self.size, self.t_ns, self.still = cube(size), stamp(t_ns), pose()
+
+    def entity(self, j: int, at, points: list) -> SceneEntity:
+        """UAV ``j`` at ``at``, its trail through ``points`` (Point3)."""
+        c = (j - 1) % len(COLORS)
+        sphere = SpherePrimitive(pose=pose(at), size=self.size, color=self.SPHERES[c])
+        trail = LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=self.still,
+                              thickness=2.0, scale_invariant=True, points=points,
+                              color=self.TRAILS[c])
+        return SceneEntity(timestamp=self.t_ns, frame_id=FRAME, id=f"uav-{j}",
+                           spheres=[sphere], lines=[trail], texts=[label(at, f"UAV {j}")])
+
+
 class SceneDeriver:
     """Keeps the picture (UAV poses and trails, truth) and emits Foxglove messages."""
 
@@ -168,23 +190,14 @@ class SceneDeriver:
         """The encoded SceneUpdate of an estimate: the UAVs, the estimate, the source."""
         P = np.asarray(est["P"], float).reshape(2, 2)  # flat rows, or nested (older files)
         uav_size = marker_size(P, 150.0)  # (once, not per UAV: 1000 eigvalsh a scene at N = 1000)
-        entities = [self._uav(j, trail, self.points[j], uav_size, t_ns)
+        look = UavLook(uav_size, t_ns)  # (what every UAV's entity shares, made once)
+        entities = [look.entity(j, trail[-1], self.points[j])
                     for j, trail in sorted(self.trails.items())]
         entities.append(self._estimate(est, P, t_ns))
         if self.truth is not None:
             entities.append(self._source(P, t_ns))
         return SceneUpdate(entities=entities).encode()
 
-    @staticmethod
-    def _uav(j: int, trail, points, size: float, t_ns: int) -> SceneEntity:
-        """UAV ``j``: a sphere where it is, its trail (``points``), its name."""
-        r, g, b = COLORS[(j - 1) % len(COLORS)]
-        sphere = SpherePrimitive(pose=pose(trail[-1]), size=cube(size),
-                                 color=Color(r=r, g=g, b=b, a=MARKER_ALPHA))
-        trail_line = line(LinePrimitiveLineType.LineStrip, points, 2.0,
-                          Color(r=r, g=g, b=b, a=0.8))
-        return entity(f"uav-{j}", t_ns, spheres=[sphere], lines=[trail_line],
-                      texts=[label(trail[-1], f"UAV {j}")])
 
     @staticmethod
     def _estimate(est: dict, P, t_ns: int) -> SceneEntity:
