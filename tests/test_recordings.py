@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 from mcap.reader import make_reader
 
-from helpers import SWARM, Bus, kill_all, start, swarm_json, wait_gone, wait_token
+from helpers import SWARM, Bus, kill_all, start, swarm_json, tear_down, wait_gone, wait_token
 from logs.info import write_recording
 from logs.reader import read_recording
 from swarm.kernel.bus import free_port
@@ -206,12 +206,7 @@ def test_recorder_sigkill_loses_at_most_the_last_second(tmp_path):
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(5)
     finally:
-        if bus:
-            bus.close()
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-        kill_all(run_id)
+        tear_down(bus, procs, run_id)
     rec = read_recording(path)
     assert not rec.complete
     got = Counter((m.topic, m.data) for m in rec.messages)

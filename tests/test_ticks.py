@@ -12,8 +12,7 @@ import msgspec
 import pytest
 
 from agents.words import Words
-from helpers import (SWARM, Bus, kill_all, start, swarm_json, tear_down, wait_gone,
-                     wait_token)
+from helpers import SWARM, Bus, start, swarm_json, tear_down, wait_gone, wait_token
 from logs.reader import read_recording
 from swarm.kernel.bus import flush, free_port, reliable_publisher
 from swarm.kernel.messages import Event, Tick, Waypoint, encode
@@ -141,13 +140,7 @@ def test_a_flush_naming_a_message_is_answered_once_the_recorder_has_it(tmp_path)
         assert flush(bus.session, key, 10.0, upto=("uav/7", 2))
         pub.undeclare()
     finally:
-        if bus:
-            bus.close()
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                p.wait(10)
-        kill_all(run_id)
+        tear_down(bus, procs, run_id)
 
 
 def test_a_starting_uav_is_answered_for_itself_alone(tmp_path):

@@ -11,8 +11,7 @@ from swarm.kernel.errors import SwarmError
 
 
 # The children are tended this often, not on every message pumped: a pump returns with each
-# message, and tending scans every child (at N = 1000, ~1000 polls a scan, many scans a step:
-# the launcher used a third of a core)
+# message, and tending scans every child (at N = 1000, a thousand polls a scan)
 TEND_S = 0.1
 
 

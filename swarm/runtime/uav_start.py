@@ -34,34 +34,12 @@ def start_uavs(count: int, *, spawn: Callable, uav_args: Callable[[int], list[st
     watch.check = check_starting
     try:
         for j in range(1, count + 1):
-            settle(watch, starting, UAV_WAVE - 1, log_path)
+            watch.wait_started(starting, UAV_WAVE - 1, START_S, log_path)
             spawn(f"uav-{j}", *uav_args(j))
             starting[f"uav/{j}"] = time.monotonic()
-        settle(watch, starting, 0, log_path)
+        watch.wait_started(starting, 0, START_S, log_path)
     finally:
         watch.check = supervisor.check_fatal
 
 
 START_S = 30.0 + 0.5 * UAV_WAVE  # a UAV not alive this long after it was started: an error
-CHECK_S = 0.05
-
-
-def settle(watch, starting: dict[str, float], most: int, log_path) -> None:
-    """Pump the bus until at most ``most`` of ``starting`` are not yet alive (those seen
-    alive are dropped from it); one starting longer than START_S ends the start. The
-    children are checked every CHECK_S (a scan of a thousand: not once a token)."""
-    checked = 0.0
-    while True:
-        for name in [n for n in starting if n in watch.alive]:
-            del starting[name]
-        if len(starting) <= most:
-            return
-        late = sorted((n for n, t in starting.items() if time.monotonic() - t > START_S),
-                      key=starting.get)
-        if late:
-            raise SwarmError(f"timed out waiting for {', '.join(late[:5])} to come up "
-                             f"(see {log_path})")
-        if time.monotonic() - checked >= CHECK_S:
-            watch.check()
-            checked = time.monotonic()
-        watch.pump(CHECK_S)

@@ -9,6 +9,9 @@ from swarm.kernel.bus import Inbox
 from swarm.kernel.errors import SwarmError
 
 
+CHECK_S = 0.05  # how often a wait calls ``check``, and the longest it pumps at a time
+
+
 class BusWatch:
     """Estimates and tokens of one run, through an Inbox (nothing else runs in Zenoh
     callbacks than the reply to a query for the launcher's journal).
@@ -84,15 +87,27 @@ class BusWatch:
         """Drop the tokens starting with ``prefix`` (a child known dead)."""
         self.alive = {a for a in self.alive if not a.startswith(prefix)}
 
-    def wait_alive(self, names: list[str], timeout: float, log_path) -> None:
-        end = time.monotonic() + timeout
-        while not set(names) <= self.alive:
-            if time.monotonic() > end:
-                missing = sorted(set(names) - self.alive)
-                raise SwarmError(f"timed out waiting for {', '.join(missing[:5])} to come up "
+    def wait_started(self, starting: dict[str, float], most: int, timeout: float,
+                     log_path) -> None:
+        """Pump the bus until at most ``most`` of ``starting`` (name -> when it was started)
+        are not yet alive, dropping those that are from it; one not alive ``timeout`` s
+        after its start is an error. ``check`` is called every CHECK_S, not once a token
+        (the launcher's scans every child)."""
+        checked = 0.0
+        while True:
+            for name in [n for n in starting if n in self.alive]:
+                del starting[name]
+            if len(starting) <= most:
+                return
+            late = sorted((n for n, t in starting.items() if time.monotonic() - t > timeout),
+                          key=starting.get)
+            if late:
+                raise SwarmError(f"timed out waiting for {', '.join(late[:5])} to come up "
                                  f"(see {log_path})")
-            self.check()
-            self.pump(0.05)
+            if time.monotonic() - checked >= CHECK_S:
+                self.check()
+                checked = time.monotonic()
+            self.pump(CHECK_S)
 
     def wait_prefix(self, prefix: str, timeout: float, log_path) -> None:
         end = time.monotonic() + timeout
