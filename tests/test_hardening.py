@@ -392,7 +392,7 @@ WIDE = str(Path(__file__).parent / "data" / "wide-swarm.toml")  # thousands of U
 
 
 @pytest.mark.parametrize("args,text", [
-    (["sim", "--uavs", "10000", "--scenario", WIDE], "GB of memory"),
+    (["sim", "--runs", "1000000", "--steps", "100000"], "GB of memory"),
     (["sim", "--workers", "4096"], "cores"),
     (["sim", "--planner", "exhaustive", "--uavs", "5"], "at most 3 UAVs"),
     (["run", "--planner", "exhaustive", "--uavs", "5"], "at most 3 UAVs"),

@@ -40,6 +40,29 @@ def test_a_swarm_too_large_for_this_machine_is_refused_naming_the_memory():
         assert what in line and "GB of memory; this machine has" in line
 
 
+def test_the_memory_estimate_holds_a_large_simulation_and_lets_it_run(tmp_path):
+    """The up-front estimate is measured, not feared: a 2000-UAV simulation whose swarm spans
+    nearly r_max (every pair screened) runs within it, and it is not 3x what was used (the
+    estimate this replaced asked 23 GB for 3000 UAVs that used 0.8 GB)."""
+    import sys
+
+    from swarm.bench.planning import scale_scenario
+    from swarm.commands.options import memory_needed
+    from swarm.kernel.scenario import to_toml, with_overrides
+
+    sc = with_overrides(scale_scenario(2000), steps=2)
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(sc))
+    peak = ("import resource, subprocess, sys; p = subprocess.run(sys.argv[1:]); "
+            "print(p.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    p = subprocess.run([sys.executable, "-c", peak, *SWARM, "sim", "--scenario", str(path),
+                        "--quiet"], capture_output=True, text=True, timeout=600)
+    rc, kb = map(int, p.stdout.split()[-2:])
+    assert rc == 0, p.stderr[-2000:]
+    need = memory_needed(sc)
+    assert kb * 1024 <= need <= 3 * kb * 1024, (kb, need)
+
+
 def test_the_bench_measures_the_documented_thousand_uav_scenario():
     """swarm bench --only scale builds its layout in code; the file users are pointed to is
     the same scenario."""

@@ -40,13 +40,19 @@ def planner_requests(n: int, count: int, seed: int = 0):
 
 
 def scale_scenario(n: int):
-    """The paper's scenario up to 100 UAVs; past that the one of swarm/scenarios/swarm-1000.toml
-    (a square lattice, and an r_max the swarm fits in: see the file)."""
+    """The paper's scenario up to 100 UAVs; to 1000 the one of swarm/scenarios/swarm-1000.toml
+    (a square lattice, and an r_max the swarm fits in: see the file); past that a near-square
+    lattice and the least r_max it fits in (79.9 km at N = 3000)."""
+    from swarm.kernel.lattice import least_r_max
     from swarm.kernel.scenario import Scenario, from_dict
 
     if n <= 100:
         return Scenario()
-    return from_dict({"uavs": {"count": n, "lattice_columns": 32, "r_max_m": 60000.0}})
+    if n <= 1000:
+        return from_dict({"uavs": {"count": n, "lattice_columns": 32, "r_max_m": 60000.0}})
+    wide_open = from_dict({"uavs": {"count": n, "r_max_m": 2e7}}).uavs  # (the widest r_max)
+    r_max = least_r_max(wide_open, 0)
+    return from_dict({"uavs": {"count": n, "r_max_m": r_max}})
 
 
 # issue #20: log-det within 0.5 % / 1 % of the multi-start reference; its time a ratio to

@@ -105,9 +105,35 @@ def bench_scale(quick: bool):
         for n, how in ((10, "auto"), (100, "exec"), (100, "auto")) + (
                 () if quick else ((300, "auto"), (1000, "auto"))):
             rows += scale_rows(n, how, out)
+        if not quick:  # as far as this machine's memory reaches, the rest said
+            fits, too_big = largest_that_fits(LARGER)
+            rows += [result(f"scale_first_step_N{n}", None, "s", target=(
+                f"unknown: not run, {n} forked UAVs need about {need / 1e9:.1f} GB, more "
+                f"than swarm run allows of the {have / 1e9:.1f} GB available")) for n, need, have in too_big]
+            if fits:
+                rows += scale_rows(fits, "auto", out)
         if not quick:
             rows += [montecarlo_row(100, 8, 20, out), montecarlo_row(1000, 2, 10, out)]
     return rows
+
+
+LARGER = (3000, 2000)  # past 1000 UAVs, the largest of these the memory check lets run
+
+
+def largest_that_fits(sizes) -> tuple[int | None, list]:
+    """(the largest of ``sizes`` whose forked run this machine's memory holds, by swarm run's
+    own check, [(size, bytes needed, bytes available)] of those larger)."""
+    from swarm.bench.planning import scale_scenario
+    from swarm.commands.options import MEMORY_SHARE, available_memory, memory_needed
+
+    have = available_memory()
+    too_big = []
+    for n in sorted(sizes, reverse=True):
+        need = memory_needed(scale_scenario(n), uav_processes="fork")
+        if need <= MEMORY_SHARE * have:
+            return n, too_big
+        too_big.append((n, need, have))
+    return None, too_big
 
 
 def page_row(n: int, mcap: str, frames):
@@ -159,7 +185,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
     tag = f"N{n}" + ("_exec" if start == "exec" and n > 50 else "")
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
-    big = n >= 300
+    big = 300 <= n <= 1000  # (the issue's targets are at N = 1000; past it: how far it goes)
     rec = as_recording(s["mcap"])  # (read once: three figures come from it)
     lag = recorder_lag_from_recording(rec)
     inbound = uav_inbound_from_recording(rec)

@@ -107,6 +107,14 @@ def start(uavs, uav_id: int, center=(0.0, 0.0)) -> tuple[float, float]:
     return laid(uavs, k, spacing, center).point(uav_id - n_listed - 1)
 
 
+def least_r_max(uavs, cols: int | None = None) -> float:
+    """The least r_max (to 100 m) the UAVs past the listed starts fit in, at the least
+    spacing, ``cols`` to a lattice row (None: the scenario's, 0: near-square)."""
+    k = uavs.count - len(uavs.starts_m)
+    least, _ = spacing_range(uavs)
+    return math.ceil((span(uavs, k, least, cols) + margin(uavs)) / 100.0) * 100.0
+
+
 def problem(uavs) -> str | None:
     """Why no lattice of the UAVs past the listed starts fits the limits, in one line naming
     the field to change and the value it needs; None when one does (or none is needed)."""
@@ -115,7 +123,7 @@ def problem(uavs) -> str | None:
         return None
     least, _ = spacing_range(uavs)
     wide = span(uavs, k, least)
-    need = math.ceil((wide + margin(uavs)) / 100.0) * 100.0
+    need = least_r_max(uavs)
     swarm = (f"at least {least:.0f} m apart (r_min_m + 2 v T + 100 m), {columns(uavs, k)} "
              f"to a lattice row, they span {wide / 1000:.1f} km, plus {margin(uavs):.0f} m "
              f"for a step apart (2 v T + 100 m)")
