@@ -73,3 +73,21 @@ def test_the_bench_measures_the_documented_thousand_uav_scenario():
 
     doc = Path(__file__).resolve().parent.parent / "swarm" / "scenarios" / "swarm-1000.toml"
     assert load(doc) == scale_scenario(1000)
+
+
+def test_the_machine_busy_reading_counts_what_a_process_burns():
+    """The scale rows' 'cores busy' comes from /proc/stat: this process's own CPU between
+    two readings is in it (the processes' sum it replaced read a saturated start as 44 %)."""
+    import os
+    import time
+
+    from swarm.bench.scale import busy_share, machine_cpu
+
+    before, cpu0 = machine_cpu(), time.process_time()
+    while time.process_time() - cpu0 < 0.5:
+        pass
+    after, burnt = machine_cpu(), time.process_time() - cpu0
+    tick = os.sysconf("SC_CLK_TCK")
+    assert after[0] - before[0] >= 0.9 * burnt * tick - 2  # (a tick of rounding each end)
+    assert 0 < busy_share(before, after) <= 1
+    assert busy_share(after, before) is None

@@ -34,7 +34,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     with open(scenario, "w") as fh:
         fh.write(to_toml(scale_scenario(n)))
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
-    started = time.monotonic()
+    started, machine = time.monotonic(), machine_cpu()
     with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
         p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
                               "--steps", str(steps), "--out", out, "--run-id", run_id,
@@ -62,6 +62,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
         # is work beside the measured run too, held to a third of the time like the PSS)
         time.sleep(max(0.3, 2.0 * (time.monotonic() - t)))
     lived = time.monotonic() - started  # (the run's own wall_s leaves out its summary)
+    busy = busy_share(machine, machine_cpu())
     by_role: dict[str, float] = {}
     for role, seconds in cpu.values():
         by_role[role] = by_role.get(role, 0.0) + seconds
@@ -70,12 +71,32 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     if not summary:  # (a run that lost data still has one: its row says what was lost)
         raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
     return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
-            "bottleneck": bottleneck(cpu, lived)}
+            "bottleneck": bottleneck(cpu, lived, busy)}
 
 
-def bottleneck(cpu: dict, wall_s: float | None) -> str:
-    """Where a run's time went, in a line: how busy the machine's cores were over the run,
-    and its busiest single process (a lockstep step waits on the slowest of the few that
+def machine_cpu() -> tuple[int, int] | None:
+    """(busy, all) clock ticks of every core so far (/proc/stat), None if unreadable."""
+    try:
+        with open("/proc/stat") as fh:
+            ticks = [int(v) for v in fh.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    idle = ticks[3] + ticks[4]  # idle, iowait
+    return sum(ticks) - idle, sum(ticks)
+
+
+def busy_share(before, after) -> float | None:
+    """How busy the machine's cores were between two ``machine_cpu`` readings."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
+def bottleneck(cpu: dict, wall_s: float | None, busy: float | None = None) -> str:
+    """Where a run's time went, in a line: how busy the machine's cores were over the run
+    (``busy``, from /proc/stat: the kernel's loopback work and processes that came and went
+    count, which the processes' own readings in ``cpu`` missed: a 1000-UAV start with no
+    idle core read as 44 % busy), and its busiest single process (a lockstep step waits on the slowest of the few that
     every step passes through; the many UAVs share what is left)."""
     if not cpu or not wall_s:
         return "unknown: no CPU readings"
@@ -83,7 +104,8 @@ def bottleneck(cpu: dict, wall_s: float | None) -> str:
     total = sum(sec for _role, sec in cpu.values())
     role, sec = max(cpu.values(), key=lambda rs: rs[1])
     uavs = sum(sec for r, sec in cpu.values() if r == "uav")
-    busy = total / (wall_s * cores)
+    if busy is None:  # (the processes' own readings miss the kernel's network work)
+        busy = total / (wall_s * cores)
     return (f"cores {busy:.0%} busy ({'CPU-bound' if busy > 0.8 else 'not CPU-bound'}); "
             f"busiest process: the {role}, {sec / wall_s:.0%} of a core; the UAVs together "
             f"{uavs / total:.0%} of the CPU")
