@@ -106,7 +106,9 @@ def bottleneck(cpu: dict, wall_s: float | None, busy: float | None = None) -> st
     uavs = sum(sec for r, sec in cpu.values() if r == "uav")
     if busy is None:  # (the processes' own readings miss the kernel's network work)
         busy = total / (wall_s * cores)
-    return (f"cores {busy:.0%} busy ({'CPU-bound' if busy > 0.8 else 'not CPU-bound'}); "
+    # (no verdict: the wall time holds the start, the steps and the check after the run,
+    # which is one process on one core)
+    return (f"cores {busy:.0%} busy over the run; "
             f"busiest process: the {role}, {sec / wall_s:.0%} of a core; the UAVs together "
             f"{uavs / total:.0%} of the CPU")
 
