@@ -55,7 +55,8 @@ class Shadow:
         self.leader_gone = False  # the leader's liveliness token went (not yet acted on)
         self.leader_token = False  # the leader's token is held (as its last change said)
         self.deposed = None  # the term whose lease we ended to lead (None: it ran out)
-        self.held: list = []  # (estimate, until when): heard before the samples it lists
+        self.held: list = []  # [estimate, until when, how many of its samples are here]:
+        # heard before the samples it lists (counted on, not rescanned on each sample)
 
     def event(self, kind: str, text: str, **detail) -> None:
         """Journaled before it is put, like the leader's word: one said while cut off (a
@@ -97,7 +98,7 @@ class Shadow:
             if est.step == svc.step:  # a repeated tick: the leader's latest word on it
                 svc.last_estimate = est
             return
-        self.held.append((est, time.monotonic() + HOLD_S))
+        self.held.append([est, time.monotonic() + HOLD_S, 0])
         self.advance()
 
     def advance(self, *, now: bool = False) -> None:
@@ -106,7 +107,7 @@ class Shadow:
         are about to lead) for them, then the state is rebuilt from the UAVs' histories."""
         svc = self.svc
         while self.held:
-            est, until = self.held[0]
+            est, until, here = self.held[0]
             if est.step <= svc.step:  # (a catch-up got past it, or a repeated tick)
                 self.held.pop(0)
                 if est.step == svc.step:
@@ -120,11 +121,15 @@ class Shadow:
                 if est.step > svc.step + 1:
                     self.held.pop(0)  # behind still (the UAVs had not seen it yet): a later
                 continue  # estimate catches up
-            missing = next((r for r in est.fused if (r.uav_id, r.seq) not in self.pool), None)
-            if missing is None:
+            refs = est.fused
+            while here < len(refs) and (refs[here].uav_id, refs[here].seq) in self.pool:
+                here += 1
+            self.held[0][2] = here
+            if here == len(refs):
                 self.held.pop(0)
                 self.fuse_as_leader(est)
                 continue
+            missing = refs[here]
             if not now and time.monotonic() < until:
                 return  # in flight still, most likely: wait for it
             self.held.pop(0)  # not heard (we subscribed late?): the UAVs' histories have it
@@ -147,6 +152,9 @@ class Shadow:
             svc.intake.poses[s.uav_id] = {"position": list(s.position), "heading": s.heading,
                                           "step": s.step}
         svc.engine.update(est.step, samples)
+        # what is before this step is in the state now, or was refused as stale: the pool
+        # keeps the steps still to come (a standby's memory stays a step or two of samples)
+        self.pool = {key: s for key, s in self.pool.items() if s.step > est.step}
         svc.last_batch, svc.last_fused = samples, list(est.fused)
         svc.last_estimate = est
         mine = (tuple(float(v) for v in svc.engine.estimate),
