@@ -225,19 +225,24 @@ def test_batched_missions_equal_single_runs_where_the_kernels_would_differ(monke
 
 
 def test_a_large_swarm_fuses_with_the_compiled_loglik_and_numpys_floats(monkeypatch):
-    """From COMPILED_FROM UAVs the grid adds its log-likelihood compiled: the same mission,
-    estimates, P and positions every step, as with numpy's (a hundred samples a step: two
-    float32 chunks a cell, and zooms rebuilt from the whole history)."""
+    """From COMPILED_FROM UAVs the grid adds its log-likelihood compiled where the kernels
+    give numpy's bits on this machine, and numpy's own where they do not (a numpy with
+    AVX-512 has exp and log10 of its own): either way the same mission, estimates, P and
+    positions every step, as with numpy's (a hundred samples a step: two float32 chunks a
+    cell, and zooms rebuilt from the whole history)."""
     from fusion.estimators import builtin, grid_compiled
 
-    assert grid_compiled.exact()  # (this machine: else the fusion keeps numpy's)
+    exact = grid_compiled.exact()
     calls = []
     kernel = grid_compiled.add_grid_loglik_compiled
     monkeypatch.setattr(grid_compiled, "add_grid_loglik_compiled",
                         lambda *a: calls.append(1) or kernel(*a))
     sc = with_overrides(Scenario(), uavs=builtin.COMPILED_FROM, steps=6, seed=3)
     compiled = run_mission(sc, "grid", "fim", 3)
-    assert len(calls) >= 6  # (every step's update, and the rebuilds of its zooms)
+    if exact:
+        assert len(calls) >= 6  # (every step's update, and the rebuilds of its zooms)
+    else:
+        assert not calls  # (kernels that differ from numpy here are never used)
     monkeypatch.setattr(builtin, "COMPILED_FROM", 10**9)
     calls.clear()
     assert compiled.trace() == run_mission(sc, "grid", "fim", 3).trace()

@@ -47,7 +47,7 @@ def test_the_memory_estimate_holds_a_large_simulation_and_lets_it_run(tmp_path):
     import sys
 
     from swarm.bench.planning import scale_scenario
-    from swarm.commands.options import memory_needed
+    from swarm.kernel.resources import memory_needed
     from swarm.kernel.scenario import to_toml, with_overrides
 
     sc = with_overrides(scale_scenario(2000), steps=2)

@@ -148,7 +148,7 @@ def largest_that_fits(sizes) -> tuple[int | None, list]:
     """(the largest of ``sizes`` whose forked run this machine's memory holds, by swarm run's
     own check, [(size, bytes needed, bytes available)] of those larger)."""
     from swarm.bench.planning import scale_scenario
-    from swarm.commands.options import MEMORY_SHARE, available_memory, memory_needed
+    from swarm.kernel.resources import MEMORY_SHARE, available_memory, memory_needed
 
     have = available_memory()
     too_big = []
