@@ -225,25 +225,48 @@ def test_batched_missions_equal_single_runs_where_the_kernels_would_differ(monke
 
 
 def test_a_large_swarm_fuses_with_the_compiled_loglik_and_numpys_floats(monkeypatch):
-    """From COMPILED_FROM UAVs the grid adds its log-likelihood compiled where the kernels
-    give numpy's bits on this machine, and numpy's own where they do not (a numpy with
+    """From COMPILED_FROM UAVs the grid adds its log-likelihood compiled: ``grid_compiled``'s
+    where its kernels give numpy's bits on this machine, else ``grid_hybrid``'s (a numpy with
     AVX-512 has exp and log10 of its own): either way the same mission, estimates, P and
     positions every step, as with numpy's (a hundred samples a step: two float32 chunks a
     cell, and zooms rebuilt from the whole history)."""
-    from fusion.estimators import builtin, grid_compiled
+    from fusion.estimators import builtin, grid_compiled, grid_hybrid
 
-    exact = grid_compiled.exact()
+    chosen = (grid_compiled, "add_grid_loglik_compiled") if grid_compiled.exact() else (
+        grid_hybrid, "add_grid_loglik_hybrid")
+    assert grid_compiled.exact() or grid_hybrid.exact()  # (numpy's own log10: always exact)
     calls = []
-    kernel = grid_compiled.add_grid_loglik_compiled
-    monkeypatch.setattr(grid_compiled, "add_grid_loglik_compiled",
-                        lambda *a: calls.append(1) or kernel(*a))
+    kernel = getattr(*chosen)
+    monkeypatch.setattr(*chosen, lambda *a: calls.append(1) or kernel(*a))
     sc = with_overrides(Scenario(), uavs=builtin.COMPILED_FROM, steps=6, seed=3)
     compiled = run_mission(sc, "grid", "fim", 3)
-    if exact:
-        assert len(calls) >= 6  # (every step's update, and the rebuilds of its zooms)
-    else:
-        assert not calls  # (kernels that differ from numpy here are never used)
+    assert len(calls) >= 6  # (every step's update, and the rebuilds of its zooms)
     monkeypatch.setattr(builtin, "COMPILED_FROM", 10**9)
     calls.clear()
     assert compiled.trace() == run_mission(sc, "grid", "fim", 3).trace()
     assert not calls
+
+
+@pytest.mark.parametrize("samples", [0, 1, 63, 64, 65, 200])
+def test_the_hybrid_loglik_is_numpys_bits(samples):
+    """numpy's log10 between two compiled passes: grid_loglik's floats for any number of
+    samples (chunks of 64), samples on cell centres (clamped at d0), rows already -inf (left
+    so), on a grid that is not square in metres."""
+    from fusion.estimators.grid import add_grid_loglik
+    from fusion.estimators.grid_hybrid import add_grid_loglik_hybrid
+    from swarm.kernel.scenario import Channel
+
+    rng = np.random.default_rng(samples)
+    ch = Channel()
+    xs, ys = np.linspace(-1500.0, 4500.0, 48), np.linspace(-800.0, 2200.0, 48)
+    pos = rng.uniform(-6000.0, 6000.0, (samples, 2))
+    on_centres = [(xs[2], ys[7]), (xs[40], ys[0]), (xs[11], ys[11])][:samples]
+    pos[:len(on_centres)] = np.reshape(on_centres, (-1, 2))
+    rss = rng.uniform(-95.0, -15.0, samples)
+    prior = rng.normal(0.0, 3.0, 48 * 48)
+    prior[:48 * 5] = -np.inf  # (a zoomed grid's rows outside the disc)
+    prior[-48 * 2:] = -np.inf
+    want, got = prior.copy(), prior.copy()
+    add_grid_loglik(want, xs, ys, pos, rss, ch)
+    add_grid_loglik_hybrid(got, xs, ys, pos, rss, ch)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))

@@ -46,16 +46,19 @@ COMPILED_FROM = 100  # UAVs: a swarm this large fuses with the compiled log-like
 
 
 def compiled_loglik(uavs: int):
-    """The grid's log-likelihood compiled (``grid_compiled``: numpy's floats, 3.4x faster
-    at a thousand samples, measured) for a swarm of ``uavs`` of at least COMPILED_FROM,
-    where it gives numpy's bits on this machine; else None (numpy's own). Loading the
-    compiled code and checking its bits costs ~0.6 s once a process: a small swarm's
-    fusion (a few samples a step) would gain nothing by it."""
+    """The grid's log-likelihood compiled for a swarm of ``uavs`` of at least COMPILED_FROM:
+    ``grid_compiled``'s where it gives numpy's bits on this machine (3.4x numpy's at a
+    thousand samples, measured, where numpy's float32 log10 is the C library's), else
+    ``grid_hybrid``'s (numpy's own log10 between compiled passes: 2.4x on a numpy with
+    AVX-512), else None (numpy's). Loading the compiled code and checking its bits costs
+    ~0.6 s once a process: a small swarm's fusion (a few samples a step) would gain nothing."""
     if uavs < COMPILED_FROM:
         return None
-    from fusion.estimators import grid_compiled
+    from fusion.estimators import grid_compiled, grid_hybrid
 
-    return grid_compiled.add_grid_loglik_compiled if grid_compiled.exact() else None
+    if grid_compiled.exact():
+        return grid_compiled.add_grid_loglik_compiled
+    return grid_hybrid.add_grid_loglik_hybrid if grid_hybrid.exact() else None
 
 
 class EkfFilter(Estimator):

@@ -217,9 +217,6 @@ def probe_floats() -> np.ndarray:
 def exact() -> bool:
     """These kernels give numpy's bits on this machine: log10f and the weights' exp on
     probe values, and a grid's log-likelihood (clamped samples, two sample chunks)."""
-    from fusion.estimators.grid import grid_loglik
-    from swarm.kernel.scenario import Channel
-
     x = probe_floats()
     got = np.empty_like(x)
     for from_one in (False, True):
@@ -233,14 +230,24 @@ def exact() -> bool:
     want = np.exp(d - np.max(d, axis=-1, keepdims=True))
     if not np.array_equal(posterior_weights(d).view(np.int64), want.view(np.int64)):
         return False
+    xs, ys, pos, rss, ch, want = probe_grid()
+    logp = np.zeros(want.size)
+    add_loglik(logp, xs, ys, pos[:, 0].copy(), pos[:, 1].copy(), *loglik_constants(rss, ch))
+    return bool(np.array_equal(logp.view(np.int64), want.view(np.int64)))
+
+
+def probe_grid():
+    """(xs, ys, positions, rss, channel, numpy's log-likelihood of them (n*n,)): a 64 x 64
+    grid, 100 samples (two float32 chunks), one on a cell centre (clamped)."""
+    from fusion.estimators.grid import grid_loglik
+    from swarm.kernel.scenario import Channel
+
+    rng = np.random.default_rng(7)
     ch = Channel()
     xs, ys = np.linspace(-3000.0, 3000.0, 64), np.linspace(-2000.0, 4000.0, 64)
     pos = np.concatenate([rng.uniform(-5000.0, 5000.0, (99, 2)), [[xs[3], ys[5]]]])
     rss = rng.uniform(-90.0, -20.0, 100)
-    want = np.zeros(64 * 64) + grid_loglik(xs, ys, pos, rss, ch)
-    logp = np.zeros(64 * 64)
-    add_loglik(logp, xs, ys, pos[:, 0].copy(), pos[:, 1].copy(), *loglik_constants(rss, ch))
-    return bool(np.array_equal(logp.view(np.int64), want.view(np.int64)))
+    return xs, ys, pos, rss, ch, np.zeros(64 * 64) + grid_loglik(xs, ys, pos, rss, ch)
 
 
 def add_grid_loglik_compiled(logp, xs, ys, positions, rss, channel) -> None:
