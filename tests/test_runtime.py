@@ -301,3 +301,39 @@ def test_items_put_back_come_first_in_their_order():
     inbox.put_back(later)
     assert [inbox.get(0)[1] for _ in range(4)] == ["est 9", "est 10", "est 11", "est 12"]
     assert inbox.get(0) is None
+
+
+def test_a_runs_own_router_listens_where_asked(tmp_path):
+    """--listen: the run's router listens there too (a viewer on another machine connects
+    there): a session connected there hears the run's estimates to the last step. Where the
+    run has no router of its own to give it to, the flag is refused in one line."""
+    from swarm.kernel.bus import make_config, open_session
+
+    port, run_id = free_port(), rid("listen")
+    steps = 40
+    p = subprocess.Popen([*SWARM, "run", "--uavs", "2", "--steps", str(steps), "--pace", "0.25",
+                          "--listen", f"tcp/127.0.0.1:{port}", "--run-id", run_id, "--out",
+                          str(tmp_path), "--json", "--quiet", "--no-report"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    heard = []
+    try:
+        session = open_session(make_config("client", connect=[f"tcp/127.0.0.1:{port}"]),
+                               retries=60.0)
+        sub = session.declare_subscriber(f"swarm/{run_id}/fusion/estimate",
+                                         lambda s: heard.append(json.loads(
+                                             s.payload.to_bytes())["step"]))
+        out, err = p.communicate(timeout=300)
+        sub.undeclare()
+        session.close()
+    finally:
+        p.kill()
+        p.wait()
+    assert p.returncode == 0, err[-2000:]
+    assert json.loads(out)["lost"] == 0
+    assert heard and max(heard) == steps  # (connected before the end: the pace leaves ~10 s)
+    for given in (["--connect", "tcp/127.0.0.1:1"], ["--secure"]):
+        q = subprocess.run([*SWARM, "run", "--listen", f"tcp/127.0.0.1:{port}", *given,
+                            "--out", str(tmp_path)], capture_output=True, text=True,
+                           timeout=60)
+        assert q.returncode == 2 and q.stderr.strip().count("\n") == 0, q.stderr
+        assert q.stderr.startswith("swarm run: error: --listen with " + given[0])

@@ -28,6 +28,7 @@ def cmd_run(args) -> int:
         mission_type = HostsMission
         args.cluster = cluster_of(args)
     check_lease(args)
+    check_listen(args)
     sc = load_scenario(args)
     check_plugins(args, sc)
     args.fork_uavs = args.uav_start == "fork" or (args.uav_start == "auto"
@@ -72,6 +73,27 @@ def check_lease(args) -> None:
                          (", or the fusion role on two or more hosts)" if args.hosts else ")"))
     if args.lease_ttl is None:
         args.lease_ttl = LEASE_TTL_S
+
+
+def check_listen(args) -> None:
+    """--listen: where the run's own router listens besides its loopback port (a viewer or a
+    process on another machine connects there); refused where the run has no router of its
+    own to give it to, not ignored."""
+    from swarm.kernel.bus import check_endpoint
+    from swarm.kernel.errors import UsageError
+
+    if not args.listen:
+        return
+    for why, given in (("--connect: the router is someone else's (give it --listen)",
+                        args.connect),
+                       ("--hosts: each host's router listens where the cluster file says",
+                        args.hosts),
+                       ("--secure: its router listens on its own TLS endpoint only",
+                        args.secure)):
+        if given:
+            raise UsageError(f"--listen with {why}")
+    for ep in args.listen:
+        check_endpoint(ep, "--listen")
 
 
 def cluster_of(args):
