@@ -22,10 +22,13 @@ from swarm.bench.runtime import rss_pss_mb, run_processes
 from swarm.kernel.interpreter import swarm_command
 
 
-def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
+def measured_run(n: int, steps: int, out: str, uav_start: str = "auto",
+                 floor: bool = False) -> dict:
     """A lockstep run of ``n`` UAVs: its summary, with the largest total PSS seen while it
     ran (sampled every 0.3 s: the UAVs are up long before the first step) and each UAV's
-    PSS at that moment."""
+    PSS at that moment; with ``floor``, a bare subscriber's lag beside it ("bare": see
+    ``swarm.bench.bare_lag``; None if it could not listen)."""
+    from swarm.bench.bare_lag import BareSubscriber
     from swarm.bench.planning import scale_scenario
     from swarm.kernel.scenario import to_toml
 
@@ -34,13 +37,34 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
     with open(scenario, "w") as fh:
         fh.write(to_toml(scale_scenario(n)))
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
+    bare = BareSubscriber(out, run_id) if floor else None
     started, machine = time.monotonic(), machine_cpu()
-    with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
-        p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
-                              "--steps", str(steps), "--out", out, "--run-id", run_id,
-                              "--scenario", scenario, "--uav-start", uav_start, "--json",
-                              "--quiet", "--no-report"],
-                             stdout=sink, stderr=subprocess.DEVNULL)
+    try:
+        with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
+            p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
+                                  "--steps", str(steps), "--out", out, "--run-id", run_id,
+                                  "--scenario", scenario, "--uav-start", uav_start, "--json",
+                                  "--quiet", "--no-report", *(bare.listen if bare else [])],
+                                 stdout=sink, stderr=subprocess.DEVNULL)
+        best, cpu = watch_run(p, run_id)
+    finally:
+        floor_lag = bare.stop() if bare else None
+    lived = time.monotonic() - started  # (the run's own wall_s leaves out its summary)
+    busy = busy_share(machine, machine_cpu())
+    by_role: dict[str, float] = {}
+    for role, seconds in cpu.values():
+        by_role[role] = by_role.get(role, 0.0) + seconds
+    with open(result_path) as fh:
+        summary = json.loads(fh.read() or "{}")
+    if not summary:  # (a run that lost data still has one: its row says what was lost)
+        raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
+    return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
+            "bottleneck": bottleneck(cpu, lived, busy), "bare": floor_lag}
+
+
+def watch_run(p, run_id: str) -> tuple[dict, dict]:
+    """(the largest total PSS seen and each UAV's then, {pid: (role, CPU s)}) of the run
+    ``p`` while it runs."""
     best: dict = {"total": 0.0, "uav": []}
     cpu: dict[int, tuple[str, float]] = {}  # pid -> (role, CPU seconds so far)
     pss_due = 0.0
@@ -61,17 +85,7 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto") -> dict:
         # (CPU: a process's last reading before it exits is what counts; the scan of /proc
         # is work beside the measured run too, held to a third of the time like the PSS)
         time.sleep(max(0.3, 2.0 * (time.monotonic() - t)))
-    lived = time.monotonic() - started  # (the run's own wall_s leaves out its summary)
-    busy = busy_share(machine, machine_cpu())
-    by_role: dict[str, float] = {}
-    for role, seconds in cpu.values():
-        by_role[role] = by_role.get(role, 0.0) + seconds
-    with open(result_path) as fh:
-        summary = json.loads(fh.read() or "{}")
-    if not summary:  # (a run that lost data still has one: its row says what was lost)
-        raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
-    return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
-            "bottleneck": bottleneck(cpu, lived, busy)}
+    return best, cpu
 
 
 def machine_cpu() -> tuple[int, int] | None:
@@ -160,6 +174,23 @@ def largest_that_fits(sizes) -> tuple[int | None, list]:
     return None, too_big
 
 
+def floor_row(tag: str, rec, lag, bare):
+    """The recorder's p95 lag against a bare subscriber's in the same run: the recorder's own
+    part of it (the rest is the machine's: the router, the kernel, the senders' scheduling),
+    if the bare subscriber heard every sample and estimate the recording holds."""
+    recorded = len(rec.by_topic("/rss")) + len(rec.by_topic("/fusion/estimate"))
+    name = f"scale_recorder_lag_vs_bare_{tag}"
+    if not bare or not bare.get("p95_ms") or bare["messages"] < recorded:
+        heard = bare["messages"] if bare else 0
+        return result(name, None, "x", target=f"unknown: the bare subscriber heard {heard} "
+                      f"of the {recorded} samples and estimates recorded")
+    return result(name, lag[1] * 1e3 / bare["p95_ms"], "x a bare subscriber's p95",
+                  target=Target("<=", 1.25, " (the recorder's own part of its lag)",
+                                on="value"),
+                  bare_p95_ms=bare["p95_ms"], bare_median_ms=bare["median_ms"],
+                  recorder_p95_ms=lag[1] * 1e3)
+
+
 def page_row(n: int, mcap: str, frames):
     """The viewer's page drawing each step of the N-UAV run (headless Chromium)."""
     from swarm.bench.page import page_render_times
@@ -204,8 +235,8 @@ PLAN_TIME_TARGETS = {100: Target("<=", 10, " ms (N=100)", on="value", holds_on=R
 def scale_rows(n: int, how: str, out: str) -> list:
     from fusion.planners.fim_planner import plan_fim
 
-    s = measured_run(n, 8 if n < 1000 else 20, out, how)
     start = "fork" if how == "fork" or (how == "auto" and n > 50) else "exec"
+    s = measured_run(n, 8 if n < 1000 else 20, out, how, floor=start == "fork" and n >= 300)
     tag = f"N{n}" + ("_exec" if start == "exec" and n > 50 else "")
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
@@ -240,6 +271,8 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    target="(where the machine's time went, by role)",
                    bottleneck=s["bottleneck"],
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
+    if start == "fork" and n >= 300:
+        rows.append(floor_row(tag, rec, lag, s["bare"]))
     if n in (100, 1000) and start == "fork":
         rows.append(page_row(n, s["mcap"], s["steps"] + 1))
     if start == "fork" or n <= 50:
