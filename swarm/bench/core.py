@@ -92,6 +92,29 @@ def stop_process(proc) -> None:
         proc.wait(10)
 
 
+def stop_group(proc, wait_s: float = 10.0) -> None:
+    """A helper started in its own session (``start_new_session=True``) with children of its
+    own (a browser's renderers): the whole group stopped, SIGTERM then SIGKILL, and waited
+    for until none is left (they write into its files until they go)."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        end = time.monotonic() + wait_s
+        while time.monotonic() < end:
+            proc.poll()  # (reaps the leader; the rest are reparented and reaped by init)
+            try:
+                os.killpg(proc.pid, 0)
+            except ProcessLookupError:
+                proc.wait()
+                return
+            time.sleep(0.05)
+    proc.wait()
+
+
 def timeit(fn, repeat: int) -> float:
     """Median wall time of ``fn()`` over ``repeat`` calls (seconds)."""
     times = []

@@ -13,7 +13,7 @@ import tempfile
 import time
 import urllib.request
 
-from swarm.bench.core import stop_process
+from swarm.bench.core import stop_group, stop_process
 from swarm.kernel.bus import free_port
 from swarm.kernel.interpreter import swarm_command
 
@@ -38,11 +38,12 @@ def page_render_times(mcap: str, frames: int, timeout: float = 120.0) -> dict | 
                                         "--no-first-run", "--window-size=1400,900",
                                         f"--remote-debugging-port={devtools}",
                                         f"--user-data-dir={profile}", "about:blank"],
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                       start_new_session=True)
             try:
                 return measure(devtools, f"http://127.0.0.1:{http}/", frames, timeout)
             finally:
-                stop_process(browser)
+                stop_group(browser)  # (its renderers write into the profile until gone)
     finally:
         stop_process(viewer)
 
