@@ -33,7 +33,7 @@ class BareSubscriber:
     def stop(self) -> dict | None:
         self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(60)
+            self.proc.wait(30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
@@ -49,6 +49,7 @@ def main(argv: list[str]) -> int:
     import numpy as np
 
     from swarm.kernel.bus import make_config, open_session
+    from swarm.kernel.errors import UsageError
 
     endpoint, run_id, out = argv
     arrived: list[tuple[float, bytes]] = []
@@ -58,13 +59,19 @@ def main(argv: list[str]) -> int:
 
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    session = open_session(make_config("client", connect=[endpoint]), retries=120.0)
-    subs = [session.declare_subscriber(f"swarm/{run_id}/{key}", heard)
-            for key in ("uav/*/rss", "fusion/estimate")]
-    done.wait()
-    for sub in subs:
-        sub.undeclare()
-    session.close()
+    session = None
+    while session is None and not done.is_set():  # (until the run's router is up, or told)
+        try:
+            session = open_session(make_config("client", connect=[endpoint]), retries=0.0)
+        except UsageError:
+            done.wait(0.2)
+    if session is not None:
+        subs = [session.declare_subscriber(f"swarm/{run_id}/{key}", heard)
+                for key in ("uav/*/rss", "fusion/estimate")]
+        done.wait()
+        for sub in subs:
+            sub.undeclare()
+        session.close()
     lag = np.array([t - json.loads(data)["t_wall"] for t, data in arrived])
     with open(out, "w") as fh:
         json.dump({"messages": int(lag.size),
