@@ -85,11 +85,33 @@ def _needs_exact_grid():
     return grid_compiled
 
 
+def _c_library(name: str):
+    """The C library's own float32 log10 or float64 exp, element by element (numba calls
+    libm's function for a scalar): what the replicas repeat, whatever numpy uses."""
+    from numba import njit
+
+    fn = np.log10 if name == "log10f" else np.exp
+
+    @njit
+    def each(x, out):
+        for i in range(x.size):
+            out[i] = fn(x[i])
+
+    def call(x):
+        out = np.empty_like(x)
+        each(x, out)
+        return out
+    return call
+
+
 def test_log10f_replica_is_numpys_float32_log10():
     """Two whole binades, a stride through every positive normal float32, the cases where
-    log10f_from_one applies (x >= 1): numpy's bits (0 mismatches over every positive float32
-    were found once, in ~40 s; this is the quick form)."""
-    g = _needs_exact_grid()
+    log10f_from_one applies (x >= 1): numpy's bits where numpy's float32 log10 is the C
+    library's, else the C library's own (0 mismatches over every positive float32 were found
+    once, in ~40 s; this is the quick form)."""
+    from fusion.estimators import grid_compiled as g
+
+    reference = np.log10 if g.exact() else _c_library("log10f")
     whole = np.concatenate([np.arange(0x3f800000, 0x40000000, dtype=np.uint32),
                             np.arange(0x49800000, 0x4a000000, dtype=np.uint32)])
     stride = np.arange(0x00800000, 0x7f800000, 997, dtype=np.uint32)
@@ -99,18 +121,22 @@ def test_log10f_replica_is_numpys_float32_log10():
             v = x[x >= 1.0] if from_one else x
             out = np.empty_like(v)
             g.log10f_array(v, out, from_one)
-            assert np.array_equal(_bits(out), _bits(np.log10(v))), from_one
+            assert np.array_equal(_bits(out), _bits(reference(v))), from_one
 
 
 def test_exp_replica_is_numpys_exp_on_a_posteriors_log_weights():
     """A million log-weights over glibc's paths: its table range (-512, -2^-54], the tiny
-    (1 + d: the best cell), below -512 (the library's call), -inf."""
-    g = _needs_exact_grid()
+    (1 + d: the best cell), below -512 (the library's call), -inf: numpy's exp where it is
+    the C library's, else the C library's own."""
+    from fusion.estimators import grid_compiled as g
+
+    reference = np.exp if g.exact() else _c_library("exp")
     rng = np.random.default_rng(6)
     d = np.concatenate([[0.0, -0.0, -np.inf, -5e-324, -2.0 ** -54, -511.9999999],
                         -np.geomspace(1e-300, 1100.0, 10000), rng.uniform(-1100.0, 0.0, 1 << 20),
                         -rng.exponential(50.0, 1 << 18)])[None, :]
-    want = np.exp(d - np.max(d, axis=-1, keepdims=True))
+    shifted = d - np.max(d, axis=-1, keepdims=True)
+    want = reference(shifted.ravel()).reshape(shifted.shape)
     assert np.array_equal(_bits(g.posterior_weights(d)), _bits(want))
 
 
