@@ -110,8 +110,9 @@ def bottleneck(cpu: dict, wall_s: float | None, busy: float | None = None) -> st
     """Where a run's time went, in a line: how busy the machine's cores were over the run
     (``busy``, from /proc/stat: the kernel's loopback work and processes that came and went
     count, which the processes' own readings in ``cpu`` missed: a 1000-UAV start with no
-    idle core read as 44 % busy), and its busiest single process (a lockstep step waits on the slowest of the few that
-    every step passes through; the many UAVs share what is left)."""
+    idle core read as 44 % busy), and its busiest single process (a lockstep step waits on
+    the slowest of the few that every step passes through; the many UAVs share what is
+    left)."""
     if not cpu or not wall_s:
         return "unknown: no CPU readings"
     cores = os.cpu_count() or 1
@@ -147,10 +148,10 @@ def bench_scale(quick: bool):
             fits, too_big = largest_that_fits(LARGER)
             rows += [result(f"scale_first_step_N{n}", None, "s", target=(
                 f"unknown: not run, {n} forked UAVs need about {need / 1e9:.1f} GB, more "
-                f"than swarm run allows of the {have / 1e9:.1f} GB available")) for n, need, have in too_big]
+                f"than swarm run allows of the {have / 1e9:.1f} GB available"))
+                for n, need, have in too_big]
             if fits:
                 rows += scale_rows(fits, "auto", out)
-        if not quick:
             rows += [montecarlo_row(100, 8, 20, out), montecarlo_row(1000, 2, 10, out)]
     return rows
 
@@ -236,7 +237,8 @@ def scale_rows(n: int, how: str, out: str) -> list:
     from fusion.planners.fim_planner import plan_fim
 
     start = "fork" if how == "fork" or (how == "auto" and n > 50) else "exec"
-    s = measured_run(n, 8 if n < 1000 else 20, out, how, floor=start == "fork" and n >= 300)
+    floor = start == "fork" and n >= 300  # (a bare subscriber beside the recorder)
+    s = measured_run(n, 8 if n < 1000 else 20, out, how, floor=floor)
     tag = f"N{n}" + ("_exec" if start == "exec" and n > 50 else "")
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
@@ -271,7 +273,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    target="(where the machine's time went, by role)",
                    bottleneck=s["bottleneck"],
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
-    if start == "fork" and n >= 300:
+    if floor:
         rows.append(floor_row(tag, rec, lag, s["bare"]))
     if n in (100, 1000) and start == "fork":
         rows.append(page_row(n, s["mcap"], s["steps"] + 1))

@@ -237,7 +237,7 @@ class Mission:
         ep = self.endpoints[0]
         host, port = ep.split("/", 1)[1].rsplit(":", 1)
         self.port = int(port)
-        listen = [ep, *getattr(self.args, "listen", [])] + [f"tcp/{a}:{port}" for a in (
+        listen = [ep, *self.args.listen] + [f"tcp/{a}:{port}" for a in (
             self.lab.listen_addresses() if self.lab is not None else [])]
         router = (self.launcher.spawn("router", "router", "--log-denials") if self.args.secure
                   else
