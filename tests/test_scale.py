@@ -91,3 +91,25 @@ def test_the_machine_busy_reading_counts_what_a_process_burns():
     assert after[0] - before[0] >= 0.9 * burnt * tick - 2  # (a tick of rounding each end)
     assert 0 < busy_share(before, after) <= 1
     assert busy_share(after, before) is None
+
+
+def test_the_floor_is_n_bare_processes_measured_for_real_and_leaves_nothing(tmp_path):
+    """The scale rows read the run's step and start against N bare Zenoh processes answering
+    one tick a step (swarm.bench.bare_swarm): measured, every one answering every step, none
+    left behind; without the floor the rows say unknown, never met."""
+    from helpers import processes_with
+
+    from swarm.bench.bare_swarm import bare_swarm
+    from swarm.bench.scale import swarm_floor_rows
+
+    got = bare_swarm(30, 3, str(tmp_path))
+    assert got is not None and got["n"] == 30 and got["steps"] == 3
+    assert 0 < got["step_s"] < got["up_s"]
+    assert processes_with("swarm.bench.bare_swarm") == []
+    floor, step, start = swarm_floor_rows("N30", 30, got, 2 * got["step_s"], got["up_s"])
+    assert floor["value"] == got["step_s"] and "floor" in floor["target"]
+    assert step["value"] == 2.0 and step["met"] is False
+    assert start["value"] == 1.0 and start["met"] is True
+    unknown = swarm_floor_rows("N30", 30, None, 1.0, 1.0)
+    assert all(r["value"] is None and r["met"] is not True and "unknown" in r["target"]
+               for r in unknown)

@@ -17,6 +17,7 @@ import time
 from swarm.bench.core import (REFERENCE_MACHINE, Target, as_recording, benchmark,
                                fusion_step_from_recording, recorder_lag_from_recording, result,
                                step_time_from_recording, timeit, uav_inbound_from_recording)
+from swarm.bench.bare_swarm import bare_swarm
 from swarm.bench.planning import planner_requests
 from swarm.bench.runtime import rss_pss_mb, run_processes
 from swarm.kernel.interpreter import swarm_command
@@ -192,6 +193,31 @@ def floor_row(tag: str, rec, lag, bare):
                   recorder_p95_ms=lag[1] * 1e3)
 
 
+FLOOR_STEPS = 10
+
+
+def swarm_floor_rows(tag: str, n: int, bare: dict | None, step_s, first_step_s) -> list:
+    """The run's step and start against ``n`` bare processes' on this machine, measured just
+    before it (``swarm.bench.bare_swarm``: one message in and one out a step, nothing else):
+    the floor any lockstep swarm of ``n`` Python processes on Zenoh stands on here, and what
+    the run adds to it (the estimator, the plan, the recorder, the UAVs' own work)."""
+    names = (f"scale_floor_step_{tag}", f"scale_step_vs_floor_{tag}",
+             f"scale_first_step_vs_floor_{tag}")
+    if bare is None:
+        why = f"unknown: {n} bare processes could not be measured here"
+        return [result(name, None, "x", target=why) for name in names]
+    return [result(names[0], bare["step_s"], "s/step", target=(
+                f"({n} bare processes, one message in and one out a step: this machine's "
+                f"floor; they came up in {bare['up_s']:.1f} s)"), up_s=bare["up_s"]),
+            result(names[1], step_s / bare["step_s"], "x the floor's step",
+                   target=Target("<=", 1.5, " (what the swarm adds to the floor)", on="value"),
+                   step_s=step_s, floor_step_s=bare["step_s"]),
+            result(names[2], first_step_s / bare["up_s"], "x the floor's start",
+                   target=Target("<=", 1.5, " (the first fused step against the bare "
+                                 "processes all answering)", on="value"),
+                   first_step_s=first_step_s, floor_up_s=bare["up_s"])]
+
+
 def page_row(n: int, mcap: str, frames):
     """The viewer's page drawing each step of the N-UAV run (headless Chromium)."""
     from swarm.bench.page import page_render_times
@@ -238,6 +264,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
 
     start = "fork" if how == "fork" or (how == "auto" and n > 50) else "exec"
     floor = start == "fork" and n >= 300  # (a bare subscriber beside the recorder)
+    bare = bare_swarm(n, FLOOR_STEPS, out) if floor else None  # (alone, before the run)
     s = measured_run(n, 8 if n < 1000 else 20, out, how, floor=floor)
     tag = f"N{n}" + ("_exec" if start == "exec" and n > 50 else "")
     uav = s["pss"]["uav"]
@@ -274,7 +301,9 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    bottleneck=s["bottleneck"],
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
     if floor:
-        rows.append(floor_row(tag, rec, lag, s["bare"]))
+        rows += [floor_row(tag, rec, lag, s["bare"]),
+                 *swarm_floor_rows(tag, n, bare, step_time_from_recording(rec),
+                                   s["first_step_s"])]
     if n in (100, 1000) and start == "fork":
         rows.append(page_row(n, s["mcap"], s["steps"] + 1))
     if start == "fork" or n <= 50:

@@ -16,11 +16,24 @@ from swarm.kernel.interpreter import python_module
 
 class ForkedProcess:
     """A process forked by the zygote: what the launcher needs of a ``Popen`` (it signals
-    a child's process group itself, ``Child.signal``)."""
+    a child's process group itself, ``Child.signal``). Its pid is the zygote's answer to the
+    ``index``-th request, waited for when first asked: the launcher writes the next request
+    while the zygote forks (a round trip each held the forks of a 1000-UAV start to ~60 a
+    second, half of it the zygote waiting for the launcher)."""
 
-    def __init__(self, pid: int, zygote: "Zygote") -> None:
-        self.pid, self.zygote = pid, zygote
-        self.args = ["(forked)", str(pid)]
+    def __init__(self, index: int, zygote: "Zygote", name: str) -> None:
+        self.index, self.zygote, self.name = index, zygote, name
+        self._pid: int | None = None
+
+    @property
+    def pid(self) -> int:
+        if self._pid is None:
+            self._pid = self.zygote.pid_of(self.index, self.name)
+        return self._pid
+
+    @property
+    def args(self) -> list[str]:
+        return ["(forked)", str(self.pid)]
 
     @property
     def returncode(self):
@@ -44,6 +57,7 @@ class Zygote:
         self.pids: list[int] = []
         self.changed = threading.Condition()
         self.lock = threading.Lock()  # one request at a time: answers come back in order
+        self.asked = 0
         self.gone = False
         threading.Thread(target=self.listen, daemon=True, name="zygote").start()
 
@@ -72,22 +86,25 @@ class Zygote:
             self.changed.notify_all()
 
     def fork(self, name: str, argv: list[str], env: dict, log_path) -> ForkedProcess:
+        """Ask for a fork (answered in order: the n-th pid is the n-th request's)."""
         req = json.dumps({"argv": argv, "env": env, "log": str(log_path), "name": name})
         with self.lock:
-            with self.changed:
-                before = len(self.pids)
             try:
                 self.proc.stdin.write(req.encode() + b"\n")
                 self.proc.stdin.flush()
             except (BrokenPipeError, ValueError):
                 raise SwarmError(f"the zygote exited (code {self.proc.poll()}) before "
                                  f"forking {name}: see the run's log") from None
-            with self.changed:
-                self.changed.wait_for(lambda: len(self.pids) > before or self.gone, 30.0)
-                if len(self.pids) <= before:
-                    raise SwarmError(f"the zygote did not fork {name} (it exited with "
-                                     f"{self.proc.poll()}): see the run's log")
-                return ForkedProcess(self.pids[before], self)
+            self.asked += 1
+            return ForkedProcess(self.asked - 1, self, name)
+
+    def pid_of(self, index: int, name: str, timeout: float = 30.0) -> int:
+        with self.changed:
+            self.changed.wait_for(lambda: len(self.pids) > index or self.gone, timeout)
+            if len(self.pids) <= index:
+                raise SwarmError(f"the zygote did not fork {name} (it exited with "
+                                 f"{self.proc.poll()}): see the run's log")
+            return self.pids[index]
 
     def exit_code(self, pid: int):
         """How the child ended; None while it runs. With the zygote gone its children went
