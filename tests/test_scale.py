@@ -113,3 +113,22 @@ def test_the_floor_is_n_bare_processes_measured_for_real_and_leaves_nothing(tmp_
     unknown = swarm_floor_rows("N30", 30, None, 1.0, 1.0)
     assert all(r["value"] is None and r["met"] is not True and "unknown" in r["target"]
                for r in unknown)
+
+
+def test_no_scale_figure_of_a_run_that_lost_data_is_met():
+    """A fast run that lost messages meets nothing: its rows say how many, and whose."""
+    from swarm.bench.core import Target, result
+    from swarm.bench.scale import lost_by, mark_unwhole
+
+    summary = {"lost": 3, "complete": True, "exit": 1,
+               "loss": {"fusion": {"lost": 0}, "uav/7": {"lost": 3}}}
+    rows = [result("first", 1.0, "s", target=""),
+            result("step", 0.1, "s", target=Target("<=", 0.3, "", on="value"))]
+    assert rows[1]["met"] is True
+    mark_unwhole(rows, summary)
+    assert [r["met"] for r in rows] == [False, False]
+    assert all("lost 3 messages" in r["target"] for r in rows)
+    assert lost_by(summary) == {"uav/7": 3}
+    whole = [result("step", 0.1, "s", target=Target("<=", 0.3, "", on="value"))]
+    mark_unwhole(whole, {"lost": 0, "complete": True, "exit": 0})
+    assert whole[0]["met"] is True

@@ -63,6 +63,14 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto",
             "bottleneck": bottleneck(cpu, lived, busy), "bare": floor_lag}
 
 
+def lost_by(summary: dict, most: int = 10) -> dict:
+    """Whose messages a run lost (the senders that lost most, at most ``most``): a row that
+    says "lost 48" says whose."""
+    losers = sorted(((v["lost"], sender) for sender, v in (summary.get("loss") or {}).items()
+                     if v.get("lost")), reverse=True)
+    return {sender: n for n, sender in losers[:most]}
+
+
 def watch_run(p, run_id: str) -> tuple[dict, dict]:
     """(the largest total PSS seen and each UAV's then, {pid: (role, CPU s)}) of the run
     ``p`` while it runs."""
@@ -259,6 +267,17 @@ PLAN_TIME_TARGETS = {100: Target("<=", 10, " ms (N=100)", on="value", holds_on=R
                                   holds_on=REFERENCE_MACHINE)}
 
 
+def mark_unwhole(rows: list, s: dict) -> None:
+    """No figure of a run that lost data, did not complete or failed is met, and its first
+    row says so (its ``lost_by`` says whose)."""
+    if s["lost"] == 0 and s["complete"] and s["exit"] == 0:
+        return
+    for i, row in enumerate(rows):
+        row["met"] = False if row["met"] is not None or i == 0 else None
+        row["target"] = (f"not met: the run lost {s['lost']} messages (complete "
+                         f"{s['complete']}, exit {s['exit']}); " + row["target"])
+
+
 def scale_rows(n: int, how: str, out: str) -> list:
     from fusion.planners.fim_planner import plan_fim
 
@@ -276,7 +295,8 @@ def scale_rows(n: int, how: str, out: str) -> list:
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
                    target=Target("<=", 10, " s (N=1000)", on="value",
                                  holds_on=REFERENCE_MACHINE) if big else "",
-                   lost=s["lost"], complete=s["complete"], exit=s["exit"], uav_start=start),
+                   lost=s["lost"], lost_by=lost_by(s), complete=s["complete"], exit=s["exit"],
+                   uav_start=start),
             result(f"scale_step_time_{tag}", step_time_from_recording(rec), "s/step",
                    target=Target("<=", 0.3, " s (N=1000)", on="value",
                                  holds_on=REFERENCE_MACHINE) if big else ""),
@@ -300,6 +320,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
                    target="(where the machine's time went, by role)",
                    bottleneck=s["bottleneck"],
                    **{f"{role}_s": round(v, 2) for role, v in sorted(s["cpu_s"].items())})]
+    mark_unwhole(rows, s)
     if floor:
         rows += [floor_row(tag, rec, lag, s["bare"]),
                  *swarm_floor_rows(tag, n, bare, step_time_from_recording(rec),
