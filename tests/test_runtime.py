@@ -337,3 +337,30 @@ def test_a_runs_own_router_listens_where_asked(tmp_path):
                            timeout=60)
         assert q.returncode == 2 and q.stderr.strip().count("\n") == 0, q.stderr
         assert q.stderr.startswith("swarm run: error: --listen with " + given[0])
+
+
+def test_a_mission_waits_for_the_fusions_joins_before_calling_its_start_a_stall(tmp_path):
+    """Before the first estimate the stall budget grows by JOIN_S a member (the fusion's
+    start takes a join each: 60 s ran out at N = 2000); after it, stall_s alone."""
+    import contextlib
+    import time
+
+    from swarm.kernel.errors import SwarmError
+    from swarm.runtime.follow import JOIN_S, follow
+
+    class Silent:  # a bus on which nothing comes: no estimate, ever
+        final, last_estimate, barriers = False, None, []
+
+        def pump(self, timeout):
+            time.sleep(timeout)
+
+    @contextlib.contextmanager
+    def progress():
+        yield lambda step, info="": None
+
+    t = time.monotonic()
+    with pytest.raises(SwarmError, match="no progress for .* at step -1"):
+        follow(Silent(), [], None, progress=progress(), truth=(0, 0), stall_s=0.2,
+               realtime=False, log_path=tmp_path / "log", first_step=lambda: None,
+               members=10)
+    assert time.monotonic() - t >= 0.2 + 10 * JOIN_S

@@ -99,8 +99,11 @@ def test_the_floor_is_n_bare_processes_measured_for_real_and_leaves_nothing(tmp_
     left behind; without the floor the rows say unknown, never met."""
     from helpers import processes_with
 
-    from swarm.bench.bare_swarm import bare_swarm
+    from swarm.bench.bare_swarm import NICE, bare_swarm
     from swarm.bench.scale import swarm_floor_rows
+    from swarm.commands.zygote import UAV_NICE
+
+    assert NICE == UAV_NICE  # (the floor's processes yield as the UAVs do)
 
     got = bare_swarm(30, 3, str(tmp_path))
     assert got is not None and got["n"] == 30 and got["steps"] == 3

@@ -29,6 +29,7 @@ SAMPLE = b"x" * 200  # (an RssSample's JSON is ~230 bytes)
 END = b"end"
 UP_S = 120.0  # every process answering by then, or the floor is not measured
 STEP_S = 60.0
+NICE = 19  # a forked UAV's (swarm.commands.zygote.UAV_NICE; a test holds them equal)
 
 
 def bare_swarm(n: int, steps: int, out_dir: str) -> dict | None:
@@ -49,11 +50,10 @@ def bare_swarm(n: int, steps: int, out_dir: str) -> dict | None:
 
 def member(j: int, endpoint: str) -> None:
     """A forked process: answer each tick on ``bare/J/tick`` with a sample until told to end."""
-    from swarm.commands.zygote import UAV_NICE
     from swarm.runtime.launcher import die_with_parent
 
     die_with_parent()
-    os.nice(UAV_NICE)
+    os.nice(NICE)
     session = open_session(make_config("client", connect=[endpoint]), retries=UP_S)
     pub = reliable_publisher(session, f"bare/{j}/sample")  # (as a UAV's, and the fusion's)
     inbox: queue.Queue = queue.Queue()

@@ -40,13 +40,14 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto",
     result_path = os.path.join(out, f"{run_id}.json")  # a file, not a pipe: the summary of
     bare = BareSubscriber(out, run_id) if floor else None
     started, machine = time.monotonic(), machine_cpu()
+    said = os.path.join(out, f"{run_id}.err")  # (its one line, if it fails)
     try:
-        with open(result_path, "w") as sink:  # hundreds of UAVs fills a pipe nobody reads yet
-            p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),
+        with open(result_path, "w") as sink, open(said, "w") as err:  # (files, not pipes:
+            p = subprocess.Popen([*swarm_command(), "run", "--uavs", str(n),  # hundreds of
                                   "--steps", str(steps), "--out", out, "--run-id", run_id,
                                   "--scenario", scenario, "--uav-start", uav_start, "--json",
                                   "--quiet", "--no-report", *(bare.listen if bare else [])],
-                                 stdout=sink, stderr=subprocess.DEVNULL)
+                                 stdout=sink, stderr=err)  # UAVs fill a pipe nobody reads yet)
         best, cpu = watch_run(p, run_id)
     finally:
         floor_lag = bare.stop() if bare else None
@@ -58,9 +59,18 @@ def measured_run(n: int, steps: int, out: str, uav_start: str = "auto",
     with open(result_path) as fh:
         summary = json.loads(fh.read() or "{}")
     if not summary:  # (a run that lost data still has one: its row says what was lost)
-        raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode})")
+        raise RuntimeError(f"swarm run --uavs {n} failed (exit {p.returncode}): "
+                           f"{last_line(said) or 'it said nothing'}")
     return {**summary, "pss": best, "exit": p.returncode, "cpu_s": by_role,
-            "bottleneck": bottleneck(cpu, lived, busy), "bare": floor_lag}
+            "bottleneck": bottleneck(cpu, lived, busy), "bare": floor_lag,
+            "said": last_line(said) if p.returncode else ""}
+
+
+def last_line(path: str) -> str:
+    with open(path, errors="replace") as fh:
+        lines = [line.strip() for line in fh if line.strip()]
+    return lines[-1][:300] if lines else ""
+
 
 
 def lost_by(summary: dict, most: int = 10) -> dict:
@@ -159,8 +169,12 @@ def bench_scale(quick: bool):
                 f"unknown: not run, {n} forked UAVs need about {need / 1e9:.1f} GB, more "
                 f"than swarm run allows of the {have / 1e9:.1f} GB available"))
                 for n, need, have in too_big]
-            if fits:
-                rows += scale_rows(fits, "auto", out)
+            if fits:  # (past the targets: a run that fails is a row that says so)
+                try:
+                    rows += scale_rows(fits, "auto", out)
+                except RuntimeError as exc:
+                    rows.append(result(f"scale_first_step_N{fits}", None, "s", met=False,
+                                       target=f"not met: {exc}"))
             rows += [montecarlo_row(100, 8, 20, out), montecarlo_row(1000, 2, 10, out)]
     return rows
 
@@ -275,7 +289,8 @@ def mark_unwhole(rows: list, s: dict) -> None:
     for i, row in enumerate(rows):
         row["met"] = False if row["met"] is not None or i == 0 else None
         row["target"] = (f"not met: the run lost {s['lost']} messages (complete "
-                         f"{s['complete']}, exit {s['exit']}); " + row["target"])
+                         f"{s['complete']}, exit {s['exit']}: {s.get('said') or '-'}); "
+                         + row["target"])
 
 
 def scale_rows(n: int, how: str, out: str) -> list:

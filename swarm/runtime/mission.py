@@ -356,7 +356,7 @@ class Mission:
         follow(self.watch, tend, self.nemesis, progress=self.progress(
             f"run {self.run_id}", total=self.sc.run.steps, enabled=not a.quiet),
             truth=self.truth, stall_s=max(60.0, 3 * a.deadline), realtime=a.realtime,
-            log_path=self.log_path, first_step=self.first_step)
+            log_path=self.log_path, first_step=self.first_step, members=self.sc.uavs.count)
 
     def first_step(self) -> None:
         if self.first_step_s is None:
