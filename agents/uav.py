@@ -18,6 +18,7 @@ Imports: zenoh, numpy, msgspec and the shared kernel only: it must start fast an
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 from agents.agent import UavAgent
@@ -75,8 +76,13 @@ def main(config, spec, stop: StopFlag) -> int:
         agent.finish()
         agent.event("bye", f"uav {uav_id} done at step {agent.step}",
                     sent=agent.me.seq + 1, rejected=agent.rejected)
-        leave(token, queryable, *subs, flushed=flush(  # (the goodbye, recorded)
-            session, keys.recorder_flush, FLUSH_S, upto=(agent.me.sender, agent.me.seq)))
+        flush_s = max(FLUSH_S, FLUSH_PER_UAV_S * scenario.uavs.count)
+        flushed = flush(session, keys.recorder_flush, flush_s, upto=(agent.me.sender,
+                                                                     agent.me.seq))
+        if not flushed:  # (the run counts the goodbye lost if it never comes: said here why)
+            print(f"uav {uav_id}: the recorder did not confirm our goodbye within "
+                  f"{flush_s:g} s", file=sys.stderr, flush=True)
+        leave(token, queryable, *subs, flushed=flushed)
     finally:
         if agent is not None:
             agent.close()
@@ -137,7 +143,10 @@ def _previous_life(session, keys: Keys, uav_id: int):
     return pose, seq
 
 
-FLUSH_S = 10.0  # the recorder says when it has our goodbye (a thousand end at once)
+FLUSH_S = 10.0  # the recorder says when it has our goodbye (a thousand end at once) ...
+FLUSH_PER_UAV_S = 0.01  # ... or longer in a larger swarm: at N = 2000 here the goodbyes of
+# UAVs ending at once reached the recorder up to 14 s after they were sent (p95 12 s), and
+# those still on their way when a UAV gave up waiting at 10 s and closed were lost
 IDLE_WAKE_S = 30.0  # lockstep: a UAV waiting for its tick wakes this often (a stop: at once)
 POLL_S = 0.2  # ... and without a signal wake-up (not the main thread): a stop waits this long
 
