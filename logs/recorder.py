@@ -175,11 +175,24 @@ class BusRecorder:
             except (ValueError, AttributeError):
                 pass
 
-    def drain(self, wait_s: float) -> None:
-        """Write what is queued (waiting up to ``wait_s`` for a first item)."""
+    def drain(self, wait_s: float, turn_s: float | None = None) -> None:
+        """Write what is queued (waiting up to ``wait_s`` for a first item), for at most
+        ``turn_s`` (None: until the queue is empty). A turn ends so that the loop answers
+        its queries: at N = 2000, the goodbyes coming in over 22 s, the first UAVs' flushes
+        went unanswered for 20 s about goodbyes recorded ~1 s after they were sent."""
+        until = None if turn_s is None else time.monotonic() + turn_s
         try:
             self.write(self.q.get(timeout=wait_s) if wait_s else self.q.get_nowait())
-            while True:
+            while until is None or time.monotonic() < until:
+                self.write(self.q.get_nowait())
+        except queue.Empty:
+            pass
+
+    def drain_queued(self) -> None:
+        """Write what is queued now, not what comes while writing it (a sync asks for what
+        arrived before it: a swarm still talking would keep it from its answer)."""
+        try:
+            for _ in range(self.q.qsize()):
                 self.write(self.q.get_nowait())
         except queue.Empty:
             pass
@@ -236,7 +249,7 @@ class BusRecorder:
         try:
             while not stop:
                 with written(path):
-                    self.drain(0.05)
+                    self.drain(0.05, TURN_S)
                     self.rec.maybe_flush()
                 self.answer_flushes()
                 if self.wanted and self.run_id:
@@ -257,7 +270,7 @@ class BusRecorder:
                     del query
                 while (query := sync_q.try_recv()) is not None:
                     with written(path):  # what arrived before the query, on disk
-                        self.drain(0)
+                        self.drain_queued()
                         self.rec.sync()
                     query.reply(k.recorder_sync, json.dumps(self.status(path)).encode(),
                                 encoding=JSON)
@@ -328,7 +341,11 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
 # millions: a forgery with a huge sequence number (it cannot be told apart by content
 # without --secure) must not move the number a restarted process continues from.
 PLAUSIBLE_SEQ_JUMP = 10000
-FLUSH_WAIT_S = 10.0  # a flush waits this long for its message; then its asker's timeout tells
+# a flush waits this long for its message (then its asker's timeout tells): longer than any
+# asker waits (a UAV 10 ms a member of the swarm, 20 s at N = 2000, whose goodbye may come
+# 14 s after the query that overtook it); bounded against a query for a message never sent
+FLUSH_WAIT_S = 120.0
+TURN_S = 0.1  # the loop writes for at most this long before it answers what is asked
 GAP_SETTLE_S = 0.5  # a gap's backfill waits this long (what else comes back with the link)
 GAP_EVERY_S = 2.0  # and comes at most this often
 

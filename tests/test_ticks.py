@@ -13,7 +13,9 @@ import pytest
 
 from agents.words import Words
 from helpers import SWARM, Bus, start, swarm_json, tear_down, wait_gone, wait_token
+from logs.mcap_writer import McapRecorder
 from logs.reader import read_recording
+from logs.recorder import LIVE, BusRecorder
 from swarm.kernel.bus import flush, free_port, reliable_publisher
 from swarm.kernel.messages import Event, Tick, Waypoint, encode
 
@@ -141,6 +143,31 @@ def test_a_flush_naming_a_message_is_answered_once_the_recorder_has_it(tmp_path)
         pub.undeclare()
     finally:
         tear_down(bus, procs, run_id)
+
+
+def test_a_recorder_turn_ends_while_the_bus_still_talks(tmp_path):
+    """The recorder's loop writes for a turn, then answers what is asked (flushes, status):
+    a loop that wrote until its queue was empty may not answer for as long as a swarm of
+    2000 takes to end. A sync writes what was queued before it, not what comes after."""
+    run_id = "t-turn"
+    rec = McapRecorder(tmp_path / "t.mcap").start()
+    loop = BusRecorder(None, rec, run_id)
+    n = 20000
+    for seq in range(1, n + 1):
+        loop.q.put((f"swarm/{run_id}/event", encode(Event(
+            run=run_id, sender="uav/7", step=0, seq=seq, kind="loiter", text="x")),
+            time.time_ns(), None, LIVE))
+    loop.drain(0, 0.01)
+    left = loop.q.qsize()
+    assert 0 < left < n  # the turn ended with the queue not empty
+    assert loop.max_seq["uav/7"] == n - left  # what it wrote, counted
+    loop.q.put((f"swarm/{run_id}/event", encode(Event(
+        run=run_id, sender="uav/8", step=0, seq=1, kind="loiter", text="x")),
+        time.time_ns(), None, LIVE))
+    loop.drain_queued()
+    assert loop.q.qsize() == 0 and loop.max_seq == {"uav/7": n, "uav/8": 1}
+    rec.finish()
+    assert len(read_recording(tmp_path / "t.mcap").messages) == n + 1
 
 
 def test_a_starting_uav_is_answered_for_itself_alone(tmp_path):
