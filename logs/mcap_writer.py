@@ -1,6 +1,8 @@
 """The MCAP file a recorder writes: a writer with lazily registered channels (one per key,
-the JSON Schema of each message kind, the liveliness schema), zstd chunks flushed to disk at
-least every second, and the error that ends a recording whose disk failed.
+the JSON Schema of each message kind, the liveliness schema), zstd chunks flushed to disk
+every half second (a crash loses at most the last second: the half second since the last
+flush, the turn that writes it and the flush's own time), and the error that ends a recording
+whose disk failed.
 
 Lifecycle as the mcap library's own: ``start``, ``add``..., ``finish``.
 """
@@ -38,7 +40,7 @@ class McapRecorder:
     """An MCAP writer with lazily registered channels. Lifecycle: start, add..., finish."""
 
     def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
-                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20,
+                 flush_interval_s: float = 0.5, chunk_size: int = 1 << 20,
                  overwrite: bool = False):
         self.path = Path(path)
         self.overwrite = overwrite

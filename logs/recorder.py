@@ -3,7 +3,7 @@
 One MCAP channel per key, payload bytes unchanged, ``log_time`` = receive time and
 ``publish_time`` = the sender's Zenoh timestamp, a per-channel sequence, the JSON Schema of
 each message kind (schema encoding ``jsonschema``, message encoding ``json``) and the run's
-metadata. zstd chunks, closed and flushed to disk at least every second, so a crash loses at
+metadata. zstd chunks, closed and flushed to disk every half second, so a crash loses at
 most the last second; SIGINT/SIGTERM finish a valid file (summary and footer).
 
 Liveliness changes are recorded too, on ``swarm/<run>/alive/<role>/<id>`` as
@@ -237,8 +237,10 @@ class BusRecorder:
             elif now < until:
                 self.flushes.append((query, sender, seq, until))
 
-    def serve(self, stop, path) -> None:
-        """Until stopped: write, flush every second, do asked backfills, answer queries."""
+    def serve(self, stop, path, ready=lambda: None) -> None:
+        """Until stopped: write, flush every half second, do asked backfills, answer queries.
+        ``ready()`` once its queryables are there (then its token says it is up: a flush
+        asked as soon as the token was seen found no queryable yet)."""
         from swarm.kernel.bus import JSON
 
         k = self.own
@@ -247,6 +249,7 @@ class BusRecorder:
         sync_q = self.session.declare_queryable(k.recorder_sync)
         flush_q = self.session.declare_queryable(k.recorder_flush, self.on_flush)
         try:
+            ready()
             while not stop:
                 with written(path):
                     self.drain(0.05, TURN_S)
@@ -319,15 +322,21 @@ def main(config, path: Path, run_id: str | None, metadata, stop, foxglove: bool 
         if backfill and run_id:
             loop.fill_gaps()  # before the token: "up" means "has what the others kept"
         loop.end_gone_tokens()  # (after the backfill's queries: the history has come in)
-        token = session.liveliness().declare_token(loop.own.alive("recorder", os.getpid()))
-        if truth_scenario is not None and run_id:
-            publish_truth(session, truth_scenario, run_id, "recorder")
-        loop.serve(stop, path)
+        tokens = []
+
+        def ready() -> None:
+            tokens.append(session.liveliness().declare_token(
+                loop.own.alive("recorder", os.getpid())))
+            if truth_scenario is not None and run_id:
+                publish_truth(session, truth_scenario, run_id, "recorder")
+
+        loop.serve(stop, path, ready)
         for s in subs:  # stopping: record what already arrived, then close the file properly
             s.undeclare()
         with written(path):
             loop.drain(0)
-        token.undeclare()
+        for token in tokens:
+            token.undeclare()
     finally:
         try:
             with written(path):
