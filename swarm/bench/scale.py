@@ -72,7 +72,6 @@ def last_line(path: str) -> str:
     return lines[-1][:300] if lines else ""
 
 
-
 def lost_by(summary: dict, most: int = 10) -> dict:
     """Whose messages a run lost (the senders that lost most, at most ``most``): a row that
     says "lost 48" says whose."""

@@ -30,6 +30,7 @@ NOT_THE_KIND = {
     ("swarm/commands/services.py", "inject"): "the swarm inject command",
     ("swarm/runtime/fault_setup.py", "inject"): "the swarm inject command (spawned)",
     ("swarm/runtime/run_summary.py", "loss"): "a key of the run's summary",
+    ("swarm/bench/scale.py", "loss"): "a key of the run's summary (whose messages it lost)",
     ("swarm/commands/conform.py", "pause"): "a conformance case named after its schedule",
     **{("logs/fault_traits.py", k): "LEGACY_LANES/LEGACY_TRAITS: how to read recordings "
        "made before fault events carried their kind's lane and traits"
