@@ -13,6 +13,7 @@ the sender's clock (``t_wall``).
 | /swarm/<run>/uav_<id>/rss | swarm_msgs/msg/RssSample | RSS sample |
 | /swarm/<run>/uav_<id>/pose | geometry_msgs/msg/PoseStamped | RSS sample (its position, yaw = heading) |
 | /swarm/<run>/uav_<id>/waypoint | geometry_msgs/msg/PoseStamped | waypoint |
+| /swarm/<run>/uav_<id>/tick | swarm_msgs/msg/Tick | tick (a step closed, no waypoint) |
 | /swarm/<run>/fusion/estimate | geometry_msgs/msg/PoseWithCovarianceStamped | estimate |
 | /swarm/<run>/scene | visualization_msgs/msg/MarkerArray | estimate |
 | /swarm/<run>/events | swarm_msgs/msg/Event | event |
@@ -20,7 +21,7 @@ the sender's clock (``t_wall``).
 
 Frame ``map``: ENU metres, the recording's own. ``<run>`` is the run id as a ROS name token
 (``ros_name``); the bag's ``custom_data`` keeps the run id itself. Controls and liveliness have
-no ROS type and stay out (the tables have them).
+no ROS type and stay out (the tables have them; ``Bag.left`` counts what stayed out).
 """
 
 from __future__ import annotations
@@ -68,7 +69,24 @@ int32 step
 int64 seq  # the sender's sequence number
 """
 
-CUSTOM = {"swarm_msgs/msg/RssSample": RSS_SAMPLE, "swarm_msgs/msg/Event": EVENT}
+TICK = """\
+# The fusion's word to a UAV that a step closed, when no waypoint says it (bus key
+# swarm/<run>/uav/<id>/tick): not fused there, a new member, the mission's end.
+std_msgs/Header header  # stamp: the fusion's clock when it sent it
+int32 uav_id
+int32 step  # the step closed
+int64 seq  # the fusion's sequence number
+string sender  # fusion
+int64 term  # the fusion leader's term (0: a single fusion)
+int64 fused_seq  # the seq of this UAV's sample fused at that step (0: none)
+bool commanded  # a waypoint for the next step was sent too: the UAV waits for it
+int32 mission_steps
+int32 since  # the UAV gets a word (tick or waypoint) at every close from this step on
+float64 t0_wall  # real-time mode: the wall time of step 0 (s; 0: lockstep)
+"""
+
+CUSTOM = {"swarm_msgs/msg/RssSample": RSS_SAMPLE, "swarm_msgs/msg/Event": EVENT,
+          "swarm_msgs/msg/Tick": TICK}
 
 
 def ros_name(run_id: str) -> str:
@@ -108,6 +126,7 @@ class Bag:
     path: Path
     topics: dict[str, int] = field(default_factory=dict)
     types: dict[str, str] = field(default_factory=dict)
+    left: dict[str, int] = field(default_factory=dict)  # kind -> entries with no ROS type
 
     @property
     def messages(self) -> int:
@@ -137,6 +156,8 @@ class Converter:
         if e.kind == "waypoint":
             return [(f"{self.prefix}/uav_{m.uav_id}/waypoint", "geometry_msgs/msg/PoseStamped",
                      self.pose(m.t_wall, m.waypoint, m.heading))]
+        if e.kind == "tick":
+            return [(f"{self.prefix}/uav_{m.uav_id}/tick", "swarm_msgs/msg/Tick", self.tick(m))]
         if e.kind == "estimate":
             return [(f"{self.prefix}/fusion/estimate",
                      "geometry_msgs/msg/PoseWithCovarianceStamped", self.estimate(m)),
@@ -177,6 +198,12 @@ class Converter:
             header=self.header(m.t_wall), uav_id=m.uav_id, step=m.step, seq=m.seq,
             x=float(m.position[0]), y=float(m.position[1]), heading=float(m.heading),
             rss_db=float(m.rss_db), sender=m.sender, term=m.term)
+
+    def tick(self, m):
+        return self.T["swarm_msgs/msg/Tick"](
+            header=self.header(m.t_wall), uav_id=m.uav_id, step=m.step, seq=m.seq,
+            sender=m.sender, term=m.term, fused_seq=m.fused_seq, commanded=m.commanded,
+            mission_steps=m.mission_steps, since=m.since, t0_wall=float(m.t0_wall))
 
     def event(self, m):
         return self.T["swarm_msgs/msg/Event"](
@@ -317,7 +344,10 @@ def write_into(history, path: Path, custom: dict) -> Bag:
         for key, value in custom.items():
             writer.set_custom_data(key, str(value))
         for e in history.entries:  # already in recording (log time) order
-            for topic, msgtype, msg in conv.convert(e):
+            converted = conv.convert(e)
+            if not converted:
+                bag.left[e.kind] = bag.left.get(e.kind, 0) + 1
+            for topic, msgtype, msg in converted:
                 if topic not in connections:
                     connections[topic] = writer.add_connection(
                         topic, msgtype, msgdef=definition(ts, msgtype),

@@ -87,6 +87,8 @@ def expected_topics(tables, run_id: str) -> dict[str, int]:
         want[f"{prefix}/uav_{uav}/rss"] = want[f"{prefix}/uav_{uav}/pose"] = int(n)
     for uav, n in tables.waypoints.groupby("uav").size().items():
         want[f"{prefix}/uav_{uav}/waypoint"] = int(n)
+    for uav, n in tables.ticks.groupby("uav").size().items():
+        want[f"{prefix}/uav_{uav}/tick"] = int(n)
     return want
 
 
@@ -96,7 +98,7 @@ def estimate_track(tables) -> list[tuple]:
 
 
 def test_rosbags_reads_and_deserialises_every_message(run, tables, bag, read_back):
-    counts, track, rss, stamps, scenes = Counter(), [], [], [], []
+    counts, track, rss, stamps, scenes, ticks = Counter(), [], [], [], [], []
     for topic, msgtype, t, msg in read_back:
         counts[topic] += 1
         if msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
@@ -108,6 +110,9 @@ def test_rosbags_reads_and_deserialises_every_message(run, tables, bag, read_bac
             stamps.append(stamp_ns(msg))
         elif msgtype == "visualization_msgs/msg/MarkerArray":
             scenes.append({m.ns for m in msg.markers})
+        elif msgtype == "swarm_msgs/msg/Tick":
+            ticks.append((msg.uav_id, msg.step, msg.seq, msg.fused_seq, msg.commanded,
+                          stamp_ns(msg)))
     want = expected_topics(tables, run["run_id"])
     assert dict(counts) == want == bag["topics"]
     assert bag["messages"] == sum(want.values())
@@ -118,6 +123,10 @@ def test_rosbags_reads_and_deserialises_every_message(run, tables, bag, read_bac
     assert sorted(stamps) == sorted(r["t_wall"].astype("int64"))  # the senders' clocks
     assert all("estimate" in s for s in scenes)  # each with the UAVs and truth seen so far
     assert scenes[-1] >= {"uav", "uav_label", "estimate", "source"}
+    k = tables.ticks  # the end's word to every member at least
+    assert len(k) >= len(set(r["uav"])) and sorted(ticks) == sorted(zip(
+        k["uav"], k["step"], k["seq"], k["fused_seq"], k["commanded"], k["t_wall"].astype("int64")))
+    assert set(bag["left_out"]) <= {"control", "alive"}  # nothing else without a ROS type
 
 
 def test_the_bag_is_a_rosbag2_folder_with_ros2msg_schemas(run, bag):

@@ -45,8 +45,6 @@ def note_if_cut(args, rec, stream) -> None:
 
 def export_bag(args, tables) -> int:
     """``--format rosbag2``: the run as one ROS 2 bag (logs/rosbag2.py) in --out."""
-    from collections import Counter
-
     from logs.rosbag2 import write_bag
     from swarm import __version__
 
@@ -59,17 +57,17 @@ def export_bag(args, tables) -> int:
           file=stream)
     for topic, n in sorted(bag.topics.items()):
         print(f"  {topic}  {bag.types[topic]}  {n}", file=stream)
-    left = Counter(e.kind for e in h.entries if e.kind in ("control", "alive"))
-    if left or h.problems:
+    if bag.left or h.problems:
         names = {"control": "controls", "alive": "liveliness changes"}
-        parts = [f"{n} {names[k]}" for k, n in sorted(left.items())]
+        parts = [f"{n} {names.get(k, k)}" for k, n in sorted(bag.left.items())]
         parts += [f"{len(h.problems)} problems"] if h.problems else []
         print(f"not in the bag (no ROS type; --format parquet has them): {', '.join(parts)}",
               file=stream)
     note_if_cut(args, rec, stream)
     if args.json:
         print(json.dumps({"bag": str(bag.path), "topics": bag.topics,
-                          "messages": bag.messages, "complete": rec.complete}))
+                          "messages": bag.messages, "left_out": bag.left,
+                          "complete": rec.complete}))
     return 0
 
 
