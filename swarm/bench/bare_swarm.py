@@ -16,14 +16,13 @@ import json
 import os
 import queue
 import signal
-import socket
 import statistics
 import subprocess
 import sys
 import threading
 import time
 
-from swarm.kernel.bus import make_config, open_session, reliable_publisher
+from swarm.kernel.bus import free_port, make_config, open_session, reliable_publisher
 
 SAMPLE = b"x" * 200  # (an RssSample's JSON is ~230 bytes)
 END = b"end"
@@ -128,18 +127,12 @@ def measure(n: int, steps: int, endpoint: str, children: list[int]) -> dict:
         session.close()
 
 
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
 def main(argv: list[str]) -> int:
     from swarm.kernel.interpreter import swarm_command
+    from swarm.runtime.launcher import PARENT_ENV
 
     n, steps, out = int(argv[0]), int(argv[1]), argv[2]
-    endpoint = free_endpoint()
-    from swarm.runtime.launcher import PARENT_ENV
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
 
     router = subprocess.Popen([*swarm_command(), "router", "--listen", endpoint],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

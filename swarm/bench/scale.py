@@ -303,15 +303,16 @@ def scale_rows(n: int, how: str, out: str) -> list:
     uav = s["pss"]["uav"]
     per_uav = sum(uav) / len(uav) if uav else None
     big = 300 <= n <= 1000  # (the targets are at N = 1000; past it: how far it goes)
-    rec = as_recording(s["mcap"])  # (read once: three figures come from it)
+    rec = as_recording(s["mcap"])  # (read once: four figures come from it)
     lag = recorder_lag_from_recording(rec)
+    step_s = step_time_from_recording(rec)
     inbound = uav_inbound_from_recording(rec)
     rows = [result(f"scale_first_step_{tag}", s["first_step_s"], "s",
                    target=Target("<=", 10, " s (N=1000)", on="value",
                                  holds_on=REFERENCE_MACHINE) if big else "",
                    lost=s["lost"], lost_by=lost_by(s), complete=s["complete"], exit=s["exit"],
                    uav_start=start),
-            result(f"scale_step_time_{tag}", step_time_from_recording(rec), "s/step",
+            result(f"scale_step_time_{tag}", step_s, "s/step",
                    target=Target("<=", 0.3, " s (N=1000)", on="value",
                                  holds_on=REFERENCE_MACHINE) if big else ""),
             result(f"scale_fusion_step_{tag}", fusion_step_from_recording(rec) * 1e3,
@@ -337,8 +338,7 @@ def scale_rows(n: int, how: str, out: str) -> list:
     mark_unwhole(rows, s)
     if floor:
         rows += [floor_row(tag, rec, lag, s["bare"]),
-                 *swarm_floor_rows(tag, n, bare, step_time_from_recording(rec),
-                                   s["first_step_s"])]
+                 *swarm_floor_rows(tag, n, bare, step_s, s["first_step_s"])]
     if n in (100, 1000) and start == "fork":
         rows.append(page_row(n, s["mcap"], s["steps"] + 1))
     if start == "fork" or n <= 50:
